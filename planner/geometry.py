@@ -1,0 +1,317 @@
+"""Configuration space: obstacles grown by a clearance, the one "segment is free" predicate, corners, clearance.
+
+Everything geometric the planners need goes through ``ConfigurationSpace`` so that VG, CA and OCA agree on
+what "free" means: a segment is free when it does not enter the interior of any grown obstacle and stays in
+the bounds shrunk by the same clearance. Running along an obstacle's side or touching its corner is allowed:
+that is where shortest paths go, and the growth already keeps the robot's body clear.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Iterable, Sequence
+
+import cv2
+import numpy as np
+import shapely
+from shapely.geometry import MultiPolygon, Point, Polygon, box
+
+Point2 = tuple[float, float]
+
+#: A segment may dip into a grown obstacle by at most this much [m] and still count as free. It absorbs
+#: floating-point noise of segments that run exactly along a grown side, also far from the origin.
+GEOMETRY_TOLERANCE = 1e-6
+
+#: GEOS mitre limit for growing: a mitred corner never lies closer than the growth distance to the
+#: original polygon, and is bevelled beyond this ratio so that sharp spikes stay bounded.
+MITRE_LIMIT = 2.0
+
+#: Cells per side of the occupancy raster used to reject clearly blocked segments before the exact test.
+RASTER_CELLS = 1024
+#: Points sampled along each segment for the raster rejection (more only makes rejection more eager).
+RASTER_SAMPLES = 24
+
+
+def grow(polygons: Iterable[Polygon], distance: float) -> list[Polygon]:
+    """Each polygon grown by distance [m] with mitred corners (a superset of the disc Minkowski sum).
+
+    Mitred corners keep a rectangle a rectangle (4 vertices, not 4 arcs), which keeps the visibility graph
+    small, and every point of the grown boundary is at least ``distance`` from the original polygon.
+
+    >>> grow([box(0, 0, 1, 1)], 0.5)[0].bounds
+    (-0.5, -0.5, 1.5, 1.5)
+    """
+    if distance <= 0:
+        return [Polygon(p.exterior) for p in polygons]
+    return [p.buffer(distance, join_style="mitre", mitre_limit=MITRE_LIMIT) for p in polygons]
+
+
+def polygon_parts(geometry) -> list[Polygon]:
+    """The non-empty polygons of a (multi)polygon or collection."""
+    if geometry.is_empty:
+        return []
+    if isinstance(geometry, Polygon):
+        return [geometry]
+    if isinstance(geometry, MultiPolygon):
+        return list(geometry.geoms)
+    return [g for part in getattr(geometry, "geoms", []) for g in polygon_parts(part)]
+
+
+@dataclass(frozen=True, eq=False)
+class ConfigurationSpace:
+    """Obstacles grown by ``clearance`` and merged, the free region, and a vectorised visibility predicate."""
+
+    bounds: tuple[float, float, float, float]
+    """The original bounds [m] (walls)."""
+    clearance: float
+    """Growth distance [m]: robot radius, plus D_s for OCA."""
+    obstacles: tuple[Polygon, ...]
+    """Grown obstacles after merging overlaps (a shared edge or overlap makes one obstacle)."""
+    members: tuple[tuple[int, ...], ...]
+    """For each merged obstacle, the indices of the original obstacles it contains."""
+    free: Polygon | MultiPolygon
+    """The closed free region: shrunk bounds minus grown obstacles."""
+    inner_bounds: tuple[float, float, float, float]
+    """Bounds shrunk by the clearance: where a robot's centre may be."""
+    _blockers: tuple[Polygon, ...]
+    _owners: np.ndarray
+    _tree: shapely.STRtree
+    _raster: "InteriorRaster | None"
+
+    @classmethod
+    def build(cls, bounds: Sequence[float], polygons: Sequence[Polygon], clearance: float) -> "ConfigurationSpace":
+        """Grow, merge and index the obstacles once per world and clearance."""
+        xmin, ymin, xmax, ymax = (float(v) for v in bounds)
+        inner = (xmin + clearance, ymin + clearance, xmax - clearance, ymax - clearance)
+        grown = grow(polygons, clearance)
+        merged = polygon_parts(shapely.union_all(grown)) if grown else []
+        merged = [shapely.remove_repeated_points(shapely.orient_polygons(p)) for p in merged]
+        members: list[tuple[int, ...]] = []
+        if merged:
+            part_tree = shapely.STRtree(merged)
+            owner = {}
+            for i, g in enumerate(grown):
+                hits = part_tree.query(g.representative_point(), predicate="intersects")
+                owner[i] = int(hits[0]) if len(hits) else -1
+            members = [tuple(i for i, k in owner.items() if k == j) for j in range(len(merged))]
+        if inner[0] < inner[2] and inner[1] < inner[3]:
+            region = box(*inner)
+            free = region.difference(shapely.union_all(merged)) if merged else region
+            free_parts = polygon_parts(free)
+            free = MultiPolygon(free_parts) if len(free_parts) != 1 else free_parts[0]
+        else:
+            free = MultiPolygon()
+        blockers: list[Polygon] = []
+        owners: list[int] = []
+        for j, p in enumerate(merged):
+            for q in polygon_parts(p.buffer(-GEOMETRY_TOLERANCE, join_style="mitre")):
+                blockers.append(q)
+                owners.append(j)
+        return cls(
+            bounds=(xmin, ymin, xmax, ymax), clearance=float(clearance), obstacles=tuple(merged),
+            members=tuple(members), free=free, inner_bounds=inner, _blockers=tuple(blockers),
+            _owners=np.asarray(owners, dtype=int), _tree=shapely.STRtree(blockers),
+            _raster=InteriorRaster.build((xmin, ymin, xmax, ymax), blockers),
+        )
+
+    # -- points ---------------------------------------------------------------------------------------------
+
+    def in_bounds(self, points: np.ndarray) -> np.ndarray:
+        """Which points (n, 2) lie inside the shrunk bounds (boundary included, within tolerance)."""
+        pts = np.asarray(points, dtype=float).reshape(-1, 2)
+        x0, y0, x1, y1 = self.inner_bounds
+        t = GEOMETRY_TOLERANCE
+        return (pts[:, 0] >= x0 - t) & (pts[:, 0] <= x1 + t) & (pts[:, 1] >= y0 - t) & (pts[:, 1] <= y1 + t)
+
+    def points_free(self, points: np.ndarray) -> np.ndarray:
+        """Which points (n, 2) a robot centre may occupy: in bounds and not inside a grown obstacle."""
+        pts = np.asarray(points, dtype=float).reshape(-1, 2)
+        ok = self.in_bounds(pts)
+        if len(self._blockers) and len(pts):
+            hits = self._tree.query(shapely.points(pts), predicate="intersects")
+            ok[np.unique(hits[0])] = False
+        return ok
+
+    def point_free(self, point: Point2) -> bool:
+        return bool(self.points_free(np.asarray([point]))[0])
+
+    def connected(self, a: Point2, b: Point2) -> bool:
+        """Whether a and b lie in the same connected piece of the free region (a path exists between them)."""
+        pa, pb = Point(a), Point(b)
+        for part in polygon_parts(self.free):
+            if part.buffer(GEOMETRY_TOLERANCE).covers(pa):
+                return bool(part.buffer(GEOMETRY_TOLERANCE).covers(pb))
+        return False
+
+    # -- segments -------------------------------------------------------------------------------------------
+
+    def segments_free(self, starts: np.ndarray, ends: np.ndarray) -> np.ndarray:
+        """Which segments starts[i] -> ends[i] are free: one vectorised STRtree query for all of them.
+
+        The segment's endpoints must be in the shrunk bounds (a box is convex, so the whole segment is then);
+        it must not enter the interior of a grown obstacle deeper than GEOMETRY_TOLERANCE.
+        """
+        a = np.asarray(starts, dtype=float).reshape(-1, 2)
+        b = np.asarray(ends, dtype=float).reshape(-1, 2)
+        ok = self.in_bounds(a) & self.in_bounds(b)
+        if not len(a) or not len(self._blockers):
+            return ok
+        if self._raster is not None:
+            ok[ok] = ~self._raster.surely_blocked(a[ok], b[ok])
+        todo = np.nonzero(ok)[0]
+        if len(todo):
+            lines = shapely.linestrings(np.stack([a[todo], b[todo]], axis=1))
+            hits = self._tree.query(lines, predicate="intersects")
+            ok[todo[np.unique(hits[0])]] = False
+        return ok
+
+    def segment_free(self, a: Point2, b: Point2) -> bool:
+        """Whether one segment is free; see segments_free.
+
+        >>> cs = ConfigurationSpace.build((0, 0, 10, 10), [box(4, 4, 6, 6)], 0.5)
+        >>> cs.segment_free((3.5, 1), (3.5, 9))    # along the grown side: allowed
+        True
+        >>> cs.segment_free((1, 1), (9, 9))        # through the obstacle
+        False
+        >>> cs.segment_free((1, 9), (3.5, 6.5))    # ends on a grown corner
+        True
+        >>> cs.segment_free((0.2, 1), (3, 1))      # starts outside the shrunk bounds
+        False
+        """
+        return bool(self.segments_free(np.asarray([a]), np.asarray([b]))[0])
+
+    def path_free(self, path: Sequence[Point2]) -> bool:
+        pts = np.asarray(path, dtype=float)
+        if len(pts) == 1:
+            return self.point_free(tuple(pts[0]))
+        return bool(self.segments_free(pts[:-1], pts[1:]).all())
+
+    def blocking(self, a: Point2, b: Point2) -> list[int]:
+        """Indices of the merged obstacles whose interior the segment a -> b enters, sorted along it."""
+        line = shapely.linestrings([a, b])
+        hits = self._tree.query(line, predicate="intersects")
+        pa = Point(a)
+        owners = {int(k) for k in self._owners[hits]}
+        return sorted(owners, key=lambda k: pa.distance(self.obstacles[k]))
+
+    # -- corners --------------------------------------------------------------------------------------------
+
+    def corners(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Convex corners of the grown obstacles that lie in the free region: the visibility graph's nodes.
+
+        Returns (points, previous neighbour, next neighbour), each (n, 2). Only vertices where the free region
+        turns (a reflex free-space angle) can be on a shortest path; straight-through and concave vertices
+        and corners outside the shrunk bounds are left out.
+        """
+        pts, prev, nxt = [], [], []
+        for part in polygon_parts(self.free):
+            part = shapely.orient_polygons(part)
+            for ring in [part.exterior, *part.interiors]:
+                c = np.asarray(ring.coords)[:-1]
+                if len(c) < 3:
+                    continue
+                p, n = np.roll(c, 1, axis=0), np.roll(c, -1, axis=0)
+                u, v = c - p, n - c
+                cross = u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]
+                scale = np.linalg.norm(u, axis=1) * np.linalg.norm(v, axis=1)
+                reflex = cross < -1e-9 * np.maximum(scale, 1e-300)  # right turn with the free region on the left
+                pts.append(c[reflex]), prev.append(p[reflex]), nxt.append(n[reflex])
+        if not pts:
+            empty = np.zeros((0, 2))
+            return empty, empty, empty
+        return np.concatenate(pts), np.concatenate(prev), np.concatenate(nxt)
+
+
+@dataclass(frozen=True, eq=False)
+class InteriorRaster:
+    """Cells lying wholly inside an obstacle, to reject blocked segments fast; the exact test decides the rest.
+
+    A segment with a sample point in such a cell surely enters an obstacle's interior, so it is rejected
+    without the exact (and, for long diagonal segments, costly) shapely test. The raster never accepts.
+    """
+
+    origin: tuple[float, float]
+    cell: float
+    """Cell side [m]."""
+    inside: np.ndarray
+    """(rows, cols) bool: cell wholly inside an obstacle."""
+
+    @classmethod
+    def build(cls, bounds: Sequence[float], polygons: Sequence[Polygon]) -> "InteriorRaster | None":
+        if not polygons:
+            return None
+        xmin, ymin, xmax, ymax = bounds
+        cell = max(xmax - xmin, ymax - ymin) / RASTER_CELLS
+        cols, rows = int(math.ceil((xmax - xmin) / cell)) + 1, int(math.ceil((ymax - ymin) / cell)) + 1
+        image = np.zeros((rows, cols), dtype=np.uint8)
+        shift = 8  # sub-pixel bits of cv2.fillPoly
+        # erode by 2 cells: any cell OpenCV fills then lies wholly inside the polygon, whatever its fill rule
+        for poly in polygons:
+            for part in polygon_parts(poly.buffer(-2 * cell, join_style="mitre")):
+                rings = [part.exterior, *part.interiors]
+                pts = [np.round((np.asarray(r.coords) - (xmin, ymin)) / cell * (1 << shift) - 0.5 * (1 << shift)).astype(np.int32)
+                       for r in rings]
+                cv2.fillPoly(image, [pts[0]], 1, lineType=cv2.LINE_8, shift=shift)
+                if len(pts) > 1:
+                    cv2.fillPoly(image, pts[1:], 0, lineType=cv2.LINE_8, shift=shift)
+        if not image.any():
+            return None
+        # holes filled with 0 may have cleared cells near their rim that are inside: only ever safer
+        return cls(origin=(xmin, ymin), cell=cell, inside=image.astype(bool))
+
+    def surely_blocked(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """For segments a[i] -> b[i], True where a sample point falls in a wholly-inside cell."""
+        if not len(a):
+            return np.zeros(0, dtype=bool)
+        t = (np.arange(RASTER_SAMPLES) + 0.5) / RASTER_SAMPLES
+        x = a[:, None, 0] + (b[:, None, 0] - a[:, None, 0]) * t
+        y = a[:, None, 1] + (b[:, None, 1] - a[:, None, 1]) * t
+        c = np.floor((x - self.origin[0]) / self.cell).astype(np.int64)
+        r = np.floor((y - self.origin[1]) / self.cell).astype(np.int64)
+        rows, cols = self.inside.shape
+        valid = (r >= 0) & (r < rows) & (c >= 0) & (c < cols)
+        hit = np.zeros(r.shape, dtype=bool)
+        hit[valid] = self.inside[r[valid], c[valid]]
+        return hit.any(axis=1)
+
+
+def tangent_at(corner: np.ndarray, prev: np.ndarray, nxt: np.ndarray, other: np.ndarray) -> np.ndarray:
+    """Whether the line from each corner to ``other`` is tangent to its obstacle there (both neighbours on one side).
+
+    Shortest paths only bend around an obstacle at a corner where they touch it tangentially, so other edges
+    can be dropped from the visibility graph without losing optimality. Arrays broadcast over (..., 2).
+    """
+    d = other - corner
+    a = prev - corner
+    b = nxt - corner
+    ca = d[..., 0] * a[..., 1] - d[..., 1] * a[..., 0]
+    cb = d[..., 0] * b[..., 1] - d[..., 1] * b[..., 0]
+    nd = np.linalg.norm(d, axis=-1)
+    tol_a = 1e-9 * nd * np.linalg.norm(a, axis=-1)
+    tol_b = 1e-9 * nd * np.linalg.norm(b, axis=-1)
+    opposite = ((ca > tol_a) & (cb < -tol_b)) | ((ca < -tol_a) & (cb > tol_b))
+    return ~opposite
+
+
+def path_length(path: Sequence[Point2]) -> float:
+    """Total Euclidean length [m] of a polyline."""
+    pts = np.asarray(path, dtype=float)
+    if len(pts) < 2:
+        return 0.0
+    return float(np.linalg.norm(np.diff(pts, axis=0), axis=1).sum())
+
+
+def path_clearance(path: Sequence[Point2], polygons: Sequence[Polygon]) -> float:
+    """Smallest distance [m] between the polyline and any of the (original) polygons; inf without polygons."""
+    if not polygons:
+        return math.inf
+    line = shapely.linestrings(path) if len(path) > 1 else Point(path[0])
+    return float(min(line.distance(p) for p in polygons))
+
+
+def wall_clearance(path: Sequence[Point2], bounds: Sequence[float]) -> float:
+    """Smallest distance [m] between the polyline's vertices and the walls (a box is convex, so vertices suffice)."""
+    pts = np.asarray(path, dtype=float)
+    xmin, ymin, xmax, ymax = bounds
+    return float(np.min(np.concatenate([pts[:, 0] - xmin, xmax - pts[:, 0], pts[:, 1] - ymin, ymax - pts[:, 1]])))

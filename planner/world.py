@@ -1,0 +1,375 @@
+"""World model: frozen dataclasses for bounds, obstacles, robots and settings, loaded from JSON and validated."""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import shapely
+from shapely.geometry import Point, Polygon
+from shapely.validation import explain_validity
+
+from planner.errors import WorldError
+
+Point2 = tuple[float, float]
+
+ALGORITHMS = ("vg", "ca", "oca")
+
+#: Top-level keys a world file may hold. Everything else is a typo and is rejected.
+WORLD_KEYS = ("name", "description", "source", "bounds", "obstacles", "robots", "robot", "planner", "schedule")
+OBSTACLE_KEYS = ("id", "polygon", "box")
+ROBOT_TASK_KEYS = ("id", "start", "goal", "start_heading")
+BOX_KEYS = ("center", "size", "yaw")
+
+#: Distances below this [m] count as touching when validating (absorbs float noise of a grown boundary).
+VALIDATION_TOLERANCE = 1e-7
+
+
+@dataclass(frozen=True)
+class RobotModel:
+    """The differential-drive robot shared by the fleet; the planner uses radius and speed limits."""
+
+    radius: float = 0.3
+    """Footprint radius [m]: obstacles are grown by it (configuration space)."""
+    max_speed: float = 1.0
+    """Top linear speed [m/s]."""
+    max_acceleration: float = 1.0
+    """Linear acceleration and deceleration limit [m/s^2]."""
+    max_angular_speed: float = 2.0
+    """Top yaw rate when turning in place [rad/s]."""
+    max_angular_acceleration: float = 4.0
+    """Yaw acceleration limit [rad/s^2]."""
+    wheel_radius: float = 0.06
+    """Radius of each driven wheel [m]."""
+    track_width: float = 0.4
+    """Distance between the two driven wheels' contact points [m]."""
+    mass: float = 12.0
+    """Total mass of the robot [kg]."""
+    height: float = 0.25
+    """Chassis top height above the ground [m]."""
+    max_wheel_torque: float = 4.0
+    """Torque limit of each wheel motor [N m]."""
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ValueError(f"{f.name}: must be a positive number, got {value!r}")
+        if self.track_width >= 2 * self.radius:
+            raise ValueError(f"track_width: {self.track_width} m must be less than the footprint diameter {2 * self.radius} m")
+        if self.wheel_radius >= self.height:
+            raise ValueError(f"wheel_radius: {self.wheel_radius} m must be less than the height {self.height} m")
+
+    @property
+    def max_wheel_speed(self) -> float:
+        """Wheel angular speed [rad/s] that gives max_speed on a straight line."""
+        return self.max_speed / self.wheel_radius
+
+
+@dataclass(frozen=True)
+class PlannerSettings:
+    """Which planner runs and its distances."""
+
+    algorithm: str = "oca"
+    """One of vg, ca, oca."""
+    delta: float = 0.1
+    """CA safe distance of Eq. (1) [m]: waypoints sit this far beyond the obstacle's extreme vertex."""
+    safety_distance: float = 0.2
+    """OCA D_s [m]: obstacles are inflated by it on top of the robot radius."""
+    adaptive_safety_distance: bool = False
+    """Where no path keeps the full D_s, use the largest safety distance that still admits one."""
+
+    def __post_init__(self) -> None:
+        if self.algorithm not in ALGORITHMS:
+            raise ValueError(f"algorithm: must be one of {', '.join(ALGORITHMS)}, got {self.algorithm!r}")
+        for name in ("delta", "safety_distance"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
+                raise ValueError(f"{name}: must be a number >= 0, got {value!r}")
+        if not isinstance(self.adaptive_safety_distance, bool):
+            raise ValueError(f"adaptive_safety_distance: must be true or false, got {self.adaptive_safety_distance!r}")
+
+
+@dataclass(frozen=True)
+class Obstacle:
+    """A static obstacle: a simple polygon (convex or concave, no holes), vertices in metres."""
+
+    id: str
+    vertices: tuple[Point2, ...]
+
+    @property
+    def polygon(self) -> Polygon:
+        return Polygon(self.vertices)
+
+
+@dataclass(frozen=True)
+class RobotTask:
+    """One robot of the fleet: where it starts, its heading there [rad], and where it must go."""
+
+    id: str
+    start: Point2
+    goal: Point2
+    start_heading: float | None = None
+    """Initial yaw [rad]; None means facing its first path segment."""
+
+
+@dataclass(frozen=True)
+class World:
+    """A validated world: everything the planners and the simulator read."""
+
+    name: str
+    bounds: tuple[float, float, float, float]
+    obstacles: tuple[Obstacle, ...]
+    robots: tuple[RobotTask, ...]
+    robot: RobotModel = field(default_factory=RobotModel)
+    planner: PlannerSettings = field(default_factory=PlannerSettings)
+    schedule: Mapping[str, Any] = field(default_factory=dict)
+    """Raw settings of the fleet scheduler, validated by planner.schedule."""
+    source: str = "<memory>"
+    """Where the world came from (file path), used in messages."""
+
+    def obstacle_polygons(self) -> list[Polygon]:
+        return [o.polygon for o in self.obstacles]
+
+    def with_planner(self, **changes: Any) -> "World":
+        """A copy with some planner settings replaced (e.g. algorithm)."""
+        return replace(self, planner=replace(self.planner, **changes))
+
+    def to_dict(self) -> dict[str, Any]:
+        """The world as JSON-ready data, defaults filled in (the inverse of world_from_dict)."""
+        data: dict[str, Any] = {
+            "name": self.name,
+            "bounds": list(self.bounds),
+            "obstacles": [{"id": o.id, "polygon": [list(v) for v in o.vertices]} for o in self.obstacles],
+            "robots": [],
+            "robot": settings_dict(self.robot),
+            "planner": settings_dict(self.planner),
+        }
+        for r in self.robots:
+            entry: dict[str, Any] = {"id": r.id, "start": list(r.start), "goal": list(r.goal)}
+            if r.start_heading is not None:
+                entry["start_heading"] = r.start_heading
+            data["robots"].append(entry)
+        if self.schedule:
+            data["schedule"] = dict(self.schedule)
+        return data
+
+
+def settings_dict(settings: Any) -> dict[str, Any]:
+    """A frozen settings dataclass as a plain dict (field order kept)."""
+    return {f.name: getattr(settings, f.name) for f in fields(settings)}
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# Loading and validation
+
+
+def load_world(path: str | Path) -> World:
+    """Read and validate a world JSON file; raises WorldError naming the file, the field and the problem."""
+    source = str(path)
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise WorldError(source, "", "file not found") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise WorldError(source, "", f"cannot read file: {exc}") from None
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise WorldError(source, "", f"not valid JSON: line {exc.lineno} column {exc.colno}: {exc.msg}") from None
+    return world_from_dict(data, source=source, default_name=Path(path).stem)
+
+
+def world_from_dict(data: Any, *, source: str = "<memory>", default_name: str = "world") -> World:
+    """Build a World from parsed JSON, checking every field, then the geometry, then reachability."""
+    if not isinstance(data, dict):
+        raise WorldError(source, "", f"the top level must be a JSON object, got {type(data).__name__}")
+    _reject_unknown(source, "", data, WORLD_KEYS)
+    name = data.get("name", default_name)
+    if not isinstance(name, str) or not name:
+        raise WorldError(source, "name", "must be a non-empty string")
+
+    bounds = _parse_bounds(source, _require(source, "", data, "bounds"))
+    robot = _parse_settings(source, "robot", data.get("robot", {}), RobotModel)
+    planner_settings = _parse_settings(source, "planner", data.get("planner", {}), PlannerSettings)
+    schedule = data.get("schedule", {})
+    if not isinstance(schedule, dict):
+        raise WorldError(source, "schedule", "must be an object")
+
+    raw_obstacles = _require(source, "", data, "obstacles")
+    if not isinstance(raw_obstacles, list):
+        raise WorldError(source, "obstacles", "must be a list")
+    obstacles = tuple(_parse_obstacle(source, i, o) for i, o in enumerate(raw_obstacles))
+    _check_unique(source, "obstacles", [o.id for o in obstacles])
+
+    raw_robots = _require(source, "", data, "robots")
+    if not isinstance(raw_robots, list) or not raw_robots:
+        raise WorldError(source, "robots", "must be a non-empty list")
+    robots = tuple(_parse_robot(source, i, r) for i, r in enumerate(raw_robots))
+    _check_unique(source, "robots", [r.id for r in robots])
+
+    world = World(
+        name=name, bounds=bounds, obstacles=obstacles, robots=robots, robot=robot,
+        planner=planner_settings, schedule=schedule, source=source,
+    )
+    validate_geometry(world)
+    return world
+
+
+def validate_geometry(world: World) -> None:
+    """Check starts and goals against bounds, obstacles and each other, and that every goal is reachable."""
+    from planner.geometry import ConfigurationSpace  # local: geometry imports this module's types
+
+    source, radius = world.source, world.robot.radius
+    xmin, ymin, xmax, ymax = world.bounds
+    if min(xmax - xmin, ymax - ymin) <= 2 * radius:
+        raise WorldError(source, "bounds", f"the area is narrower than the robot diameter {2 * radius:g} m")
+    polygons = world.obstacle_polygons()
+    tree = shapely.STRtree(polygons)
+    for i, task in enumerate(world.robots):
+        for key in ("start", "goal"):
+            where = f"robots[{i}] (id '{task.id}').{key}"
+            x, y = getattr(task, key)
+            wall = min(x - xmin, xmax - x, y - ymin, ymax - y)
+            if wall < 0:
+                raise WorldError(source, where, f"[{x:g}, {y:g}] is outside the bounds {list(world.bounds)}")
+            if wall < radius - VALIDATION_TOLERANCE:
+                raise WorldError(source, where, f"[{x:g}, {y:g}] is {wall:.3f} m from the wall, closer than the robot radius {radius:g} m")
+            point = Point(x, y)
+            near = tree.query(point, predicate="dwithin", distance=radius - VALIDATION_TOLERANCE)
+            for k in near:
+                obstacle = world.obstacles[int(k)]
+                gap = point.distance(polygons[int(k)])
+                if polygons[int(k)].covers(point):
+                    raise WorldError(source, where, f"[{x:g}, {y:g}] is inside obstacle '{obstacle.id}'")
+                raise WorldError(source, where, f"[{x:g}, {y:g}] is {gap:.3f} m from obstacle '{obstacle.id}', closer than the robot radius {radius:g} m")
+    for key in ("start", "goal"):
+        for i, a in enumerate(world.robots):
+            for b in world.robots[i + 1:]:
+                gap = math.dist(getattr(a, key), getattr(b, key))
+                if gap < 2 * radius - VALIDATION_TOLERANCE:
+                    verb = "start" if key == "start" else "end"
+                    raise WorldError(source, f"robots (ids '{a.id}' and '{b.id}').{key}",
+                                     f"the two robots {verb} {gap:.3f} m apart, closer than a body (2 x radius = {2 * radius:g} m): they overlap")
+    cspace = ConfigurationSpace.build(world.bounds, polygons, radius)
+    for i, task in enumerate(world.robots):
+        if not cspace.connected(task.start, task.goal):
+            raise WorldError(source, f"robots[{i}] (id '{task.id}').goal",
+                             f"{list(task.goal)} cannot be reached from the start {list(task.start)}: no gap wide enough for a robot of radius {radius:g} m")
+
+
+def _require(source: str, where: str, data: dict, key: str) -> Any:
+    if key not in data:
+        raise WorldError(source, f"{where}.{key}" if where else key, "missing")
+    return data[key]
+
+
+def _reject_unknown(source: str, where: str, data: dict, allowed: Sequence[str]) -> None:
+    unknown = sorted(set(data) - set(allowed))
+    if unknown:
+        raise WorldError(source, where or "(top level)", f"unknown field {unknown[0]!r} (allowed: {', '.join(allowed)})")
+
+
+def _number(source: str, where: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise WorldError(source, where, f"must be a finite number, got {json.dumps(value)}")
+    return float(value)
+
+
+def _point(source: str, where: str, value: Any) -> Point2:
+    if not isinstance(value, list) or len(value) != 2:
+        raise WorldError(source, where, f"must be [x, y], got {json.dumps(value)}")
+    return (_number(source, f"{where}[0]", value[0]), _number(source, f"{where}[1]", value[1]))
+
+
+def _parse_bounds(source: str, value: Any) -> tuple[float, float, float, float]:
+    if not isinstance(value, list) or len(value) != 4:
+        raise WorldError(source, "bounds", f"must be [xmin, ymin, xmax, ymax], got {json.dumps(value)}")
+    xmin, ymin, xmax, ymax = (_number(source, f"bounds[{i}]", v) for i, v in enumerate(value))
+    if xmax <= xmin or ymax <= ymin:
+        raise WorldError(source, "bounds", f"needs xmin < xmax and ymin < ymax, got {json.dumps(value)}")
+    return (xmin, ymin, xmax, ymax)
+
+
+def _parse_settings(source: str, section: str, value: Any, cls: type) -> Any:
+    if not isinstance(value, dict):
+        raise WorldError(source, section, "must be an object")
+    names = [f.name for f in fields(cls)]
+    _reject_unknown(source, section, value, names)
+    try:
+        return cls(**value)
+    except (ValueError, TypeError) as exc:
+        raise WorldError(source, section, str(exc)) from None
+
+
+def _parse_obstacle(source: str, index: int, value: Any) -> Obstacle:
+    where = f"obstacles[{index}]"
+    if not isinstance(value, dict):
+        raise WorldError(source, where, "must be an object")
+    _reject_unknown(source, where, value, OBSTACLE_KEYS)
+    oid = value.get("id")
+    if not isinstance(oid, (str, int)) or isinstance(oid, bool) or oid == "":
+        raise WorldError(source, f"{where}.id", "missing" if oid is None else "must be a non-empty string")
+    oid = str(oid)
+    where = f"obstacles[{index}] (id '{oid}')"
+    if ("polygon" in value) == ("box" in value):
+        raise WorldError(source, where, "needs exactly one of 'polygon' or 'box'")
+    if "box" in value:
+        vertices = _box_vertices(source, f"{where}.box", value["box"])
+    else:
+        raw = value["polygon"]
+        if not isinstance(raw, list) or len(raw) < 3:
+            raise WorldError(source, f"{where}.polygon", "must be a list of at least 3 [x, y] vertices")
+        vertices = [_point(source, f"{where}.polygon[{k}]", v) for k, v in enumerate(raw)]
+        if len(vertices) > 3 and vertices[0] == vertices[-1]:
+            vertices = vertices[:-1]  # a closed ring written out; drop the repeated vertex
+    polygon = Polygon(vertices)
+    if not polygon.is_valid:
+        raise WorldError(source, f"{where}.polygon", f"is not a simple polygon: {explain_validity(polygon)}")
+    if polygon.area <= 0:
+        raise WorldError(source, f"{where}.polygon", "has zero area")
+    return Obstacle(id=oid, vertices=tuple(vertices))
+
+
+def _box_vertices(source: str, where: str, value: Any) -> list[Point2]:
+    """Corners of a box given as centre, size and yaw [rad], counter-clockwise."""
+    if not isinstance(value, dict):
+        raise WorldError(source, where, "must be an object with center, size and optional yaw")
+    _reject_unknown(source, where, value, BOX_KEYS)
+    cx, cy = _point(source, f"{where}.center", _require(source, where, value, "center"))
+    w, h = _point(source, f"{where}.size", _require(source, where, value, "size"))
+    if w <= 0 or h <= 0:
+        raise WorldError(source, f"{where}.size", f"must be positive, got [{w:g}, {h:g}]")
+    yaw = _number(source, f"{where}.yaw", value.get("yaw", 0.0))
+    c, s = math.cos(yaw), math.sin(yaw)
+    corners = [(-w / 2, -h / 2), (w / 2, -h / 2), (w / 2, h / 2), (-w / 2, h / 2)]
+    return [(cx + c * dx - s * dy, cy + s * dx + c * dy) for dx, dy in corners]
+
+
+def _parse_robot(source: str, index: int, value: Any) -> RobotTask:
+    where = f"robots[{index}]"
+    if not isinstance(value, dict):
+        raise WorldError(source, where, "must be an object")
+    _reject_unknown(source, where, value, ROBOT_TASK_KEYS)
+    rid = value.get("id")
+    if not isinstance(rid, (str, int)) or isinstance(rid, bool) or rid == "":
+        raise WorldError(source, f"{where}.id", "missing" if rid is None else "must be a non-empty string")
+    rid = str(rid)
+    where = f"robots[{index}] (id '{rid}')"
+    start = _point(source, f"{where}.start", _require(source, where, value, "start"))
+    goal = _point(source, f"{where}.goal", _require(source, where, value, "goal"))
+    heading = value.get("start_heading")
+    if heading is not None:
+        heading = _number(source, f"{where}.start_heading", heading)
+    return RobotTask(id=rid, start=start, goal=goal, start_heading=heading)
+
+
+def _check_unique(source: str, where: str, ids: list[str]) -> None:
+    seen: set[str] = set()
+    for i, ident in enumerate(ids):
+        if ident in seen:
+            raise WorldError(source, f"{where}[{i}].id", f"duplicate id '{ident}'")
+        seen.add(ident)
