@@ -19,7 +19,7 @@ Point2 = tuple[float, float]
 ALGORITHMS = ("vg", "ca", "oca")
 
 #: Top-level keys a world file may hold. Everything else is a typo and is rejected.
-WORLD_KEYS = ("name", "description", "source", "bounds", "obstacles", "robots", "robot", "planner", "schedule")
+WORLD_KEYS = ("name", "description", "source", "bounds", "obstacles", "robots", "robot", "planner", "schedule", "sim")
 OBSTACLE_KEYS = ("id", "polygon", "box")
 ROBOT_TASK_KEYS = ("id", "start", "goal", "start_heading")
 BOX_KEYS = ("center", "size", "yaw")
@@ -128,6 +128,8 @@ class World:
     planner: PlannerSettings = field(default_factory=PlannerSettings)
     schedule: Mapping[str, Any] = field(default_factory=dict)
     """Raw settings of the fleet scheduler, validated by planner.schedule."""
+    sim: Mapping[str, Any] = field(default_factory=dict)
+    """Raw settings of the simulator, validated by sim.config (planner/ never reads them)."""
     source: str = "<memory>"
     """Where the world came from (file path), used in messages."""
 
@@ -155,6 +157,8 @@ class World:
             data["robots"].append(entry)
         if self.schedule:
             data["schedule"] = dict(self.schedule)
+        if self.sim:
+            data["sim"] = dict(self.sim)
         return data
 
 
@@ -167,9 +171,17 @@ def settings_dict(settings: Any) -> dict[str, Any]:
 # Loading and validation
 
 
+#: File name endings read as occupancy-grid maps (converted by planner.import_map) instead of world JSON.
+MAP_SUFFIXES = (".map", ".yaml", ".yml", ".png", ".pgm", ".bmp", ".jpg", ".jpeg", ".tif", ".tiff")
+
+
 def load_world(path: str | Path) -> World:
-    """Read and validate a world JSON file; raises WorldError naming the file, the field and the problem."""
+    """Read and validate a world JSON file (or a map file, converted with defaults); raises WorldError."""
     source = str(path)
+    if Path(path).suffix.lower() in MAP_SUFFIXES:
+        from planner.import_map import world_from_map  # maps are optional; keep JSON loading light
+
+        return world_from_map(path)
     try:
         text = Path(path).read_text(encoding="utf-8")
     except FileNotFoundError:
@@ -198,6 +210,9 @@ def world_from_dict(data: Any, *, source: str = "<memory>", default_name: str = 
     schedule = data.get("schedule", {})
     if not isinstance(schedule, dict):
         raise WorldError(source, "schedule", "must be an object")
+    sim_settings = data.get("sim", {})
+    if not isinstance(sim_settings, dict):
+        raise WorldError(source, "sim", "must be an object")
 
     raw_obstacles = _require(source, "", data, "obstacles")
     if not isinstance(raw_obstacles, list):
@@ -213,7 +228,7 @@ def world_from_dict(data: Any, *, source: str = "<memory>", default_name: str = 
 
     world = World(
         name=name, bounds=bounds, obstacles=obstacles, robots=robots, robot=robot,
-        planner=planner_settings, schedule=schedule, source=source,
+        planner=planner_settings, schedule=schedule, sim=sim_settings, source=source,
     )
     validate_geometry(world)
     return world
