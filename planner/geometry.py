@@ -187,6 +187,11 @@ class ConfigurationSpace:
             return self.point_free(tuple(pts[0]))
         return bool(self.segments_free(pts[:-1], pts[1:]).all())
 
+    def obstacles_containing(self, points: np.ndarray) -> list[int]:
+        """Indices of the merged obstacles whose interior holds any of the points (n, 2)."""
+        hits = self._tree.query(shapely.points(np.asarray(points, dtype=float).reshape(-1, 2)), predicate="intersects")
+        return sorted({int(k) for k in self._owners[hits[1]]})
+
     def blocking(self, a: Point2, b: Point2) -> list[int]:
         """Indices of the merged obstacles whose interior the segment a -> b enters, sorted along it."""
         line = shapely.linestrings([a, b])
@@ -196,6 +201,13 @@ class ConfigurationSpace:
         return sorted(owners, key=lambda k: pa.distance(self.obstacles[k]))
 
     # -- corners --------------------------------------------------------------------------------------------
+
+    def corners_of(self, obstacles: Sequence[int]) -> list[np.ndarray]:
+        """The free convex corners (see corners) of the given merged obstacles."""
+        if "_corner_owner" not in self.__dict__:
+            object.__setattr__(self, "_corner_owner", _corner_owner_index(self))
+        pts, owner = self.__dict__["_corner_owner"]
+        return list(pts[np.isin(owner, list(obstacles))])
 
     def corners(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Convex corners of the grown obstacles that lie in the free region: the visibility graph's nodes.
@@ -274,6 +286,15 @@ class InteriorRaster:
         hit = np.zeros(r.shape, dtype=bool)
         hit[valid] = self.inside[r[valid], c[valid]]
         return hit.any(axis=1)
+
+
+def _corner_owner_index(cs: "ConfigurationSpace") -> tuple[np.ndarray, np.ndarray]:
+    pts, _, _ = cs.corners()
+    tree = shapely.STRtree(list(cs.obstacles))
+    inp, obs = tree.query(shapely.points(pts), predicate="dwithin", distance=10 * GEOMETRY_TOLERANCE)
+    owner = np.full(len(pts), -1)
+    owner[inp] = obs
+    return pts, owner
 
 
 def tangent_at(corner: np.ndarray, prev: np.ndarray, nxt: np.ndarray, other: np.ndarray) -> np.ndarray:

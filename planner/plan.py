@@ -2,10 +2,14 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from planner.geometry import Point2
+
+if TYPE_CHECKING:  # pragma: no cover
+    from planner.world import World
 
 
 @dataclass(frozen=True)
@@ -46,9 +50,75 @@ class FleetPlan:
     algorithm: str
     robots: tuple[RobotPlan, ...]
     metrics: dict[str, Any] = field(default_factory=dict, compare=False)
+    conflicts: tuple[Any, ...] | None = field(default=None, compare=False)
+    """planner.conflicts.Conflict list when the plan was left unresolved (resolve=False), else None."""
 
     def robot(self, robot_id: str) -> RobotPlan:
         for r in self.robots:
             if r.id == robot_id:
                 return r
         raise KeyError(robot_id)
+
+
+#: Per-robot extras copied into the plan JSON (in this order, when present).
+ROBOT_JSON_EXTRAS = (
+    "travel_time_s", "lower_bound_s", "waiting_s", "turning_s", "waits", "waypoints", "corrected", "correction",
+    "priority", "planning_time_s", "obstacles_considered", "graph_nodes", "graph_edges", "fell_back", "clearance_m",
+    "safety_distance_m", "note",
+)
+
+
+def _plain(value: Any) -> Any:
+    """JSON-ready copy: tuples become lists, numpy scalars floats, non-finite floats null."""
+    if isinstance(value, dict):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if isinstance(value, bool) or value is None or isinstance(value, str):
+        return value
+    if isinstance(value, int):
+        return int(value)
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        return str(value)
+    return number if math.isfinite(number) else None
+
+
+def robot_plan_to_dict(plan: RobotPlan) -> dict[str, Any]:
+    """One robot's entry of the plan JSON: id, path, length, times, start_heading, then its figures."""
+    entry: dict[str, Any] = {
+        "id": plan.id,
+        "path": [[float(x), float(y)] for x, y in plan.path],
+        "length": float(plan.length),
+        "times": [float(t) for t in plan.times],
+        "start_heading": plan.start_heading,
+    }
+    for key in ROBOT_JSON_EXTRAS:
+        if key in plan.extras:
+            entry[key] = _plain(plan.extras[key])
+    return entry
+
+
+def fleet_plan_to_dict(plan: FleetPlan, world: "World") -> dict[str, Any]:
+    """The plan JSON: world name, algorithm, robot model, planner and schedule settings, robots, metrics.
+
+    Adds a "conflicts" list when the plan was left unresolved. Infinite times (a robot parked for ever)
+    become null.
+    """
+    from planner.conflicts import conflict_to_dict
+    from planner.schedule import schedule_settings
+    from planner.world import settings_dict
+
+    data: dict[str, Any] = {
+        "world": plan.world,
+        "algorithm": plan.algorithm,
+        "robot": settings_dict(world.robot),
+        "planner": settings_dict(world.planner),
+        "schedule": settings_dict(schedule_settings(world)),
+        "robots": [robot_plan_to_dict(r) for r in plan.robots],
+        "metrics": _plain(plan.metrics),
+    }
+    if plan.conflicts is not None:
+        data["conflicts"] = [conflict_to_dict(c) for c in plan.conflicts]
+    return data

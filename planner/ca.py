@@ -1,0 +1,293 @@
+"""CA (Central Algorithm): waypoints around only the obstacles the start-goal line (central baseline) crosses.
+
+How it differs from VG: VG links all obstacle corners; CA draws the central baseline S -> G, takes the
+obstacles it crosses, and for each places four waypoints by Eq. (1): the entry and exit points of the
+baseline on the obstacle, offset perpendicular to the baseline on both sides by m + delta, where m is the
+largest distance from the baseline of that obstacle's vertices on that side. Dijkstra then runs on the
+graph of those waypoints.
+
+Where it goes beyond the paper (which leaves these gaps open):
+- A link between waypoints may be blocked by an obstacle that does not cross the baseline. The
+  construction is applied again to that link, as its own baseline (around its first obstacle; the rest
+  is refined when needed), up to ``MAX_DEPTH`` levels. Links are checked lazily, best first, so only the
+  links a candidate shortest path uses are checked and refined.
+- An offset waypoint may fall inside another obstacle or beyond the walls. It then slides along its own
+  perpendicular to the nearest free stretch (a gap between obstacles, or just inside the wall); only a
+  side with no free stretch at all is dropped.
+- If no path is found this way but one exists, VG answers and the result says it fell back.
+Every link is checked with the one shared predicate, so CA never returns a path through an obstacle.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import networkx as nx
+import numpy as np
+from shapely.geometry import LineString
+
+from planner.base import PathResult, Planner, register
+from planner.errors import NoPathError
+from planner.geometry import ConfigurationSpace, Point2
+
+#: How many times a blocked link is itself treated as a baseline (recursion depth of the construction).
+MAX_DEPTH = 16
+#: Upper bound on waypoints per query, a guard against runaway refinement in pathological worlds.
+MAX_WAYPOINTS = 400
+#: Upper bound on refinement rounds per query (each refines every blocked link on the optimistic path).
+MAX_REFINEMENTS = 200
+
+
+@dataclass(frozen=True)
+class CentralRoadmap:
+    """The CA waypoint graph of one query."""
+
+    graph: nx.Graph
+    """Nodes carry attribute ``pos``; "start" and "goal" are the two ends, waypoints are ints."""
+    considered: frozenset[int]
+    """Indices of merged obstacles whose waypoints were placed."""
+
+
+def offset_waypoints(cs: ConfigurationSpace, p: np.ndarray, q: np.ndarray, k: int, delta: float) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Eq. (1) for obstacle k crossed by baseline p -> q: [(in, out)] pairs of waypoints, one per usable side.
+
+    u = entry/exit point on the baseline, u' = u +/- (m + delta) n, with n the baseline's unit normal and
+    m the largest distance from the baseline of the obstacle's vertices on that side. Where u' is not free
+    (inside another obstacle or beyond the walls), it moves along the same normal ray to the nearest free
+    stretch (``nearest_free_on_ray``): it stays on the paper's perpendicular, as close to m + delta as the
+    free space allows. A side with no free stretch is dropped.
+    """
+    d = q - p
+    length = float(np.hypot(*d))
+    if length == 0.0:
+        return []
+    e = d / length
+    n = np.array([-e[1], e[0]])
+    pieces = cs.obstacles[k].intersection(LineString([tuple(p), tuple(q)]))
+    if pieces.is_empty:
+        return []
+    coords = np.array([c for g in getattr(pieces, "geoms", [pieces]) for c in g.coords])
+    t = (coords - p) @ e
+    u_in, u_out = p + e * t.min(), p + e * t.max()
+    verts = _vertices(cs, k)
+    pairs = []
+    for side in (1.0, -1.0):
+        m = max(0.0, float(((verts - p) @ n * side).max()))
+        ends = []
+        for u in (u_in, u_out):
+            w = u + side * (m + delta) * n
+            if not cs.point_free(tuple(w)):
+                w = nearest_free_on_ray(cs, u, side * n, m + delta, delta)
+            ends.append(w)
+        if ends[0] is not None and ends[1] is not None:
+            pairs.append((ends[0], ends[1]))
+    return pairs
+
+
+def nearest_free_on_ray(cs: ConfigurationSpace, origin: np.ndarray, direction: np.ndarray, target: float, margin: float) -> np.ndarray | None:
+    """The free point on the ray origin + t * direction (t > 0) nearest to t = target, kept margin inside its free stretch."""
+    x0, y0, x1, y1 = cs.bounds
+    reach = float(np.hypot(x1 - x0, y1 - y0))
+    ray = LineString([tuple(origin), tuple(origin + direction * reach)])
+    best, best_gap = None, np.inf
+    for piece in polygon_lines(cs.free.intersection(ray)):
+        ts = (np.asarray(piece.coords) - origin) @ direction
+        t0, t1 = float(ts.min()), float(ts.max())
+        if t1 <= 0:
+            continue
+        t0 = max(t0, 0.0)
+        inset = min(margin, 0.5 * (t1 - t0))
+        t = min(max(target, t0 + inset), t1 - inset)
+        gap = abs(t - target)
+        if gap < best_gap:
+            best, best_gap = origin + direction * t, gap
+    return best
+
+
+def polygon_lines(geometry) -> list:
+    """The line pieces of an intersection result (points, which are zero-length stretches, are skipped)."""
+    if geometry.is_empty:
+        return []
+    if geometry.geom_type == "LineString":
+        return [geometry]
+    return [g for part in getattr(geometry, "geoms", []) for g in polygon_lines(part)]
+
+
+def _vertices(cs: ConfigurationSpace, k: int) -> np.ndarray:
+    poly = cs.obstacles[k]
+    return np.concatenate([np.asarray(r.coords) for r in [poly.exterior, *poly.interiors]])
+
+
+def central_roadmap(cs: ConfigurationSpace, start: Point2, goal: Point2, delta: float) -> CentralRoadmap:
+    """Build the CA graph of one query, refining lazily until its shortest path is free.
+
+    The baseline start -> goal is refined first: the paper's CA. Links follow the paper's succession
+    (start -> entry waypoints, entry -> exit on the same side, exit -> next obstacle's entry waypoints,
+    last exit -> goal). Links are checked lazily, best first: Dijkstra runs on the links not known to be
+    blocked, unchecked or still refinable ones counted at their straight length (a lower bound of any
+    detour); the unchecked links on that path are checked, and each blocked one is refined by the same
+    construction with the link as its baseline. It stops when the shortest path uses free links only.
+    """
+    roadmap = _Roadmap(cs, start, goal, delta)
+    for _ in range(MAX_REFINEMENTS):
+        try:
+            order = nx.dijkstra_path(roadmap.graph, 0, 1, weight="weight")
+        except nx.NetworkXNoPath:
+            break
+        links = [(min(a, b), max(a, b)) for a, b in zip(order, order[1:])]
+        roadmap.check([ln for ln in links if roadmap.state[ln] is None])
+        blocked = [ln for ln in links if roadmap.state[ln] is False and roadmap.graph.has_edge(*ln)]
+        if all(roadmap.state[ln] for ln in links):
+            free = nx.Graph()
+            free.add_nodes_from(roadmap.graph.nodes(data=True))
+            free.add_edges_from((a, b, d) for a, b, d in roadmap.graph.edges(data=True) if roadmap.state[(min(a, b), max(a, b))])
+            return roadmap.result(free)
+        for ln in blocked:
+            roadmap.refine(*ln)
+        if len(roadmap.points) >= MAX_WAYPOINTS:
+            break
+    free = nx.Graph()
+    free.add_nodes_from(roadmap.graph.nodes(data=True))
+    return roadmap.result(free)
+
+
+class _Roadmap:
+    """Mutable state of one CA query: waypoints, links with their state (None unchecked, True free, False blocked)."""
+
+    def __init__(self, cs: ConfigurationSpace, start: Point2, goal: Point2, delta: float):
+        self.cs, self.delta = cs, delta
+        self.points: list[np.ndarray] = []
+        self.depth: list[int] = []
+        self.keys: dict[tuple[float, float], int] = {}
+        self.graph = nx.Graph()
+        self.state: dict[tuple[int, int], bool | None] = {}
+        self.considered: set[int] = set()
+        s, g = self.node(np.asarray(start, float), 0), self.node(np.asarray(goal, float), 0)
+        self.link(s, g)
+
+    def node(self, p: np.ndarray, depth: int) -> int:
+        key = (round(float(p[0]), 9), round(float(p[1]), 9))
+        if key not in self.keys:
+            self.keys[key] = len(self.points)
+            self.points.append(np.asarray(p, float))
+            self.depth.append(depth)
+            self.graph.add_node(self.keys[key], pos=(float(p[0]), float(p[1])))
+        return self.keys[key]
+
+    def link(self, a: int, b: int) -> None:
+        if a == b:
+            return
+        ln = (min(a, b), max(a, b))
+        if ln not in self.state:
+            self.state[ln] = None
+            self.graph.add_edge(*ln, weight=float(np.linalg.norm(self.points[a] - self.points[b])))
+
+    def check(self, links: list[tuple[int, int]]) -> None:
+        """Check unchecked links in one vectorised call; blocked links stay only while they can be refined."""
+        if not links:
+            return
+        pts = np.asarray(self.points)
+        a, b = np.array([ln[0] for ln in links]), np.array([ln[1] for ln in links])
+        for ln, ok in zip(links, self.cs.segments_free(pts[a], pts[b]).tolist()):
+            self.state[ln] = ok
+            if not ok and max(self.depth[ln[0]], self.depth[ln[1]]) >= MAX_DEPTH:
+                self.graph.remove_edge(*ln)
+
+    def refine(self, a: int, b: int) -> None:
+        """Apply Eq. (1) to the blocked link a -> b as its own baseline and link the waypoints in succession."""
+        self.graph.remove_edge(a, b)
+        pa, pb = self.points[a], self.points[b]
+        depth = max(self.depth[a], self.depth[b]) + 1
+        blockers = self.cs.blocking(tuple(pa), tuple(pb))
+        if depth > 1:
+            blockers = blockers[:1]  # a sub-link: go round its first obstacle; what lies beyond is refined on demand
+        self.considered.update(blockers)
+        previous = [a]
+        for k in blockers:
+            pairs = [(self.node(w_in, depth), self.node(w_out, depth))
+                     for w_in, w_out in offset_waypoints(self.cs, pa, pb, k, self.delta)]
+            if not pairs:
+                continue
+            for u in previous:
+                for w_in, _ in pairs:
+                    self.link(u, w_in)
+            for w_in, w_out in pairs:
+                self.link(w_in, w_out)
+            previous = [w_out for _, w_out in pairs]
+        for u in previous:
+            if u != a:
+                self.link(u, b)
+
+    def result(self, free: nx.Graph) -> CentralRoadmap:
+        graph = nx.relabel_nodes(free, {0: "start", 1: "goal"})
+        return CentralRoadmap(graph=graph, considered=frozenset(self.considered))
+
+
+def shortest_on(graph: nx.Graph) -> tuple[tuple[Point2, ...], float] | None:
+    """Dijkstra from "start" to "goal" on a roadmap; None when they are not connected."""
+    try:
+        length, names = nx.single_source_dijkstra(graph, "start", "goal", weight="weight")
+    except nx.NetworkXNoPath:
+        return None
+    return tuple(graph.nodes[k]["pos"] for k in names), float(length)
+
+
+@register
+class CAPlanner(Planner):
+    """Central Algorithm on obstacles grown by the robot radius; VG fallback where it finds nothing."""
+
+    name = "ca"
+
+    def __init__(self, world, *, clearance: float | None = None):
+        self._clearance = world.robot.radius if clearance is None else clearance
+        self._fallback = None
+        super().__init__(world)
+
+    def _build(self) -> None:
+        self._cspace = ConfigurationSpace.build(self.world.bounds, self.world.obstacle_polygons(), self._clearance)
+
+    @property
+    def cspace(self) -> ConfigurationSpace:
+        return self._cspace
+
+    def _vg(self):
+        from planner.vg import VGPlanner
+
+        if self._fallback is None:
+            self._fallback = VGPlanner(self.world, clearance=self._clearance)
+        return self._fallback
+
+    def _considered_originals(self, merged: frozenset[int]) -> int:
+        return len({i for k in merged for i in self._cspace.members[k]})
+
+    def plan(self, robot_id: str, start: Point2, goal: Point2) -> PathResult:
+        started = time.perf_counter()
+        cs = self._cspace
+        for label, p in (("start", start), ("goal", goal)):
+            if not cs.point_free(p):
+                raise NoPathError(robot_id, f"{label} {list(p)} is closer than {self._clearance:g} m to an obstacle or wall")
+        roadmap = central_roadmap(cs, start, goal, self.world.planner.delta)
+        found = shortest_on(roadmap.graph)
+        common = dict(robot_id=robot_id, algorithm=self.name, clearance_m=self._clearance,
+                      safety_distance_m=self._clearance - self.world.robot.radius)
+        if found is None:
+            return self._fall_back(robot_id, start, goal, started, roadmap, common)
+        path, length = found
+        return PathResult(
+            path=path, length=length, obstacles_considered=self._considered_originals(roadmap.considered),
+            graph_nodes=roadmap.graph.number_of_nodes(), graph_edges=roadmap.graph.number_of_edges(),
+            planning_time_s=time.perf_counter() - started, **common,
+        )
+
+    def _fall_back(self, robot_id, start, goal, started, roadmap, common) -> PathResult:
+        route = self._vg().graph.query(start, goal)
+        if route is None:
+            raise NoPathError(robot_id, f"no path keeps {self._clearance:g} m from every obstacle")
+        return PathResult(
+            path=route.path, length=route.length, obstacles_considered=len(self.world.obstacles),
+            graph_nodes=route.graph_nodes, graph_edges=route.graph_edges,
+            planning_time_s=time.perf_counter() - started, fell_back=True,
+            note=f"{self.name.upper()} waypoints ({roadmap.graph.number_of_nodes()} nodes) gave no path; VG answered",
+            **common,
+        )
