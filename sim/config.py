@@ -1,0 +1,209 @@
+"""Simulator settings: frozen parameter dataclasses for physics, controller and video, read from a world's "sim" section.
+
+The world file's optional ``"sim"`` object is flat: each key is a field of exactly one of
+:class:`PhysicsConfig`, :class:`ControllerConfig` or :class:`RenderConfig` (the names are unique across
+them). Unknown keys and bad values raise ``WorldError(world.source, "sim.<field>", problem)``.
+
+>>> cfg = sim_config_from_dict({"lookahead_distance": 0.5, "fps": 24})
+>>> cfg.controller.lookahead_distance, cfg.render.fps, cfg.physics.physics_hz
+(0.5, 24, 240)
+>>> sim_config_from_dict({"control_hz": 70})
+Traceback (most recent call last):
+...
+planner.errors.WorldError: <memory>: sim.control_hz: physics_hz 240 must be a multiple of control_hz 70
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields, replace
+from typing import Any, Mapping
+
+from planner.errors import WorldError
+
+
+def _positive(name: str, value: Any, *, integer: bool = False, allow_zero: bool = False) -> None:
+    kinds = (int,) if integer else (int, float)
+    ok = isinstance(value, kinds) and not isinstance(value, bool) and math.isfinite(value)
+    ok = ok and (value >= 0 if allow_zero else value > 0)
+    if not ok:
+        what = "an integer" if integer else "a number"
+        raise ValueError(f"must be {what} {'>= 0' if allow_zero else '> 0'}, got {value!r}")
+
+
+class _ConfigError(ValueError):
+    """A bad field inside a config dataclass: carries the field name for the JSON path."""
+
+    def __init__(self, name: str, problem: str):
+        self.name = name
+        self.problem = problem
+        super().__init__(f"{name}: {problem}")
+
+
+def _check(name: str, value: Any, **kwargs: Any) -> None:
+    try:
+        _positive(name, value, **kwargs)
+    except ValueError as exc:
+        raise _ConfigError(name, str(exc)) from None
+
+
+@dataclass(frozen=True)
+class PhysicsConfig:
+    """The PyBullet scene, the loop rates and the pass criteria."""
+
+    physics_hz: int = 240
+    """Fixed physics step rate [Hz] (PyBullet's default time step is 1/240 s)."""
+    control_hz: int = 60
+    """Controller rate [Hz]; physics_hz must be a multiple of it."""
+    solver_iterations: int = 10
+    """Constraint solver iterations per physics step (PyBullet's default is 50; 10 is plenty for rolling robots)."""
+    obstacle_height: float = 0.5
+    """Height [m] of the prisms extruded from the obstacle polygons (taller than any robot)."""
+    wall_height: float = 0.5
+    """Height [m] of the walls on the bounds."""
+    wall_thickness: float = 0.2
+    """Thickness [m] of the walls, built outside the bounds so the inner faces lie exactly on them."""
+    wheel_friction: float = 1.0
+    """Lateral (Coulomb) friction coefficient of the driven wheels on the ground."""
+    caster_friction: float = 0.0
+    """Friction coefficient of the two support spheres (frictionless ball casters)."""
+    start_position_noise: float = 0.0
+    """Standard deviation [m] of a random offset of each start position, drawn from --seed (0: exact starts)."""
+    time_limit_s: float | None = None
+    """Simulated time limit [s]; None: 1.5 x the latest planned arrival + 10 s."""
+    arrival_tolerance_s: float = 2.0
+    """A run passes only if every vertex is reached within this many seconds [s] of its planned time."""
+    vertex_tolerance: float = 0.1
+    """A path vertex counts as reached within this distance [m], or when its perpendicular is crossed."""
+    contact_distance: float = 0.0
+    """Contact points with a signed distance at or below this [m] count as contacts (0: touching)."""
+    max_contact_events: int = 10
+    """How many contact events metrics.json keeps in full (all are counted)."""
+
+    def __post_init__(self) -> None:
+        for name in ("physics_hz", "control_hz", "solver_iterations", "max_contact_events"):
+            _check(name, getattr(self, name), integer=True)
+        for name in ("obstacle_height", "wall_height", "wall_thickness", "arrival_tolerance_s", "vertex_tolerance"):
+            _check(name, getattr(self, name))
+        for name in ("wheel_friction", "caster_friction", "start_position_noise"):
+            _check(name, getattr(self, name), allow_zero=True)
+        if self.time_limit_s is not None:
+            _check("time_limit_s", self.time_limit_s)
+        if isinstance(self.contact_distance, bool) or not isinstance(self.contact_distance, (int, float)) \
+                or not math.isfinite(self.contact_distance):
+            raise _ConfigError("contact_distance", f"must be a finite number, got {self.contact_distance!r}")
+        if self.physics_hz % self.control_hz:
+            raise _ConfigError("control_hz", f"physics_hz {self.physics_hz} must be a multiple of control_hz {self.control_hz}")
+
+    @property
+    def dt(self) -> float:
+        """Physics time step [s]."""
+        return 1.0 / self.physics_hz
+
+    @property
+    def steps_per_control(self) -> int:
+        """Physics steps between two controller updates."""
+        return self.physics_hz // self.control_hz
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """Pure pursuit with schedule keeping; names as in MATLAB's controllerPurePursuit where they exist."""
+
+    lookahead_distance: float = 0.35
+    """Pure pursuit look-ahead distance along the path [m]."""
+    desired_linear_velocity: float | None = None
+    """Cruise speed [m/s]; None: the robot's max_speed (the planner's schedule assumes it)."""
+    max_angular_velocity: float | None = None
+    """Yaw-rate limit [rad/s]; None: the robot's max_angular_speed."""
+    rotate_in_place_angle: float = 0.5
+    """Heading error [rad] above which the robot stops and turns on the spot toward the path."""
+    corner_angle: float = 0.35
+    """Path corners turning more than this [rad] are driven to, and turned on the spot (no corner cutting)."""
+    min_turning_radius: float = 0.5
+    """Curvature regulation: below this pursuit-arc radius [m] speed is scaled by radius / min_turning_radius."""
+    min_speed: float = 0.05
+    """Crawl speed [m/s] kept while approaching a stop point or the goal, so the robot really gets there."""
+    heading_gain: float = 4.0
+    """Proportional gain [1/s] of the in-place turn on the heading error."""
+    schedule_gain: float = 1.5
+    """Gain [1/s] that slows a robot ahead of its schedule (late robots catch up as fast as max_acceleration allows)."""
+    goal_tolerance: float = 0.05
+    """The robot stops when its centre is this close [m] to the goal; also the corner reach tolerance."""
+
+    def __post_init__(self) -> None:
+        for name in ("lookahead_distance", "rotate_in_place_angle", "corner_angle", "min_turning_radius",
+                     "min_speed", "heading_gain", "schedule_gain", "goal_tolerance"):
+            _check(name, getattr(self, name))
+        for name in ("desired_linear_velocity", "max_angular_velocity"):
+            if getattr(self, name) is not None:
+                _check(name, getattr(self, name))
+        if self.rotate_in_place_angle >= math.pi:
+            raise _ConfigError("rotate_in_place_angle", f"must be below pi, got {self.rotate_in_place_angle!r}")
+
+
+@dataclass(frozen=True)
+class RenderConfig:
+    """Headless video: TinyRenderer camera frames at a fixed video rate, with an OpenCV overlay."""
+
+    fps: int = 20
+    """Video frame rate [frames per simulated second], independent of the physics rate."""
+    width: int = 640
+    """Frame width [px]."""
+    height: int = 480
+    """Frame height [px]."""
+    camera_pitch_deg: float = -70.0
+    """Camera pitch [deg] (-90 looks straight down)."""
+    camera_fov_deg: float = 45.0
+    """Vertical field of view [deg]."""
+
+    def __post_init__(self) -> None:
+        for name in ("fps", "width", "height"):
+            _check(name, getattr(self, name), integer=True)
+        if self.width < 64 or self.height < 64 or self.width % 2 or self.height % 2:
+            raise _ConfigError("width" if self.width < 64 or self.width % 2 else "height",
+                               f"frame size must be even and at least 64 x 64, got {self.width} x {self.height}")
+        if not (isinstance(self.camera_pitch_deg, (int, float)) and -90.0 <= self.camera_pitch_deg <= -10.0):
+            raise _ConfigError("camera_pitch_deg", f"must be between -90 and -10, got {self.camera_pitch_deg!r}")
+        if not (isinstance(self.camera_fov_deg, (int, float)) and 10.0 <= self.camera_fov_deg <= 120.0):
+            raise _ConfigError("camera_fov_deg", f"must be between 10 and 120, got {self.camera_fov_deg!r}")
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """Everything the simulator reads from a world's "sim" section."""
+
+    physics: PhysicsConfig = field(default_factory=PhysicsConfig)
+    controller: ControllerConfig = field(default_factory=ControllerConfig)
+    render: RenderConfig = field(default_factory=RenderConfig)
+
+    def with_changes(self, **changes: Any) -> "SimConfig":
+        """A copy with flat field overrides (e.g. from the CLI); raises ValueError for bad values."""
+        parts = {"physics": self.physics, "controller": self.controller, "render": self.render}
+        for key, value in changes.items():
+            owner = _OWNER.get(key)
+            if owner is None:
+                raise _ConfigError(key, f"unknown field (allowed: {', '.join(sorted(_OWNER))})")
+            parts[owner] = replace(parts[owner], **{key: value})
+        return SimConfig(**parts)
+
+
+_SECTIONS = {"physics": PhysicsConfig, "controller": ControllerConfig, "render": RenderConfig}
+_OWNER = {f.name: section for section, cls in _SECTIONS.items() for f in fields(cls)}
+
+
+def sim_config_from_dict(data: Mapping[str, Any], *, source: str = "<memory>") -> SimConfig:
+    """Validate a world's flat "sim" section; raises WorldError naming "sim.<field>"."""
+    if not isinstance(data, Mapping):
+        raise WorldError(source, "sim", "must be an object")
+    try:
+        return SimConfig().with_changes(**dict(data))
+    except _ConfigError as exc:
+        raise WorldError(source, f"sim.{exc.name}", exc.problem) from None
+    except TypeError as exc:  # pragma: no cover - replace() with an unexpected type
+        raise WorldError(source, "sim", str(exc)) from None
+
+
+def sim_config(world: Any) -> SimConfig:
+    """The validated simulator settings of a planner.world.World."""
+    return sim_config_from_dict(world.sim, source=world.source)

@@ -1,0 +1,267 @@
+"""Run checks, every physics step: contacts, clearance, and actual vs planned arrival at every path vertex.
+
+The monitor measures independently of the controller (it never asks the controller where it thinks it is).
+
+* **Contacts**: every contact point PyBullet reports with a signed distance <= ``contact_distance`` between a
+  robot and an obstacle, a wall or another robot (the ground, touched only by wheels and casters, is
+  excluded). A contact *event* is a pair of bodies starting to touch; events are counted and the first
+  ``max_contact_events`` kept in full.
+* **Clearance**: the robot chassis is a cylinder of the footprint radius, so the gap between a robot and
+  the obstacles is the distance from its centre to the nearest obstacle or wall minus the radius (shapely,
+  vectorised over the fleet), and between two robots the centre distance minus two radii.
+* **Arrivals**: a vertex is visited when the robot's centre comes within ``vertex_tolerance`` of it, or
+  crosses the perpendicular through it while within one footprint radius. A vertex driven through is
+  passed at the closest approach; where the plan stops (start, turns in place, waits, goal: a vertex
+  repeated with later times) the robot arrives when it comes to rest there and leaves when it starts off
+  again, and the first and last copies' planned times are compared with those.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+import pybullet as p
+import shapely
+
+from sim.config import PhysicsConfig
+
+SAME_PLACE = 1e-9
+#: Below this speed [m/s] a robot counts as at rest (arrived, or not yet left).
+REST_SPEED = 0.02
+
+
+@dataclass(frozen=True)
+class ContactEvent:
+    """Two bodies starting to touch."""
+
+    time_s: float
+    kind: str
+    """"robot_obstacle" or "robot_robot"."""
+    a: str
+    """Robot id."""
+    b: str
+    """Other robot id, obstacle id, or wall name."""
+    position: tuple[float, float, float]
+    """Contact point on a [m]."""
+    depth_m: float
+    """Penetration depth [m] (0 when just touching)."""
+
+    def to_dict(self) -> dict:
+        return {"time_s": round(self.time_s, 4), "kind": self.kind, "a": self.a, "b": self.b,
+                "position": [round(v, 4) for v in self.position], "depth_m": round(self.depth_m, 5)}
+
+
+def vertex_groups(path: Sequence[Sequence[float]]) -> list[list[int]]:
+    """Indices of the path's vertices grouped by place (consecutive repeats of one vertex are a wait).
+
+    >>> vertex_groups([(0, 0), (1, 0), (1, 0), (2, 0)])
+    [[0], [1, 2], [3]]
+    """
+    groups: list[list[int]] = [[0]]
+    for k in range(1, len(path)):
+        if math.dist(path[k], path[k - 1]) <= SAME_PLACE:
+            groups[-1].append(k)
+        else:
+            groups.append([k])
+    return groups
+
+
+def vertex_times(times: Sequence[float], groups: list[list[int]], arrive: Sequence[float | None],
+                 depart: Sequence[float | None]) -> list[float | None]:
+    """Actual time of each path vertex: a place's first copy at arrival, its last copy at departure, middle
+    copies at their planned time clipped into [arrival, departure]; the start's only copy at departure.
+
+    >>> vertex_times([0.0, 1.0, 3.0, 4.0], [[0], [1, 2], [3]], [0.0, 1.2, 4.5], [0.1, 3.1, None])
+    [0.1, 1.2, 3.1, 4.5]
+    """
+    out: list[float | None] = [None] * len(times)
+    last = len(groups) - 1
+    for g, members in enumerate(groups):
+        a, d = arrive[g], depart[g]
+        for j, k in enumerate(members):
+            if j == len(members) - 1 and g != last and (j > 0 or g == 0):
+                out[k] = d  # leaving the place (None: never left)
+            elif j == 0:
+                out[k] = a
+            elif a is not None:
+                out[k] = min(max(times[k], a), d if d is not None else math.inf)
+    return out
+
+
+class ArrivalTracker:
+    """One robot's visits to its path's places, from measured positions and speeds.
+
+    A visit to a place starts when the centre comes within ``tolerance`` of it (or crosses the perpendicular
+    through it within ``radius``) and ends when it leaves that disc or reaches the next place. A place
+    where the plan stops (start, goal, waits and turns in place) is arrived at when the robot comes to rest
+    there (speed below ``rest_speed``) and left when it last rested there; a place driven through is passed
+    at the robot's closest approach. Both are what the plan's times mean, so nothing is biased by the disc.
+    """
+
+    def __init__(self, path: Sequence[Sequence[float]], times: Sequence[float], *, tolerance: float, radius: float,
+                 rest_speed: float = REST_SPEED):
+        self.times = [float(t) for t in times]
+        self.groups = vertex_groups(path)
+        self.places = np.asarray([path[g[0]] for g in self.groups], dtype=float)
+        n = len(self.groups)
+        self.stops = [g == 0 or g == n - 1 or len(members) > 1 for g, members in enumerate(self.groups)]
+        self.tolerance = tolerance
+        self.radius = radius
+        self.rest_speed = rest_speed
+        self.arrive: list[float | None] = [None] * n
+        self.depart: list[float | None] = [None] * n
+        self.visiting: int | None = 0
+        self.next = 1
+        self._best = (math.inf, 0.0)  # (distance, time) of the closest approach in the visit
+        self._rest: list[float] = []  # first and last time at rest in the visit
+
+    def update(self, t: float, x: float, y: float, speed: float) -> None:
+        """Feed the measured position [m] and speed [m/s] at time t [s]."""
+        if self.visiting is not None:
+            px, py = self.places[self.visiting]
+            dist = math.hypot(x - px, y - py)
+            if dist > self.tolerance:
+                self._close()
+            else:
+                self._observe(t, dist, speed)
+        if self.next < len(self.places):
+            g = self.next
+            px, py = self.places[g]
+            dist = math.hypot(x - px, y - py)
+            if dist <= self.tolerance:
+                self._close()
+                self.visiting, self.next = g, g + 1
+                self._observe(t, dist, speed)
+            else:
+                qx, qy = self.places[g - 1]
+                if dist <= self.radius and (x - px) * (px - qx) + (y - py) * (py - qy) >= 0.0:
+                    self._close()  # passed it off to the side: the crossing is the closest approach
+                    self.arrive[g] = self.depart[g] = t
+                    self.next = g + 1
+
+    def _observe(self, t: float, dist: float, speed: float) -> None:
+        if dist < self._best[0]:
+            self._best = (dist, t)
+        if speed < self.rest_speed:
+            if not self._rest:
+                self._rest = [t, t]
+            self._rest[1] = t
+
+    def _close(self) -> None:
+        """End the current visit and record its times."""
+        g = self.visiting
+        if g is None:
+            return
+        closest = self._best[1]
+        if self.stops[g] and self._rest:
+            self.arrive[g], self.depart[g] = self._rest
+        else:
+            self.arrive[g] = self.depart[g] = closest
+        if g == len(self.places) - 1 and not self._rest:
+            self.arrive[g] = None  # drove over the goal without stopping: not reached (yet)
+        self.visiting = None
+        self._best = (math.inf, 0.0)
+        self._rest = []
+
+    def finish(self) -> None:
+        """Close a visit still open at the end of the run (the goal, or a robot stuck at a place)."""
+        if self.visiting is not None:
+            g = self.visiting
+            self._close()
+            if g < len(self.places) - 1:
+                self.depart[g] = None  # never left
+
+    @property
+    def reached_goal(self) -> bool:
+        """Came to rest within tolerance of the goal (the visit may still be open)."""
+        return self.arrive[-1] is not None or (self.visiting == len(self.places) - 1 and bool(self._rest))
+
+    def vertex_times(self) -> list[float | None]:
+        return vertex_times(self.times, self.groups, self.arrive, self.depart)
+
+    def max_deviation(self) -> float | None:
+        """Largest |actual - planned| [s] over the vertices reached (None if none)."""
+        devs = [abs(a - p) for a, p in zip(self.vertex_times(), self.times) if a is not None]
+        return max(devs) if devs else None
+
+
+class Monitor:
+    """Contacts, clearance, arrivals and distance for a fleet, updated after every physics step."""
+
+    def __init__(self, world, plans, robot_bodies: Sequence[int], scene, config: PhysicsConfig):
+        self.config = config
+        self.client = scene.client
+        self.ids = [plan.id for plan in plans]
+        self.body_to_robot = {body: plan.id for body, plan in zip(robot_bodies, plans)}
+        self.scene = scene
+        self.ground = scene.ground
+        self.radius = world.robot.radius
+        self.bounds = world.bounds
+        polygons = world.obstacle_polygons()
+        self.obstacles = shapely.union_all(polygons) if polygons else None
+        if self.obstacles is not None:
+            shapely.prepare(self.obstacles)
+        n = len(plans)
+        self.trackers = [ArrivalTracker(plan.path, plan.times, tolerance=config.vertex_tolerance, radius=self.radius)
+                         for plan in plans]
+        self.min_obstacle_gap = np.full(n, np.inf)
+        self.min_robot_gap = np.full(n, np.inf)
+        self.distance = np.zeros(n)
+        self.last: np.ndarray | None = None
+        self.counts = {"robot_obstacle": 0, "robot_robot": 0}
+        self.events: list[ContactEvent] = []
+        self.touching: set[tuple[int, int]] = set()
+
+    def step(self, t: float, positions: np.ndarray) -> None:
+        """Check the state after the physics step that ended at time t [s]; positions is (n, 2) [m]."""
+        self._contacts(t)
+        self._clearance(positions)
+        step = np.hypot(*(positions - self.last).T) if self.last is not None else np.zeros(len(positions))
+        self.distance += step
+        self.last = positions.copy()
+        speeds = step / self.config.dt
+        for tracker, (x, y), v in zip(self.trackers, positions, speeds):
+            tracker.update(t, float(x), float(y), float(v))
+
+    def _contacts(self, t: float) -> None:
+        now: set[tuple[int, int]] = set()
+        robots, ground, limit = self.body_to_robot, self.ground, self.config.contact_distance
+        for cp in p.getContactPoints(physicsClientId=self.client):
+            a, b = cp[1], cp[2]
+            if a == ground or b == ground or a == b or cp[8] > limit:
+                continue
+            if a not in robots:
+                a, b = b, a
+                pos = cp[6]
+            else:
+                pos = cp[5]
+            if a not in robots:
+                continue
+            pair = (min(a, b), max(a, b))
+            if pair in now:
+                continue
+            now.add(pair)
+            if pair in self.touching:
+                continue
+            kind = "robot_robot" if b in robots else "robot_obstacle"
+            self.counts[kind] += 1
+            if len(self.events) < self.config.max_contact_events:
+                other = robots[b] if b in robots else self.scene.name(b)
+                self.events.append(ContactEvent(float(t), kind, robots[a], other,
+                                                tuple(float(v) for v in pos), float(max(-cp[8], 0.0))))
+        self.touching = now
+
+    def _clearance(self, positions: np.ndarray) -> None:
+        xmin, ymin, xmax, ymax = self.bounds
+        x, y = positions[:, 0], positions[:, 1]
+        gap = np.minimum.reduce([x - xmin, xmax - x, y - ymin, ymax - y])
+        if self.obstacles is not None:
+            gap = np.minimum(gap, shapely.distance(shapely.points(positions), self.obstacles))
+        np.minimum(self.min_obstacle_gap, gap - self.radius, out=self.min_obstacle_gap)
+        if len(positions) > 1:
+            d = np.hypot(x[:, None] - x[None, :], y[:, None] - y[None, :])
+            np.fill_diagonal(d, np.inf)
+            np.minimum(self.min_robot_gap, d.min(axis=1) - 2 * self.radius, out=self.min_robot_gap)

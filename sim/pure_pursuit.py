@@ -1,0 +1,295 @@
+"""Pure pursuit path tracking with schedule keeping for a differential-drive robot (pure math, no pybullet).
+
+The controller follows one robot's timed path (``path[k]`` at ``times[k]``) and answers, at each control
+step, the body velocities and wheel speeds to command:
+
+* **Pure pursuit** (parameters named as in MATLAB's ``controllerPurePursuit``): steer along the arc through
+  the look-ahead point ``lookahead_distance`` ahead on the path, ``omega = v * 2 sin(alpha) / L``.
+* **Stop points**: sharp corners (turning more than ``corner_angle``), wait vertices and the goal. The
+  look-ahead point never passes the next stop point, so corners are not cut; the speed is limited so the
+  robot can brake to it (``v <= sqrt(2 a d)``); at a corner it turns on the spot.
+* **Rotate in place** while the heading error to the look-ahead point exceeds ``rotate_in_place_angle``
+  (with hysteresis: until it is below a third of it).
+* **Regulation**: speed scaled down when the pursuit arc is tighter than ``min_turning_radius``.
+* **Schedule keeping**: the speed tracks the plan's progress ``s_ref(t)``: late robots chase it
+  (``v_ref + sqrt(2 a lag)``, up to the speed limit), early ones slow down (``v_ref + gain * lag``), the next
+  vertex is never reached before its planned time (``v <= d / (t_k - t)``), and a robot waits at a wait
+  vertex until its planned departure.
+* Acceleration limits on v and omega, and both wheel speeds saturated by one factor to ``max_wheel_speed``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from sim.config import ControllerConfig
+from sim.kinematics import Pose, body_to_wheels, rate_limit, saturate_wheels, wheels_to_body, wrap_angle
+
+#: Two path vertices closer than this [m] are one place (a wait is a repeated vertex).
+SAME_PLACE = 1e-9
+#: Heading error [rad] a robot waiting at a vertex turns away before it leaves.
+ALIGN_ANGLE = 0.02
+#: Time slack [s] when comparing the clock with planned times.
+TIME_EPS = 1e-9
+
+
+@dataclass(frozen=True)
+class DriveLimits:
+    """The robot's limits the controller respects (taken from planner.world.RobotModel)."""
+
+    max_speed: float
+    """[m/s]"""
+    max_acceleration: float
+    """[m/s^2]"""
+    max_angular_speed: float
+    """[rad/s]"""
+    max_angular_acceleration: float
+    """[rad/s^2]"""
+    wheel_radius: float
+    """[m]"""
+    track_width: float
+    """[m]"""
+
+    @classmethod
+    def from_robot(cls, robot) -> "DriveLimits":
+        return cls(robot.max_speed, robot.max_acceleration, robot.max_angular_speed,
+                   robot.max_angular_acceleration, robot.wheel_radius, robot.track_width)
+
+    @property
+    def max_wheel_speed(self) -> float:
+        """[rad/s]"""
+        return self.max_speed / self.wheel_radius
+
+
+@dataclass(frozen=True)
+class Command:
+    """One control step's output."""
+
+    v: float
+    """Linear speed [m/s] after limits and wheel saturation."""
+    omega: float
+    """Yaw rate [rad/s] after limits and wheel saturation."""
+    left: float
+    """Left wheel speed [rad/s]."""
+    right: float
+    """Right wheel speed [rad/s]."""
+    mode: str
+    """"wait", "drive", "rotate" or "done"."""
+
+
+def turn_angle(a: Sequence[float], b: Sequence[float], c: Sequence[float]) -> float:
+    """How much [rad] the direction changes at b on the way a -> b -> c (0 straight on, pi a U-turn).
+
+    >>> round(turn_angle((0, 0), (1, 0), (1, 1)), 6)
+    1.570796
+    >>> turn_angle((0, 0), (1, 0), (2, 0))
+    0.0
+    """
+    h1 = math.atan2(b[1] - a[1], b[0] - a[0])
+    h2 = math.atan2(c[1] - b[1], c[0] - b[0])
+    return abs(wrap_angle(h2 - h1))
+
+
+def pursuit_curvature(pose: Pose, target: Sequence[float]) -> tuple[float, float, float]:
+    """Heading error alpha [rad], distance [m] and curvature [1/m] of the pursuit arc from pose to target.
+
+    >>> alpha, dist, kappa = pursuit_curvature((0.0, 0.0, 0.0), (1.0, 1.0))
+    >>> round(alpha, 6), round(dist, 6), round(kappa, 6)
+    (0.785398, 1.414214, 1.0)
+    """
+    x, y, yaw = pose
+    dx, dy = target[0] - x, target[1] - y
+    c, s = math.cos(yaw), math.sin(yaw)
+    lx, ly = c * dx + s * dy, -s * dx + c * dy
+    dist = math.hypot(lx, ly)
+    if dist < 1e-12:
+        return (0.0, 0.0, 0.0)
+    return (math.atan2(ly, lx), dist, 2.0 * ly / (dist * dist))
+
+
+def regulated_speed(speed: float, curvature: float, min_turning_radius: float) -> float:
+    """speed scaled by radius / min_turning_radius where the arc radius is below min_turning_radius.
+
+    >>> regulated_speed(1.0, 4.0, 0.5), regulated_speed(1.0, 1.0, 0.5)
+    (0.5, 1.0)
+    """
+    if abs(curvature) * min_turning_radius <= 1.0:
+        return float(speed)
+    return float(speed / (abs(curvature) * min_turning_radius))
+
+
+def tracking_speed(lag: float, planned_speed: float, gain: float, acceleration: float) -> float:
+    """Speed [m/s] that keeps to the schedule: the plan's speed, plus a catch-up term when lag [m] > 0.
+
+    Late robots chase the planned position like a moving stop point (+ sqrt(2 a lag)), which closes the gap
+    as fast as the acceleration allows; early robots are slowed in proportion (gain [1/s]).
+
+    >>> tracking_speed(0.5, 1.0, 1.5, 1.0), tracking_speed(-0.2, 1.0, 1.5, 1.0)
+    (2.0, 0.7)
+    """
+    if lag > 0:
+        return float(planned_speed + math.sqrt(2.0 * acceleration * lag))
+    return float(planned_speed + gain * lag)
+
+
+def braking_speed(distance: float, deceleration: float) -> float:
+    """The highest speed [m/s] from which the robot still stops within distance [m].
+
+    >>> braking_speed(0.5, 1.0)
+    1.0
+    """
+    return float(math.sqrt(2.0 * deceleration * max(distance, 0.0)))
+
+
+class PurePursuit:
+    """State of one robot's controller along its timed path."""
+
+    def __init__(self, path: Sequence[Sequence[float]], times: Sequence[float], *, limits: DriveLimits,
+                 config: ControllerConfig = ControllerConfig()):
+        if len(path) != len(times) or not len(path):
+            raise ValueError("path and times must be non-empty and of equal length")
+        self.limits = limits
+        self.config = config
+        self.speed = config.desired_linear_velocity or limits.max_speed
+        self.speed = min(self.speed, limits.max_speed)
+        self.max_omega = min(config.max_angular_velocity or limits.max_angular_speed, limits.max_angular_speed)
+        # Schedule over the original vertices (waits are repeated vertices).
+        pts = np.asarray(path, dtype=float).reshape(-1, 2)
+        steps = np.hypot(*np.diff(pts, axis=0).T) if len(pts) > 1 else np.zeros(0)
+        self._ref_s = np.concatenate([[0.0], np.cumsum(steps)])
+        self._ref_t = np.asarray(times, dtype=float)
+        # Distinct places ("groups"), each with arrival and departure times.
+        keep = [0] + [k for k in range(1, len(pts)) if steps[k - 1] > SAME_PLACE]
+        last = [keep[i + 1] - 1 for i in range(len(keep) - 1)] + [len(pts) - 1]
+        self.points = pts[keep]
+        self.arc = self._ref_s[keep]
+        self.t_arrive = self._ref_t[keep]
+        self.t_depart = self._ref_t[last]
+        n = len(self.points)
+        self.stop = np.zeros(n, dtype=bool)
+        self.stop[-1] = True
+        for g in range(1, n - 1):
+            sharp = turn_angle(self.points[g - 1], self.points[g], self.points[g + 1]) > config.corner_angle
+            self.stop[g] = sharp or self.t_depart[g] > self.t_arrive[g] + TIME_EPS
+        self.target = 1 if n > 1 else 0
+        """Index of the next place not yet reached (the robot is on the segment target-1 -> target)."""
+        self.v = 0.0
+        self.omega = 0.0
+        self.rotating = False
+        self.done = False
+        self.reached_at: list[float | None] = [float(self._ref_t[0])] + [None] * (n - 1)
+        """When the controller considered each place reached [s] (diagnostic; the monitor measures independently)."""
+
+    # -- schedule --------------------------------------------------------------------------------------
+
+    def reference(self, t: float, dt: float) -> tuple[float, float]:
+        """Planned progress along the path [m] at time t [s] and the planned speed [m/s] just after it."""
+        s0 = float(np.interp(t, self._ref_t, self._ref_s))
+        s1 = float(np.interp(t + dt, self._ref_t, self._ref_s))
+        return s0, (s1 - s0) / dt
+
+    def progress(self, xy: Sequence[float]) -> float:
+        """Arc length [m] of the robot's projection on its current segment."""
+        g = self.target
+        if g == 0:
+            return 0.0
+        a, b = self.points[g - 1], self.points[g]
+        seg = b - a
+        length = float(self.arc[g] - self.arc[g - 1])
+        u = float(np.dot(np.asarray(xy) - a, seg) / length) if length > 0 else 0.0
+        return float(self.arc[g - 1] + min(max(u, 0.0), length))
+
+    def _point_at(self, s: float) -> np.ndarray:
+        g = int(np.searchsorted(self.arc, s, side="left"))
+        g = min(max(g, 1), len(self.arc) - 1)
+        a, b = self.points[g - 1], self.points[g]
+        length = self.arc[g] - self.arc[g - 1]
+        f = 0.0 if length <= 0 else (s - self.arc[g - 1]) / length
+        return a + min(max(f, 0.0), 1.0) * (b - a)
+
+    def _next_stop(self) -> int:
+        g = self.target
+        while not self.stop[g]:
+            g += 1
+        return g
+
+    def _advance(self, xy: np.ndarray, t: float) -> None:
+        """Mark the places reached: within goal_tolerance, or (not a stop point) past its perpendicular."""
+        n = len(self.points)
+        tol = self.config.goal_tolerance
+        while self.target < n:
+            g = self.target
+            if self.reached_at[g] is None:
+                p = self.points[g]
+                near = float(np.hypot(*(xy - p))) <= tol
+                crossed = not self.stop[g] and float(np.dot(xy - p, p - self.points[g - 1])) >= 0.0
+                if not (near or crossed):
+                    return
+                self.reached_at[g] = float(t)
+            if g == n - 1:
+                self.done = True
+                return
+            if t + TIME_EPS < self.t_depart[g]:
+                return  # reached, but the plan says wait here
+            self.target = g + 1
+
+    # -- control ---------------------------------------------------------------------------------------
+
+    def update(self, pose: Pose, t: float, dt: float) -> Command:
+        """Wheel speeds for the next dt [s] given the measured pose (x [m], y [m], yaw [rad]) at time t [s]."""
+        lim, cfg = self.limits, self.config
+        xy = np.asarray(pose[:2], dtype=float)
+        if not self.done:
+            self._advance(xy, t)
+        if self.done:
+            return self._command(0.0, 0.0, dt, "done")
+
+        g = self.target
+        stop = self._next_stop()
+        s = self.progress(xy)
+        holding = self.reached_at[g] is not None  # at a wait vertex before its departure time
+        look = self._point_at(min(s + cfg.lookahead_distance, float(self.arc[stop])))
+        if holding:
+            # Face the way out while waiting.
+            look = self._point_at(min(float(self.arc[g]) + cfg.lookahead_distance, float(self.arc[-1])))
+        alpha, _, kappa = pursuit_curvature(pose, look)
+
+        # Speed limits: schedule tracking, arrive-not-early caps, braking to the next stop, curvature.
+        s_ref, v_ref = self.reference(t, dt)
+        v = min(max(tracking_speed(s_ref - s, v_ref, cfg.schedule_gain, lim.max_acceleration), 0.0), self.speed)
+        if self.t_arrive[g] > t + TIME_EPS and self.reached_at[g] is None:
+            v = min(v, max(float(self.arc[g]) - s, 0.0) / (self.t_arrive[g] - t))
+        d_stop = float(self.arc[stop]) - s
+        brake = braking_speed(d_stop, 0.9 * lim.max_acceleration)
+        if d_stop > 0.5 * cfg.goal_tolerance:
+            brake = max(brake, cfg.min_speed)
+        v = min(v, brake)
+        if holding:
+            v = 0.0
+        v = regulated_speed(v, kappa, cfg.min_turning_radius)
+
+        # Waiting at a vertex (the plan's turn-in-place stays are waits): face the way out precisely.
+        threshold = ALIGN_ANGLE if holding else cfg.rotate_in_place_angle
+        if abs(alpha) > threshold or (self.rotating and abs(alpha) > min(threshold, cfg.rotate_in_place_angle / 3)):
+            self.rotating = True
+            turn = min(cfg.heading_gain * abs(alpha), self.max_omega,
+                       math.sqrt(2.0 * lim.max_angular_acceleration * abs(alpha)))
+            return self._command(0.0, math.copysign(turn, alpha), dt, "rotate")
+        self.rotating = False
+        if holding and v == 0.0:
+            return self._command(0.0, 0.0, dt, "wait")
+        return self._command(v, v * kappa, dt, "drive" if v > 0 else "wait")
+
+    def _command(self, v: float, omega: float, dt: float, mode: str) -> Command:
+        lim = self.limits
+        omega = max(-self.max_omega, min(self.max_omega, omega))
+        v = rate_limit(self.v, v, lim.max_acceleration * dt)
+        omega = rate_limit(self.omega, omega, lim.max_angular_acceleration * dt)
+        left, right = body_to_wheels(v, omega, wheel_radius=lim.wheel_radius, track_width=lim.track_width)
+        left, right = saturate_wheels(left, right, lim.max_wheel_speed)
+        self.v, self.omega = wheels_to_body(left, right, wheel_radius=lim.wheel_radius, track_width=lim.track_width)
+        return Command(self.v, self.omega, left, right, mode)

@@ -1,0 +1,245 @@
+"""The simulation loop: one PyBullet client, 240 Hz fixed steps, control at a divisor rate, checks every step.
+
+``simulate(world, plan)`` builds the scene and the robots, follows the plan's timed paths with one
+pure-pursuit controller per robot, monitors every physics step, optionally renders a video, and returns a
+:class:`SimResult`. It never plans: the paths and times come from ``planner`` as a FleetPlan.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import pybullet as p
+
+from planner.plan import FleetPlan, RobotPlan
+from sim.config import SimConfig, sim_config
+from sim.monitor import Monitor
+from sim.pure_pursuit import DriveLimits, PurePursuit
+from sim.robot import Robot
+
+log = logging.getLogger(__name__)
+
+#: Default time limit: this factor times the latest planned arrival, plus TIME_LIMIT_MARGIN_S.
+TIME_LIMIT_FACTOR = 1.5
+TIME_LIMIT_MARGIN_S = 10.0
+
+
+@dataclass(frozen=True)
+class RobotResult:
+    """What one robot did, measured in physics."""
+
+    id: str
+    reached: bool
+    arrival_time_s: float | None
+    planned_arrival_time_s: float
+    max_arrival_deviation_s: float | None
+    min_clearance_m: float
+    """Smallest gap [m] to any obstacle, wall or robot."""
+    min_obstacle_clearance_m: float
+    min_robot_clearance_m: float | None
+    distance_travelled_m: float
+    vertex_times_s: tuple[float | None, ...]
+    """Actual time at each plan vertex (None: not reached)."""
+
+    def to_metrics(self) -> dict:
+        """The per-robot fields of metrics.json."""
+        def r(v, nd=4):
+            return None if v is None else round(float(v), nd)
+        return {"id": self.id, "reached": self.reached, "arrival_time_s": r(self.arrival_time_s),
+                "planned_arrival_time_s": r(self.planned_arrival_time_s),
+                "max_arrival_deviation_s": r(self.max_arrival_deviation_s),
+                "min_clearance_m": r(self.min_clearance_m), "distance_travelled_m": r(self.distance_travelled_m)}
+
+
+@dataclass(frozen=True)
+class SimResult:
+    """A finished run: the figures of metrics.json plus the verdict."""
+
+    world: str
+    algorithm: str
+    sim_time_s: float
+    wall_time_s: float
+    robots: tuple[RobotResult, ...]
+    robot_obstacle_contacts: int
+    robot_robot_contacts: int
+    contact_events: tuple[dict, ...]
+    failures: tuple[str, ...]
+    """Why the run failed, one line per check (empty when it passed)."""
+    arrival_tolerance_s: float
+    time_limit_s: float
+    frames: int = 0
+    video: str | None = None
+    extras: dict = field(default_factory=dict, compare=False)
+
+    @property
+    def passed(self) -> bool:
+        return not self.failures
+
+    @property
+    def real_time_factor(self) -> float:
+        """Simulated seconds per wall-clock second."""
+        return self.sim_time_s / self.wall_time_s if self.wall_time_s > 0 else math.inf
+
+    def to_metrics(self) -> dict:
+        """metrics.json: exactly the fields of the spec."""
+        return {
+            "world": self.world, "algorithm": self.algorithm,
+            "sim_time_s": round(self.sim_time_s, 4), "wall_time_s": round(self.wall_time_s, 3),
+            "real_time_factor": round(self.real_time_factor, 2),
+            "contacts": {"robot_obstacle": self.robot_obstacle_contacts, "robot_robot": self.robot_robot_contacts,
+                         "events": list(self.contact_events)},
+            "robots": [r.to_metrics() for r in self.robots],
+        }
+
+
+def start_pose(plan: RobotPlan) -> tuple[float, float, float]:
+    """Where a robot starts: path[0], facing start_heading or else its first path segment.
+
+    >>> start_pose(RobotPlan("a", ((0.0, 0.0), (0.0, 0.0), (0.0, 2.0)), (0.0, 1.0, 3.0), 2.0))
+    (0.0, 0.0, 1.5707963267948966)
+    """
+    x, y = plan.path[0]
+    if plan.start_heading is not None:
+        return (float(x), float(y), float(plan.start_heading))
+    for qx, qy in plan.path[1:]:
+        if math.hypot(qx - x, qy - y) > 1e-9:
+            return (float(x), float(y), math.atan2(qy - y, qx - x))
+    return (float(x), float(y), 0.0)
+
+
+def default_time_limit(plan: FleetPlan) -> float:
+    """1.5 x the latest planned arrival + 10 s [s]."""
+    latest = max((r.arrival_time for r in plan.robots), default=0.0)
+    return TIME_LIMIT_FACTOR * latest + TIME_LIMIT_MARGIN_S
+
+
+def simulate(world, plan: FleetPlan, *, config: SimConfig | None = None, seed: int = 0,
+             time_limit_s: float | None = None, video: str | Path | None = None,
+             progress: Callable[[float], None] | None = None, title: str = "") -> SimResult:
+    """Simulate the fleet following plan in world; returns the measured result (never raises on a failed check).
+
+    progress, when given, is called with the simulated time [s] about ten times per simulated second.
+    """
+    cfg = config or sim_config(world)
+    phys = cfg.physics
+    limit = time_limit_s or phys.time_limit_s or default_time_limit(plan)
+    dt = phys.dt
+    steps_per_control = phys.steps_per_control
+    control_dt = dt * steps_per_control
+    max_steps = int(math.ceil(limit * phys.physics_hz - 1e-9))
+    rng = np.random.default_rng(seed)
+    started = time.perf_counter()
+    client = p.connect(p.DIRECT)
+    renderer = None
+    try:
+        p.resetSimulation(physicsClientId=client)
+        p.setGravity(0.0, 0.0, -9.81, physicsClientId=client)
+        p.setPhysicsEngineParameter(fixedTimeStep=dt, numSubSteps=0, numSolverIterations=phys.solver_iterations,
+                                    deterministicOverlappingPairs=1, enableConeFriction=0,
+                                    contactBreakingThreshold=0.001, physicsClientId=client)
+        from sim.scene import build_scene  # local: keeps `import sim.simulation` light for the CLI's --help
+        scene = build_scene(world, phys, client=client)
+        robots: list[Robot] = []
+        controllers: list[PurePursuit] = []
+        limits = DriveLimits.from_robot(world.robot)
+        for i, rplan in enumerate(plan.robots):
+            x, y, yaw = start_pose(rplan)
+            if phys.start_position_noise > 0:
+                x, y = (float(v) for v in np.array([x, y]) + rng.normal(0.0, phys.start_position_noise, 2))
+            robots.append(Robot.spawn(rplan.id, world.robot, (x, y, yaw), client=client, index=i,
+                                      wheel_friction=phys.wheel_friction, caster_friction=phys.caster_friction))
+            controllers.append(PurePursuit(rplan.path, rplan.times, limits=limits, config=cfg.controller))
+        monitor = Monitor(world, plan.robots, [r.body for r in robots], scene, phys)
+        if video is not None:
+            from sim.render import VideoRenderer
+            renderer = VideoRenderer(video, world, plan.robots, cfg.render, client=client, title=title)
+        frame_period = 1.0 / cfg.render.fps
+        next_frame = 0.0
+        progress_every = max(1, phys.physics_hz // 10)
+
+        n = len(robots)
+        bodies = [r.body for r in robots]
+        poses = np.zeros((n, 3))
+
+        def read_poses() -> None:
+            for i, body in enumerate(bodies):
+                pos, orn = p.getBasePositionAndOrientation(body, physicsClientId=client)
+                x, y, z, w = orn
+                poses[i] = (pos[0], pos[1], math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z)))
+
+        read_poses()
+        step = 0
+        t = 0.0
+        while step < max_steps:
+            t = step * dt
+            if step % steps_per_control == 0:
+                for robot, ctrl, pose in zip(robots, controllers, poses):
+                    if ctrl.done and ctrl.v == 0.0 and ctrl.omega == 0.0 and step > 0:
+                        continue  # parked: the wheel motors keep holding zero speed
+                    cmd = ctrl.update((float(pose[0]), float(pose[1]), float(pose[2])), t, control_dt)
+                    robot.drive(cmd.left, cmd.right)
+            if renderer is not None and t >= next_frame - dt / 2:
+                renderer.frame(t, poses)
+                next_frame += frame_period
+            p.stepSimulation(physicsClientId=client)
+            step += 1
+            t = step * dt
+            read_poses()
+            monitor.step(t, poses[:, :2])
+            if progress is not None and step % progress_every == 0:
+                progress(t)
+            if all(c.done for c in controllers) and all(tr.reached_goal for tr in monitor.trackers):
+                break
+        if renderer is not None:
+            renderer.frame(t, poses)  # the final state
+        sim_time = step * dt
+        frames = renderer.frames if renderer is not None else 0
+    finally:
+        if renderer is not None:
+            renderer.close()
+        p.disconnect(physicsClientId=client)
+    wall = time.perf_counter() - started
+    return _result(world, plan, monitor, controllers, poses, sim_time, wall, limit, phys.arrival_tolerance_s,
+                   frames, None if video is None else str(video))
+
+
+def _result(world, plan: FleetPlan, monitor: Monitor, controllers, poses: np.ndarray, sim_time: float,
+            wall: float, limit: float, tolerance: float, frames: int, video: str | None) -> SimResult:
+    robots: list[RobotResult] = []
+    failures: list[str] = []
+    goal_tol = monitor.config.vertex_tolerance
+    for tracker in monitor.trackers:
+        tracker.finish()
+    for i, rplan in enumerate(plan.robots):
+        tracker = monitor.trackers[i]
+        gx, gy = rplan.path[-1]
+        parked = math.hypot(poses[i, 0] - gx, poses[i, 1] - gy) <= goal_tol
+        reached = tracker.reached_goal and parked
+        deviation = tracker.max_deviation()
+        robot_gap = float(monitor.min_robot_gap[i]) if len(plan.robots) > 1 else None
+        obstacle_gap = float(monitor.min_obstacle_gap[i])
+        robots.append(RobotResult(
+            id=rplan.id, reached=reached, arrival_time_s=tracker.arrive[-1] if reached else None,
+            planned_arrival_time_s=float(rplan.arrival_time), max_arrival_deviation_s=deviation,
+            min_clearance_m=min(obstacle_gap, robot_gap if robot_gap is not None else math.inf),
+            min_obstacle_clearance_m=obstacle_gap, min_robot_clearance_m=robot_gap,
+            distance_travelled_m=float(monitor.distance[i]), vertex_times_s=tuple(tracker.vertex_times())))
+        if not reached:
+            where = f"{math.hypot(poses[i, 0] - gx, poses[i, 1] - gy):.2f} m from it"
+            failures.append(f"robot {rplan.id} did not reach its goal within {limit:.1f} s ({where})")
+        elif deviation is not None and deviation > tolerance:
+            failures.append(f"robot {rplan.id}: arrival deviation {deviation:.2f} s exceeds {tolerance:g} s")
+    for kind, label in (("robot_obstacle", "robot-obstacle"), ("robot_robot", "robot-robot")):
+        if monitor.counts[kind]:
+            failures.append(f"{monitor.counts[kind]} {label} contact event(s)")
+    return SimResult(
+        world=world.name, algorithm=plan.algorithm, sim_time_s=sim_time, wall_time_s=wall, robots=tuple(robots),
+        robot_obstacle_contacts=monitor.counts["robot_obstacle"], robot_robot_contacts=monitor.counts["robot_robot"],
+        contact_events=tuple(e.to_dict() for e in monitor.events), failures=tuple(failures),
+        arrival_tolerance_s=tolerance, time_limit_s=limit, frames=frames, video=video)
