@@ -30,7 +30,7 @@ MITRE_LIMIT = 2.0
 #: Cells per side of the occupancy raster used to reject clearly blocked segments before the exact test.
 RASTER_CELLS = 1024
 #: Points sampled along each segment for the raster rejection (more only makes rejection more eager).
-RASTER_SAMPLES = 24
+RASTER_SAMPLES = 16
 
 
 def grow(polygons: Iterable[Polygon], distance: float) -> list[Polygon]:
@@ -192,6 +192,10 @@ class ConfigurationSpace:
         hits = self._tree.query(shapely.points(np.asarray(points, dtype=float).reshape(-1, 2)), predicate="intersects")
         return sorted({int(k) for k in self._owners[hits[1]]})
 
+    def obstacles_crossed(self, line) -> list[int]:
+        """Indices of the merged obstacles whose interior the geometry enters (unsorted)."""
+        return sorted({int(k) for k in self._owners[self._tree.query(line, predicate="intersects")]})
+
     def blocking(self, a: Point2, b: Point2) -> list[int]:
         """Indices of the merged obstacles whose interior the segment a -> b enters, sorted along it."""
         line = shapely.linestrings([a, b])
@@ -276,15 +280,13 @@ class InteriorRaster:
         """For segments a[i] -> b[i], True where a sample point falls in a wholly-inside cell."""
         if not len(a):
             return np.zeros(0, dtype=bool)
-        t = (np.arange(RASTER_SAMPLES) + 0.5) / RASTER_SAMPLES
-        x = a[:, None, 0] + (b[:, None, 0] - a[:, None, 0]) * t
-        y = a[:, None, 1] + (b[:, None, 1] - a[:, None, 1]) * t
-        c = np.floor((x - self.origin[0]) / self.cell).astype(np.int64)
-        r = np.floor((y - self.origin[1]) / self.cell).astype(np.int64)
+        t = ((np.arange(RASTER_SAMPLES) + 0.5) / RASTER_SAMPLES).astype(np.float32)
+        ca = ((a - self.origin) / self.cell).astype(np.float32)  # endpoints in cell units
+        cb = ((b - self.origin) / self.cell).astype(np.float32)
         rows, cols = self.inside.shape
-        valid = (r >= 0) & (r < rows) & (c >= 0) & (c < cols)
-        hit = np.zeros(r.shape, dtype=bool)
-        hit[valid] = self.inside[r[valid], c[valid]]
+        c = np.clip((ca[:, None, 0] + (cb[:, None, 0] - ca[:, None, 0]) * t).astype(np.int32), 0, cols - 1)
+        r = np.clip((ca[:, None, 1] + (cb[:, None, 1] - ca[:, None, 1]) * t).astype(np.int32), 0, rows - 1)
+        hit = self.inside[r, c]
         return hit.any(axis=1)
 
 
@@ -297,21 +299,34 @@ def _corner_owner_index(cs: "ConfigurationSpace") -> tuple[np.ndarray, np.ndarra
     return pts, owner
 
 
+#: |sin| of the angle under which a line counts as running along an obstacle side (tangent, not crossing).
+TANGENT_TOLERANCE = 1e-9
+
+
+def unit(v: np.ndarray) -> np.ndarray:
+    """Rows of v scaled to length 1 (zero rows stay zero)."""
+    n = np.hypot(v[..., 0], v[..., 1])
+    return v / np.where(n > 0, n, 1.0)[..., None]
+
+
 def tangent_at(corner: np.ndarray, prev: np.ndarray, nxt: np.ndarray, other: np.ndarray) -> np.ndarray:
     """Whether the line from each corner to ``other`` is tangent to its obstacle there (both neighbours on one side).
 
     Shortest paths only bend around an obstacle at a corner where they touch it tangentially, so other edges
     can be dropped from the visibility graph without losing optimality. Arrays broadcast over (..., 2).
+
+    >>> c, a, b = np.array([0.0, 0.0]), np.array([1.0, 0.0]), np.array([0.0, 1.0])  # corner of the square [0,1]^2
+    >>> bool(tangent_at(c, a, b, np.array([-1.0, 1.0]))), bool(tangent_at(c, a, b, np.array([-1.0, -1.0])))
+    (True, False)
+    >>> bool(tangent_at(c, a, b, np.array([-5.0, 0.0])))   # along a side: tangent
+    True
     """
-    d = other - corner
-    a = prev - corner
-    b = nxt - corner
-    ca = d[..., 0] * a[..., 1] - d[..., 1] * a[..., 0]
-    cb = d[..., 0] * b[..., 1] - d[..., 1] * b[..., 0]
-    nd = np.linalg.norm(d, axis=-1)
-    tol_a = 1e-9 * nd * np.linalg.norm(a, axis=-1)
-    tol_b = 1e-9 * nd * np.linalg.norm(b, axis=-1)
-    opposite = ((ca > tol_a) & (cb < -tol_b)) | ((ca < -tol_a) & (cb > tol_b))
+    e = unit(other - corner)
+    ua, ub = unit(prev - corner), unit(nxt - corner)
+    ca = e[..., 0] * ua[..., 1] - e[..., 1] * ua[..., 0]
+    cb = e[..., 0] * ub[..., 1] - e[..., 1] * ub[..., 0]
+    tol = TANGENT_TOLERANCE
+    opposite = ((ca > tol) & (cb < -tol)) | ((ca < -tol) & (cb > tol))
     return ~opposite
 
 

@@ -17,7 +17,7 @@ import networkx as nx
 import numpy as np
 import shapely
 
-from planner.geometry import ConfigurationSpace, Point2, tangent_at
+from planner.geometry import TANGENT_TOLERANCE, ConfigurationSpace, Point2, tangent_at, unit
 
 #: How many candidate pairs are checked per vectorised query (bounds memory on large maps).
 PAIR_BLOCK = 200_000
@@ -51,39 +51,55 @@ class VisibilityGraph:
         n = len(self.points)
         if n < 2:
             return
+        ua, ub = unit(self._prev - self.points), unit(self._next - self.points)  # obstacle sides at each corner
         iu, ju = np.triu_indices(n, k=1)
         for lo in range(0, len(iu), PAIR_BLOCK):
             i, j = iu[lo:lo + PAIR_BLOCK], ju[lo:lo + PAIR_BLOCK]
-            pi, pj = self.points[i], self.points[j]
-            keep = tangent_at(pi, self._prev[i], self._next[i], pj) & tangent_at(pj, self._prev[j], self._next[j], pi)
-            i, j = i[keep], j[keep]
-            free = self.cspace.segments_free(self.points[i], self.points[j])
-            i, j = i[free], j[free]
-            keep = ~self._passes_through_corner(i, j)
-            i, j = i[keep], j[keep]
-            weights = np.linalg.norm(self.points[i] - self.points[j], axis=1)
-            self.graph.add_weighted_edges_from(zip(i.tolist(), j.tolist(), weights.tolist()))
+            d = self.points[j] - self.points[i]
+            length = np.hypot(d[:, 0], d[:, 1])
+            e = d / length[:, None]
+            cross = [e[:, 0] * u[k][:, 1] - e[:, 1] * u[k][:, 0] for k in (i, j) for u in (ua, ub)]
+            tol = TANGENT_TOLERANCE
+            opposite_i = ((cross[0] > tol) & (cross[1] < -tol)) | ((cross[0] < -tol) & (cross[1] > tol))
+            opposite_j = ((cross[2] > tol) & (cross[3] < -tol)) | ((cross[2] < -tol) & (cross[3] > tol))
+            along = (np.abs(cross[0]) <= tol) | (np.abs(cross[1]) <= tol) | (np.abs(cross[2]) <= tol) | (np.abs(cross[3]) <= tol)
+            keep = ~opposite_i & ~opposite_j
+            keep[keep] = self.cspace.segments_free(self.points[i[keep]], self.points[j[keep]])
+            check = keep & along  # only edges along an obstacle side can run through a row of corners
+            keep[check] = ~self._passes_through_corner(i[check], j[check])
+            self.graph.add_weighted_edges_from(zip(i[keep].tolist(), j[keep].tolist(), length[keep].tolist()))
 
     def _passes_through_corner(self, i: np.ndarray, j: np.ndarray) -> np.ndarray:
         """Edges i-j that pass through a third corner: redundant, the two shorter edges via it are kept.
 
         Rows of racks put dozens of corners on one line; dropping these edges halves the graph without
-        changing any shortest-path length.
+        changing any shortest-path length. Edges are grouped by their supporting line (direction and
+        offset, quantised); within a line, an edge is redundant when another endpoint of that line lies
+        strictly between its ends. Quantisation may split a line and leave a redundant edge: that costs
+        speed, never correctness.
         """
-        if not len(i):
-            return np.zeros(0, dtype=bool)
-        tree = shapely.STRtree(shapely.points(self.points))
-        lines = shapely.linestrings(np.stack([self.points[i], self.points[j]], axis=1))
-        line_idx, node_idx = tree.query(lines)  # envelope candidates only; the exact test is vector math
-        inner = (node_idx != i[line_idx]) & (node_idx != j[line_idx])
-        line_idx, node_idx = line_idx[inner], node_idx[inner]
-        a, b, p = self.points[i[line_idx]], self.points[j[line_idx]], self.points[node_idx]
-        d, e = b - a, p - a
-        length = np.linalg.norm(d, axis=1)
-        off_line = np.abs(d[:, 0] * e[:, 1] - d[:, 1] * e[:, 0]) / length  # distance of p from line a-b [m]
-        inner = off_line <= 1e-9 * np.maximum(1.0, length)
         through = np.zeros(len(i), dtype=bool)
-        through[line_idx[inner]] = True
+        if not len(i):
+            return through
+        a, b = self.points[i], self.points[j]
+        flip = (b[:, 0] < a[:, 0]) | ((b[:, 0] == a[:, 0]) & (b[:, 1] < a[:, 1]))
+        d = np.where(flip[:, None], a - b, b - a)
+        e = unit(d)
+        scale = max(1.0, float(np.abs(self.points).max()))
+        offset = e[:, 0] * a[:, 1] - e[:, 1] * a[:, 0]  # signed distance of the line from the origin [m]
+        keys = np.stack([np.round(e[:, 0] / 1e-9), np.round(e[:, 1] / 1e-9), np.round(offset / (1e-7 * scale))], axis=1)
+        _, group = np.unique(keys, axis=0, return_inverse=True)
+        ta, tb = np.einsum("ij,ij->i", a, e), np.einsum("ij,ij->i", b, e)
+        lo, hi = np.minimum(ta, tb), np.maximum(ta, tb)
+        eps = 1e-9 * scale
+        order = np.argsort(group, kind="stable")
+        bounds = np.flatnonzero(np.diff(group[order])) + 1
+        for members in np.split(order, bounds):
+            if len(members) < 2:
+                continue
+            ts = np.unique(np.concatenate([ta[members], tb[members]]))
+            inside = np.searchsorted(ts, hi[members] - eps) - np.searchsorted(ts, lo[members] + eps, side="right")
+            through[members] = inside > 0
         return through
 
     def visible_corners(self, point: Point2) -> tuple[np.ndarray, np.ndarray]:
