@@ -20,6 +20,7 @@ Every link is checked with the one shared predicate, so CA never returns a path 
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass
 
@@ -44,7 +45,7 @@ class CentralRoadmap:
     """The CA waypoint graph of one query."""
 
     graph: nx.Graph
-    """Nodes carry attribute ``pos``; "start" and "goal" are the two ends, waypoints are ints."""
+    """Int nodes with attribute ``pos``: 0 is the start, 1 the goal; edges are verified free."""
     considered: frozenset[int]
     """Indices of merged obstacles whose waypoints were placed."""
 
@@ -71,42 +72,54 @@ def offset_waypoints(cs: ConfigurationSpace, p: np.ndarray, q: np.ndarray, k: in
     t = (coords - p) @ e
     u_in, u_out = p + e * t.min(), p + e * t.max()
     verts = _vertices(cs, k)
-    pairs = []
-    for side in (1.0, -1.0):
-        m = max(0.0, float(((verts - p) @ n * side).max()))
-        ends = []
-        for u in (u_in, u_out):
-            w = u + side * (m + delta) * n
-            if not cs.point_free(tuple(w)):
-                w = nearest_free_on_ray(cs, u, side * n, m + delta, delta)
-            ends.append(w)
-        if ends[0] is not None and ends[1] is not None:
-            pairs.append((ends[0], ends[1]))
-    return pairs
+    offsets = {side: max(0.0, float(((verts - p) @ n * side).max())) + delta for side in (1.0, -1.0)}
+    bases = [(side, u) for side in (1.0, -1.0) for u in (u_in, u_out)]
+    candidates = np.array([u + side * offsets[side] * n for side, u in bases])
+    free = cs.points_free(candidates)
+    ends = [w if ok else nearest_free_on_ray(cs, u, side * n, offsets[side], delta)
+            for (side, u), w, ok in zip(bases, candidates, free.tolist())]
+    return [(ends[i], ends[i + 1]) for i in (0, 2) if ends[i] is not None and ends[i + 1] is not None]
 
 
 def nearest_free_on_ray(cs: ConfigurationSpace, origin: np.ndarray, direction: np.ndarray, target: float, margin: float) -> np.ndarray | None:
-    """The free point on the ray origin + t * direction (t > 0) nearest to t = target, kept margin inside its free stretch."""
-    x0, y0, x1, y1 = cs.bounds
-    reach = float(np.hypot(x1 - x0, y1 - y0))
+    """The free point on the ray origin + t * direction (t > 0) nearest to t = target, kept margin inside its free stretch.
+
+    The ray is cut at the shrunk bounds; the obstacles it meets (from the spatial index) cut out the
+    stretches that are blocked.
+    """
+    x0, y0, x1, y1 = cs.inner_bounds
+    with np.errstate(divide="ignore", invalid="ignore"):
+        exits = [((x1 if direction[0] > 0 else x0) - origin[0]) / direction[0] if direction[0] else np.inf,
+                 ((y1 if direction[1] > 0 else y0) - origin[1]) / direction[1] if direction[1] else np.inf]
+    reach = float(min(exits))
+    if not reach > 0:
+        return None
     ray = LineString([tuple(origin), tuple(origin + direction * reach)])
+    blocked = []
+    for k in cs.obstacles_crossed(ray):
+        piece = cs.obstacles[k].intersection(ray)
+        for line in polygon_lines(piece):
+            ts = (np.asarray(line.coords) - origin) @ direction
+            blocked.append((float(ts.min()), float(ts.max())))
+    blocked.sort()
+    stretches, t = [], 0.0
+    for b0, b1 in blocked:
+        if b0 > t:
+            stretches.append((t, b0))
+        t = max(t, b1)
+    if t < reach:
+        stretches.append((t, reach))
     best, best_gap = None, np.inf
-    for piece in polygon_lines(cs.free.intersection(ray)):
-        ts = (np.asarray(piece.coords) - origin) @ direction
-        t0, t1 = float(ts.min()), float(ts.max())
-        if t1 <= 0:
-            continue
-        t0 = max(t0, 0.0)
+    for t0, t1 in stretches:
         inset = min(margin, 0.5 * (t1 - t0))
         t = min(max(target, t0 + inset), t1 - inset)
-        gap = abs(t - target)
-        if gap < best_gap:
-            best, best_gap = origin + direction * t, gap
+        if abs(t - target) < best_gap:
+            best, best_gap = origin + direction * t, abs(t - target)
     return best
 
 
 def polygon_lines(geometry) -> list:
-    """The line pieces of an intersection result (points, which are zero-length stretches, are skipped)."""
+    """The line pieces of an intersection result (points, zero-length stretches, are skipped)."""
     if geometry.is_empty:
         return []
     if geometry.geom_type == "LineString":
@@ -139,17 +152,12 @@ def central_roadmap(cs: ConfigurationSpace, start: Point2, goal: Point2, delta: 
         roadmap.check([ln for ln in links if roadmap.state[ln] is None])
         blocked = [ln for ln in links if roadmap.state[ln] is False and roadmap.graph.has_edge(*ln)]
         if all(roadmap.state[ln] for ln in links):
-            free = nx.Graph()
-            free.add_nodes_from(roadmap.graph.nodes(data=True))
-            free.add_edges_from((a, b, d) for a, b, d in roadmap.graph.edges(data=True) if roadmap.state[(min(a, b), max(a, b))])
-            return roadmap.result(free)
+            return roadmap.result(free_only=True)
         for ln in blocked:
             roadmap.refine(*ln)
         if len(roadmap.points) >= MAX_WAYPOINTS:
             break
-    free = nx.Graph()
-    free.add_nodes_from(roadmap.graph.nodes(data=True))
-    return roadmap.result(free)
+    return roadmap.result(free_only=False)
 
 
 class _Roadmap:
@@ -181,7 +189,7 @@ class _Roadmap:
         ln = (min(a, b), max(a, b))
         if ln not in self.state:
             self.state[ln] = None
-            self.graph.add_edge(*ln, weight=float(np.linalg.norm(self.points[a] - self.points[b])))
+            self.graph.add_edge(*ln, weight=math.dist(self.points[a], self.points[b]))
 
     def check(self, links: list[tuple[int, int]]) -> None:
         """Check unchecked links in one vectorised call; blocked links stay only while they can be refined."""
@@ -219,15 +227,19 @@ class _Roadmap:
             if u != a:
                 self.link(u, b)
 
-    def result(self, free: nx.Graph) -> CentralRoadmap:
-        graph = nx.relabel_nodes(free, {0: "start", 1: "goal"})
+    def result(self, *, free_only: bool) -> CentralRoadmap:
+        """The roadmap with its verified-free links (none when the search gave up: start and goal unlinked)."""
+        graph = self.graph.edge_subgraph(
+            ln for ln, ok in self.state.items() if ok and self.graph.has_edge(*ln)) if free_only else nx.Graph()
+        graph = nx.Graph(graph)
+        graph.add_nodes_from(self.graph.nodes(data=True))
         return CentralRoadmap(graph=graph, considered=frozenset(self.considered))
 
 
 def shortest_on(graph: nx.Graph) -> tuple[tuple[Point2, ...], float] | None:
-    """Dijkstra from "start" to "goal" on a roadmap; None when they are not connected."""
+    """Dijkstra from the start (node 0) to the goal (node 1) on a roadmap; None when they are not connected."""
     try:
-        length, names = nx.single_source_dijkstra(graph, "start", "goal", weight="weight")
+        length, names = nx.single_source_dijkstra(graph, 0, 1, weight="weight")
     except nx.NetworkXNoPath:
         return None
     return tuple(graph.nodes[k]["pos"] for k in names), float(length)
