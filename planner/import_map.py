@@ -40,9 +40,11 @@ log = logging.getLogger(__name__)
 #: Decimals kept for vertex and robot coordinates [m] in the world (1e-9 m: removes float noise of origin + k * res).
 COORD_DECIMALS = 9
 
-#: Random points drawn per batch when placing random robots, and batches tried before giving up.
+#: Random points drawn per batch when placing random robots; a start whose piece of free space takes no goal
+#: within DRAW_STALL batches is dropped; give up after DRAW_STALL batches place nothing, or DRAW_BATCHES in all.
 DRAW_BATCH = 512
-DRAW_BATCHES = 200
+DRAW_STALL = 20
+DRAW_BATCHES = 1000
 
 UNKNOWN_CHOICES = ("occupied", "free")
 
@@ -207,7 +209,14 @@ def random_robots(source: str, bounds: Sequence[float], obstacles: Sequence[Poly
     chosen: list[tuple[float, float]] = []
     tasks: list[RobotTask] = []
     pending_start: tuple[tuple[float, float], int] | None = None
+    stalled = 0
     for _ in range(DRAW_BATCHES):
+        if stalled >= DRAW_STALL:
+            if pending_start is None:
+                break
+            chosen.remove(pending_start[0])  # its piece of free space is too small for a goal: start again
+            pending_start, stalled = None, 0
+        placed = len(chosen)
         pts = np.column_stack([rng.uniform(x0, x1, DRAW_BATCH), rng.uniform(y0, y1, DRAW_BATCH)])
         pts = np.round(pts, 3)  # millimetres: readable world files
         free = cspace.points_free(pts)
@@ -229,6 +238,7 @@ def random_robots(source: str, bounds: Sequence[float], obstacles: Sequence[Poly
                 pending_start = None
                 if len(tasks) == count:
                     return tasks
+        stalled = stalled + 1 if len(chosen) == placed else 0
     raise WorldError(source, "robots", f"could place only {len(tasks)} of {count} random robots (radius {radius:g} m) "
                                        f"in the free space; ask for fewer robots or a smaller radius")
 
@@ -460,6 +470,9 @@ def write_atomically(path: Path, text: str) -> None:
     try:
         with os.fdopen(fd, "w", encoding="utf-8") as handle:
             handle.write(text)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes it private; give it the mode a plain open() would
         os.replace(tmp, path)
     except BaseException:
         try:
