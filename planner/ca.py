@@ -139,13 +139,20 @@ def central_roadmap(cs: ConfigurationSpace, start: Point2, goal: Point2, delta: 
     (start -> entry waypoints, entry -> exit on the same side, exit -> next obstacle's entry waypoints,
     last exit -> goal). Links are checked lazily, best first: Dijkstra runs on the links not known to be
     blocked, unchecked or still refinable ones counted at their straight length (a lower bound of any
-    detour); the unchecked links on that path are checked, and each blocked one is refined by the same
+    detour; A* with the straight-line bound, which finds what Dijkstra would); the unchecked links on that path are checked, and each blocked one is refined by the same
     construction with the link as its baseline. It stops when the shortest path uses free links only.
     """
     roadmap = _Roadmap(cs, start, goal, delta)
+    gx, gy = goal
+    pos = roadmap.graph.nodes
+
+    def to_goal(u, _target) -> float:  # admissible and consistent: straight-line distance [m]
+        x, y = pos[u]["pos"]
+        return math.hypot(gx - x, gy - y)
+
     for _ in range(MAX_REFINEMENTS):
         try:
-            order = nx.dijkstra_path(roadmap.graph, 0, 1, weight="weight")
+            order = nx.astar_path(roadmap.graph, 0, 1, heuristic=to_goal, weight="weight")
         except nx.NetworkXNoPath:
             break
         links = [(min(a, b), max(a, b)) for a, b in zip(order, order[1:])]
