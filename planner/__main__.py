@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import sys
 from typing import Sequence
 
@@ -26,7 +27,7 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser.add_argument("--json", action="store_true",
                         help="print the fleet plan (timed, conflict-free paths) as JSON on stdout")
     parser.add_argument("--show-conflicts", action="store_true",
-                        help="with --json: schedule without resolving and list the conflicts instead")
+                        help="print the plan JSON scheduled without resolving, with its conflicts listed (implies --json)")
     parser.add_argument("--plot", metavar="FILE.png", help="draw the world and the paths to a PNG")
     return parser.parse_args(argv)
 
@@ -57,7 +58,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parse_args(argv)
     try:
         world = load_world(args.world)
-        if args.json:
+        if args.json or args.show_conflicts:
             return _print_plan(world, args)
         algorithms = list(ALGORITHMS) if args.algorithm in (None, "all") else [args.algorithm]
         results = {}
@@ -95,8 +96,26 @@ def _print_plan(world: World, args: argparse.Namespace) -> int:
                                           obstacles_considered=0, graph_nodes=0, graph_edges=0, planning_time_s=0.0)
                                for r in plan.robots]}
         _plot(world, results, args.plot)
-    print(json.dumps(fleet_plan_to_dict(plan, world), indent=2))
+    print(compact_json(fleet_plan_to_dict(plan, world)))
     return EXIT_OK
+
+
+_NUMBER_LIST = re.compile(r"\[\s+((?:-?[\d.eE+-]+,\s+)*-?[\d.eE+-]+)\s+\]")
+
+
+def compact_json(data) -> str:
+    """Indented JSON with lists of plain numbers on one line (one point or one vector per line).
+
+    >>> print(compact_json({"path": [[0, 1.5], [2, 3]]}))
+    {
+      "path": [
+        [0, 1.5],
+        [2, 3]
+      ]
+    }
+    """
+    text = json.dumps(data, indent=2)
+    return _NUMBER_LIST.sub(lambda m: "[" + ", ".join(x.strip() for x in m.group(1).split(",")) + "]", text)
 
 
 def _plot(world: World, results: dict[str, list[PathResult]], path: str) -> None:
@@ -106,4 +125,8 @@ def _plot(world: World, results: dict[str, list[PathResult]], path: str) -> None
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    try:
+        sys.exit(main())
+    except BrokenPipeError:  # stdout piped into head & co.
+        sys.stderr.close()
+        sys.exit(EXIT_OK)
