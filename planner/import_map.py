@@ -161,7 +161,7 @@ def polygonize_grid(grid: OccupancyGrid, *, tolerance: float = 0.0, unknown_is_o
         out[:, 1] = oy + (rows - coords[:, 1]) * res
         return np.round(out, COORD_DECIMALS)
 
-    obstacles = tuple(shapely.orient_polygons(shapely.transform(p, to_metres)) for p in pieces)
+    obstacles = tuple(shapely.orient_polygons(shapely.transform(np.asarray(pieces, dtype=object), to_metres))) if pieces else ()
     return MapPolygons(
         obstacles=obstacles, rows=rows, cols=cols, blocked_cells=int(blocked.sum()),
         unknown_cells=int(grid.unknown.sum()), outer_contours=found.outer, hole_contours=found.holes,

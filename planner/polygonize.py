@@ -48,7 +48,7 @@ def grid_polygons(blocked: np.ndarray) -> Contours:
     so the foreground is the closed union of blocked cells and every contour pixel lies on its boundary.
     OpenCV's border following cuts each concave corner with one diagonal step; the corner pixel (the only
     foreground pixel of the two candidates) is put back, which makes the outline exact. Cells that share only
-    a corner give an outline touching itself at a point; ``make_valid`` splits it into separate polygons.
+    a corner give an outline touching itself at a point; ``buffer(0)`` splits it into separate polygons.
 
     >>> g = np.zeros((4, 5), bool); g[1, 1:4] = True; g[2, 1] = True    # an L of 4 cells
     >>> c = grid_polygons(g); [p.area for p in c.polygons], len(c.polygons[0].exterior.coords) - 1
@@ -63,7 +63,7 @@ def grid_polygons(blocked: np.ndarray) -> Contours:
     if not contours:
         return Contours((), 0, 0, 0)
     hierarchy = hierarchy.reshape(-1, 4)  # next, previous, first child, parent
-    rings = [_exact_ring(c.reshape(-1, 2), lattice) for c in contours]
+    rings = _exact_rings([c.reshape(-1, 2) for c in contours], lattice)
     polygons: list[Polygon] = []
     outer = holes = 0
     for i, ring in enumerate(rings):
@@ -78,15 +78,29 @@ def grid_polygons(blocked: np.ndarray) -> Contours:
             child = hierarchy[child, 0]
         polygon = Polygon(ring, inner)
         if not polygon.is_valid:
-            polygon = shapely.make_valid(polygon)
+            # the outline touches itself at corner points (diagonal contacts): buffer(0) splits it there; the
+            # rings never cross, so nothing is lost (make_valid's default 'linework' method is 5x slower)
+            polygon = polygon.buffer(0)
         polygons.extend(polygon_parts(polygon))
     points = int(sum(len(c) for c in contours))
     return Contours(tuple(polygons), outer, holes, points)
 
 
-def _exact_ring(pixels: np.ndarray, lattice: np.ndarray) -> np.ndarray:
-    """A traced contour (lattice pixels, padded) as its corner vertices in cell units."""
-    nxt = np.roll(pixels, -1, axis=0)
+def _ring_neighbours(lengths: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """For rings stored one after another, the index of each point's successor and predecessor in its ring."""
+    n = int(lengths.sum())
+    starts = np.repeat(np.cumsum(lengths) - lengths, lengths)
+    local = np.arange(n) - starts
+    size = np.repeat(lengths, lengths)
+    return starts + (local + 1) % size, starts + (local - 1) % size
+
+
+def _exact_rings(contours: list[np.ndarray], lattice: np.ndarray) -> list[np.ndarray]:
+    """Traced contours (lattice pixels, padded) as their corner vertices in cell units, all rings at once."""
+    lengths = np.array([len(c) for c in contours])
+    pixels = np.concatenate(contours)
+    succ, _ = _ring_neighbours(lengths)
+    nxt = pixels[succ]
     step = nxt - pixels
     diagonal = (np.abs(step[:, 0]) == 1) & (np.abs(step[:, 1]) == 1)
     # of the two pixels between a diagonal step, exactly one is foreground: the concave corner
@@ -97,11 +111,15 @@ def _exact_ring(pixels: np.ndarray, lattice: np.ndarray) -> np.ndarray:
     both = np.stack([pixels, inserted], axis=1).reshape(-1, 2)
     keep = np.stack([np.ones(len(pixels), bool), diagonal], axis=1).reshape(-1)
     chain = both[keep]
+    ring_of = np.repeat(np.arange(len(lengths)), lengths)
+    lengths = lengths + np.bincount(ring_of, weights=diagonal, minlength=len(lengths)).astype(int)
+    succ, pred = _ring_neighbours(lengths)
     # keep only the corners: where the direction of travel changes
-    d_in = chain - np.roll(chain, 1, axis=0)
-    d_out = np.roll(chain, -1, axis=0) - chain
-    corner = np.any(d_in != d_out, axis=1)
-    return (chain[corner] - 1) / 2.0
+    corner = np.any(chain - chain[pred] != chain[succ] - chain, axis=1)
+    vertices = (chain - 1) / 2.0
+    bounds = np.cumsum(lengths)
+    groups = np.split(corner, bounds[:-1])
+    return [v[c] for v, c in zip(np.split(vertices, bounds[:-1]), groups)]
 
 
 def simplify_outward(polygon: Polygon, tolerance: float) -> Polygon:
@@ -219,4 +237,8 @@ def _cut_x(polygon: Polygon) -> float:
 
 def vertex_count(polygons) -> int:
     """Total vertices of the polygons' rings (the closing repeat not counted)."""
-    return int(sum(len(r.coords) - 1 for p in polygons for r in (p.exterior, *p.interiors)))
+    geoms = np.asarray(list(polygons), dtype=object)
+    if not len(geoms):
+        return 0
+    rings = len(geoms) + int(shapely.get_num_interior_rings(geoms).sum())
+    return int(shapely.get_num_coordinates(geoms).sum()) - rings
