@@ -77,6 +77,9 @@ class PhysicsConfig:
     """A path vertex counts as reached within this distance [m], or when its perpendicular is crossed."""
     contact_distance: float = 0.0
     """Contact points with a signed distance at or below this [m] count as contacts (0: touching)."""
+    contact_check_margin: float = 0.02
+    """PyBullet's contact list is read on every step where some robot is within this gap [m] of an obstacle, a
+    wall or another robot (footprint distance); farther apart, no contact is possible. Negative: read every step."""
     max_contact_events: int = 10
     """How many contact events metrics.json keeps in full (all are counted)."""
 
@@ -89,6 +92,9 @@ class PhysicsConfig:
             _check(name, getattr(self, name), allow_zero=True)
         if self.time_limit_s is not None:
             _check("time_limit_s", self.time_limit_s)
+        if isinstance(self.contact_check_margin, bool) or not isinstance(self.contact_check_margin, (int, float)) \
+                or not math.isfinite(self.contact_check_margin):
+            raise _ConfigError("contact_check_margin", f"must be a finite number, got {self.contact_check_margin!r}")
         if isinstance(self.contact_distance, bool) or not isinstance(self.contact_distance, (int, float)) \
                 or not math.isfinite(self.contact_distance):
             raise _ConfigError("contact_distance", f"must be a finite number, got {self.contact_distance!r}")
@@ -126,14 +132,14 @@ class ControllerConfig:
     """Crawl speed [m/s] kept while approaching a stop point or the goal, so the robot really gets there."""
     heading_gain: float = 4.0
     """Proportional gain [1/s] of the in-place turn on the heading error."""
-    schedule_gain: float = 1.5
-    """Gain [1/s] that slows a robot ahead of its schedule (late robots catch up as fast as max_acceleration allows)."""
+    schedule_horizon: float = 0.25
+    """Schedule keeping [s]: the robot drives to be where the plan will be this far ahead (small: tight tracking)."""
     goal_tolerance: float = 0.05
     """The robot stops when its centre is this close [m] to the goal; also the corner reach tolerance."""
 
     def __post_init__(self) -> None:
         for name in ("lookahead_distance", "rotate_in_place_angle", "corner_angle", "min_turning_radius",
-                     "min_speed", "heading_gain", "schedule_gain", "goal_tolerance"):
+                     "min_speed", "heading_gain", "schedule_horizon", "goal_tolerance"):
             _check(name, getattr(self, name))
         for name in ("desired_linear_velocity", "max_angular_velocity"):
             if getattr(self, name) is not None:

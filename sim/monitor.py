@@ -8,7 +8,11 @@ The monitor measures independently of the controller (it never asks the controll
   ``max_contact_events`` kept in full.
 * **Clearance**: the robot chassis is a cylinder of the footprint radius, so the gap between a robot and
   the obstacles is the distance from its centre to the nearest obstacle or wall minus the radius (shapely,
-  vectorised over the fleet), and between two robots the centre distance minus two radii.
+  vectorised over the fleet), and between two robots the centre distance minus two radii. The exact
+  obstacle distance is recomputed only for robots whose lower bound (last exact gap minus the distance
+  travelled since) could set a new minimum, so the minimum is exact at every step at a fraction of the cost.
+* Contacts are read from PyBullet on every step where some gap is within ``contact_check_margin``; on the
+  other steps no contact is geometrically possible (the bodies are farther apart than any tilt can close).
 * **Arrivals**: a vertex is visited when the robot's centre comes within ``vertex_tolerance`` of it, or
   crosses the perpendicular through it while within one footprint radius. A vertex driven through is
   passed at the closest approach; where the plan stops (start, turns in place, waits, goal: a vertex
@@ -214,17 +218,50 @@ class Monitor:
         self.counts = {"robot_obstacle": 0, "robot_robot": 0}
         self.events: list[ContactEvent] = []
         self.touching: set[tuple[int, int]] = set()
+        self.contact_reads = 0
+        """Physics steps on which PyBullet's contact list was read (the others could not have a contact)."""
+        # Exact obstacle gap at the last evaluation and distance travelled since: gap - travelled bounds the
+        # gap from below, so the exact distance is recomputed only where the bound could set a new minimum.
+        self._obstacle_gap = np.full(n, -np.inf)
+        self._since = np.zeros(n)
+        self._gate = np.zeros((n, 4))
+        for i in range(n):
+            self._refresh_gate(i)
 
     def step(self, t: float, positions: np.ndarray) -> None:
         """Check the state after the physics step that ended at time t [s]; positions is (n, 2) [m]."""
-        self._contacts(t)
-        self._clearance(positions)
         step = np.hypot(*(positions - self.last).T) if self.last is not None else np.zeros(len(positions))
         self.distance += step
         self.last = positions.copy()
+        nearest = self._clearance(positions, step)
+        margin = self.config.contact_check_margin
+        if margin < 0 or nearest <= margin:
+            self.contact_reads += 1
+            self._contacts(t)
+        elif self.touching:
+            self.touching = set()
         speeds = step / self.config.dt
-        for tracker, (x, y), v in zip(self.trackers, positions, speeds):
-            tracker.update(t, float(x), float(y), float(v))
+        # Arrival trackers only run where something can happen: near the next place, or during a visit.
+        d = np.hypot(positions[:, 0] - self._gate[:, 0], positions[:, 1] - self._gate[:, 1])
+        active = np.where(self._gate[:, 3] > 0, d > self._gate[:, 2], d <= self._gate[:, 2])
+        for i in np.flatnonzero(active):
+            self.trackers[i].update(t, float(positions[i, 0]), float(positions[i, 1]), float(speeds[i]))
+            self._refresh_gate(i)
+
+    def _refresh_gate(self, i: int) -> None:
+        """When tracker i must next be called: (x, y, reach, outside) = within reach of (x, y), or beyond it."""
+        tr = self.trackers[i]
+        if tr.visiting is not None:
+            x, y = tr.places[tr.visiting]
+            if tr.visiting == len(tr.places) - 1 and tr.reached_goal:
+                self._gate[i] = (x, y, tr.tolerance, 1.0)  # parked at the goal: only if pushed off it
+            else:
+                self._gate[i] = (x, y, np.inf, 0.0)  # every step of a visit (rest and closest approach)
+        elif tr.next < len(tr.places):
+            x, y = tr.places[tr.next]
+            self._gate[i] = (x, y, max(tr.tolerance, tr.radius), 0.0)
+        else:
+            self._gate[i] = (0.0, 0.0, -1.0, 0.0)
 
     def _contacts(self, t: float) -> None:
         now: set[tuple[int, int]] = set()
@@ -254,14 +291,27 @@ class Monitor:
                                                 tuple(float(v) for v in pos), float(max(-cp[8], 0.0))))
         self.touching = now
 
-    def _clearance(self, positions: np.ndarray) -> None:
+    def _clearance(self, positions: np.ndarray, step: np.ndarray) -> float:
+        """Update the minimum gaps; returns the smallest current gap bound over the fleet [m]."""
         xmin, ymin, xmax, ymax = self.bounds
         x, y = positions[:, 0], positions[:, 1]
-        gap = np.minimum.reduce([x - xmin, xmax - x, y - ymin, ymax - y])
+        gap = np.minimum.reduce([x - xmin, xmax - x, y - ymin, ymax - y]) - self.radius
         if self.obstacles is not None:
-            gap = np.minimum(gap, shapely.distance(shapely.points(positions), self.obstacles))
-        np.minimum(self.min_obstacle_gap, gap - self.radius, out=self.min_obstacle_gap)
+            self._since += step
+            bound = self._obstacle_gap - self._since
+            need = np.flatnonzero((bound <= self.min_obstacle_gap) | (bound <= self.config.contact_check_margin))
+            if len(need):
+                exact = shapely.distance(shapely.points(positions[need]), self.obstacles) - self.radius
+                self._obstacle_gap[need] = exact
+                self._since[need] = 0.0
+                bound[need] = exact
+            gap = np.minimum(gap, bound)
+        np.minimum(self.min_obstacle_gap, gap, out=self.min_obstacle_gap)
+        nearest = float(gap.min())
         if len(positions) > 1:
             d = np.hypot(x[:, None] - x[None, :], y[:, None] - y[None, :])
             np.fill_diagonal(d, np.inf)
-            np.minimum(self.min_robot_gap, d.min(axis=1) - 2 * self.radius, out=self.min_robot_gap)
+            robot_gap = d.min(axis=1) - 2 * self.radius
+            np.minimum(self.min_robot_gap, robot_gap, out=self.min_robot_gap)
+            nearest = min(nearest, float(robot_gap.min()))
+        return nearest

@@ -11,15 +11,16 @@ step, the body velocities and wheel speeds to command:
 * **Rotate in place** while the heading error to the look-ahead point exceeds ``rotate_in_place_angle``
   (with hysteresis: until it is below a third of it).
 * **Regulation**: speed scaled down when the pursuit arc is tighter than ``min_turning_radius``.
-* **Schedule keeping**: the speed tracks the plan's progress ``s_ref(t)``: late robots chase it
-  (``v_ref + sqrt(2 a lag)``, up to the speed limit), early ones slow down (``v_ref + gain * lag``), the next
-  vertex is never reached before its planned time (``v <= d / (t_k - t)``), and a robot waits at a wait
-  vertex until its planned departure.
+* **Schedule keeping**: the speed chases the plan's progress a short horizon ahead,
+  ``v = (s_ref(t + h) - s) / h``: a late robot hurries (up to the speed limit), an early one slows down,
+  the next vertex is never reached before its planned time (``v <= d / (t_k - t)``), and a robot waits at
+  a wait vertex (the plan's turn-in-place stays are waits too) until its planned departure.
 * Acceleration limits on v and omega, and both wheel speeds saturated by one factor to ``max_wheel_speed``.
 """
 
 from __future__ import annotations
 
+import bisect
 import math
 from dataclasses import dataclass
 from typing import Sequence
@@ -122,18 +123,17 @@ def regulated_speed(speed: float, curvature: float, min_turning_radius: float) -
     return float(speed / (abs(curvature) * min_turning_radius))
 
 
-def tracking_speed(lag: float, planned_speed: float, gain: float, acceleration: float) -> float:
-    """Speed [m/s] that keeps to the schedule: the plan's speed, plus a catch-up term when lag [m] > 0.
+def tracking_speed(target: float, progress: float, horizon: float) -> float:
+    """Speed [m/s] that brings progress [m] to the plan's progress target [m] horizon [s] from now.
 
-    Late robots chase the planned position like a moving stop point (+ sqrt(2 a lag)), which closes the gap
-    as fast as the acceleration allows; early robots are slowed in proportion (gain [1/s]).
+    Chasing where the plan will be (rather than matching its speed now) keeps a robot accelerating along
+    the plan's trapezoid even though the plan is a piecewise-linear reading of it, and makes a late robot
+    hurry in proportion to its lag (limited by the speed limit).
 
-    >>> tracking_speed(0.5, 1.0, 1.5, 1.0), tracking_speed(-0.2, 1.0, 1.5, 1.0)
-    (2.0, 0.7)
+    >>> round(tracking_speed(1.3, 1.0, 0.3), 9), tracking_speed(1.0, 1.1, 0.3) < 0
+    (1.0, True)
     """
-    if lag > 0:
-        return float(planned_speed + math.sqrt(2.0 * acceleration * lag))
-    return float(planned_speed + gain * lag)
+    return float((target - progress) / horizon)
 
 
 def braking_speed(distance: float, deceleration: float) -> float:
@@ -165,12 +165,15 @@ class PurePursuit:
         # Distinct places ("groups"), each with arrival and departure times.
         keep = [0] + [k for k in range(1, len(pts)) if steps[k - 1] > SAME_PLACE]
         last = [keep[i + 1] - 1 for i in range(len(keep) - 1)] + [len(pts) - 1]
-        self.points = pts[keep]
-        self.arc = self._ref_s[keep]
-        self.t_arrive = self._ref_t[keep]
-        self.t_depart = self._ref_t[last]
+        # Plain floats from here on: this runs for every robot at the control rate.
+        self.points = [(float(x), float(y)) for x, y in pts[keep]]
+        self.arc = [float(v) for v in self._ref_s[keep]]
+        self.t_arrive = [float(v) for v in self._ref_t[keep]]
+        self.t_depart = [float(v) for v in self._ref_t[last]]
+        self._ref_s = [float(v) for v in self._ref_s]
+        self._ref_t = [float(v) for v in self._ref_t]
         n = len(self.points)
-        self.stop = np.zeros(n, dtype=bool)
+        self.stop = [False] * n
         self.stop[-1] = True
         for g in range(1, n - 1):
             sharp = turn_angle(self.points[g - 1], self.points[g], self.points[g + 1]) > config.corner_angle
@@ -186,30 +189,34 @@ class PurePursuit:
 
     # -- schedule --------------------------------------------------------------------------------------
 
-    def reference(self, t: float, dt: float) -> tuple[float, float]:
-        """Planned progress along the path [m] at time t [s] and the planned speed [m/s] just after it."""
-        s0 = float(np.interp(t, self._ref_t, self._ref_s))
-        s1 = float(np.interp(t + dt, self._ref_t, self._ref_s))
-        return s0, (s1 - s0) / dt
+    def reference(self, t: float) -> float:
+        """Planned progress along the path [m] at time t [s] (linear between the plan's vertices)."""
+        times, arc = self._ref_t, self._ref_s
+        k = bisect.bisect_right(times, t)
+        if k == 0:
+            return arc[0]
+        if k == len(times):
+            return arc[-1]
+        t0, t1 = times[k - 1], times[k]
+        return arc[k - 1] + (arc[k] - arc[k - 1]) * (t - t0) / (t1 - t0)
 
     def progress(self, xy: Sequence[float]) -> float:
         """Arc length [m] of the robot's projection on its current segment."""
         g = self.target
         if g == 0:
             return 0.0
-        a, b = self.points[g - 1], self.points[g]
-        seg = b - a
-        length = float(self.arc[g] - self.arc[g - 1])
-        u = float(np.dot(np.asarray(xy) - a, seg) / length) if length > 0 else 0.0
-        return float(self.arc[g - 1] + min(max(u, 0.0), length))
-
-    def _point_at(self, s: float) -> np.ndarray:
-        g = int(np.searchsorted(self.arc, s, side="left"))
-        g = min(max(g, 1), len(self.arc) - 1)
-        a, b = self.points[g - 1], self.points[g]
+        (ax, ay), (bx, by) = self.points[g - 1], self.points[g]
         length = self.arc[g] - self.arc[g - 1]
-        f = 0.0 if length <= 0 else (s - self.arc[g - 1]) / length
-        return a + min(max(f, 0.0), 1.0) * (b - a)
+        u = ((xy[0] - ax) * (bx - ax) + (xy[1] - ay) * (by - ay)) / length if length > 0 else 0.0
+        return self.arc[g - 1] + min(max(u, 0.0), length)
+
+    def _point_at(self, s: float) -> tuple[float, float]:
+        g = bisect.bisect_left(self.arc, s)
+        g = min(max(g, 1), len(self.arc) - 1)
+        (ax, ay), (bx, by) = self.points[g - 1], self.points[g]
+        length = self.arc[g] - self.arc[g - 1]
+        f = 0.0 if length <= 0 else min(max((s - self.arc[g - 1]) / length, 0.0), 1.0)
+        return (ax + f * (bx - ax), ay + f * (by - ay))
 
     def _next_stop(self) -> int:
         g = self.target
@@ -217,24 +224,27 @@ class PurePursuit:
             g += 1
         return g
 
-    def _advance(self, xy: np.ndarray, t: float) -> None:
-        """Mark the places reached: within goal_tolerance, or (not a stop point) past its perpendicular."""
+    def _advance(self, xy: tuple[float, float], t: float) -> None:
+        """Mark the places reached: a stop point within goal_tolerance, any other vertex past its perpendicular."""
         n = len(self.points)
         tol = self.config.goal_tolerance
         while self.target < n:
             g = self.target
             if self.reached_at[g] is None:
-                p = self.points[g]
-                near = float(np.hypot(*(xy - p))) <= tol
-                crossed = not self.stop[g] and float(np.dot(xy - p, p - self.points[g - 1])) >= 0.0
-                if not (near or crossed):
+                px, py = self.points[g]
+                if self.stop[g]:
+                    reached = math.hypot(xy[0] - px, xy[1] - py) <= tol
+                else:  # driven through: passed when its perpendicular is crossed (the time cap keeps it on time)
+                    qx, qy = self.points[g - 1]
+                    reached = (xy[0] - px) * (px - qx) + (xy[1] - py) * (py - qy) >= 0.0
+                if not reached:
                     return
                 self.reached_at[g] = float(t)
             if g == n - 1:
                 self.done = True
                 return
-            if t + TIME_EPS < self.t_depart[g]:
-                return  # reached, but the plan says wait here
+            if self.stop[g] and t + TIME_EPS < self.t_depart[g]:
+                return  # at a stop point before the plan leaves it: wait here
             self.target = g + 1
 
     # -- control ---------------------------------------------------------------------------------------
@@ -242,7 +252,7 @@ class PurePursuit:
     def update(self, pose: Pose, t: float, dt: float) -> Command:
         """Wheel speeds for the next dt [s] given the measured pose (x [m], y [m], yaw [rad]) at time t [s]."""
         lim, cfg = self.limits, self.config
-        xy = np.asarray(pose[:2], dtype=float)
+        xy = (float(pose[0]), float(pose[1]))
         if not self.done:
             self._advance(xy, t)
         if self.done:
@@ -252,19 +262,18 @@ class PurePursuit:
         stop = self._next_stop()
         s = self.progress(xy)
         holding = self.reached_at[g] is not None  # at a wait vertex before its departure time
-        look = self._point_at(min(s + cfg.lookahead_distance, float(self.arc[stop])))
+        look = self._point_at(min(s + cfg.lookahead_distance, self.arc[stop]))
         if holding:
             # Face the way out while waiting.
-            look = self._point_at(min(float(self.arc[g]) + cfg.lookahead_distance, float(self.arc[-1])))
+            look = self._point_at(min(self.arc[g] + cfg.lookahead_distance, self.arc[-1]))
         alpha, _, kappa = pursuit_curvature(pose, look)
 
         # Speed limits: schedule tracking, arrive-not-early caps, braking to the next stop, curvature.
-        s_ref, v_ref = self.reference(t, dt)
-        v = min(max(tracking_speed(s_ref - s, v_ref, cfg.schedule_gain, lim.max_acceleration), 0.0), self.speed)
+        v = min(max(tracking_speed(self.reference(t + cfg.schedule_horizon), s, cfg.schedule_horizon), 0.0), self.speed)
         if self.t_arrive[g] > t + TIME_EPS and self.reached_at[g] is None:
-            v = min(v, max(float(self.arc[g]) - s, 0.0) / (self.t_arrive[g] - t))
-        d_stop = float(self.arc[stop]) - s
-        brake = braking_speed(d_stop, 0.9 * lim.max_acceleration)
+            v = min(v, max(self.arc[g] - s, 0.0) / (self.t_arrive[g] - t))
+        d_stop = self.arc[stop] - s
+        brake = braking_speed(d_stop, lim.max_acceleration)
         if d_stop > 0.5 * cfg.goal_tolerance:
             brake = max(brake, cfg.min_speed)
         v = min(v, brake)
