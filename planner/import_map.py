@@ -249,8 +249,15 @@ def convert_map(path: str | Path, settings: ImportSettings = ImportSettings(), *
     command, when given, is recorded in the world's description (the CLI passes the command line).
     """
     started = time.perf_counter()
-    source = str(path)
     grid = read_grid(path, resolution=settings.resolution)
+    return convert_grid(grid, settings, command=command, started=started)
+
+
+def convert_grid(grid: OccupancyGrid, settings: ImportSettings = ImportSettings(), *, command: str | None = None,
+                 started: float | None = None) -> MapConversion:
+    """The world of an already-read grid (see convert_map); settings.resolution is not applied here."""
+    started = time.perf_counter() if started is None else started
+    source = grid.source
     rows, cols = grid.shape
     unknown_is_occupied = settings.unknown == "occupied"
     blocked = grid.blocked(unknown_is_occupied=unknown_is_occupied)
@@ -281,7 +288,7 @@ def convert_map(path: str | Path, settings: ImportSettings = ImportSettings(), *
     else:
         safety = PlannerSettings.safety_distance
     planner_settings = PlannerSettings(safety_distance=round(safety, COORD_DECIMALS), adaptive_safety_distance=True)
-    name = settings.name or f"map-{Path(path).stem}"
+    name = settings.name or f"map-{Path(source).stem}"
     description = describe(grid, polys, robots_from, settings.radius, safety, command)
     data: dict[str, Any] = {
         "name": name,
@@ -320,27 +327,42 @@ def describe(grid: OccupancyGrid, polys: MapPolygons, robots_from: str, radius: 
     return text
 
 
-def import_benchmark(*, mapf_dir: str | Path | None = None, grid_size: int = 1024, seed: int = 0) -> list[dict[str, Any]]:
-    """Conversion time [s] and vertex counts for the MAPF warehouse and a synthetic grid_size^2 grid.
+def import_benchmark(*, mapf_dir: str | Path | None = None, grid_size: int = 1024, seed: int = 0, repeat: int = 3,
+                     worst_case: bool = True) -> list[dict[str, Any]]:
+    """Conversion time [s] and vertex counts for the MAPF warehouse and synthetic grid_size^2 grids.
 
-    Rows: the warehouse polygonised exactly, the warehouse as a whole world (10 scenario agents, validation
-    included), and the synthetic grid (smooth random blobs, ~30 % blocked, walls around) exactly and with a
-    one-cell tolerance. Times are one run each on this machine (wall clock).
+    Rows: the warehouse polygonised exactly, and as a whole world (its scenario's first 10 agents, validation
+    included); smooth random blobs (~30 % blocked, walls around) exactly and with a one-cell tolerance, and
+    as a whole world (4 random robots, validated); with worst_case, salt noise (20 % of cells blocked
+    independently: tens of thousands of tiny polygons, many touching only at corners). Polygon times are
+    the best of ``repeat`` runs, world times and the worst case one run (wall clock, this machine).
     """
     mapf_dir = Path(mapf_dir) if mapf_dir is not None else Path(__file__).resolve().parents[2] / "shared" / "benchmarks" / "mapf"
     warehouse = mapf_dir / "warehouse-10-20-10-2-1.map"
     scen = mapf_dir / "warehouse-10-20-10-2-1-random-1.scen"
     rows: list[dict[str, Any]] = []
     grid = read_grid(warehouse)
-    rows.append(_bench_row("mapf warehouse-10-20-10-2-1 (polygons)", polygonize_grid(grid)))
+    rows.append(_bench_row("mapf warehouse-10-20-10-2-1 polygons", _best(lambda: polygonize_grid(grid), repeat)))
     conversion = convert_map(warehouse, ImportSettings(scen=str(scen), agents=10))
-    rows.append(_bench_row("mapf warehouse-10-20-10-2-1 (world, 10 agents, validated)", conversion.polygons,
-                           total_s=conversion.seconds))
-    synthetic = synthetic_grid(grid_size, seed=seed)
+    rows.append(_bench_row("mapf warehouse-10-20-10-2-1 world (10 agents, validated)", conversion.polygons, total_s=conversion.seconds))
+    blobs = synthetic_grid(grid_size, seed=seed)
     for tol in (0.0, 1.0):
-        rows.append(_bench_row(f"synthetic {grid_size}x{grid_size} blobs (tolerance {tol:g} cell)",
-                               polygonize_grid(synthetic, tolerance=tol)))
+        rows.append(_bench_row(f"synthetic {grid_size}x{grid_size} blobs polygons (tolerance {tol:g} cell)",
+                               _best(lambda: polygonize_grid(blobs, tolerance=tol), repeat)))
+    conversion = convert_grid(blobs, ImportSettings(simplify=1.0, robots=4, seed=seed))
+    rows.append(_bench_row(f"synthetic {grid_size}x{grid_size} blobs world (tolerance 1 cell, 4 random robots, validated)",
+                           conversion.polygons, total_s=conversion.seconds))
+    if worst_case:
+        rng = np.random.default_rng(seed)
+        occupied = rng.random((grid_size, grid_size)) < 0.2
+        noise = OccupancyGrid(occupied, np.zeros_like(occupied), 1.0, (0.0, 0.0), f"<salt noise {grid_size}>", "image")
+        rows.append(_bench_row(f"synthetic {grid_size}x{grid_size} salt noise 20 % polygons (worst case)", polygonize_grid(noise)))
     return rows
+
+
+def _best(run, repeat: int) -> MapPolygons:
+    """The run with the smallest polygonize time of ``repeat`` (all give the same polygons)."""
+    return min((run() for _ in range(max(1, repeat))), key=lambda p: p.seconds)
 
 
 def _bench_row(case: str, polys: MapPolygons, *, total_s: float | None = None) -> dict[str, Any]:

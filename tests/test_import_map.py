@@ -511,11 +511,12 @@ def test_shipped_warehouse_worlds_simulate_without_contacts(name, tmp_path):
 
 @needs_mapf
 def test_import_benchmark_rows():
-    rows = import_benchmark(mapf_dir=MAPF, grid_size=256)
+    rows = import_benchmark(mapf_dir=MAPF, grid_size=128, repeat=1)
     by_case = {r["case"]: r for r in rows}
-    warehouse = by_case["mapf warehouse-10-20-10-2-1 (polygons)"]
+    assert len(by_case) == 6
+    warehouse = by_case["mapf warehouse-10-20-10-2-1 polygons"]
     assert (warehouse["cells"], warehouse["vertices_exact"], warehouse["vertices_world"], warehouse["obstacles"]) == (10143, 808, 816, 202)
-    exact, simple = by_case["synthetic 256x256 blobs (tolerance 0 cell)"], by_case["synthetic 256x256 blobs (tolerance 1 cell)"]
-    assert exact["cells"] == 65536 and exact["vertices_exact"] == simple["vertices_exact"]
+    exact, simple = by_case["synthetic 128x128 blobs polygons (tolerance 0 cell)"], by_case["synthetic 128x128 blobs polygons (tolerance 1 cell)"]
+    assert exact["cells"] == 128 * 128 and exact["vertices_exact"] == simple["vertices_exact"]
     assert simple["vertices_simplified"] < exact["vertices_simplified"]
     assert all(r["polygonize_s"] >= 0 for r in rows)
