@@ -65,6 +65,13 @@ def rack_warehouse(racks: int = 200, *, seed: int = 0, queries: int = 10):
     Racks are 4 m x 1 m, 1.5 m apart in a row and 2 m between rows, 2 m from the walls: grown by the 0.3 m
     radius they stay apart (no merging), so the grown obstacles have exactly 4 * racks vertices. Robots
     start and end at random points of the aisles (one robot per query; validated like any world).
+
+    >>> w = rack_warehouse(20, queries=2)
+    >>> w.bounds, len(w.obstacles), len(w.robots)
+    ((0.0, 0.0, 57.5, 8.0), 20, 2)
+    >>> from planner.geometry import ConfigurationSpace
+    >>> sum(len(p.exterior.coords) - 1 for p in ConfigurationSpace.build(w.bounds, w.obstacle_polygons(), 0.3).obstacles)
+    80
     """
     from planner.world import world_from_dict
 
@@ -172,16 +179,21 @@ def bench_world(world, *, repeat: int, algorithms: Sequence[str] = ALGORITHMS) -
 # Peers: pyvisgraph and extremitypathfinder on the same grown obstacles
 
 
-def peer_case(world, *, name: str) -> dict[str, Any]:
-    """The grown obstacles, free-region boundary and queries of a world, as plain JSON for the peer worker."""
-    from planner.geometry import polygon_parts
+def peer_case(world, *, name: str, merged: bool = True) -> dict[str, Any]:
+    """The grown obstacles, free-region boundary and queries of a world, as plain JSON for the peer worker.
+
+    merged=True gives the peers our merged grown obstacles (what our VG searches); merged=False gives each
+    obstacle grown on its own, overlaps and shared edges left in: the degenerate input they must handle.
+    """
+    from planner.geometry import grow, polygon_parts
     from planner.vg import VGPlanner
 
     cs = VGPlanner(world).cspace
     parts = polygon_parts(cs.free)
     x0, y0, x1, y1 = cs.inner_bounds
     walls_free = len(parts) == 1 and len(cs.obstacles) == len(parts[0].interiors)
-    holes = [[list(map(float, c)) for c in list(o.exterior.coords)[:-1]] for o in cs.obstacles]
+    shapes = cs.obstacles if merged else grow(world.obstacle_polygons(), world.robot.radius)
+    holes = [[list(map(float, c)) for c in list(o.exterior.coords)[:-1]] for o in shapes]
     return {
         "name": name,
         "obstacles": holes,
@@ -190,6 +202,7 @@ def peer_case(world, *, name: str) -> dict[str, Any]:
         "boundary": [[x0, y0], [x1, y0], [x1, y1], [x0, y1]],
         "queries": [[*r.start, *r.goal] for r in world.robots],
         "vertices": int(sum(len(h) for h in holes)),
+        "merges": len(cs.obstacles) < len(world.obstacles),
     }
 
 
@@ -338,7 +351,13 @@ def vg_figures(world, *, repeat: int) -> dict[str, Any]:
 
 
 def format_table(rows: Sequence[dict[str, Any]], title: str = "") -> str:
-    """An aligned text table of dict rows (floats with 4 significant digits)."""
+    """An aligned text table of dict rows (floats with 4 significant digits, NaN as '-').
+
+    >>> print(format_table([{"a": 1, "b": 0.123456}, {"a": 22, "b": float("nan")}]), end="")
+     a       b
+     1  0.1235
+    22       -
+    """
     if not rows:
         return f"{title}\n  (none)\n" if title else ""
     keys = list(dict.fromkeys(k for r in rows for k in r))
@@ -423,6 +442,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         if case["vertices"] <= args.peer_max_vertices:
             peer_cases.append(case)
             ours[world.name] = vg_figures(world, repeat=repeat)
+            if case["merges"]:  # also hand the peers the unmerged grown obstacles (overlaps, shared edges)
+                peer_cases.append(peer_case(world, name=f"{world.name}/unmerged", merged=False))
+                ours[f"{world.name}/unmerged"] = ours[world.name]
     print(format_table(world_rows, "Shipped worlds (times are medians; vs_vg_opt = length / VG optimum at the same clearance)"), flush=True)
 
     synthetic = rack_warehouse(racks, queries=nq)
