@@ -328,8 +328,10 @@ def test_paper_world_ca_considers_a_subset_without_falling_back(algorithm):
         assert not result.fell_back, result.note
         considered[task.id] = result.obstacles_considered
         assert plan_of(path, "vg", task.id).obstacles_considered == 6
-    # each baseline crosses: R1 O1, O3, O4; R2 O3; R3 O2, O3, O5 (see worlds/generate.py)
-    assert considered["R2"] >= 1 and all(1 <= k < 6 for k in considered.values())
+    # each baseline crosses: R1 O1, O3, O4; R2 O3; R3 O2, O3, O5 (see worlds/generate.py): CA must consider
+    # at least those, and (the paper's point) fewer than VG's six
+    crossed = {"R1": 3, "R2": 1, "R3": 3}
+    assert all(crossed[r] <= k < 6 for r, k in considered.items()), considered
 
 
 def test_u_trap_ca_leaves_the_pocket_around_an_arm():
