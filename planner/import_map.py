@@ -21,7 +21,7 @@ import os
 import sys
 import tempfile
 import time
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -301,6 +301,9 @@ def convert_grid(grid: OccupancyGrid, settings: ImportSettings = ImportSettings(
         "planner": settings_dict(planner_settings),
     }
     world = world_from_dict(data, source=source, default_name=name)
+    log.info("%s: %d cells, %d blocked; %d outer and %d hole contours; vertices %d exact, %d simplified, %d in %d obstacles",
+             source, rows * cols, polys.blocked_cells, polys.outer_contours, polys.hole_contours, polys.vertices_exact,
+             polys.vertices_simplified, polys.vertices_world, len(polys.obstacles))
     return MapConversion(world=world, data=data, polygons=polys, robots_from=robots_from,
                          seconds=time.perf_counter() - started)
 
