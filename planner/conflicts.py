@@ -116,8 +116,14 @@ class Pieces:
         return Pieces(self.robot[mask], self.t0[mask], self.t1[mask], self.p0[mask], self.p1[mask], self.v[mask], self.state[mask])
 
     def geometries(self) -> np.ndarray:
-        """Swept segment of each piece (a point when standing), for the spatial index."""
-        return shapely.linestrings(np.stack([self.p0, self.p1], axis=1))
+        """Swept segment of each piece (a point when standing: GEOS mis-indexes zero-length lines)."""
+        out = np.empty(len(self), dtype=object)
+        standing = np.all(self.p0 == self.p1, axis=1)
+        if standing.any():
+            out[standing] = shapely.points(self.p0[standing])
+        if (~standing).any():
+            out[~standing] = shapely.linestrings(np.stack([self.p0[~standing], self.p1[~standing]], axis=1))
+        return out
 
 
 def piece_arrays(path: Sequence[Point2], times: Sequence[float], robot: int, *, parked_ends: bool = True) -> Pieces:
@@ -395,15 +401,35 @@ class Traffic:
         ids = [*self.ids, my_id]  # the new robot has index -1, i.e. the last name
         return conflicts_from(mine, theirs, closest_approach(mine, theirs, i, j, self.allowed), ids, self.allowed)
 
-    def motion_free(self, path: Sequence[Point2], times: Sequence[float]) -> bool:
-        """Whether a stretch of motion (no parked ends) keeps clear of every committed robot."""
+    def near(self, path: Sequence[Point2]) -> np.ndarray:
+        """Indices of committed pieces whose swept segment comes within the allowed distance of the polyline."""
+        theirs = self.pieces
+        if not len(theirs):
+            return np.zeros(0, dtype=int)
+        line = shapely.linestrings(path) if len(set(map(tuple, path))) > 1 else shapely.points(path[0])
+        return np.unique(self._tree.query(line, predicate="dwithin", distance=self.allowed))
+
+    def motion_free(self, path: Sequence[Point2], times: Sequence[float], *, near: np.ndarray | None = None) -> bool:
+        """Whether a stretch of motion (no parked ends) keeps clear of every committed robot.
+
+        near: the pieces to test (from near(path)), to skip the spatial query when one stretch is tried at
+        many departure times.
+        """
         theirs = self.pieces
         if not len(theirs):
             return True
         mine = piece_arrays(path, times, -1, parked_ends=False)
         if not len(mine):
             return True
-        i, j = candidate_pairs(mine, theirs, self.allowed, tree=self._tree)
+        if near is None:
+            i, j = candidate_pairs(mine, theirs, self.allowed, tree=self._tree)
+        else:
+            if not len(near):
+                return True
+            i = np.repeat(np.arange(len(mine)), len(near))
+            j = np.tile(near, len(mine))
+            overlap = np.maximum(mine.t0[i], theirs.t0[j]) < np.minimum(mine.t1[i], theirs.t1[j])
+            i, j = i[overlap], j[overlap]
         if not len(i):
             return True
         return not bool(closest_approach(mine, theirs, i, j, self.allowed).hit.any())

@@ -43,6 +43,8 @@ log = logging.getLogger(__name__)
 
 #: Delay rounds per robot before its path is corrected instead.
 MAX_WAIT_ROUNDS = 40
+#: Waypoints tried, from the last one before the conflict backwards, when looking for a wait that clears it.
+WAIT_VERTICES_TRIED = 3
 #: First trial delay [s] of the shortest-wait search (then doubled until the conflict clears).
 FIRST_DELAY = 0.25
 #: SIPP: states expanded before the search gives up.
@@ -117,6 +119,7 @@ def plan_fleet(world: World, *, algorithm: str | None = None, resolve: bool = Tr
     found = find_conflicts(lone_plans, world.robot.radius, settings.margin, vertex_window=settings.window(world.robot))
     continuous = [c for c in found if c.kind != "vertex"]
     order = priority_order(world, {rid: s.duration for rid, s in lone.items()}, settings.priority)
+    order = precedence_order(world, {rid: m.path for rid, m in base.items()}, order, scheduler.allowed)
     if resolve:
         motions, orders_tried, order = scheduler.resolve(base, order)
     else:
@@ -198,6 +201,46 @@ def priority_order(world: World, durations: dict[str, float], rule: str) -> list
         return [t.id for t in world.robots]
     sign = -1.0 if rule == "longest_first" else 1.0
     return sorted(index, key=lambda rid: (sign * durations[rid], index[rid]))
+
+
+def precedence_order(world: World, paths: dict[str, Sequence[Point2]], order: Sequence[str], allowed: float) -> list[str]:
+    """Adjust a priority order so parked robots do not block others: start on a path first, goal on a path last.
+
+    A robot whose goal lies within allowed [m] of another's path is planned after it (it can wait for the
+    other to pass before parking, while the reverse would need a detour); one whose start lies on another's
+    path is planned before it (it leaves first instead of being run into). Constraints that would close a
+    cycle are dropped; otherwise the given order decides.
+
+    >>> from planner.world import world_from_dict
+    >>> w = world_from_dict({"bounds": [0, 0, 10, 4], "obstacles": [], "robots": [
+    ...     {"id": "parker", "start": [1, 3], "goal": [5, 1]}, {"id": "passer", "start": [0.5, 1], "goal": [9.5, 1]}]})
+    >>> paths = {"parker": [(1, 3), (5, 1)], "passer": [(0.5, 1), (9.5, 1)]}
+    >>> precedence_order(w, paths, ["parker", "passer"], 0.65)
+    ['passer', 'parker']
+    """
+    import networkx as nx
+
+    ids = list(order)
+    rank = {rid: k for k, rid in enumerate(ids)}
+    tasks = {t.id: t for t in world.robots}
+    lines = [shapely.linestrings(paths[r]) if len(paths[r]) > 1 else shapely.points(paths[r][0]) for r in ids]
+    dag = nx.DiGraph()
+    dag.add_nodes_from(ids)
+    wanted: list[tuple[int, str, str]] = []
+    for key, goal_side in (("goal", True), ("start", False)):
+        points = shapely.points([getattr(tasks[r], key) for r in ids])
+        tree = shapely.STRtree(points)
+        path_idx, point_idx = tree.query(np.asarray(lines, dtype=object), predicate="dwithin", distance=allowed)
+        for a, b in zip(path_idx.tolist(), point_idx.tolist()):
+            if a == b:
+                continue
+            mover, parker = ids[a], ids[b]
+            edge = (mover, parker) if goal_side else (parker, mover)
+            wanted.append((min(rank[mover], rank[parker]), *edge))
+    for _, u, v in sorted(wanted):
+        if not dag.has_edge(u, v) and not nx.has_path(dag, v, u):
+            dag.add_edge(u, v)
+    return list(nx.lexicographical_topological_sort(dag, key=lambda r: rank[r]))
 
 
 def _make_planner(world: World, algorithm: str | None):
@@ -303,6 +346,7 @@ class FleetScheduler:
         fitted, blocker = self._wait_out(rid, motion, traffic)
         if fitted is not None:
             return fitted
+        log.debug("robot %s: waiting cannot clear %s", rid, blocker)
         if self.settings.corrections:
             corrected = self._sipp(rid, motion, traffic)
             if corrected is not None:
@@ -329,20 +373,27 @@ class FleetScheduler:
             k = wait_vertex(sched, c.t_start)
             if k is None:
                 return None, c
+            if c.parked == rid and c.kind == "waiting":
+                k -= 1  # standing longer where it is run into cannot help: arrive there later
             budget = self.settings.max_wait - sum(motion.waits)
-            delay = self._shortest_delay(rid, motion, k, other, traffic, budget)
-            if delay is None:
+            for vertex in range(k, max(-1, k - WAIT_VERTICES_TRIED), -1):
+                delay = self._shortest_delay(rid, motion, vertex, other, traffic, budget, c.t_end)
+                if delay is not None:
+                    motion = motion.with_wait(vertex, delay)
+                    break
+            else:
                 return None, c
-            motion = motion.with_wait(k, delay)
         return None, c
 
     def _shortest_delay(self, rid: str, motion: Motion, k: int, other: str, traffic: Traffic,
-                        budget: float) -> float | None:
-        """Shortest extra wait [s] at waypoint k (within budget) after which rid has no conflict with other."""
+                        budget: float, until: float) -> float | None:
+        """Shortest extra wait [s] at waypoint k (within budget) that clears rid from other until the encounter
+        (ending at until [s]) has passed: no conflict with other starting before until + the wait."""
 
         def clear(delay: float) -> bool:
             m = motion.with_wait(k, delay)
-            return not traffic.conflicts(self.robot_plan(rid, m), only=other)
+            found = traffic.conflicts(self.robot_plan(rid, m), only=other)
+            return not any(c.t_start < until + delay for c in found)
 
         if budget <= 0:
             return None
@@ -530,7 +581,7 @@ class SafeIntervalSearch:
                                                       detour_nodes(centres, traffic.allowed)]))
         self.start, self.goal = ids[0], ids[1]
         self._intervals: dict[int, list[tuple[float, float]]] = {}
-        self._edges: dict[tuple[int, int], tuple[tuple[Point2, ...], tuple[float, ...]]] = {}
+        self._edges: dict[tuple[int, int], tuple[tuple[Point2, ...], tuple[float, ...], np.ndarray]] = {}
         self.expansions = 0
         ends = traffic.pieces.t0[np.isfinite(traffic.pieces.t0)]
         self.horizon = float(ends.max()) if len(ends) else 0.0
@@ -553,20 +604,21 @@ class SafeIntervalSearch:
             self._intervals[node] = safe
         return self._intervals[node]
 
-    def _edge(self, u: int, v: int) -> tuple[tuple[Point2, ...], tuple[float, ...]]:
-        """Points and times (from departure) of the rest-to-rest drive u -> v, ramp breakpoints included."""
+    def _edge(self, u: int, v: int) -> tuple[tuple[Point2, ...], tuple[float, ...], np.ndarray]:
+        """Points and times (from departure) of the rest-to-rest drive u -> v, ramp breakpoints included,
+        and the committed pieces near it."""
         if (u, v) not in self._edges:
             a, b = self.roadmap.points[u], self.roadmap.points[v]
             length = float(np.linalg.norm(b - a))
             marks = ramp_breakpoints(length, self.model.max_speed, self.model.max_acceleration, self.settings.ramp_pieces)
             pts = [tuple(map(float, a))] + [tuple(map(float, a + (b - a) * s / length)) for s, _ in marks] + [tuple(map(float, b))]
             times = [0.0] + [t for _, t in marks] + [move_duration(tuple(a), tuple(b), self.model)]
-            self._edges[(u, v)] = (tuple(pts), tuple(times))
+            self._edges[(u, v)] = (tuple(pts), tuple(times), self.traffic.near([pts[0], pts[-1]]))
         return self._edges[(u, v)]
 
     def _free(self, u: int, v: int, depart: float) -> bool:
-        pts, times = self._edge(u, v)
-        return self.traffic.motion_free(pts, [depart + t for t in times])
+        pts, times, near = self._edge(u, v)
+        return self.traffic.motion_free(pts, [depart + t for t in times], near=near)
 
     def _earliest_departure(self, u: int, v: int, lo: float, hi: float) -> float | None:
         if self._free(u, v, lo):
