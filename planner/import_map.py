@@ -320,7 +320,7 @@ def describe(grid: OccupancyGrid, polys: MapPolygons, robots_from: str, radius: 
     text = (
         f"Converted from {Path(grid.source).name} ({grid.kind}): {polys.cols} x {polys.rows} cells of {grid.resolution:g} m, "
         f"{polys.blocked_cells} blocked{unknown}; map row 0 is the top (y up in the world), bottom-left corner at "
-        f"({grid.origin[0]:g}, {grid.origin[1]:g}) m. OpenCV contours: {polys.outer_contours} outer, {polys.hole_contours} holes; "
+        f"({grid.origin[0]:g}, {grid.origin[1]:g}) m. OpenCV contours: {polys.outer_contours} outer, {_count(polys.hole_contours, 'hole')}; "
         f"vertices {polys.vertices_exact} exact, {polys.vertices_simplified} after outward simplification "
         f"(tolerance {polys.tolerance:g} m), {polys.vertices_world} in {len(polys.obstacles)} hole-free obstacles. "
         f"Robots: {robots_from}, radius {radius:g} m; OCA safety distance {safety:g} m (adaptive)."
@@ -390,6 +390,10 @@ def synthetic_grid(size: int = 1024, *, seed: int = 0, blocked_fraction: float =
     occupied = noise > np.quantile(noise, 1 - blocked_fraction)
     occupied[0, :] = occupied[-1, :] = occupied[:, 0] = occupied[:, -1] = True
     return OccupancyGrid(occupied, np.zeros_like(occupied), 1.0, (0.0, 0.0), f"<synthetic {size}x{size} seed {seed}>", "image")
+
+
+def _count(n: int, noun: str) -> str:
+    return f"{n} {noun}" if n == 1 else f"{n} {noun}s"
 
 
 def _rounded(point: tuple[float, float]) -> tuple[float, float]:
@@ -479,7 +483,7 @@ def summary(conversion: MapConversion, output: Path) -> str:
     return "\n".join([
         f"map       {conversion.world.source}: {p.cols} x {p.rows} cells, {p.blocked_cells} blocked{unknown}, {free} free",
         f"bounds    {list(w.bounds)} m",
-        f"contours  {p.outer_contours} outer, {p.hole_contours} holes ({p.contour_points} traced lattice points)",
+        f"contours  {p.outer_contours} outer, {_count(p.hole_contours, 'hole')} ({p.contour_points} traced lattice points)",
         f"vertices  {p.vertices_exact} exact -> {p.vertices_simplified} simplified (tolerance {p.tolerance:g} m) "
         f"-> {p.vertices_world} in {len(w.obstacles)} hole-free obstacles",
         f"robots    {conversion.robots_from}, radius {w.robot.radius:g} m",

@@ -195,7 +195,7 @@ def split_holes(polygon: Polygon) -> list[Polygon]:
     """Hole-free polygons whose union is exactly ``polygon`` (they share the cut edges).
 
     A vertical line through a hole (at a hole vertex's x strictly inside the hole's span, nearest its middle,
-    so the cut adds few vertices) splits the region into a left and a right part; each part is split again
+    so the cut adds few vertices; else at a cell edge) splits the region into a left and a right part; each part is split again
     until no holes remain. The cut is made at the median hole, so the recursion depth grows with log(holes).
 
     >>> ring = Polygon([(0, 0), (6, 0), (6, 4), (0, 4)], [[(1, 1), (5, 1), (5, 3), (1, 3)]])
@@ -221,7 +221,7 @@ def split_holes(polygon: Polygon) -> list[Polygon]:
 
 
 def _cut_x(polygon: Polygon) -> float:
-    """An x strictly inside the median hole's x span, preferably one of its vertices' x."""
+    """An x strictly inside the median hole's x span: one of its vertices' x, else a cell edge, else its middle."""
     spans = sorted((ring.bounds[0] + ring.bounds[2]) / 2 for ring in polygon.interiors)
     target = spans[len(spans) // 2]
     for ring in polygon.interiors:
@@ -231,6 +231,9 @@ def _cut_x(polygon: Polygon) -> float:
             inside = xs[(xs > x0 + EPS) & (xs < x1 - EPS)]
             if len(inside):
                 return float(inside[np.argmin(np.abs(inside - target))])
+            for grid_line in (np.floor(target), np.ceil(target)):  # a cell edge keeps the new vertices on the grid
+                if x0 + EPS < grid_line < x1 - EPS:
+                    return float(grid_line)
             return float(target)
     return float(target)  # pragma: no cover - the loop always finds the median ring
 
