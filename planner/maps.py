@@ -282,6 +282,8 @@ def read_ros_map(path: str | Path) -> OccupancyGrid:
 
 def read_image_map(path: str | Path, *, resolution: float = 1.0) -> OccupancyGrid:
     """A black-and-white image: a pixel darker than IMAGE_THRESHOLD (grey, mean of colour channels) is occupied."""
+    if not Path(path).is_file():
+        raise WorldError(str(path), "", "file not found")
     grey = _read_grey(str(path), Path(path), where="")
     occupied = grey < IMAGE_THRESHOLD
     return OccupancyGrid(occupied, np.zeros_like(occupied), float(resolution), (0.0, 0.0), str(path), "image")

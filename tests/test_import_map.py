@@ -390,6 +390,8 @@ def test_bad_maps_raise_world_errors(tmp_path):
     bad.write_text("type octile\nheight 3\nwidth 3\nmap\n...\n...\n")
     with pytest.raises(WorldError, match="the header says height 3 but 2 rows follow"):
         load_world(bad)
+    with pytest.raises(WorldError, match="missing.png: file not found"):
+        load_world(tmp_path / "missing.png")
     (tmp_path / "noise.png").write_bytes(b"not a png")
     with pytest.raises(WorldError, match="is not an image OpenCV can read"):
         load_world(tmp_path / "noise.png")
