@@ -266,7 +266,9 @@ def conflicts_from(a: Pieces, b: Pieces, approach: Approach, ids: Sequence[str],
             end = max(end, w1[order[m]])
             m += 1
         g = np.asarray(group)
-        best = int(g[np.argmin(dist[g])])
+        low = g[dist[g] <= dist[g].min() + 1e-9]
+        both_moving = (a.state[i[low]] == MOVING) & (b.state[j[low]] == MOVING)
+        best = int(low[np.argmax(both_moving)])  # on a tie, name the kind from a moment both move
         pi, pj = int(i[best]), int(j[best])
         swap = a.robot[pi] > b.robot[pj]
         t = float(tmin[best])
