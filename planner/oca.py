@@ -140,6 +140,11 @@ class OCAPlanner(Planner):
         polygons = self.world.obstacle_polygons()
         for leg in legs:
             clearance = min(clearance, path_clearance(leg, polygons), wall_clearance(leg, self.world.bounds))
+        if legs:
+            ends = " and ".join(label for label, p, q in (("start", start, s_in), ("goal", goal, g_in)) if p != q)
+            note = "; ".join(x for x in (note, (
+                f"the {ends} lies closer than radius + D_s = {radius + safety:g} m to an obstacle or wall: "
+                f"a straight leg joins it to the inflated free region, so the path keeps {clearance:.3f} m there")) if x)
         return PathResult(
             robot_id=robot_id, algorithm=self.name, path=tuple(path), length=path_length(path),
             obstacles_considered=considered, graph_nodes=nodes, graph_edges=edges,
