@@ -71,7 +71,7 @@ class PhysicsConfig:
     """Standard deviation [m] of a random offset of each start position, drawn from --seed (0: exact starts)."""
     time_limit_s: float | None = None
     """Simulated time limit [s]; None: 1.5 x the latest planned arrival + 10 s."""
-    arrival_tolerance_s: float = 2.0
+    arrival_tolerance_s: float = 1.0
     """A run passes only if every vertex is reached within this many seconds [s] of its planned time."""
     vertex_tolerance: float = 0.1
     """A path vertex counts as reached within this distance [m], or when its perpendicular is crossed."""
@@ -135,7 +135,8 @@ class ControllerConfig:
     schedule_horizon: float = 0.25
     """Schedule keeping [s]: the robot drives to be where the plan will be this far ahead (small: tight tracking)."""
     goal_tolerance: float = 0.05
-    """The robot stops when its centre is this close [m] to the goal; also the corner reach tolerance."""
+    """A stop point (corner, wait, goal) overshot by the robot counts as reached within this distance [m];
+    otherwise the robot drives to within 1 cm of it."""
 
     def __post_init__(self) -> None:
         for name in ("lookahead_distance", "rotate_in_place_angle", "corner_angle", "min_turning_radius",

@@ -124,18 +124,22 @@ class ArrivalTracker:
 
     def update(self, t: float, x: float, y: float, speed: float) -> None:
         """Feed the measured position [m] and speed [m/s] at time t [s]."""
+        here = math.inf
         if self.visiting is not None:
             px, py = self.places[self.visiting]
-            dist = math.hypot(x - px, y - py)
-            if dist > self.tolerance:
+            here = math.hypot(x - px, y - py)
+            if here > self.tolerance:
                 self._close()
+                here = math.inf
             else:
-                self._observe(t, dist, speed)
+                self._observe(t, here, speed)
         if self.next < len(self.places):
             g = self.next
             px, py = self.places[g]
             dist = math.hypot(x - px, y - py)
-            if dist <= self.tolerance:
+            # Places closer than tolerance: hand over midway, or to a stop place where the robot comes to rest.
+            handover = dist < here or (speed < self.rest_speed and self.stops[g])
+            if dist <= self.tolerance and handover:
                 self._close()
                 self.visiting, self.next = g, g + 1
                 self._observe(t, dist, speed)

@@ -16,6 +16,8 @@ step, the body velocities and wheel speeds to command:
   the next vertex is never reached before its planned time (``v <= d / (t_k - t)``), and a robot waits at
   a wait vertex (the plan's turn-in-place stays are waits too) until its planned departure.
 * Acceleration limits on v and omega, and both wheel speeds saturated by one factor to ``max_wheel_speed``.
+* Station keeping: at the goal and while waiting, a slow push (at most ``min_speed``) along the heading
+  holds the robot on its place; velocity-controlled wheels otherwise creep by a few mm/s under the solver.
 """
 
 from __future__ import annotations
@@ -34,6 +36,10 @@ from sim.kinematics import Pose, body_to_wheels, rate_limit, saturate_wheels, wh
 SAME_PLACE = 1e-9
 #: Heading error [rad] a robot waiting at a vertex turns away before it leaves.
 ALIGN_ANGLE = 0.02
+#: A stop point (corner, wait, goal) counts as reached this close [m] (or when overshot within goal_tolerance).
+STOP_PRECISION = 0.01
+#: Gain [1/s] of station keeping at the goal and at wait vertices (velocity-controlled wheels creep slowly).
+HOLD_GAIN = 2.0
 #: Time slack [s] when comparing the clock with planned times.
 TIME_EPS = 1e-9
 
@@ -232,8 +238,11 @@ class PurePursuit:
             g = self.target
             if self.reached_at[g] is None:
                 px, py = self.points[g]
-                if self.stop[g]:
-                    reached = math.hypot(xy[0] - px, xy[1] - py) <= tol
+                if self.stop[g]:  # stop points: come within STOP_PRECISION (or overshoot it within tolerance)
+                    qx, qy = self.points[g - 1]
+                    d = math.hypot(xy[0] - px, xy[1] - py)
+                    over = (xy[0] - px) * (px - qx) + (xy[1] - py) * (py - qy) >= 0.0
+                    reached = d <= STOP_PRECISION or (d <= tol and over)
                 else:  # driven through: passed when its perpendicular is crossed (the time cap keeps it on time)
                     qx, qy = self.points[g - 1]
                     reached = (xy[0] - px) * (px - qx) + (xy[1] - py) * (py - qy) >= 0.0
@@ -256,7 +265,7 @@ class PurePursuit:
         if not self.done:
             self._advance(xy, t)
         if self.done:
-            return self._command(0.0, 0.0, dt, "done")
+            return self._command(self._hold(pose, self.points[-1]), 0.0, dt, "done")
 
         g = self.target
         stop = self._next_stop()
@@ -274,7 +283,7 @@ class PurePursuit:
             v = min(v, max(self.arc[g] - s, 0.0) / (self.t_arrive[g] - t))
         d_stop = self.arc[stop] - s
         brake = braking_speed(d_stop, lim.max_acceleration)
-        if d_stop > 0.5 * cfg.goal_tolerance:
+        if d_stop > 0.5 * STOP_PRECISION:
             brake = max(brake, cfg.min_speed)
         v = min(v, brake)
         if holding:
@@ -290,8 +299,14 @@ class PurePursuit:
             return self._command(0.0, math.copysign(turn, alpha), dt, "rotate")
         self.rotating = False
         if holding and v == 0.0:
-            return self._command(0.0, 0.0, dt, "wait")
+            return self._command(self._hold(pose, self.points[g]), 0.0, dt, "wait")
         return self._command(v, v * kappa, dt, "drive" if v > 0 else "wait")
+
+    def _hold(self, pose: Pose, place: tuple[float, float]) -> float:
+        """Station keeping [m/s]: a slow push along the heading back onto place (wheel motors hold speed, not position)."""
+        ex, ey = place[0] - pose[0], place[1] - pose[1]
+        along = ex * math.cos(pose[2]) + ey * math.sin(pose[2])
+        return max(-self.config.min_speed, min(self.config.min_speed, HOLD_GAIN * along))
 
     def _command(self, v: float, omega: float, dt: float, mode: str) -> Command:
         lim = self.limits

@@ -20,6 +20,9 @@ from sim.config import PhysicsConfig
 #: A part counts as convex when its area is within this fraction of its convex hull's.
 CONVEX_TOLERANCE = 1e-9
 
+#: Collision margin [m] Bullet adds around convex-hull shapes (measured: a sphere reports 1 mm less gap).
+MESH_MARGIN = 0.001
+
 GROUND_RGBA = (0.82, 0.82, 0.80, 1.0)
 WALL_RGBA = (0.35, 0.35, 0.40, 1.0)
 OBSTACLE_RGBA = (0.55, 0.42, 0.30, 1.0)
@@ -133,10 +136,21 @@ def build_scene(world, config: PhysicsConfig, *, client: int) -> Scene:
 
 
 def _prism_body(polygon: Polygon, height: float, client: int) -> int:
-    """A static convex prism; vertices are given relative to the polygon's centroid (the body origin)."""
+    """A static convex prism; vertices are given relative to the polygon's centroid (the body origin).
+
+    Bullet adds a collision margin of MESH_MARGIN around a convex hull, so the collision hull is built from
+    the polygon shrunk by that margin: its effective surface is the polygon itself.
+    """
     cx, cy = polygon.centroid.x, polygon.centroid.y
-    vertices, indices = prism_mesh(shapely.affinity.translate(polygon, -cx, -cy), height)
-    shape = p.createCollisionShape(p.GEOM_MESH, vertices=vertices, physicsClientId=client)
+    local = shapely.affinity.translate(polygon, -cx, -cy)
+    vertices, indices = prism_mesh(local, height)
+    inner = local.buffer(-MESH_MARGIN, join_style="mitre")
+    if isinstance(inner, Polygon) and not inner.is_empty:
+        hull, _ = prism_mesh(inner, height)
+        hull = [(x, y, min(max(z, MESH_MARGIN), height - MESH_MARGIN)) for x, y, z in hull]
+    else:  # a sliver thinner than two margins: keep it as it is
+        hull = vertices
+    shape = p.createCollisionShape(p.GEOM_MESH, vertices=hull, physicsClientId=client)
     visual = p.createVisualShape(p.GEOM_MESH, vertices=vertices, indices=indices, rgbaColor=OBSTACLE_RGBA,
                                  physicsClientId=client)
     return p.createMultiBody(0, shape, visual, basePosition=[cx, cy, 0.0], physicsClientId=client)

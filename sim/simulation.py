@@ -180,8 +180,6 @@ def simulate(world, plan: FleetPlan, *, config: SimConfig | None = None, seed: i
             t = step * dt
             if step % steps_per_control == 0:
                 for robot, ctrl, pose in zip(robots, controllers, poses):
-                    if ctrl.done and ctrl.v == 0.0 and ctrl.omega == 0.0 and step > 0:
-                        continue  # parked: the wheel motors keep holding zero speed
                     cmd = ctrl.update((float(pose[0]), float(pose[1]), float(pose[2])), t, control_dt)
                     robot.drive(cmd.left, cmd.right)
             if renderer is not None and t >= next_frame - dt / 2:

@@ -1,0 +1,196 @@
+"""CLI: plan a world's fleet, simulate it in PyBullet, check it, and write metrics.json and a video.
+
+    python -m sim.run WORLD [--algorithm vg|ca|oca] [--out DIR] [--no-video] [--video FILE]
+                            [--fps N] [--size WxH] [--seed N] [--time-limit S]
+
+Exit codes: 0 the run passed every check, 1 a check failed (the summary says which), 2 bad input
+(unreadable or invalid world, bad option, no plan).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import tempfile
+from pathlib import Path
+from typing import Sequence
+
+from planner.errors import TestbedError
+from planner.plan import FleetPlan
+from planner.world import ALGORITHMS, load_world
+from sim.config import PhysicsConfig, RenderConfig, sim_config
+
+#: Where generated output goes unless --out / --video say otherwise.
+VIDEO_DIR = Path("videos")
+#: Most robot rows the summary prints (the rest are counted), so it fits on one screen.
+SUMMARY_ROWS = 20
+
+
+class UsageError(TestbedError):
+    """A command-line value is unusable."""
+
+
+def plan_world(world, algorithm: str) -> FleetPlan:
+    """The conflict-free timed fleet plan (planner.fleet); the simulator never plans by itself."""
+    from planner.fleet import plan_fleet
+
+    return plan_fleet(world, algorithm=algorithm)
+
+
+def output_stem(world_name: str, algorithm: str, seed: int) -> str:
+    """Output name from world, algorithm and seed; the defaults (OCA, seed 0) give just the world's name.
+
+    >>> output_stem("warehouse", "oca", 0), output_stem("warehouse", "vg", 3)
+    ('warehouse', 'warehouse-vg-seed3')
+    """
+    if algorithm == "oca" and seed == 0:
+        return world_name
+    return f"{world_name}-{algorithm}-seed{seed}"
+
+
+def parse_size(text: str) -> tuple[int, int]:
+    """'640x480' -> (640, 480).
+
+    >>> parse_size("640x480")
+    (640, 480)
+    """
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise UsageError(f"--size: expected WIDTHxHEIGHT such as 640x480, got {text!r}") from None
+    return (w, h)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    render, physics = RenderConfig(), PhysicsConfig()
+    ap = argparse.ArgumentParser(
+        prog="python -m sim.run", description=__doc__.split("\n\n")[0],
+        epilog="Exit codes: 0 passed, 1 a check failed, 2 bad input.")
+    ap.add_argument("world", help="world JSON file (or a map file planner.load_world reads)")
+    ap.add_argument("--algorithm", choices=ALGORITHMS, default=None,
+                    help="planner variant (default: the world's planner.algorithm, which defaults to oca)")
+    ap.add_argument("--out", type=Path, default=None,
+                    help=f"folder for metrics.json (default: {VIDEO_DIR}/<world>[-<algorithm>-seed<N>]/)")
+    ap.add_argument("--no-video", action="store_true", help="do not render (fastest)")
+    ap.add_argument("--video", type=Path, default=None,
+                    help=f"video file (default: <out>/<name>.mp4 with --out, else {VIDEO_DIR}/<name>.mp4)")
+    ap.add_argument("--fps", type=int, default=None, help=f"video frames per simulated second (default {render.fps})")
+    ap.add_argument("--size", default=None, help=f"video frame size WxH (default {render.width}x{render.height})")
+    ap.add_argument("--seed", type=int, default=0,
+                    help="seed of the random start offsets (sim.start_position_noise; default 0)")
+    ap.add_argument("--time-limit", type=float, default=None,
+                    help="simulated time limit [s] (default: sim.time_limit_s, else 1.5 x latest planned arrival + 10 s)"
+                    if physics.time_limit_s is None else f"simulated time limit [s] (default {physics.time_limit_s})")
+    return ap
+
+
+def write_json_atomic(path: Path, data: dict) -> None:
+    """Write data as JSON to path whole or not at all (temporary file in the same folder, then rename)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            json.dump(data, fh, indent=2)
+            fh.write("\n")
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def summary(result, *, seed: int, metrics_path: Path, render=None) -> str:
+    """The one-screen report: verdict, per-robot rows, contacts, outputs, failures."""
+    verdict = "PASS" if result.passed else "FAIL"
+    lines = [f"{result.world} · {result.algorithm} · seed {seed}: {verdict}   "
+             f"(simulated {result.sim_time_s:.2f} s in {result.wall_time_s:.2f} s wall, "
+             f"{result.real_time_factor:.1f}x real time)"]
+    header = f"{'robot':<12} {'reached':>7} {'arrival':>9} {'planned':>9} {'max dev':>8} {'gap obst':>9} {'gap robot':>9} {'travelled':>9}"
+    lines.append(header)
+
+    def order(r):
+        return (r.reached, -(r.max_arrival_deviation_s or 0.0))
+
+    rows = sorted(result.robots, key=order) if len(result.robots) > SUMMARY_ROWS else list(result.robots)
+    for r in rows[:SUMMARY_ROWS]:
+        arr = f"{r.arrival_time_s:.2f} s" if r.arrival_time_s is not None else "-"
+        dev = f"{r.max_arrival_deviation_s:.2f} s" if r.max_arrival_deviation_s is not None else "-"
+        rg = f"{r.min_robot_clearance_m:.3f} m" if r.min_robot_clearance_m is not None else "-"
+        lines.append(f"{r.id[:12]:<12} {'yes' if r.reached else 'NO':>7} {arr:>9} {r.planned_arrival_time_s:>7.2f} s "
+                     f"{dev:>8} {r.min_obstacle_clearance_m:>7.3f} m {rg:>9} {r.distance_travelled_m:>7.2f} m")
+    if len(rows) > SUMMARY_ROWS:
+        lines.append(f"... {len(rows) - SUMMARY_ROWS} more robots (the rows above are the worst)")
+    lines.append(f"contacts: robot-obstacle {result.robot_obstacle_contacts}, robot-robot {result.robot_robot_contacts}"
+                 f"   (arrival tolerance {result.arrival_tolerance_s:g} s, time limit {result.time_limit_s:.1f} s)")
+    if result.video:
+        size = f", {render.fps} fps, {render.width}x{render.height}" if render is not None else ""
+        lines.append(f"video: {result.video} ({result.frames} frames{size})")
+    lines.append(f"metrics: {metrics_path}")
+    for failure in result.failures:
+        lines.append(f"FAILED: {failure}")
+    return "\n".join(lines)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the CLI; returns the exit code (0 passed, 1 a check failed, 2 bad input)."""
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # --help (0) or a usage error (2, already printed by argparse)
+        return int(exc.code or 0)
+    from sim.simulation import simulate  # after parsing: --help stays instant
+
+    try:
+        world = load_world(args.world)
+        algorithm = args.algorithm or world.planner.algorithm
+        changes = {}
+        if args.fps is not None:
+            changes["fps"] = args.fps
+        if args.size is not None:
+            changes["width"], changes["height"] = parse_size(args.size)
+        if args.time_limit is not None:
+            changes["time_limit_s"] = args.time_limit
+        try:
+            config = sim_config(world).with_changes(**changes)
+        except ValueError as exc:
+            raise UsageError(f"bad option: {exc}") from None
+        stem = output_stem(world.name, algorithm, args.seed)
+        out = args.out if args.out is not None else VIDEO_DIR / stem
+        video = None
+        if not args.no_video:
+            video = args.video if args.video is not None else (
+                out / f"{stem}.mp4" if args.out is not None else VIDEO_DIR / f"{stem}.mp4")
+        plan = plan_world(world, algorithm)
+    except TestbedError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+
+    from tqdm import tqdm
+
+    limit = config.physics.time_limit_s or None
+    from sim.simulation import default_time_limit
+    total = round(limit or default_time_limit(plan), 1)
+    with tqdm(total=total, unit="sim s", desc=f"{world.name} ({algorithm})", file=sys.stderr,
+              bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} sim s [{elapsed}<{remaining}]", mininterval=0.5) as bar:
+        def progress(t: float) -> None:
+            bar.update(min(t, total) - bar.n)
+
+        try:
+            result = simulate(world, plan, config=config, seed=args.seed, video=video, progress=progress,
+                              title=f"{world.name} / {algorithm}")
+        except TestbedError as exc:
+            bar.close()
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+        bar.update(total - bar.n)
+    metrics_path = out / "metrics.json"
+    write_json_atomic(metrics_path, result.to_metrics())
+    print(summary(result, seed=args.seed, metrics_path=metrics_path, render=config.render))
+    return 0 if result.passed else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
