@@ -26,6 +26,7 @@ from dataclasses import dataclass
 
 import networkx as nx
 import numpy as np
+import shapely
 from shapely.geometry import LineString
 
 from planner.base import PathResult, Planner, register
@@ -42,10 +43,14 @@ MAX_REFINEMENTS = 200
 
 @dataclass(frozen=True)
 class CentralRoadmap:
-    """The CA waypoint graph of one query."""
+    """The outcome of one CA query: the shortest free path on the waypoint graph, if any, and its size."""
 
-    graph: nx.Graph
-    """Int nodes with attribute ``pos``: 0 is the start, 1 the goal; edges are verified free."""
+    path: tuple[Point2, ...] | None
+    """Start to goal through free links; None when the construction gave up."""
+    length: float
+    """[m], inf without a path."""
+    nodes: int
+    edges: int
     considered: frozenset[int]
     """Indices of merged obstacles whose waypoints were placed."""
 
@@ -95,9 +100,9 @@ def nearest_free_on_ray(cs: ConfigurationSpace, origin: np.ndarray, direction: n
     if not reach > 0:
         return None
     ray = LineString([tuple(origin), tuple(origin + direction * reach)])
+    hits = cs.obstacles_crossed(ray)
     blocked = []
-    for k in cs.obstacles_crossed(ray):
-        piece = cs.obstacles[k].intersection(ray)
+    for piece in shapely.intersection(np.asarray(cs.obstacles, dtype=object)[hits], ray) if hits else []:
         for line in polygon_lines(piece):
             ts = (np.asarray(line.coords) - origin) @ direction
             blocked.append((float(ts.min()), float(ts.max())))
@@ -159,12 +164,12 @@ def central_roadmap(cs: ConfigurationSpace, start: Point2, goal: Point2, delta: 
         roadmap.check([ln for ln in links if roadmap.state[ln] is None])
         blocked = [ln for ln in links if roadmap.state[ln] is False and roadmap.graph.has_edge(*ln)]
         if all(roadmap.state[ln] for ln in links):
-            return roadmap.result(free_only=True)
+            return roadmap.result(order)
         for ln in blocked:
             roadmap.refine(*ln)
         if len(roadmap.points) >= MAX_WAYPOINTS:
             break
-    return roadmap.result(free_only=False)
+    return roadmap.result(None)
 
 
 class _Roadmap:
@@ -234,22 +239,12 @@ class _Roadmap:
             if u != a:
                 self.link(u, b)
 
-    def result(self, *, free_only: bool) -> CentralRoadmap:
-        """The roadmap with its verified-free links (none when the search gave up: start and goal unlinked)."""
-        graph = self.graph.edge_subgraph(
-            ln for ln, ok in self.state.items() if ok and self.graph.has_edge(*ln)) if free_only else nx.Graph()
-        graph = nx.Graph(graph)
-        graph.add_nodes_from(self.graph.nodes(data=True))
-        return CentralRoadmap(graph=graph, considered=frozenset(self.considered))
-
-
-def shortest_on(graph: nx.Graph) -> tuple[tuple[Point2, ...], float] | None:
-    """Dijkstra from the start (node 0) to the goal (node 1) on a roadmap; None when they are not connected."""
-    try:
-        length, names = nx.single_source_dijkstra(graph, 0, 1, weight="weight")
-    except nx.NetworkXNoPath:
-        return None
-    return tuple(graph.nodes[k]["pos"] for k in names), float(length)
+    def result(self, order: list[int] | None) -> CentralRoadmap:
+        """The query's outcome; order is the node sequence of a path whose links are all free, or None."""
+        path = None if order is None else tuple(self.graph.nodes[k]["pos"] for k in order)
+        length = math.inf if order is None else float(sum(self.graph[a][b]["weight"] for a, b in zip(order, order[1:])))
+        return CentralRoadmap(path=path, length=length, nodes=self.graph.number_of_nodes(),
+                              edges=self.graph.number_of_edges(), considered=frozenset(self.considered))
 
 
 @register
@@ -287,15 +282,13 @@ class CAPlanner(Planner):
             if not cs.point_free(p):
                 raise NoPathError(robot_id, f"{label} {list(p)} is closer than {self._clearance:g} m to an obstacle or wall")
         roadmap = central_roadmap(cs, start, goal, self.world.planner.delta)
-        found = shortest_on(roadmap.graph)
         common = dict(robot_id=robot_id, algorithm=self.name, clearance_m=self._clearance,
                       safety_distance_m=self._clearance - self.world.robot.radius)
-        if found is None:
+        if roadmap.path is None:
             return self._fall_back(robot_id, start, goal, started, roadmap, common)
-        path, length = found
         return PathResult(
-            path=path, length=length, obstacles_considered=self._considered_originals(roadmap.considered),
-            graph_nodes=roadmap.graph.number_of_nodes(), graph_edges=roadmap.graph.number_of_edges(),
+            path=roadmap.path, length=roadmap.length, obstacles_considered=self._considered_originals(roadmap.considered),
+            graph_nodes=roadmap.nodes, graph_edges=roadmap.edges,
             planning_time_s=time.perf_counter() - started, **common,
         )
 
@@ -307,6 +300,6 @@ class CAPlanner(Planner):
             path=route.path, length=route.length, obstacles_considered=len(self.world.obstacles),
             graph_nodes=route.graph_nodes, graph_edges=route.graph_edges,
             planning_time_s=time.perf_counter() - started, fell_back=True,
-            note=f"{self.name.upper()} waypoints ({roadmap.graph.number_of_nodes()} nodes) gave no path; VG answered",
+            note=f"{self.name.upper()} waypoints ({roadmap.nodes} nodes) gave no path; VG answered",
             **common,
         )

@@ -23,7 +23,7 @@ from shapely.geometry import Point
 from shapely.ops import nearest_points
 
 from planner.base import PathResult, Planner, register
-from planner.ca import central_roadmap, shortest_on
+from planner.ca import central_roadmap
 from planner.errors import NoPathError
 from planner.geometry import ConfigurationSpace, Point2, path_clearance, path_length, wall_clearance
 from planner.visibility import VisibilityGraph, shortest_subsequence
@@ -113,9 +113,8 @@ class OCAPlanner(Planner):
         cs = self._space(safety)
         s_in, g_in = ends
         roadmap = central_roadmap(cs, s_in, g_in, self.world.planner.delta)
-        found = shortest_on(roadmap.graph)
-        fell_back = found is None
-        nodes, edges = roadmap.graph.number_of_nodes(), roadmap.graph.number_of_edges()
+        fell_back = roadmap.path is None
+        nodes, edges = roadmap.nodes, roadmap.edges
         considered = len({i for k in roadmap.considered for i in cs.members[k]})
         if fell_back:
             if safety not in self._graphs:
@@ -126,7 +125,7 @@ class OCAPlanner(Planner):
             core, nodes, edges, considered = route.path, route.graph_nodes, route.graph_edges, len(self.world.obstacles)
             note = "; ".join(x for x in (note, "CA waypoints gave no path; VG answered") if x)
         else:
-            core = tighten(cs, found[0], roadmap.considered)
+            core = tighten(cs, roadmap.path, roadmap.considered)
         core = shortest_subsequence(cs, core)
         path = list(core)
         legs = []
