@@ -48,9 +48,13 @@ WAIT_VERTICES_TRIED = 3
 #: First trial delay [s] of the shortest-wait search (then doubled until the conflict clears).
 FIRST_DELAY = 0.25
 #: SIPP: states expanded before the search gives up.
-SIPP_MAX_EXPANSIONS = 20000
+SIPP_MAX_EXPANSIONS = 4000
 #: SIPP: first step [s] when scanning departure times along a blocked edge (grows by half each try).
 SIPP_STEP = 0.1
+#: SIPP: departure times tried per edge and safe interval before the edge counts as blocked (steps cover ~90 s).
+SIPP_MAX_TRIES = 15
+#: SIPP: precision [s] of a departure found by bisection (a later departure only makes the robot safer).
+SIPP_TOLERANCE = 0.01
 #: Detour nodes are placed around committed goals within this distance [m] of the robot's own path.
 DETOUR_REACH = 1.5
 
@@ -625,10 +629,12 @@ class SafeIntervalSearch:
             return lo
         hi = min(hi, max(lo, self.horizon) + 1e-6)
         prev, t, step = lo, lo, SIPP_STEP
-        while t < hi:
+        for _ in range(SIPP_MAX_TRIES):
+            if t >= hi:
+                break
             t = min(t + step, hi)
             if self._free(u, v, t):
-                while t - prev > self.settings.wait_tolerance:
+                while t - prev > max(self.settings.wait_tolerance, SIPP_TOLERANCE):
                     mid = 0.5 * (prev + t)
                     if self._free(u, v, mid):
                         t = mid
