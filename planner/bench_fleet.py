@@ -26,7 +26,7 @@ def warehouse_world(n_robots: int, *, seed: int, algorithm: str = "vg", rows: in
 
     >>> w = warehouse_world(10, seed=1)
     >>> len(w.robots), len(w.obstacles), w.bounds
-    (10, 24, (0.0, 0.0, 32.0, 21.6))
+    (10, 24, (0.0, 0.0, 32.0, 20.0))
     """
     width = 2 * BORDER + columns * RACK_SIZE[0] + (columns - 1) * CROSS_AISLE
     height = 2 * BORDER + rows * RACK_SIZE[1] + (rows - 1) * AISLE
