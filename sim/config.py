@@ -155,9 +155,9 @@ class RenderConfig:
 
     fps: int = 20
     """Video frame rate [frames per simulated second], independent of the physics rate."""
-    width: int = 640
+    width: int = 512
     """Frame width [px]."""
-    height: int = 480
+    height: int = 384
     """Frame height [px]."""
     camera_pitch_deg: float = -70.0
     """Camera pitch [deg] (-90 looks straight down)."""

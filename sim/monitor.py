@@ -33,6 +33,8 @@ import shapely
 from sim.config import PhysicsConfig
 
 SAME_PLACE = 1e-9
+#: Path vertices closer than this [m] are measured as one place (twice the controller's 1 cm stop precision).
+MERGE_DISTANCE = 0.02
 #: Below this speed [m/s] a robot counts as at rest (arrived, or not yet left).
 REST_SPEED = 0.02
 
@@ -58,15 +60,18 @@ class ContactEvent:
                 "position": [round(v, 4) for v in self.position], "depth_m": round(self.depth_m, 5)}
 
 
-def vertex_groups(path: Sequence[Sequence[float]]) -> list[list[int]]:
-    """Indices of the path's vertices grouped by place (consecutive repeats of one vertex are a wait).
+def vertex_groups(path: Sequence[Sequence[float]], merge: float = SAME_PLACE) -> list[list[int]]:
+    """Indices of the path's vertices grouped by place: consecutive vertices within merge [m] of the group's first
+    vertex are one place (a repeated vertex is a wait; a few millimetres apart cannot be told apart in physics).
 
     >>> vertex_groups([(0, 0), (1, 0), (1, 0), (2, 0)])
+    [[0], [1, 2], [3]]
+    >>> vertex_groups([(0, 0), (1, 0), (1, 0.003), (2, 0)], merge=0.02)
     [[0], [1, 2], [3]]
     """
     groups: list[list[int]] = [[0]]
     for k in range(1, len(path)):
-        if math.dist(path[k], path[k - 1]) <= SAME_PLACE:
+        if math.dist(path[k], path[groups[-1][0]]) <= merge:
             groups[-1].append(k)
         else:
             groups.append([k])
@@ -91,7 +96,7 @@ def vertex_times(times: Sequence[float], groups: list[list[int]], arrive: Sequen
             elif j == 0:
                 out[k] = a
             elif a is not None:
-                out[k] = min(max(times[k], a), d if d is not None else math.inf)
+                out[k] = min(max(times[k], a), d if d is not None and g != last else math.inf)
     return out
 
 
@@ -108,7 +113,7 @@ class ArrivalTracker:
     def __init__(self, path: Sequence[Sequence[float]], times: Sequence[float], *, tolerance: float, radius: float,
                  rest_speed: float = REST_SPEED):
         self.times = [float(t) for t in times]
-        self.groups = vertex_groups(path)
+        self.groups = vertex_groups(path, MERGE_DISTANCE)
         self.places = np.asarray([path[g[0]] for g in self.groups], dtype=float)
         n = len(self.groups)
         self.stops = [g == 0 or g == n - 1 or len(members) > 1 for g, members in enumerate(self.groups)]

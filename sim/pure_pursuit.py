@@ -169,10 +169,16 @@ class PurePursuit:
         self._ref_s = np.concatenate([[0.0], np.cumsum(steps)])
         self._ref_t = np.asarray(times, dtype=float)
         # Distinct places ("groups"), each with arrival and departure times.
-        keep = [0] + [k for k in range(1, len(pts)) if steps[k - 1] > SAME_PLACE]
+        # Vertices within STOP_PRECISION of a place's first vertex are that place (a repeated vertex is a wait;
+        # a hop of a few millimetres cannot be driven more precisely than the stop precision anyway).
+        keep = [0]
+        for k in range(1, len(pts)):
+            if math.dist(pts[k], pts[keep[-1]]) > STOP_PRECISION:
+                keep.append(k)
         last = [keep[i + 1] - 1 for i in range(len(keep) - 1)] + [len(pts) - 1]
         # Plain floats from here on: this runs for every robot at the control rate.
         self.points = [(float(x), float(y)) for x, y in pts[keep]]
+        self.points[-1] = (float(pts[-1][0]), float(pts[-1][1]))  # the goal itself, not a vertex millimetres off
         self.arc = [float(v) for v in self._ref_s[keep]]
         self.t_arrive = [float(v) for v in self._ref_t[keep]]
         self.t_depart = [float(v) for v in self._ref_t[last]]

@@ -92,7 +92,8 @@ class VideoRenderer:
         self.paths = [self.camera.project(np.c_[np.asarray(plan.path, float), np.full(len(plan.path), z)])
                       for plan in plans]
         self.goals = [self.camera.project(np.array([[*plan.path[-1], z]]))[0] for plan in plans]
-        self.label_height = float(world.robot.height) + 0.15
+        self.robot_height = float(world.robot.height)
+        self.robot_radius = float(world.robot.radius)
         self.font_scale = max(0.35, min(0.6, config.height / 900))
 
     def frame(self, t: float, poses: np.ndarray) -> None:
@@ -106,10 +107,16 @@ class VideoRenderer:
             c = (int(round(gx)), int(round(gy)))
             cv2.circle(image, c, 7, color, 2, cv2.LINE_AA)
             cv2.drawMarker(image, c, color, cv2.MARKER_CROSS, 8, 1, cv2.LINE_AA)
-        xyz = np.c_[poses[:, :2], np.full(len(poses), self.label_height)]
+        top = np.c_[poses[:, :2], np.full(len(poses), self.robot_height)]
+        centres = self.camera.project(top)
+        rims = self.camera.project(top + np.array([self.robot_radius, 0.0, 0.0]))
         fs = self.font_scale
-        for (lx, ly), rid in zip(self.camera.project(xyz), self.ids):
-            org = (int(lx) - 4 * len(rid), int(ly))
+        for (cx, cy), (rx, ry), rid, color in zip(centres, rims, self.ids, self.colors):
+            c = (int(round(cx)), int(round(cy)))
+            rad = max(3, int(round(math.hypot(rx - cx, ry - cy))))
+            cv2.circle(image, c, rad + 1, (0, 0, 0), 2, cv2.LINE_AA)
+            cv2.circle(image, c, rad, color, 2, cv2.LINE_AA)
+            org = (c[0] + rad + 2, c[1] - rad)
             cv2.putText(image, rid, org, cv2.FONT_HERSHEY_SIMPLEX, fs, (0, 0, 0), 3, cv2.LINE_AA)
             cv2.putText(image, rid, org, cv2.FONT_HERSHEY_SIMPLEX, fs, (255, 255, 255), 1, cv2.LINE_AA)
         text = f"t = {t:6.2f} s"
