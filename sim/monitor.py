@@ -143,7 +143,9 @@ class ArrivalTracker:
             px, py = self.places[g]
             dist = math.hypot(x - px, y - py)
             # Places closer than tolerance: hand over midway, or to a stop place where the robot comes to rest.
-            handover = dist < here or (speed < self.rest_speed and self.stops[g])
+            resting_short = speed < self.rest_speed and self.stops[g] and (
+                self.visiting is None or not self.stops[self.visiting])  # stopped short of a stop place
+            handover = dist < here or resting_short
             if dist <= self.tolerance and handover:
                 self._close()
                 self.visiting, self.next = g, g + 1
