@@ -75,8 +75,10 @@ class PhysicsConfig:
     """A run passes only if every vertex is reached within this many seconds [s] of its planned time."""
     vertex_tolerance: float = 0.1
     """A path vertex counts as reached within this distance [m], or when its perpendicular is crossed."""
-    contact_distance: float = 0.0
-    """Contact points with a signed distance at or below this [m] count as contacts (0: touching)."""
+    contact_distance: float = -0.001
+    """Contact points with a signed distance at or below this [m] count as contacts: -0.001 counts any
+    penetration deeper than 1 mm. A body exactly touching (a start on an obstacle's surface, which worlds
+    allow, or a path grazing a grown corner) is not a collision; min_clearance_m still reports the 0 gap."""
     contact_check_margin: float = 0.02
     """PyBullet's contact list is read on every step where some robot is within this gap [m] of an obstacle, a
     wall or another robot (footprint distance); farther apart, no contact is possible. Negative: read every step."""

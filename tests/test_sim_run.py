@@ -145,4 +145,5 @@ def test_package_boundaries():
     for path in (ROOT / "sim").glob("*.py"):
         text = path.read_text()
         found = re.findall(r"^\s*(?:import|from)\s+(planner\.(?:vg|ca|oca|fleet|visibility|conflicts|base))\b", text, re.M)
-        assert found == ([] if path.name != "run.py" else ["planner.fleet"]), path
+        allowed = {"run.py": {"planner.fleet"}, "bench.py": {"planner.fleet"}}.get(path.name, set())
+        assert set(found) <= allowed, path
