@@ -138,8 +138,11 @@ class VideoRenderer:
 
 
 def video_to_gif(video: str | Path, gif: str | Path, *, start_s: float = 0.0, duration_s: float = 12.0,
-                 fps: float = 10.0, width: int = 480) -> int:
-    """Write a GIF excerpt of an mp4 (OpenCV's animation writer); returns the number of frames written."""
+                 fps: float = 10.0, width: int = 480, speed: float = 1.0) -> int:
+    """Write a GIF excerpt of an mp4 (OpenCV's animation writer); returns the number of frames written.
+
+    fps frames per second of the video are kept, shown speed times faster than real time.
+    """
     cap = cv2.VideoCapture(str(video))
     if not cap.isOpened():
         raise VideoError(f"{video}: cannot be read")
@@ -164,7 +167,7 @@ def video_to_gif(video: str | Path, gif: str | Path, *, start_s: float = 0.0, du
         raise VideoError(f"{video}: no frames between {start_s} s and {start_s + duration_s} s")
     animation = cv2.Animation()
     animation.frames = frames
-    animation.durations = [int(round(1000 * every / src_fps))] * len(frames)
+    animation.durations = [max(20, int(round(1000 * every / src_fps / speed)))] * len(frames)
     if not cv2.imwriteanimation(str(gif), animation):
         raise VideoError(f"{gif}: OpenCV cannot write the GIF")
     return len(frames)
