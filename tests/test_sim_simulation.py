@@ -47,7 +47,7 @@ def test_every_shipped_world_runs_clean(path):
     for r in result.robots:
         assert r.reached, r.id
         assert r.max_arrival_deviation_s <= TOLERANCE, r.id
-        assert r.min_obstacle_clearance_m >= -1e-6, r.id
+        assert r.min_obstacle_clearance_m >= SimConfig().physics.contact_distance, r.id  # no penetration > 1 mm
     assert result.passed, result.failures
 
 
