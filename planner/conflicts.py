@@ -388,6 +388,12 @@ class Traffic:
             self._tree = shapely.STRtree(self._pieces.geometries()) if len(self._pieces) else None
         return self._pieces
 
+    @property
+    def tree(self) -> shapely.STRtree | None:
+        """STRtree over the committed pieces' swept segments (indices into pieces); None while empty."""
+        self.pieces
+        return self._tree
+
     def conflicts(self, plan: RobotPlan, *, only: str | None = None) -> list[Conflict]:
         """Conflicts of plan with the committed robots (or with robot only), sorted by start time."""
         return self._check(piece_arrays(plan.path, plan.times, -1), plan.id, only=only)

@@ -1,25 +1,23 @@
-"""Fleet planning: a path per robot, its schedule, and a conflict-free fleet by waits and path corrections.
+"""Fleet planning: a path per robot, its schedule, and a conflict-free fleet by safe-interval path planning.
 
 Prioritised planning in continuous time. Robots are taken one by one in a priority order (documented rule:
-``schedule.priority``, default longest lone travel time first, ties by world order); each is fitted around the
-robots already committed:
+``schedule.priority``, default longest lone travel time first, ties by world order, then adjusted so that a
+robot whose start lies on another's path goes first and one whose goal lies on another's path goes last).
+Each robot gets its earliest-arriving motion around the robots already committed from a safe-interval path
+planning search (SIPP, Phillips and Likhachev 2011; planner.sipp) over the visibility roadmap of the
+planner's configuration space, extended with the robot's own planner path, waiting spots (every vertex of the
+free region, e.g. the back of a side pocket) and detour nodes around committed robots' goals: it waits only
+where it must, and only takes another route where that arrives earlier. A motion that drives exactly the
+planner path keeps the planner's waypoints (waits only); any other is a correction (``"sipp"``). Every
+motion is checked again by the exact analytic test (planner.conflicts) before it is committed.
 
-1. Waits. Its schedule is checked against the committed ones (planner.conflicts); at the earliest conflict it
-   waits at the last waypoint before it, for the shortest time (exponential search, then bisection to
-   ``wait_tolerance``) that clears it from that other robot; repeat.
-2. Path correction, where waiting cannot help (the other robot is parked on its way for ever, it would have
-   to leave its start earlier than time 0, or the waits exceed ``max_wait``): a safe-interval path planning
-   search (SIPP, Phillips and Likhachev 2011) over the visibility roadmap, extended with waiting spots (every
-   vertex of the free region, e.g. the back of a side pocket) and detour nodes around committed robots'
-   goals, plans around the committed robots' timed trajectories and waits only where it must.
-3. Another priority order: a robot that still cannot be fitted moves to the front and the fleet is planned
-   again, up to ``max_orders`` orders; then UnresolvableConflictError names the robots.
+A robot that cannot be fitted moves just before the committed robot that blocks it (or to the front) and the
+fleet is planned again from there, up to ``max_orders`` orders; then UnresolvableConflictError names the
+robots.
 """
 
 from __future__ import annotations
 
-import heapq
-import itertools
 import logging
 import math
 import time
@@ -29,32 +27,23 @@ from typing import Any, Sequence
 import numpy as np
 import shapely
 
+from planner.base import make_planner
 from planner.conflicts import GOAL, Conflict, Traffic, find_conflicts
 from planner.errors import PlanningError
 from planner.geometry import ConfigurationSpace, Point2, path_length
 from planner.plan import FleetPlan, RobotPlan
-from planner.schedule import (
-    Schedule, ScheduleSettings, move_duration, ramp_breakpoints, schedule_settings, timed_path, turn_duration,
-    wrap_angle,
-)
+from planner.schedule import Schedule, ScheduleSettings, schedule_settings, timed_path
+from planner.sipp import Roadmap, Route, SafeIntervalPlanner, detour_nodes
 from planner.world import RobotTask, World
 
 log = logging.getLogger(__name__)
 
-#: Delay rounds per robot before its path is corrected instead.
+#: Repair only (a searched motion failing the exact check): delay rounds before giving up.
 MAX_WAIT_ROUNDS = 40
-#: Waypoints tried, from the last one before the conflict backwards, when looking for a wait that clears it.
+#: Repair: waypoints tried, from the last one before the conflict backwards, for a wait that clears it.
 WAIT_VERTICES_TRIED = 3
-#: First trial delay [s] of the shortest-wait search (then doubled until the conflict clears).
+#: Repair: first trial delay [s] of the shortest-wait search (then doubled until the conflict clears).
 FIRST_DELAY = 0.25
-#: SIPP: states expanded before the search gives up.
-SIPP_MAX_EXPANSIONS = 4000
-#: SIPP: first step [s] when scanning departure times along a blocked edge (grows by half each try).
-SIPP_STEP = 0.1
-#: SIPP: departure times tried per edge and safe interval before the edge counts as blocked (steps cover ~90 s).
-SIPP_MAX_TRIES = 15
-#: SIPP: precision [s] of a departure found by bisection (a later departure only makes the robot safer).
-SIPP_TOLERANCE = 0.01
 #: Detour nodes are placed around committed goals within this distance [m] of the robot's own path.
 DETOUR_REACH = 1.5
 
@@ -113,13 +102,14 @@ def plan_fleet(world: World, *, algorithm: str | None = None, resolve: bool = Tr
     """
     settings = schedule_settings(world)
     started = time.perf_counter()
-    planner = _make_planner(world, algorithm)
+    planner = make_planner(world, algorithm)
     results = {task.id: planner.plan(task.id, task.start, task.goal) for task in world.robots}
     planned = time.perf_counter()
     scheduler = FleetScheduler(world, settings, cspace=planner.cspace, graph=getattr(planner, "graph", None))
     base = {rid: Motion.straight(r.path) for rid, r in results.items()}
     lone = {rid: scheduler.schedule(rid, m) for rid, m in base.items()}
     lone_plans = [scheduler.robot_plan(rid, base[rid], lone[rid]) for rid in scheduler.ids]
+    bound = scheduler.lower_bounds(base, {rid: s.duration for rid, s in lone.items()})
     found = find_conflicts(lone_plans, world.robot.radius, settings.margin, vertex_window=settings.window(world.robot))
     continuous = [c for c in found if c.kind != "vertex"]
     order = priority_order(world, {rid: s.duration for rid, s in lone.items()}, settings.priority)
@@ -137,7 +127,8 @@ def plan_fleet(world: World, *, algorithm: str | None = None, resolve: bool = Tr
         sched = scheduler.schedule(rid, motion)
         result = results[rid]
         extras = {
-            "travel_time_s": sched.duration, "lower_bound_s": lone[rid].duration, "waiting_s": sched.waiting,
+            "travel_time_s": sched.duration, "lower_bound_s": bound[rid],
+            "planner_path_time_s": lone[rid].duration, "waiting_s": sched.waiting,
             "turning_s": sched.turning, "waits": list(sched.waits), "waypoints": [list(p) for p in motion.path],
             "corrected": bool(motion.correction), "correction": motion.correction, "priority": rank_of[rid],
             "planning_time_s": result.planning_time_s, "obstacles_considered": result.obstacles_considered,
@@ -146,7 +137,8 @@ def plan_fleet(world: World, *, algorithm: str | None = None, resolve: bool = Tr
         }
         robots.append(scheduler.robot_plan(rid, motion, sched, extras=extras))
     remaining = None if resolve else found
-    metrics = fleet_metrics(robots, lone, settings, world)
+    metrics = fleet_metrics(robots, bound, settings, world)
+    metrics["planner_path_sum_s"] = float(sum(s.duration for s in lone.values()))
     metrics.update({
         "conflicts_found": len(continuous),
         "vertex_conflicts_found": len(found) - len(continuous),
@@ -164,11 +156,11 @@ def plan_fleet(world: World, *, algorithm: str | None = None, resolve: bool = Tr
                      conflicts=None if remaining is None else tuple(remaining))
 
 
-def fleet_metrics(robots: Sequence[RobotPlan], lone: dict[str, Schedule], settings: ScheduleSettings,
+def fleet_metrics(robots: Sequence[RobotPlan], lower: dict[str, float], settings: ScheduleSettings,
                   world: World) -> dict[str, Any]:
-    """Sum of travel times, makespan, waiting and corrections, against the lower bound (each robot alone)."""
+    """Sum of travel times, makespan, waiting and corrections, against the lower bound lower [s] per robot."""
     travel = [r.times[-1] for r in robots]
-    bound = [lone[r.id].duration for r in robots]
+    bound = [lower[r.id] for r in robots]
     total, makespan = float(sum(travel)), float(max(travel))
     lb_total, lb_makespan = float(sum(bound)), float(max(bound))
     return {
@@ -247,27 +239,12 @@ def precedence_order(world: World, paths: dict[str, Sequence[Point2]], order: Se
     return list(nx.lexicographical_topological_sort(dag, key=lambda r: rank[r]))
 
 
-def _make_planner(world: World, algorithm: str | None):
-    """make_planner, tolerating variants whose modules have not landed yet when another one is asked for."""
-    from planner.base import PLANNERS, make_planner
-
-    try:
-        return make_planner(world, algorithm)
-    except ModuleNotFoundError:
-        import planner.vg  # noqa: F401  (registers "vg")
-
-        name = algorithm or world.planner.algorithm
-        if name not in PLANNERS:
-            raise
-        return PLANNERS[name](world)
-
-
 # ----------------------------------------------------------------------------------------------------------------
 # The scheduler
 
 
 class FleetScheduler:
-    """Schedules and separates one world's fleet; holds the robot model, settings and the correction roadmap."""
+    """Schedules and separates one world's fleet; holds the robot model, settings and the search roadmap."""
 
     def __init__(self, world: World, settings: ScheduleSettings, *, cspace: ConfigurationSpace | None = None,
                  graph: Any = None):
@@ -279,8 +256,9 @@ class FleetScheduler:
         self.allowed = settings.allowed_distance(world.robot.radius)
         self._cspace = cspace
         self._graph = graph
-        self._roadmaps: dict[int, "Roadmap"] = {}
+        self._roadmaps: dict[int, Roadmap] = {}
         self.stuck: list[_Stuck] = []
+        self.expansions = 0
 
     # -- schedules --------------------------------------------------------------------------------------------
 
@@ -296,29 +274,52 @@ class FleetScheduler:
         return RobotPlan(id=rid, path=sched.points, times=sched.times, length=path_length(motion.path),
                          start_heading=self.tasks[rid].start_heading, extras=data)
 
+    def lower_bounds(self, base: dict[str, Motion], lone: dict[str, float]) -> dict[str, float]:
+        """Each robot alone [s]: the faster of its planner path (lone [s]) and its fastest route on the roadmap
+        (which may turn less than the shortest path)."""
+        empty = Traffic(self.allowed)
+        planners: dict[int, SafeIntervalPlanner] = {}
+        out = {}
+        for rid in self.ids:
+            fastest = self._sipp(rid, base[rid], empty, planners)
+            alone = self.schedule(rid, fastest).duration if fastest is not None else math.inf
+            out[rid] = float(min(lone[rid], alone))
+        return out
+
     # -- resolution -------------------------------------------------------------------------------------------
 
     def resolve(self, base: dict[str, Motion], order: Sequence[str]) -> tuple[dict[str, Motion], int, list[str]]:
-        """Conflict-free motions for every robot; (motions, orders tried, the order that worked)."""
+        """Conflict-free motions for every robot; (motions, orders tried, the order that worked).
+
+        A robot that cannot be fitted is moved just before the committed robot that blocks it (or to the
+        front) and the fleet is planned again from there; the robots before that point keep their motions.
+        """
         self._check_ends()
         tried: list[tuple[str, ...]] = []
         order = list(order)
+        memo: dict[tuple[str, ...], Motion] = {}
         last: _Stuck | None = None
         while len(tried) < self.settings.max_orders:
             tried.append(tuple(order))
             try:
-                return self._run(base, order), len(tried), order
+                return self._run(base, order, memo), len(tried), order
             except _Stuck as stuck:
                 last = stuck
                 self.stuck.append(stuck)
                 log.info("order %d: robot %s stuck behind %s (%s)", len(tried), stuck.robot, stuck.other, stuck.why)
-                order = [stuck.robot] + [r for r in order if r != stuck.robot]
-                if tuple(order) in tried:
-                    # the stuck robot is first already: try it just behind the one it conflicts with
-                    order = [r for r in order if r != stuck.other]
-                    order.insert(0, stuck.other)
-                    if tuple(order) in tried:
-                        break
+                rest = [r for r in order if r != stuck.robot]
+                candidates = []
+                if stuck.other in rest:  # just before the robot that blocks it
+                    k = rest.index(stuck.other)
+                    candidates.append(rest[:k] + [stuck.robot] + rest[k:])
+                candidates.append([stuck.robot] + rest)  # to the front
+                if stuck.other in rest:  # first already: just behind the one it conflicts with, that one first
+                    others = [r for r in rest if r != stuck.other]
+                    candidates.append([stuck.other, stuck.robot] + others)
+                fresh = [c for c in candidates if tuple(c) not in tried]
+                if not fresh:
+                    break
+                order = fresh[0]
         assert last is not None
         raise UnresolvableConflictError((last.robot, last.other), f"{last.why} (after {len(tried)} priority orders)",
                                         last.conflict)
@@ -337,34 +338,44 @@ class FleetScheduler:
                         f"they {verb} {float(d[k]):.3f} m apart, closer than the allowed {self.allowed:g} m "
                         f"(2 x radius + schedule.margin)")
 
-    def _run(self, base: dict[str, Motion], order: Sequence[str]) -> dict[str, Motion]:
+    def _run(self, base: dict[str, Motion], order: Sequence[str], memo: dict[tuple[str, ...], Motion]) -> dict[str, Motion]:
+        """Fit the robots one by one in order; memo holds the motion fitted after each order prefix."""
         traffic = Traffic(self.allowed)
+        planners: dict[int, SafeIntervalPlanner] = {}
         out: dict[str, Motion] = {}
-        for rid in order:
-            motion = self._fit(rid, base[rid], traffic)
-            out[rid] = motion
-            traffic.add(self.robot_plan(rid, motion))
+        for k, rid in enumerate(order):
+            prefix = tuple(order[:k + 1])
+            if prefix not in memo:
+                memo[prefix] = self._fit(rid, base[rid], traffic, planners)
+            out[rid] = memo[prefix]
+            traffic.add(self.robot_plan(rid, out[rid]))
         return out
 
-    def _fit(self, rid: str, motion: Motion, traffic: Traffic) -> Motion:
-        fitted, blocker = self._wait_out(rid, motion, traffic)
+    def _fit(self, rid: str, motion: Motion, traffic: Traffic, planners: dict[int, SafeIntervalPlanner]) -> Motion:
+        """The robot's earliest-arriving motion around the committed ones (SIPP), checked by the exact test."""
+        fitted = self._sipp(rid, motion, traffic, planners)
         if fitted is not None:
-            return fitted
-        log.debug("robot %s: waiting cannot clear %s", rid, blocker)
-        if self.settings.corrections:
-            corrected = self._sipp(rid, motion, traffic)
-            if corrected is not None:
-                fitted, _ = self._wait_out(rid, corrected, traffic)
-                if fitted is not None:
-                    return fitted
-        assert blocker is not None
+            if not traffic.conflicts(self.robot_plan(rid, fitted)):
+                return fitted
+            log.warning("robot %s: the searched motion fails the exact check; repairing it with waits", rid)
+            fitted, _ = self._wait_out(rid, fitted, traffic)
+            if fitted is not None:
+                return fitted
+        found = traffic.conflicts(self.robot_plan(rid, motion))
+        if not found:
+            return motion  # e.g. every searched route waited longer than max_wait, but the planner path is clear
+        parked = [c for c in found if c.kind == "goal" and c.parked != rid]
+        blocker = (parked or found)[0]
         other = blocker.robot_b if blocker.robot_a == rid else blocker.robot_a
         where = f"({blocker.place[0]:.2f}, {blocker.place[1]:.2f})"
         raise _Stuck(rid, other, blocker, f"{blocker.kind} conflict at {where} from t = {blocker.t_start:.2f} s"
                                           f" (closest {blocker.min_distance:.3f} m of {self.allowed:g} m)")
 
     def _wait_out(self, rid: str, motion: Motion, traffic: Traffic) -> tuple[Motion | None, Conflict | None]:
-        """Insert waits until the robot is clear of the traffic; (motion, None) or (None, the conflict that stays)."""
+        """Insert waits until the robot is clear of the traffic; (motion, None) or (None, the conflict that stays).
+
+        Only a repair, for a searched motion that fails the exact check by a rounding hair.
+        """
         for _ in range(MAX_WAIT_ROUNDS):
             sched = self.schedule(rid, motion)
             found = traffic.conflicts(self.robot_plan(rid, motion, sched))
@@ -418,9 +429,10 @@ class FleetScheduler:
                 lo = mid
         return hi
 
-    # -- path correction (SIPP) -------------------------------------------------------------------------------
+    # -- safe-interval path planning ---------------------------------------------------------------------------
 
-    def _roadmap(self, rid: str) -> "Roadmap | None":
+    def _roadmap(self, rid: str) -> Roadmap | None:
+        """The planner's roadmap when the robot's start and goal are free in it, else the plain radius one."""
         task = self.tasks[rid]
         candidates = []
         if self._cspace is not None:
@@ -440,19 +452,76 @@ class FleetScheduler:
                 return roadmap
         return None
 
-    def _sipp(self, rid: str, motion: Motion, traffic: Traffic) -> Motion | None:
-        """A corrected motion around the committed robots, or None."""
-        roadmap = self._roadmap(rid)
-        if roadmap is None:
+    def _sipp(self, rid: str, motion: Motion, traffic: Traffic, planners: dict[int, SafeIntervalPlanner]) -> Motion | None:
+        """The earliest-arriving motion over the roadmap (or, without corrections, along the planner path)."""
+        task = self.tasks[rid]
+        if not self.settings.corrections:
+            cspace = self._cspace or ConfigurationSpace.build(self.world.bounds, self.world.obstacle_polygons(), self.model.radius)
+            planner = SafeIntervalPlanner(Roadmap.chain(cspace, motion.path), traffic, self.model, self.settings)
+            extra = None
+        else:
+            roadmap = self._roadmap(rid)
+            if roadmap is None:
+                return None
+            if id(roadmap) not in planners:
+                planners[id(roadmap)] = SafeIntervalPlanner(roadmap, traffic, self.model, self.settings)
+            planner = planners[id(roadmap)]
+            pieces = traffic.pieces
+            goals = pieces.p0[pieces.state == GOAL]
+            if len(goals):
+                line = shapely.linestrings(motion.path) if len(motion.path) > 1 else shapely.points(motion.path[0])
+                goals = goals[shapely.distance(line, shapely.points(goals)) <= DETOUR_REACH + self.allowed]
+            extra = np.concatenate([np.asarray(motion.path, dtype=float).reshape(-1, 2), detour_nodes(goals, self.allowed)])
+        route = planner.plan(task.start, task.goal, start_heading=task.start_heading, extra=extra,
+                             max_wait=self.settings.max_wait)
+        self.expansions += planner.expansions
+        planner.expansions = 0
+        if route is None:
             return None
-        pieces = traffic.pieces
-        goals = pieces.p0[pieces.state == GOAL]
-        if len(goals):
-            near = shapely.distance(shapely.linestrings(motion.path) if len(motion.path) > 1 else shapely.points(motion.path[0]),
-                                    shapely.points(goals))
-            goals = goals[near <= DETOUR_REACH + self.allowed]
-        search = SafeIntervalSearch(roadmap, traffic, self.model, self.settings, self.tasks[rid], detour_around=goals)
-        return search.run()
+        return motion_of_route(route, motion)
+
+
+def motion_of_route(route: Route, base: Motion) -> Motion:
+    """The route as a Motion: on the planner's waypoints (correction "") when it drives exactly the planner's
+    path (skipping only collinear waypoints), else on its own stop points (correction "sipp").
+
+    Every route point is a stop (the search times rest-to-rest drives); skipped collinear waypoints are driven
+    through, exactly as the route's straight run.
+
+    >>> r = Route(path=((0.0, 0.0), (4.0, 0.0)), waits=(1.5, 0.0), arrival=6.5, expansions=2)
+    >>> m = motion_of_route(r, Motion.straight([(0, 0), (2, 0), (4, 0)]))
+    >>> m.path, m.waits, m.stops, m.correction
+    (((0.0, 0.0), (2.0, 0.0), (4.0, 0.0)), (1.5, 0.0, 0.0), (True, False, True), '')
+    """
+    idx = _on_path(route.path, base.path)
+    if idx is None:
+        return Motion(path=route.path, waits=route.waits, stops=(True,) * len(route.path), correction="sipp")
+    waits = [0.0] * len(base.path)
+    stops = [False] * len(base.path)
+    for k, w in zip(idx, route.waits):
+        waits[k], stops[k] = w, True
+    return Motion(path=base.path, waits=tuple(waits), stops=tuple(stops), correction="")
+
+
+def _on_path(route: Sequence[Point2], path: Sequence[Point2], tol: float = 1e-9) -> list[int] | None:
+    """Indices of path matching each route point, in order, when the route drives exactly along path."""
+    out: list[int] = []
+    j = 0
+    for p in route:
+        while j < len(path) and math.dist(path[j], p) > tol:
+            j += 1
+        if j == len(path):
+            return None
+        if out:
+            a, b = np.asarray(path[out[-1]]), np.asarray(path[j])
+            ab = b - a
+            for q in path[out[-1] + 1:j]:  # skipped waypoints must lie on the straight run a -> b
+                t = float(np.dot(np.asarray(q) - a, ab) / max(float(np.dot(ab, ab)), 1e-300))
+                if not 0.0 < t < 1.0 or float(np.linalg.norm(a + t * ab - np.asarray(q))) > tol:
+                    return None
+        out.append(j)
+        j += 1
+    return out if out and out[0] == 0 and out[-1] == len(path) - 1 else None
 
 
 def wait_vertex(sched: Schedule, t: float) -> int | None:
@@ -467,257 +536,3 @@ def wait_vertex(sched: Schedule, t: float) -> int | None:
         if v >= 0:
             last = v
     return min(last, n_way - 2)
-
-
-# ----------------------------------------------------------------------------------------------------------------
-# Safe-interval path planning on the visibility roadmap
-
-
-class Roadmap:
-    """The visibility roadmap used for corrections: the reduced visibility graph plus waiting spots."""
-
-    def __init__(self, cspace: ConfigurationSpace, points: np.ndarray, adjacency: list[list[tuple[int, float]]]):
-        self.cspace = cspace
-        self.points = points
-        self.adjacency = adjacency
-
-    @classmethod
-    def build(cls, cspace: ConfigurationSpace, graph: Any = None) -> "Roadmap":
-        """Corners and tangent edges of the visibility graph, plus every free-region vertex, linked by sight."""
-        from planner.visibility import VisibilityGraph
-
-        if graph is None or getattr(graph, "cspace", None) is not cspace:
-            graph = VisibilityGraph(cspace)
-        g = graph.graph
-        corner_ids = [n for n in g.nodes if isinstance(n, (int, np.integer))]
-        index = {n: k for k, n in enumerate(corner_ids)}
-        points = [g.nodes[n]["pos"] for n in corner_ids]
-        adjacency: list[list[tuple[int, float]]] = [[] for _ in corner_ids]
-        for u, v, w in g.edges(data="weight"):
-            if u in index and v in index:
-                adjacency[index[u]].append((index[v], float(w)))
-                adjacency[index[v]].append((index[u], float(w)))
-        roadmap = cls(cspace, np.asarray(points, dtype=float).reshape(-1, 2), adjacency)
-        roadmap.add_points(free_region_vertices(cspace))
-        return roadmap
-
-    def add_points(self, new: np.ndarray) -> list[int]:
-        """Add points (deduplicated, free only), linked to every node they see; returns their node ids."""
-        new = np.asarray(new, dtype=float).reshape(-1, 2)
-        if not len(new):
-            return []
-        keep = self.cspace.points_free(new)
-        new = new[keep]
-        ids: list[int] = []
-        existing = {(round(x, 9), round(y, 9)): k for k, (x, y) in enumerate(self.points.tolist())}
-        fresh = []
-        for p in new.tolist():
-            key = (round(p[0], 9), round(p[1], 9))
-            if key in existing:
-                ids.append(existing[key])
-            else:
-                existing[key] = len(self.points) + len(fresh)
-                ids.append(existing[key])
-                fresh.append(p)
-        if not fresh:
-            return ids
-        start = len(self.points)
-        self.points = np.concatenate([self.points, np.asarray(fresh)])
-        self.adjacency.extend([] for _ in fresh)
-        n = len(self.points)
-        a_idx, b_idx = np.meshgrid(np.arange(start, n), np.arange(n), indexing="ij")
-        a_idx, b_idx = a_idx.ravel(), b_idx.ravel()
-        keep = (b_idx < start) | (b_idx > a_idx)
-        a_idx, b_idx = a_idx[keep], b_idx[keep]
-        free = self.cspace.segments_free(self.points[a_idx], self.points[b_idx])
-        a_idx, b_idx = a_idx[free], b_idx[free]
-        lengths = np.linalg.norm(self.points[a_idx] - self.points[b_idx], axis=1)
-        for a, b, w in zip(a_idx.tolist(), b_idx.tolist(), lengths.tolist()):
-            if w > 0:
-                self.adjacency[a].append((b, w))
-                self.adjacency[b].append((a, w))
-        return ids
-
-    def copy(self) -> "Roadmap":
-        return Roadmap(self.cspace, self.points.copy(), [list(a) for a in self.adjacency])
-
-
-def free_region_vertices(cspace: ConfigurationSpace) -> np.ndarray:
-    """Every vertex of the free region's rings (convex and concave): where a robot can step aside and wait."""
-    from planner.geometry import polygon_parts
-
-    pts = []
-    for part in polygon_parts(cspace.free):
-        for ring in [part.exterior, *part.interiors]:
-            pts.append(np.asarray(ring.coords)[:-1])
-    return np.concatenate(pts) if pts else np.zeros((0, 2))
-
-
-def detour_nodes(centres: np.ndarray, allowed: float) -> np.ndarray:
-    """Octagon corners around each centre whose sides all keep allowed [m] from it (circumradius allowed / cos(pi/8))."""
-    if not len(centres):
-        return np.zeros((0, 2))
-    radius = (allowed + 1e-3) / math.cos(math.pi / 8)
-    ang = np.arange(8) * math.pi / 4 + math.pi / 8
-    ring = np.stack([np.cos(ang), np.sin(ang)], axis=1) * radius
-    return (np.asarray(centres, dtype=float)[:, None, :] + ring[None, :, :]).reshape(-1, 2)
-
-
-class SafeIntervalSearch:
-    """SIPP for one robot: A* over (roadmap node, safe interval) states with arrival time as cost.
-
-    Moves are rest-to-rest straight drives with a turn in place before each, timed exactly as
-    planner.schedule times them, and checked against the committed robots by the analytic conflict test;
-    departures are scanned forward and bisected to ``wait_tolerance`` where an edge is blocked at first.
-    The incoming heading rides along with each state (turn times depend on it), so the earliest-arrival
-    pruning per (node, interval) is a heuristic; the result is checked again by the caller.
-    """
-
-    def __init__(self, roadmap: Roadmap, traffic: Traffic, model, settings: ScheduleSettings, task: RobotTask,
-                 *, detour_around: np.ndarray):
-        self.traffic = traffic
-        self.model = model
-        self.settings = settings
-        self.task = task
-        self.roadmap = roadmap.copy()
-        centres = np.asarray(detour_around, dtype=float).reshape(-1, 2)
-        ids = self.roadmap.add_points(np.concatenate([np.asarray([task.start, task.goal], dtype=float),
-                                                      detour_nodes(centres, traffic.allowed)]))
-        self.start, self.goal = ids[0], ids[1]
-        self._intervals: dict[int, list[tuple[float, float]]] = {}
-        self._edges: dict[tuple[int, int], tuple[tuple[Point2, ...], tuple[float, ...], np.ndarray]] = {}
-        self.expansions = 0
-        ends = traffic.pieces.t0[np.isfinite(traffic.pieces.t0)]
-        self.horizon = float(ends.max()) if len(ends) else 0.0
-
-    def intervals(self, node: int) -> list[tuple[float, float]]:
-        """Safe intervals [s] of a node over [0, inf)."""
-        if node not in self._intervals:
-            unsafe = self.traffic.unsafe_windows(tuple(self.roadmap.points[node]))
-            safe, t = [], 0.0
-            for w0, w1 in unsafe:
-                if w1 < t:
-                    continue
-                if w0 > t:
-                    safe.append((t, w0))
-                t = max(t, w1)
-                if not math.isfinite(t):
-                    break
-            if math.isfinite(t):
-                safe.append((t, math.inf))
-            self._intervals[node] = safe
-        return self._intervals[node]
-
-    def _edge(self, u: int, v: int) -> tuple[tuple[Point2, ...], tuple[float, ...], np.ndarray]:
-        """Points and times (from departure) of the rest-to-rest drive u -> v, ramp breakpoints included,
-        and the committed pieces near it."""
-        if (u, v) not in self._edges:
-            a, b = self.roadmap.points[u], self.roadmap.points[v]
-            length = float(np.linalg.norm(b - a))
-            marks = ramp_breakpoints(length, self.model.max_speed, self.model.max_acceleration, self.settings.ramp_pieces)
-            pts = [tuple(map(float, a))] + [tuple(map(float, a + (b - a) * s / length)) for s, _ in marks] + [tuple(map(float, b))]
-            times = [0.0] + [t for _, t in marks] + [move_duration(tuple(a), tuple(b), self.model)]
-            self._edges[(u, v)] = (tuple(pts), tuple(times), self.traffic.near([pts[0], pts[-1]]))
-        return self._edges[(u, v)]
-
-    def _free(self, u: int, v: int, depart: float) -> bool:
-        pts, times, near = self._edge(u, v)
-        return self.traffic.motion_free(pts, [depart + t for t in times], near=near)
-
-    def _earliest_departure(self, u: int, v: int, lo: float, hi: float) -> float | None:
-        if self._free(u, v, lo):
-            return lo
-        hi = min(hi, max(lo, self.horizon) + 1e-6)
-        prev, t, step = lo, lo, SIPP_STEP
-        for _ in range(SIPP_MAX_TRIES):
-            if t >= hi:
-                break
-            t = min(t + step, hi)
-            if self._free(u, v, t):
-                while t - prev > max(self.settings.wait_tolerance, SIPP_TOLERANCE):
-                    mid = 0.5 * (prev + t)
-                    if self._free(u, v, mid):
-                        t = mid
-                    else:
-                        prev = mid
-                return t
-            prev = t
-            step *= 1.5
-        return None
-
-    def run(self) -> Motion | None:
-        """The corrected motion, or None when no safe route exists on the roadmap."""
-        pts = self.roadmap.points
-        start_safe = self.intervals(self.start)
-        if not start_safe or start_safe[0][0] > 0.0:
-            return None
-        goal_xy = pts[self.goal]
-        vmax = self.model.max_speed
-
-        def h(node: int) -> float:
-            return float(np.linalg.norm(pts[node] - goal_xy)) / vmax
-
-        counter = itertools.count()
-        # state: (node, safe interval index); heap entry: (f, arrival, tie, node, interval, heading, parent, departure)
-        best: dict[tuple[int, int], float] = {(self.start, 0): 0.0}
-        parent: dict[tuple[int, int], tuple[tuple[int, int] | None, float, float]] = {}
-        heap = [(h(self.start), 0.0, next(counter), self.start, 0, self.task.start_heading, None, 0.0)]
-        closed: set[tuple[int, int]] = set()
-        while heap and self.expansions < SIPP_MAX_EXPANSIONS:
-            _, arrival, _, node, iv, heading, from_key, departed = heapq.heappop(heap)
-            key = (node, iv)
-            if key in closed:
-                continue
-            closed.add(key)
-            parent[key] = (from_key, arrival, departed)
-            self.expansions += 1
-            end = self.intervals(node)[iv][1]
-            if node == self.goal and not math.isfinite(end):
-                return self._motion(key, parent)
-            for nbr, length in self.roadmap.adjacency[node]:
-                d = pts[nbr] - pts[node]
-                out = math.atan2(float(d[1]), float(d[0]))
-                turn = 0.0
-                if self.settings.turn_in_place and heading is not None:
-                    turn = turn_duration(wrap_angle(out - heading), self.model)
-                duration = move_duration(tuple(pts[node]), tuple(pts[nbr]), self.model)
-                for j, (s, e) in enumerate(self.intervals(nbr)):
-                    lo = max(arrival + turn, s - duration)
-                    hi = min(end, e - duration)
-                    if s - duration > end:
-                        break
-                    if lo > hi or (nbr, j) in closed:
-                        continue
-                    depart = self._earliest_departure(node, nbr, lo, hi)
-                    if depart is None:
-                        continue
-                    arrive = depart + duration
-                    if arrive < best.get((nbr, j), math.inf) - 1e-12:
-                        best[(nbr, j)] = arrive
-                        heapq.heappush(heap, (arrive + h(nbr), arrive, next(counter), nbr, j, out, key, depart))
-        return None
-
-    def _motion(self, key: tuple[int, int] | None, parent: dict) -> Motion:
-        """Waypoints and waits from the chain of states ending at key."""
-        chain = []  # (node, arrival, departure from the previous state)
-        while key is not None:
-            from_key, arrival, departed = parent[key]
-            chain.append((key[0], arrival, departed))
-            key = from_key
-        chain.reverse()
-        pts = self.roadmap.points
-        path = [tuple(map(float, pts[node])) for node, _, _ in chain]
-        waits = [0.0] * len(chain)
-        headings_in: list[float | None] = [self.task.start_heading]
-        for idx in range(1, len(chain)):
-            d = pts[chain[idx][0]] - pts[chain[idx - 1][0]]
-            headings_in.append(math.atan2(float(d[1]), float(d[0])))
-        for idx in range(len(chain) - 1):
-            arrival = chain[idx][1]
-            depart = chain[idx + 1][2]
-            out = headings_in[idx + 1]
-            turn = 0.0
-            if self.settings.turn_in_place and headings_in[idx] is not None:
-                turn = turn_duration(wrap_angle(out - headings_in[idx]), self.model)
-            waits[idx] = max(0.0, depart - arrival - turn)
-        return Motion(path=tuple(path), waits=tuple(waits), stops=(True,) * len(path), correction="sipp")
