@@ -145,7 +145,9 @@ class ArrivalTracker:
             # Places closer than tolerance: hand over midway, or to a stop place where the robot comes to rest.
             resting_short = speed < self.rest_speed and self.stops[g] and (
                 self.visiting is None or not self.stops[self.visiting])  # stopped short of a stop place
-            handover = dist < here or resting_short
+            # A stop place is left only by leaving its disc (the next place may lie back along a sharp turn).
+            passing = self.visiting is None or not self.stops[self.visiting]
+            handover = (dist < here and passing) or resting_short
             if dist <= self.tolerance and handover:
                 self._close()
                 self.visiting, self.next = g, g + 1

@@ -138,3 +138,19 @@ def test_world_sim_section_is_read():
                              "robots": [{"id": "r", "start": [1, 1], "goal": [4, 1]}]})
     assert sim_config(world).render.fps == 12
     assert RenderConfig().fps == 20
+
+
+def test_a_stop_place_is_not_left_for_a_next_place_lying_back_along_a_sharp_turn():
+    # wait at (1, 0) from 1 s to 3 s, then turn back toward (0.93, 0.03), 7.6 cm away (inside the 0.1 m disc)
+    path = [(0, 0), (1, 0), (1, 0), (0.93, 0.03), (0.0, 0.5)]
+    tracker = ArrivalTracker(path, [0.0, 1.0, 3.0, 3.1, 4.1], tolerance=0.1, radius=0.3)
+    samples = [(0.0, 0.0, 0.0)] + straight_motion(0.0, 1.0, 0.0, 1.0) + rest(1.0, 3.0, 1.0)
+    n = 24  # 0.1 s back to (0.93, 0.03)
+    samples += [(3.0 + k * DT, 1.0 - 0.07 * k / n, 0.03 * k / n) for k in range(1, n + 1)]
+    samples += [(3.1 + k * DT, 0.93 - 0.93 * k / 240, 0.03 + 0.47 * k / 240) for k in range(1, 241)]
+    samples += rest(4.1, 5.0, 0.0, 0.5)
+    feed(tracker, samples)
+    times = tracker.vertex_times()
+    assert times[1] == pytest.approx(1.0, abs=2 * DT)  # arrived at rest
+    assert times[2] == pytest.approx(3.0, abs=2 * DT)  # left when it started off again
+    assert tracker.reached_goal and tracker.max_deviation() < 0.05
