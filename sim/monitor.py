@@ -154,7 +154,7 @@ class ArrivalTracker:
                 self._observe(t, dist, speed)
             else:
                 qx, qy = self.places[g - 1]
-                if dist <= self.radius and (x - px) * (px - qx) + (y - py) * (py - qy) >= 0.0:
+                if passing and dist <= self.radius and (x - px) * (px - qx) + (y - py) * (py - qy) >= 0.0:
                     self._close()  # passed it off to the side: the crossing is the closest approach
                     self.arrive[g] = self.depart[g] = t
                     self.next = g + 1
