@@ -1,7 +1,7 @@
 """Fleet planning: a path per robot, its schedule, and a conflict-free fleet by safe-interval path planning.
 
 Prioritised planning in continuous time. Robots are taken one by one in a priority order (documented rule:
-``schedule.priority``, default longest lone travel time first, ties by world order, then adjusted so that a
+``schedule.priority``, default shortest lone travel time first, ties by world order, then adjusted so that a
 robot whose start lies on another's path goes first and one whose goal lies on another's path goes last).
 Each robot gets its earliest-arriving motion around the robots already committed from a safe-interval path
 planning search (SIPP, Phillips and Likhachev 2011; planner.sipp) over the visibility roadmap of the
@@ -44,8 +44,8 @@ MAX_WAIT_ROUNDS = 40
 WAIT_VERTICES_TRIED = 3
 #: Repair: first trial delay [s] of the shortest-wait search (then doubled until the conflict clears).
 FIRST_DELAY = 0.25
-#: Detour nodes are placed around committed goals within this distance [m] of the robot's own path.
-DETOUR_REACH = 1.5
+#: Detour nodes are placed around committed goals within allowed + this distance [m] of the robot's own path.
+DETOUR_REACH = 0.3
 
 
 class UnresolvableConflictError(PlanningError):

@@ -40,8 +40,9 @@ class ScheduleSettings:
     """Heading change [rad] below which a vertex is driven through without stopping."""
     vertex_window: float | None = None
     """Paper's vertex rule [s]: arrivals at a shared vertex closer than this conflict; None: (2 r + margin) / max_speed."""
-    priority: str = "longest_first"
-    """Priority rule: longest_first (longest lone travel time plans first), shortest_first, world_order; ties by world order."""
+    priority: str = "shortest_first"
+    """Priority rule: shortest_first (shortest lone travel time plans first: short trips park early and the long
+    ones route around them), longest_first, world_order; ties by world order."""
     max_wait: float = 120.0
     """Total waiting [s] one robot may accumulate by delays before its path is corrected instead."""
     max_orders: int = 6

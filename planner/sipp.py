@@ -66,21 +66,26 @@ def merge_windows(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarra
 
 
 def earliest_outside(lo: np.ndarray, hi: np.ndarray, t: float, latest: float) -> float | None:
-    """The earliest time >= t and <= latest outside every merged open window (lo, hi), or None.
+    """The earliest time >= t and <= latest outside every open window (lo[k], hi[k]) (any order, may overlap), or None.
 
-    >>> lo, hi = np.array([1.0, 5.0]), np.array([2.0, 7.0])
-    >>> earliest_outside(lo, hi, 0.5, 9.0), earliest_outside(lo, hi, 1.5, 9.0), earliest_outside(lo, hi, 5.5, 6.0)
-    (0.5, 2.0, None)
+    >>> lo, hi = np.array([5.0, 1.0, 1.5]), np.array([7.0, 2.0, 3.0])
+    >>> earliest_outside(lo, hi, 0.5, 9.0), earliest_outside(lo, hi, 1.2, 9.0), earliest_outside(lo, hi, 5.5, 6.0)
+    (0.5, 3.0, None)
     """
-    k = int(np.searchsorted(hi, t, side="right"))
-    if k < len(lo) and lo[k] < t:
-        t = float(hi[k])
-    return t if t <= latest else None
+    if not len(lo):
+        return t if t <= latest else None
+    while True:
+        inside = (lo < t) & (hi > t)
+        if not inside.any():
+            return t if t <= latest else None
+        t = float(hi[inside].max())
+        if t > latest:
+            return None
 
 
 def standing_windows(point: np.ndarray, q: np.ndarray, v: np.ndarray, t0: np.ndarray, t1: np.ndarray,
                      moving: np.ndarray, allowed: float) -> tuple[np.ndarray, np.ndarray]:
-    """Open windows [s] when a robot standing at point is closer than allowed to each piece.
+    """Open windows [s] when a robot standing at point (one, or one per piece) is closer than allowed to each piece.
 
     A piece is at q + v (t - t0) over [t0, t1] (standing: at q, ends may be infinite).
 
@@ -156,64 +161,64 @@ def departure_windows(a: np.ndarray, w: np.ndarray, s0: np.ndarray, h: np.ndarra
     if moving.any():
         m = moving
         em, wm, vm, hm = e[m], w[m], v[m], h[m]
+        p = len(em)
         length = t1[m] - t0[m]
-        vv = np.einsum("ij,ij->i", vm, vm)
-        wwm = ww[m]
-        best_lo = np.full(len(em), np.inf)
-        best_hi = np.full(len(em), -np.inf)
-
-        def take(value: np.ndarray, ok: np.ndarray) -> None:
-            np.minimum(best_lo, np.where(ok, value, np.inf), out=best_lo)
-            np.maximum(best_hi, np.where(ok, value, -np.inf), out=best_hi)
-
-        for x0 in (np.zeros(len(em)), hm):  # sides x = 0 and x = h: a quadratic in y
-            f = em + wm * x0[:, None]
-            y1, y2, ok = _interval_1d(vv, -2.0 * np.einsum("ij,ij->i", f, vm), np.einsum("ij,ij->i", f, f) - r2, length)
-            take(y1 - x0, ok)
-            take(y2 - x0, ok)
-        for y0 in (np.zeros(len(em)), length):  # sides y = 0 and y = t1 - t0: a quadratic in x
-            g = em - vm * y0[:, None]
-            x1, x2, ok = _interval_1d(wwm, 2.0 * np.einsum("ij,ij->i", g, wm), np.einsum("ij,ij->i", g, g) - r2, hm)
-            take(y0 - x2, ok)
-            take(y0 - x1, ok)
-        # interior: the ellipse |e + M z| = allowed, M = [w, -v], at its extremes of y - x
+        zero = np.zeros(p)
+        # the four sides, stacked: x = 0, x = h (a quadratic in y); y = 0, y = t1 - t0 (a quadratic in x)
+        fixed = np.concatenate([zero, hm, zero, length])
+        on_x = np.arange(4 * p) < 2 * p
+        ev, wv, vv4, top = np.tile(em, (4, 1)), np.tile(wm, (4, 1)), np.tile(vm, (4, 1)), np.concatenate([length, length, hm, hm])
+        off = np.where(on_x[:, None], ev + wv * fixed[:, None], ev - vv4 * fixed[:, None])
+        dirv = np.where(on_x[:, None], -vv4, wv)
+        qa = dirv[:, 0] * dirv[:, 0] + dirv[:, 1] * dirv[:, 1]
+        qb = 2.0 * (off[:, 0] * dirv[:, 0] + off[:, 1] * dirv[:, 1])
+        qc = off[:, 0] * off[:, 0] + off[:, 1] * off[:, 1] - r2
+        r1, r2_, ok = _interval_1d(qa, qb, qc, top)
+        # objective y - x at both roots: sides x = c: root - c; sides y = c: c - root
+        sign = np.where(on_x, 1.0, -1.0)
+        base = np.where(on_x, -fixed, fixed)
+        v1, v2 = base + sign * r1, base + sign * r2_
+        cand_lo = np.where(ok, np.minimum(v1, v2), np.inf).reshape(4, p).min(axis=0)
+        cand_hi = np.where(ok, np.maximum(v1, v2), -np.inf).reshape(4, p).max(axis=0)
+        # interior: the ellipse |e + M z| = allowed, M = [w, -v], at its two extremes of y - x
         det = vm[:, 0] * wm[:, 1] - wm[:, 0] * vm[:, 1]
-        nx_, ny_ = vm[:, 1] - wm[:, 1], wm[:, 0] - vm[:, 0]
-        norm = np.hypot(nx_, ny_)
+        n0, n1 = vm[:, 1] - wm[:, 1], wm[:, 0] - vm[:, 0]
+        norm = np.hypot(n0, n1)
         good = (np.abs(det) > 1e-15) & (norm > 0)
         if good.any():
-            d_, n0, n1 = det[good], nx_[good] / norm[good], ny_[good] / norm[good]
-            eg, wg, vg = em[good], wm[good], vm[good]
-            for sign in (1.0, -1.0):
-                r0 = sign * allowed * n0 - eg[:, 0]
-                r1 = sign * allowed * n1 - eg[:, 1]
-                x = (-vg[:, 1] * r0 + vg[:, 0] * r1) / d_
-                y = (-wg[:, 1] * r0 + wg[:, 0] * r1) / d_
-                inside = (x >= 0) & (x <= hm[good]) & (y >= 0) & (y <= length[good])
-                value = np.full(len(em), np.nan)
-                ok = np.zeros(len(em), dtype=bool)
-                value[good], ok[good] = y - x, inside
-                take(np.nan_to_num(value), ok)
-        off = t0[m] - s0[m]
-        ok = best_lo < best_hi
-        lo[m] = np.where(ok, off + best_lo, np.inf)
-        hi[m] = np.where(ok, off + best_hi, -np.inf)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                safe_det = np.where(good, det, 1.0)
+                n0, n1 = n0 / np.where(good, norm, 1.0), n1 / np.where(good, norm, 1.0)
+                for sgn in (1.0, -1.0):
+                    a0 = sgn * allowed * n0 - em[:, 0]
+                    a1 = sgn * allowed * n1 - em[:, 1]
+                    x = (-vm[:, 1] * a0 + vm[:, 0] * a1) / safe_det
+                    y = (-wm[:, 1] * a0 + wm[:, 0] * a1) / safe_det
+                    inside = good & (x >= 0) & (x <= hm) & (y >= 0) & (y <= length)
+                    val = np.where(inside, y - x, 0.0)
+                    cand_lo = np.where(inside, np.minimum(cand_lo, val), cand_lo)
+                    cand_hi = np.where(inside, np.maximum(cand_hi, val), cand_hi)
+        shift = t0[m] - s0[m]
+        ok = cand_lo < cand_hi
+        lo[m] = np.where(ok, shift + cand_lo, np.inf)
+        hi[m] = np.where(ok, shift + cand_hi, -np.inf)
     return lo, hi
 
 
 def safe_intervals(lo: np.ndarray, hi: np.ndarray) -> list[tuple[float, float]]:
-    """The complement over [0, inf) of merged open windows: the safe intervals [s] of a node.
+    """The complement over [0, inf) of open windows (any order, may overlap): the safe intervals [s] of a node.
 
-    >>> safe_intervals(np.array([-np.inf, 4.0]), np.array([1.0, 6.0]))
+    >>> safe_intervals(np.array([4.0, -np.inf, 4.5]), np.array([5.0, 1.0, 6.0]))
     [(1.0, 4.0), (6.0, inf)]
     """
     out, t = [], 0.0
-    for w0, w1 in zip(lo.tolist(), hi.tolist()):
+    order = np.argsort(lo, kind="stable")
+    for w0, w1 in zip(lo[order].tolist(), hi[order].tolist()):
         if w1 <= t:
             continue
         if w0 > t:
             out.append((t, w0))
-        t = w1
+        t = max(t, w1)
         if not math.isfinite(t):
             return out
     out.append((t, math.inf))
@@ -393,23 +398,46 @@ class SafeIntervalPlanner:
 
     # -- windows ---------------------------------------------------------------------------------------------
 
-    def _new_pieces(self, geometry, seen: int) -> tuple[Pieces, np.ndarray, int]:
-        pieces = self.traffic.pieces
-        n = len(pieces)
-        if n == seen:
-            return pieces, np.zeros(0, dtype=int), n
-        idx = self.traffic.tree.query(geometry, predicate="dwithin", distance=self.allowed)
-        return pieces, idx[idx >= seen], n
+    def prepare_nodes(self, rm: Roadmap, nodes: Sequence[int]) -> None:
+        """Bring the cached standing windows of nodes up to date, in one query and one closed-form pass."""
+        pieces, n = self.traffic.pieces, len(self.traffic.pieces)
+        todo = [k for k in nodes if self._nodes.get(k, (-1,))[0] != n]
+        if not todo:
+            return
+        empty = np.zeros(0)
+        seen = np.asarray([self._nodes.get(k, (0,))[0] for k in todo])
+        if n == 0:
+            for k in todo:
+                self._nodes[k] = (0, empty, empty)
+            return
+        ni, pj = self.traffic.tree.query(shapely.points(rm.points[todo]), predicate="dwithin", distance=self.allowed)
+        keep = pj >= seen[ni]
+        ni, pj = ni[keep], pj[keep]
+        lo, hi = standing_windows(rm.points[np.asarray(todo)[ni]], pieces.p0[pj], pieces.v[pj], pieces.t0[pj], pieces.t1[pj],
+                                  pieces.state[pj] == MOVING, self.allowed)
+        self._store(self._nodes, todo, ni, lo, hi, n)
+
+    def _store(self, cache: dict, keys: list, owner: np.ndarray, lo: np.ndarray, hi: np.ndarray, n: int) -> None:
+        """Append each key's new windows (owner: position in keys) to its cached ones, now seen up to n pieces."""
+        keep = (lo < hi) & (hi > 0.0)
+        owner, lo, hi = owner[keep], lo[keep], hi[keep]
+        order = np.argsort(owner, kind="stable")
+        owner, lo, hi = owner[order], lo[order], hi[order]
+        cuts = np.searchsorted(owner, np.arange(len(keys) + 1))
+        for k, key in enumerate(keys):
+            a, b = cuts[k], cuts[k + 1]
+            old = cache.get(key)
+            if old is None or old[0] == 0 or not len(old[1]):
+                cache[key] = (n, lo[a:b], hi[a:b])
+            elif a == b:
+                cache[key] = (n, old[1], old[2])
+            else:
+                cache[key] = (n, np.concatenate([old[1], lo[a:b]]), np.concatenate([old[2], hi[a:b]]))
 
     def node_windows(self, rm: Roadmap, node: int) -> tuple[np.ndarray, np.ndarray]:
-        seen, lo, hi = self._nodes.get(node, (0, np.zeros(0), np.zeros(0)))
-        pieces, idx, n = self._new_pieces(shapely.points(rm.points[node]), seen)
-        if len(idx):
-            nlo, nhi = standing_windows(rm.points[node], pieces.p0[idx], pieces.v[idx], pieces.t0[idx], pieces.t1[idx],
-                                        pieces.state[idx] == MOVING, self.allowed)
-            lo, hi = merge_windows(np.concatenate([lo, nlo]), np.concatenate([hi, nhi]))
-        if n != seen:
-            self._nodes[node] = (n, lo, hi)
+        """Open windows [s] when a robot standing at node is too close to a committed robot (may overlap)."""
+        self.prepare_nodes(rm, [node])
+        _, lo, hi = self._nodes[node]
         return lo, hi
 
     def intervals(self, rm: Roadmap, node: int, memo: dict[int, list[tuple[float, float]]]) -> list[tuple[float, float]]:
@@ -436,27 +464,48 @@ class SafeIntervalPlanner:
             move = self._moves[key] = (pts[:-1], vel, t[:-1], dt, total, math.atan2(float(unit[1]), float(unit[0])))
         return move
 
-    def edge_windows(self, rm: Roadmap, u: int, v: int) -> tuple[np.ndarray, np.ndarray]:
-        """Merged open windows of departure times [s] at which the drive u -> v runs into a committed robot."""
-        entry = self._edges.get((u, v))
-        n = len(self.traffic.pieces)
-        if entry is not None and entry[0] == n:
-            return entry[1], entry[2]
-        seen, lo, hi = entry if entry is not None else (0, np.zeros(0), np.zeros(0))
-        pieces, idx, n = self._new_pieces(shapely.linestrings(rm.points[[u, v]]), seen)
-        if len(idx):
-            a, w, s0, h, _, _ = self._move(rm, u, v)
-            k = np.repeat(np.arange(len(a)), len(idx))
-            j = np.tile(idx, len(a))
-            nlo, nhi = departure_windows(a[k], w[k], s0[k], h[k], pieces.p0[j], pieces.v[j], pieces.t0[j], pieces.t1[j],
-                                         pieces.state[j] == MOVING, self.allowed)
-            lo, hi = merge_windows(np.concatenate([lo, nlo]), np.concatenate([hi, nhi]))
-        self._edges[(u, v)] = (n, lo, hi)
-        return lo, hi
+    def prepare_edges(self, rm: Roadmap, u: int, targets: Sequence[int]) -> None:
+        """Bring the cached departure windows of the drives u -> v (v in targets) up to date, all at once."""
+        pieces, n = self.traffic.pieces, len(self.traffic.pieces)
+        keys = [(u, v) for v in targets if self._edges.get((u, v), (-1,))[0] != n]
+        if not keys:
+            return
+        empty = np.zeros(0)
+        if n == 0:
+            for key in keys:
+                self._edges[key] = (0, empty, empty)
+            return
+        seen = np.asarray([self._edges.get(key, (0,))[0] for key in keys])
+        # prefilter by envelopes grown by the allowed distance (cheaper than an exact dwithin on long segments;
+        # the closed form discards the rest)
+        ends = rm.points[[v for _, v in keys]]
+        lo_xy = np.minimum(rm.points[u][None], ends) - self.allowed
+        hi_xy = np.maximum(rm.points[u][None], ends) + self.allowed
+        ei, pj = self.traffic.tree.query(shapely.box(lo_xy[:, 0], lo_xy[:, 1], hi_xy[:, 0], hi_xy[:, 1]))
+        keep = pj >= seen[ei]
+        ei, pj = ei[keep], pj[keep]
+        moves = [self._move(rm, *key) for key in keys]
+        count = np.asarray([len(m[0]) for m in moves])
+        offset = np.concatenate([[0], np.cumsum(count)[:-1]])
+        a = np.concatenate([m[0] for m in moves])
+        w = np.concatenate([m[1] for m in moves])
+        s0 = np.concatenate([m[2] for m in moves])
+        h = np.concatenate([m[3] for m in moves])
+        reps = count[ei]
+        total = int(reps.sum())
+        first = np.repeat(np.cumsum(reps) - reps, reps)
+        mine = np.repeat(offset[ei], reps) + (np.arange(total) - first)
+        theirs = np.repeat(pj, reps)
+        owner = np.repeat(ei, reps)
+        lo, hi = departure_windows(a[mine], w[mine], s0[mine], h[mine], pieces.p0[theirs], pieces.v[theirs],
+                                   pieces.t0[theirs], pieces.t1[theirs], pieces.state[theirs] == MOVING, self.allowed)
+        self._store(self._edges, keys, owner, lo, hi, n)
 
-    def _edge_current(self, u: int, v: int) -> bool:
-        entry = self._edges.get((u, v))
-        return entry is not None and entry[0] == len(self.traffic.pieces)
+    def edge_windows(self, rm: Roadmap, u: int, v: int) -> tuple[np.ndarray, np.ndarray]:
+        """Open windows of departure times [s] at which the drive u -> v runs into a committed robot (may overlap)."""
+        self.prepare_edges(rm, u, [v])
+        _, lo, hi = self._edges[(u, v)]
+        return lo, hi
 
     def forget(self, nodes_from: int) -> None:
         """Drop the cached windows of nodes numbered from nodes_from (one robot's own nodes)."""
@@ -512,8 +561,8 @@ class SafeIntervalPlanner:
         model, turning = self.model, self.settings.turn_in_place
         pts = rm.points
         counter = itertools.count()
-        # heap entry: (f, arrival, tie, node, interval, prev, motion time, parent key, departure, latest departure, checked)
-        heap: list[tuple] = [(h[src], 0.0, next(counter), src, 0, -1, 0.0, None, 0.0, 0.0, True)]
+        # heap entry: (f, arrival, tie, node, interval, prev, motion time, parent key, departure)
+        heap: list[tuple] = [(h[src], 0.0, next(counter), src, 0, -1, 0.0, None, 0.0)]
         closed: set[tuple[int, int, int]] = set()
         reached: dict[tuple[int, int], list[tuple[float, float | None]]] = {}
         parent: dict[tuple[int, int, int], tuple[Any, float, float]] = {}
@@ -525,19 +574,10 @@ class SafeIntervalPlanner:
             return turn_duration(wrap_angle(b - a), model)
 
         while heap and expansions < MAX_EXPANSIONS:
-            f, arrival, _, node, iv, prev, moved, from_key, depart, latest, checked = heapq.heappop(heap)
+            f, arrival, _, node, iv, prev, moved, from_key, depart = heapq.heappop(heap)
             key = (node, iv, prev)
             if key in closed:
                 continue
-            if not checked:
-                lo, hi = self.edge_windows(rm, prev, node)
-                real = earliest_outside(lo, hi, depart, latest)
-                if real is None:
-                    continue
-                if real > depart + 1e-12:
-                    arr = real + (arrival - depart)
-                    heapq.heappush(heap, (arr + h[node], arr, next(counter), node, iv, prev, moved, from_key, real, latest, True))
-                    continue
             heading = self._move(rm, prev, node)[5] if prev >= 0 else start_heading
             # dominated: a state here in this interval arrived early enough to turn to this heading by now
             others = reached.setdefault((node, iv), [])
@@ -551,15 +591,16 @@ class SafeIntervalPlanner:
             if node == dst and not math.isfinite(end):
                 self.expansions += expansions
                 return self._route(rm, key, parent, start_heading, expansions)
-            for nbr in rm.adjacency[node]:
-                if nbr not in h:
-                    continue
+            nbrs = [v for v in rm.adjacency[node] if v in h]
+            self.prepare_nodes(rm, [v for v in nbrs if v not in memo])
+            self.prepare_edges(rm, node, nbrs)
+            for nbr in nbrs:
                 move = self._move(rm, node, nbr)
                 duration = move[4]
                 ready = arrival + turn(heading, move[5])
                 if ready > end:
                     continue
-                current = self._edge_current(node, nbr)
+                _, wlo, whi = self._edges[(node, nbr)]
                 for j, (s, e) in enumerate(self.intervals(rm, nbr, memo)):
                     if s - duration > end:
                         break
@@ -567,16 +608,14 @@ class SafeIntervalPlanner:
                     hi_d = min(end, e - duration)
                     if lo_d > hi_d or (nbr, j, node) in closed:
                         continue
-                    if current:
-                        lo, hi = self.edge_windows(rm, node, nbr)
-                        lo_d = earliest_outside(lo, hi, lo_d, hi_d)
-                        if lo_d is None:
-                            continue
+                    lo_d = earliest_outside(wlo, whi, lo_d, hi_d)
+                    if lo_d is None:
+                        continue
                     arr = lo_d + duration
                     mv = moved + (ready - arrival) + duration
                     if arr - mv > max_wait + 1e-9:
                         continue
-                    heapq.heappush(heap, (arr + h[nbr], arr, next(counter), nbr, j, node, mv, key, lo_d, hi_d, current))
+                    heapq.heappush(heap, (arr + h[nbr], arr, next(counter), nbr, j, node, mv, key, lo_d))
         self.expansions += expansions
         return None
 

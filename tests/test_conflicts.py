@@ -181,3 +181,50 @@ def test_conflict_json():
     d = conflict_to_dict(c)
     assert d["robots"] == ["a", "b"] and d["kind"] == "crossing" and d["place"] == [5.0, 0.0]
     assert d["t_start"] == round(5 - 0.65 / math.sqrt(2), 6) and d["allowed"] == 0.65
+
+
+def test_sipp_departure_windows_match_brute_force_sampling():
+    """Closed-form departure windows of one moving piece against one other piece (moving or standing), checked
+    by sampling the distance over the common time span for each trial departure."""
+    from planner.sipp import departure_windows
+
+    rng = np.random.default_rng(5)
+    checked = 0
+    for _ in range(300):
+        a, w = rng.uniform(0, 4, 2), rng.uniform(-1, 1, 2)
+        s0, h = float(rng.uniform(0, 2)), float(rng.uniform(0.2, 3))
+        q = rng.uniform(0, 4, 2)
+        moving = rng.random() < 0.7
+        v = rng.uniform(-1, 1, 2) if moving else np.zeros(2)
+        t0 = float(rng.uniform(-2, 4))
+        t1 = t0 + float(rng.uniform(0.2, 4))
+        lo, hi = departure_windows(a[None], w[None], np.array([s0]), np.array([h]), q[None], v[None], np.array([t0]),
+                                   np.array([t1]), np.array([moving]), 0.65)
+        for d in np.linspace(-8, 8, 161):
+            t = np.linspace(max(d + s0, t0), min(d + s0 + h, t1), 400)
+            if t[0] > t[-1]:
+                dist = np.inf
+            else:
+                mine = a[None] + w[None] * (t - d - s0)[:, None]
+                theirs = q[None] + v[None] * (t - t0)[:, None]
+                dist = float(np.min(np.linalg.norm(mine - theirs, axis=1)))
+            inside = lo[0] < d < hi[0]
+            if dist < 0.65 - 0.01:
+                assert inside, (d, dist, lo, hi)
+                checked += 1
+            elif dist > 0.65 + 0.01:
+                assert not inside, (d, dist, lo, hi)
+    assert checked > 200
+
+
+def test_sipp_standing_windows_are_the_traffic_ones():
+    from planner.conflicts import MOVING
+    from planner.sipp import merge_windows, standing_windows
+
+    traffic = Traffic(0.65)
+    traffic.add(plan("a", [(0, 0), (10, 0)], [0, 10]))
+    traffic.add(plan("b", [(5, -3), (5, 3)], [2, 8]))
+    p = traffic.pieces
+    for point in [(5.0, 0.0), (10.0, -0.3), (5.2, 0.4)]:
+        lo, hi = merge_windows(*standing_windows(np.asarray(point), p.p0, p.v, p.t0, p.t1, p.state == MOVING, 0.65))
+        assert list(zip(lo.tolist(), hi.tolist())) == pytest.approx(traffic.unsafe_windows(point))

@@ -171,7 +171,7 @@ def test_unresolved_plan_lists_the_conflicts_and_json_round_trips():
     assert "conflicts" not in data
     assert data["world"] == "hand" and data["algorithm"] == "vg"
     assert data["robot"]["radius"] == 0.3 and data["planner"]["algorithm"] == "oca"
-    assert data["schedule"]["margin"] == 0.05 and data["schedule"]["priority"] == "longest_first"
+    assert data["schedule"]["margin"] == 0.05 and data["schedule"]["priority"] == "shortest_first"
     for r in data["robots"]:
         assert len(r["times"]) == len(r["path"]) and r["times"] == sorted(r["times"]) and r["times"][0] == 0.0
         assert {"id", "length", "waypoints", "waits", "planning_time_s", "graph_nodes", "fell_back", "note"} <= set(r)
