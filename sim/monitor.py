@@ -237,9 +237,21 @@ class Monitor:
         # gap from below, so the exact distance is recomputed only where the bound could set a new minimum.
         self._obstacle_gap = np.full(n, -np.inf)
         self._since = np.zeros(n)
-        self._gate = np.zeros((n, 4))
+        # Arrival bookkeeping, vectorised over the fleet: the trackers run (in Python) only on events (entering
+        # a place, leaving one); during a visit the closest approach and the rest times are kept here.
+        self._visit_xy = np.zeros((n, 2))
+        self._visit_mode = np.zeros(n, dtype=int)  # 0 no visit, 1 visiting, 2 parked at the goal
+        self._visit_goal = np.zeros(n, dtype=bool)
+        self._next_xy = np.zeros((n, 2))
+        self._next_reach = np.full(n, -1.0)
+        self._best_d = np.full(n, np.inf)
+        self._best_t = np.zeros(n)
+        self._rest0 = np.full(n, np.nan)
+        self._rest1 = np.full(n, np.nan)
+        self._arrived = np.zeros(n, dtype=bool)
+        self._tolerance = config.vertex_tolerance
         for i in range(n):
-            self._refresh_gate(i)
+            self._pull(i)
 
     def step(self, t: float, positions: np.ndarray) -> None:
         """Check the state after the physics step that ended at time t [s]; positions is (n, 2) [m]."""
@@ -254,27 +266,63 @@ class Monitor:
         elif self.touching:
             self.touching = set()
         speeds = step / self.config.dt
-        # Arrival trackers only run where something can happen: near the next place, or during a visit.
-        d = np.hypot(positions[:, 0] - self._gate[:, 0], positions[:, 1] - self._gate[:, 1])
-        active = np.where(self._gate[:, 3] > 0, d > self._gate[:, 2], d <= self._gate[:, 2])
-        for i in np.flatnonzero(active):
+        dv = np.hypot(positions[:, 0] - self._visit_xy[:, 0], positions[:, 1] - self._visit_xy[:, 1])
+        dn = np.hypot(positions[:, 0] - self._next_xy[:, 0], positions[:, 1] - self._next_xy[:, 1])
+        mode = self._visit_mode
+        event = ((mode > 0) & (dv > self._tolerance)) | (dn <= self._next_reach)
+        observe = (mode == 1) & ~event
+        better = observe & (dv < self._best_d)
+        self._best_d[better] = dv[better]
+        self._best_t[better] = t
+        resting = observe & (speeds < REST_SPEED)
+        if resting.any():
+            first = resting & np.isnan(self._rest0)
+            self._rest0[first] = t
+            self._rest1[resting] = t
+            parked = first & self._visit_goal
+            if parked.any():  # came to rest at the goal: from now on only a push off it matters
+                self._visit_mode[parked] = 2
+        for i in np.flatnonzero(event):
+            self._push(i)
             self.trackers[i].update(t, float(positions[i, 0]), float(positions[i, 1]), float(speeds[i]))
-            self._refresh_gate(i)
+            self._pull(i)
 
-    def _refresh_gate(self, i: int) -> None:
-        """When tracker i must next be called: (x, y, reach, outside) = within reach of (x, y), or beyond it."""
+    def _push(self, i: int) -> None:
+        """Hand the vectorised visit state of robot i to its tracker."""
         tr = self.trackers[i]
         if tr.visiting is not None:
-            x, y = tr.places[tr.visiting]
-            if tr.visiting == len(tr.places) - 1 and tr.reached_goal:
-                self._gate[i] = (x, y, tr.tolerance, 1.0)  # parked at the goal: only if pushed off it
-            else:
-                self._gate[i] = (x, y, np.inf, 0.0)  # every step of a visit (rest and closest approach)
-        elif tr.next < len(tr.places):
-            x, y = tr.places[tr.next]
-            self._gate[i] = (x, y, max(tr.tolerance, tr.radius), 0.0)
+            tr._best = (float(self._best_d[i]), float(self._best_t[i]))
+            tr._rest = [] if np.isnan(self._rest0[i]) else [float(self._rest0[i]), float(self._rest1[i])]
+
+    def _pull(self, i: int) -> None:
+        """Take robot i's tracker state back into the arrays (after it handled an event)."""
+        tr = self.trackers[i]
+        self._arrived[i] = tr.arrive[-1] is not None
+        if tr.visiting is not None:
+            self._visit_xy[i] = tr.places[tr.visiting]
+            self._visit_goal[i] = tr.visiting == len(tr.places) - 1
+            self._visit_mode[i] = 2 if self._visit_goal[i] and tr._rest else 1
+            self._best_d[i], self._best_t[i] = tr._best
+            self._rest0[i], self._rest1[i] = tr._rest if tr._rest else (np.nan, np.nan)
         else:
-            self._gate[i] = (0.0, 0.0, -1.0, 0.0)
+            self._visit_mode[i] = 0
+            self._visit_goal[i] = False
+        if tr.next < len(tr.places):
+            self._next_xy[i] = tr.places[tr.next]
+            at_stop = tr.visiting is not None and tr.stops[tr.visiting]  # no crossing handover from a stop place
+            self._next_reach[i] = tr.tolerance if at_stop else max(tr.tolerance, tr.radius)
+        else:
+            self._next_reach[i] = -1.0
+
+    def all_reached_goal(self) -> bool:
+        """Every robot has come to rest at its goal (the visit may still be open)."""
+        return bool(np.all(self._arrived | (self._visit_mode == 2)))
+
+    def finish(self) -> None:
+        """Close the open visits at the end of the run (the trackers then hold the final times)."""
+        for i, tracker in enumerate(self.trackers):
+            self._push(i)
+            tracker.finish()
 
     def _contacts(self, t: float) -> None:
         now: set[tuple[int, int]] = set()
@@ -312,7 +360,7 @@ class Monitor:
         if self.obstacles is not None:
             self._since += step
             bound = self._obstacle_gap - self._since
-            need = np.flatnonzero((bound <= self.min_obstacle_gap) | (bound <= self.config.contact_check_margin))
+            need = np.flatnonzero((bound < self.min_obstacle_gap) | (bound <= self.config.contact_check_margin))
             if len(need):
                 exact = shapely.distance(shapely.points(positions[need]), self.obstacles) - self.radius
                 self._obstacle_gap[need] = exact

@@ -163,24 +163,23 @@ def simulate(world, plan: FleetPlan, *, config: SimConfig | None = None, seed: i
         next_frame = 0.0
         progress_every = max(1, phys.physics_hz // 10)
 
-        n = len(robots)
         bodies = [r.body for r in robots]
-        poses = np.zeros((n, 3))
+        get_pose = p.getBasePositionAndOrientation
 
-        def read_poses() -> None:
-            for i, body in enumerate(bodies):
-                pos, orn = p.getBasePositionAndOrientation(body, physicsClientId=client)
-                x, y, z, w = orn
-                poses[i] = (pos[0], pos[1], math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z)))
+        def read_states() -> tuple[list, np.ndarray]:
+            states = [get_pose(body, physicsClientId=client) for body in bodies]
+            return states, np.array([s[0][:2] for s in states], dtype=float).reshape(-1, 2)
 
-        read_poses()
+        states, poses = read_states()
         step = 0
         t = 0.0
         while step < max_steps:
             t = step * dt
             if step % steps_per_control == 0:
-                for robot, ctrl, pose in zip(robots, controllers, poses):
-                    cmd = ctrl.update((float(pose[0]), float(pose[1]), float(pose[2])), t, control_dt)
+                for robot, ctrl, (pos, orn) in zip(robots, controllers, states):
+                    qx, qy, qz, qw = orn
+                    yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+                    cmd = ctrl.update((pos[0], pos[1], yaw), t, control_dt)
                     robot.drive(cmd.left, cmd.right)
             if renderer is not None and t >= next_frame - dt / 2:
                 renderer.frame(t, poses)
@@ -188,11 +187,11 @@ def simulate(world, plan: FleetPlan, *, config: SimConfig | None = None, seed: i
             p.stepSimulation(physicsClientId=client)
             step += 1
             t = step * dt
-            read_poses()
-            monitor.step(t, poses[:, :2])
+            states, poses = read_states()
+            monitor.step(t, poses)
             if progress is not None and step % progress_every == 0:
                 progress(t)
-            if all(c.done for c in controllers) and all(tr.reached_goal for tr in monitor.trackers):
+            if all(c.done for c in controllers) and monitor.all_reached_goal():
                 break
         if renderer is not None:
             renderer.frame(t, poses)  # the final state
@@ -212,8 +211,7 @@ def _result(world, plan: FleetPlan, monitor: Monitor, controllers, poses: np.nda
     robots: list[RobotResult] = []
     failures: list[str] = []
     goal_tol = monitor.config.vertex_tolerance
-    for tracker in monitor.trackers:
-        tracker.finish()
+    monitor.finish()
     for i, rplan in enumerate(plan.robots):
         tracker = monitor.trackers[i]
         gx, gy = rplan.path[-1]
