@@ -31,7 +31,7 @@ import networkx as nx
 import numpy as np
 import shapely
 
-from planner.conflicts import MOVING, Pieces, Traffic
+from planner.conflicts import MOVING, Traffic
 from planner.geometry import ConfigurationSpace, Point2, polygon_parts
 from planner.schedule import ScheduleSettings, move_duration, ramp_breakpoints, turn_duration, wrap_angle
 
