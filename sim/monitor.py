@@ -145,8 +145,10 @@ class ArrivalTracker:
             # Places closer than tolerance: hand over midway, or to a stop place where the robot comes to rest.
             resting_short = speed < self.rest_speed and self.stops[g] and (
                 self.visiting is None or not self.stops[self.visiting])  # stopped short of a stop place
-            # A stop place is left only by leaving its disc (the next place may lie back along a sharp turn).
-            passing = self.visiting is None or not self.stops[self.visiting]
+            # A stop place is handed over only once the robot has rested there and moves again (before that,
+            # a next place lying back along a sharp turn must not steal the visit).
+            passing = self.visiting is None or not self.stops[self.visiting] or (
+                bool(self._rest) and speed >= self.rest_speed)
             handover = (dist < here and passing) or resting_short
             if dist <= self.tolerance and handover:
                 self._close()
