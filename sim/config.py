@@ -53,7 +53,7 @@ class PhysicsConfig:
 
     physics_hz: int = 240
     """Fixed physics step rate [Hz] (PyBullet's default time step is 1/240 s)."""
-    control_hz: int = 60
+    control_hz: int = 30
     """Controller rate [Hz]; physics_hz must be a multiple of it."""
     solver_iterations: int = 10
     """Constraint solver iterations per physics step (PyBullet's default is 50; 10 is plenty for rolling robots)."""
@@ -75,10 +75,10 @@ class PhysicsConfig:
     """A run passes only if every vertex is reached within this many seconds [s] of its planned time."""
     vertex_tolerance: float = 0.1
     """A path vertex counts as reached within this distance [m], or when its perpendicular is crossed."""
-    contact_distance: float = -0.001
-    """Contact points with a signed distance at or below this [m] count as contacts: -0.001 counts any
-    penetration deeper than 1 mm. A body exactly touching (a start on an obstacle's surface, which worlds
-    allow, or a path grazing a grown corner) is not a collision; min_clearance_m still reports the 0 gap."""
+    contact_distance: float = 0.0
+    """Contact points with a signed distance at or below this [m] count as contacts (0: touching or penetrating)."""
+    contact_force: float = 0.0
+    """... and with a normal force at or above this [N] (0: any touch counts)."""
     contact_check_margin: float = 0.02
     """PyBullet's contact list is read on every step where some robot is within this gap [m] of an obstacle, a
     wall or another robot (footprint distance); farther apart, no contact is possible. Negative: read every step."""
@@ -90,7 +90,7 @@ class PhysicsConfig:
             _check(name, getattr(self, name), integer=True)
         for name in ("obstacle_height", "wall_height", "wall_thickness", "arrival_tolerance_s", "vertex_tolerance"):
             _check(name, getattr(self, name))
-        for name in ("wheel_friction", "caster_friction", "start_position_noise"):
+        for name in ("wheel_friction", "caster_friction", "start_position_noise", "contact_force"):
             _check(name, getattr(self, name), allow_zero=True)
         if self.time_limit_s is not None:
             _check("time_limit_s", self.time_limit_s)

@@ -2,10 +2,13 @@
 
 The monitor measures independently of the controller (it never asks the controller where it thinks it is).
 
-* **Contacts**: every contact point PyBullet reports with a signed distance <= ``contact_distance`` between a
+* **Contacts**: every contact point PyBullet reports with a signed distance <= ``contact_distance`` and a
+  normal force >= ``contact_force`` between a
   robot and an obstacle, a wall or another robot (the ground, touched only by wheels and casters, is
   excluded). A contact *event* is a pair of bodies starting to touch; events are counted and the first
-  ``max_contact_events`` kept in full.
+  ``max_contact_events`` kept in full. Bodies that touch in the world's initial state (a start exactly on an
+  obstacle's boundary, which worlds allow) are exempt until they have once been ``contact_check_margin``
+  apart; from then on any touch counts.
 * **Clearance**: the robot chassis is a cylinder of the footprint radius, so the gap between a robot and
   the obstacles is the distance from its centre to the nearest obstacle or wall minus the radius (shapely,
   vectorised over the fleet), and between two robots the centre distance minus two radii. The exact
@@ -54,10 +57,13 @@ class ContactEvent:
     """Contact point on a [m]."""
     depth_m: float
     """Penetration depth [m] (0 when just touching)."""
+    force_n: float
+    """Normal force [N] at the contact point."""
 
     def to_dict(self) -> dict:
         return {"time_s": round(self.time_s, 4), "kind": self.kind, "a": self.a, "b": self.b,
-                "position": [round(v, 4) for v in self.position], "depth_m": round(self.depth_m, 5)}
+                "position": [round(v, 4) for v in self.position], "depth_m": round(self.depth_m, 5),
+                "force_n": round(self.force_n, 2)}
 
 
 def vertex_groups(path: Sequence[Sequence[float]], merge: float = SAME_PLACE) -> list[list[int]]:
@@ -215,6 +221,11 @@ class Monitor:
         self.client = scene.client
         self.ids = [plan.id for plan in plans]
         self.body_to_robot = {body: plan.id for body, plan in zip(robot_bodies, plans)}
+        self.body_index = {body: i for i, body in enumerate(robot_bodies)}
+        # Contacts the world starts with (a start exactly on an obstacle's boundary or next to another robot,
+        # which worlds allow) are not counted until those bodies have been apart by contact_check_margin.
+        self._exempt_obstacle: np.ndarray | None = None
+        self._exempt_pairs: set[tuple[int, int]] = set()
         self.scene = scene
         self.ground = scene.ground
         self.radius = world.robot.radius
@@ -328,10 +339,11 @@ class Monitor:
 
     def _contacts(self, t: float) -> None:
         now: set[tuple[int, int]] = set()
-        robots, ground, limit = self.body_to_robot, self.ground, self.config.contact_distance
+        robots, ground = self.body_to_robot, self.ground
+        limit, force = self.config.contact_distance, self.config.contact_force
         for cp in p.getContactPoints(physicsClientId=self.client):
             a, b = cp[1], cp[2]
-            if a == ground or b == ground or a == b or cp[8] > limit:
+            if a == ground or b == ground or a == b or cp[8] > limit or cp[9] < force:
                 continue
             if a not in robots:
                 a, b = b, a
@@ -347,11 +359,17 @@ class Monitor:
             if pair in self.touching:
                 continue
             kind = "robot_robot" if b in robots else "robot_obstacle"
+            ia = self.body_index[a]
+            if kind == "robot_obstacle" and self._exempt_obstacle is not None and self._exempt_obstacle[ia]:
+                continue
+            if kind == "robot_robot" and tuple(sorted((ia, self.body_index[b]))) in self._exempt_pairs:
+                continue
             self.counts[kind] += 1
             if len(self.events) < self.config.max_contact_events:
                 other = robots[b] if b in robots else self.scene.name(b)
                 self.events.append(ContactEvent(float(t), kind, robots[a], other,
-                                                tuple(float(v) for v in pos), float(max(-cp[8], 0.0))))
+                                                tuple(float(v) for v in pos), float(max(-cp[8], 0.0)),
+                                                float(cp[9])))
         self.touching = now
 
     def _clearance(self, positions: np.ndarray, step: np.ndarray) -> float:
@@ -371,10 +389,21 @@ class Monitor:
             gap = np.minimum(gap, bound)
         np.minimum(self.min_obstacle_gap, gap, out=self.min_obstacle_gap)
         nearest = float(gap.min())
+        margin = max(self.config.contact_check_margin, 0.0)
+        first = self._exempt_obstacle is None
+        if first:
+            self._exempt_obstacle = gap <= margin
+        elif self._exempt_obstacle.any():
+            self._exempt_obstacle &= gap <= margin
         if len(positions) > 1:
             d = np.hypot(x[:, None] - x[None, :], y[:, None] - y[None, :])
             np.fill_diagonal(d, np.inf)
             robot_gap = d.min(axis=1) - 2 * self.radius
             np.minimum(self.min_robot_gap, robot_gap, out=self.min_robot_gap)
             nearest = min(nearest, float(robot_gap.min()))
+            if first:
+                close = np.argwhere(np.triu(d - 2 * self.radius <= margin, 1))
+                self._exempt_pairs = {(int(i), int(j)) for i, j in close}
+            elif self._exempt_pairs:
+                self._exempt_pairs = {(i, j) for i, j in self._exempt_pairs if d[i, j] - 2 * self.radius <= margin}
         return nearest

@@ -125,7 +125,7 @@ def test_sim_section_defaults_and_errors():
     assert sim_config_from_dict({}) == SimConfig()
     cfg = sim_config_from_dict({"obstacle_height": 1.0, "width": 320, "height": 240, "lookahead_distance": 0.5})
     assert (cfg.physics.obstacle_height, cfg.render.width, cfg.controller.lookahead_distance) == (1.0, 320, 0.5)
-    assert cfg.physics.steps_per_control == 4 and cfg.physics.dt == 1 / 240
+    assert cfg.physics.steps_per_control == 8 and cfg.physics.dt == 1 / 240
     for section, field in (({"fps": 0}, "sim.fps"), ({"bogus": 1}, "sim.bogus"), ({"control_hz": 70}, "sim.control_hz"),
                            ({"width": 63}, "sim.width"), ({"obstacle_height": "tall"}, "sim.obstacle_height")):
         with pytest.raises(WorldError) as err:

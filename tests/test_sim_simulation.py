@@ -47,7 +47,7 @@ def test_every_shipped_world_runs_clean(path):
     for r in result.robots:
         assert r.reached, r.id
         assert r.max_arrival_deviation_s <= TOLERANCE, r.id
-        assert r.min_obstacle_clearance_m >= SimConfig().physics.contact_distance, r.id  # no penetration > 1 mm
+        assert r.min_obstacle_clearance_m >= -0.001, r.id  # at most solver-level (< 1 mm) penetration
     assert result.passed, result.failures
 
 
