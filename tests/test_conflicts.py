@@ -227,4 +227,4 @@ def test_sipp_standing_windows_are_the_traffic_ones():
     p = traffic.pieces
     for point in [(5.0, 0.0), (10.0, -0.3), (5.2, 0.4)]:
         lo, hi = merge_windows(*standing_windows(np.asarray(point), p.p0, p.v, p.t0, p.t1, p.state == MOVING, 0.65))
-        assert list(zip(lo.tolist(), hi.tolist())) == pytest.approx(traffic.unsafe_windows(point))
+        assert list(zip(lo.tolist(), hi.tolist())) == [pytest.approx(w) for w in traffic.unsafe_windows(point)]

@@ -17,6 +17,11 @@ from planner.geometry import path_clearance, path_length
 from planner.world import world_from_dict
 
 
+def approx_points(points):
+    """Element-wise approx for a list of (x, y) points (pytest >= 9.2 no longer nests approx)."""
+    return tuple(pytest.approx(p) for p in points)
+
+
 def one_box_world(**planner_settings):
     """A 2 x 2 m box centred at (10, 4.8) across the line y = 5, and two boxes far from it."""
     return world_from_dict({
@@ -36,7 +41,7 @@ def test_ca_places_the_waypoints_of_equation_1():
     # grown box [8.5, 11.5] x [3.3, 6.3]; baseline y = 5 enters at x = 8.5 and leaves at x = 11.5;
     # m = 1.3 above, 1.7 below; delta 0.1 -> waypoints at y = 6.4 (shorter side) and y = 3.2
     result = make_planner(one_box_world(), "ca").plan("r", (2, 5), (18, 5))
-    assert result.path == pytest.approx([(2, 5), (8.5, 6.4), (11.5, 6.4), (18, 5)])
+    assert result.path == approx_points([(2, 5), (8.5, 6.4), (11.5, 6.4), (18, 5)])
     assert result.length == pytest.approx(2 * math.hypot(6.5, 1.4) + 3)
     assert result.obstacles_considered == 1
     assert not result.fell_back
@@ -44,7 +49,7 @@ def test_ca_places_the_waypoints_of_equation_1():
 
 def test_vg_touches_the_grown_corners():
     result = make_planner(one_box_world(), "vg").plan("r", (2, 5), (18, 5))
-    assert result.path == pytest.approx([(2, 5), (8.5, 6.3), (11.5, 6.3), (18, 5)])
+    assert result.path == approx_points([(2, 5), (8.5, 6.3), (11.5, 6.3), (18, 5)])
     assert result.length == pytest.approx(2 * math.hypot(6.5, 1.3) + 3)
     assert result.obstacles_considered == 3
 
@@ -53,7 +58,7 @@ def test_oca_hugs_the_inflated_obstacle_and_keeps_the_safety_distance():
     world = one_box_world()
     result = make_planner(world, "oca").plan("r", (2, 5), (18, 5))
     # inflated by 0.5 + 0.2: [8.3, 11.7] x [3.1, 6.5]
-    assert result.path == pytest.approx([(2, 5), (8.3, 6.5), (11.7, 6.5), (18, 5)])
+    assert result.path == approx_points([(2, 5), (8.3, 6.5), (11.7, 6.5), (18, 5)])
     assert result.length == pytest.approx(2 * math.hypot(6.3, 1.5) + 3.4)
     assert result.clearance_m == pytest.approx(0.7)
     assert path_clearance(result.path, world.obstacle_polygons()) >= 0.7 - 1e-9

@@ -92,7 +92,7 @@ def test_turn_angles_wrap():
 
 
 def test_breakpoints_of_triangle_profile():
-    assert ramp_breakpoints(1.0, 2.0, 1.0, 2) == pytest.approx([(0.125, 0.5), (0.5, 1.0), (0.875, 1.5)])
+    assert ramp_breakpoints(1.0, 2.0, 1.0, 2) == [pytest.approx(p) for p in [(0.125, 0.5), (0.5, 1.0), (0.875, 1.5)]]
 
 
 def _world(schedule):
