@@ -340,7 +340,7 @@ def import_benchmark(*, mapf_dir: str | Path | None = None, grid_size: int = 102
     independently: tens of thousands of tiny polygons, many touching only at corners). Polygon times are
     the best of ``repeat`` runs, world times and the worst case one run (wall clock, this machine).
     """
-    mapf_dir = Path(mapf_dir) if mapf_dir is not None else Path(__file__).resolve().parents[2] / "shared" / "benchmarks" / "mapf"
+    mapf_dir = Path(mapf_dir) if mapf_dir is not None else Path(__file__).resolve().parents[1] / "worlds" / "maps" / "mapf"
     warehouse = mapf_dir / "warehouse-10-20-10-2-1.map"
     scen = mapf_dir / "warehouse-10-20-10-2-1-random-1.scen"
     rows: list[dict[str, Any]] = []

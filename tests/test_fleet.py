@@ -215,10 +215,7 @@ def test_seeded_warehouse_fleet_of_40_is_separated(seed):
 @pytest.mark.slow
 @pytest.mark.parametrize("algorithm", ["ca", "oca"])
 def test_shipped_warehouse_with_other_planners(algorithm):
-    path = next((p for p in WORLDS if Path(p).stem == "warehouse"), None)
-    if path is None:
-        pytest.skip("worlds/warehouse.json not shipped")
-    world = load_world(path)
+    world = load_world(next(p for p in WORLDS if Path(p).stem == "warehouse"))
     assert_separated(plan_fleet(world, algorithm=algorithm), world)
 
 

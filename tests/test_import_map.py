@@ -27,10 +27,9 @@ from planner.polygonize import grid_polygons, simplify_outward, split_holes, ver
 from planner.world import load_world
 
 ROOT = Path(__file__).resolve().parents[1]
-MAPF = ROOT.parent / "shared" / "benchmarks" / "mapf"
+MAPF = ROOT / "worlds" / "maps" / "mapf"  # vendored copy of ../shared/benchmarks/mapf (MIT, hog2)
 WAREHOUSE = MAPF / "warehouse-10-20-10-2-1.map"
 WAREHOUSE_SCEN = MAPF / "warehouse-10-20-10-2-1-random-1.scen"
-needs_mapf = pytest.mark.skipif(not WAREHOUSE.is_file(), reason="MAPF benchmark data not present")
 
 
 # -- helpers: an independent brute-force reference (cell squares unioned by shapely) -----------------------------
@@ -234,7 +233,6 @@ def test_scen_errors(tmp_path):
         read_scenario(two, grid, agents=5)
 
 
-@needs_mapf
 def test_real_warehouse_map_and_scenario():
     grid = read_grid(WAREHOUSE)
     assert grid.shape == (63, 161) and int(grid.occupied.sum()) == 4444
@@ -437,7 +435,6 @@ def test_cli_writes_the_world_and_reports_the_figures(tmp_path):
 SHIPPED = {"mapf-warehouse-10": 10, "mapf-warehouse-20": 20}
 
 
-@needs_mapf
 @pytest.mark.parametrize("name", sorted(SHIPPED))
 def test_shipped_warehouse_worlds_are_reproduced_by_their_command(name, tmp_path, monkeypatch):
     shipped = json.loads((ROOT / "worlds" / f"{name}.json").read_text())
@@ -467,7 +464,6 @@ def clear_of_cells(path, blocked: np.ndarray) -> float:
 _CELLS: dict[bytes, shapely.STRtree] = {}
 
 
-@needs_mapf
 @pytest.mark.parametrize("algorithm", ["vg", "ca", "oca"])
 def test_converted_warehouse_plans_clear_of_every_blocked_cell(algorithm):
     from planner.base import make_planner
@@ -498,13 +494,12 @@ def test_converted_rooms_map_plans_through_the_door(algorithm, tmp_path):
 
 
 def simulate(name: str, out: Path) -> tuple[int, dict]:
-    run = pytest.importorskip("sim.run", reason="the simulator has not landed yet")
+    from sim import run
     code = run.main([str(ROOT / "worlds" / f"{name}.json"), "--no-video", "--out", str(out)])
     return code, json.loads((out / "metrics.json").read_text())
 
 
 @pytest.mark.slow
-@needs_mapf
 @pytest.mark.parametrize("name", sorted(SHIPPED))
 def test_shipped_warehouse_worlds_simulate_without_contacts(name, tmp_path):
     code, metrics = simulate(name, tmp_path)
@@ -518,7 +513,6 @@ def test_shipped_warehouse_worlds_simulate_without_contacts(name, tmp_path):
 # -- benchmark -----------------------------------------------------------------------------------------------------
 
 
-@needs_mapf
 def test_import_benchmark_rows():
     rows = import_benchmark(mapf_dir=MAPF, grid_size=128, repeat=1)
     by_case = {r["case"]: r for r in rows}

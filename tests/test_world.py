@@ -273,8 +273,6 @@ def test_error_carries_parts():
 
 
 def test_cli_reports_a_bad_world_with_exit_code_2(tmp_path):
-    if not (ROOT / "planner" / "__main__.py").exists():
-        pytest.skip("planner CLI not written yet")
     data = copy.deepcopy(BASE)
     data["robots"][0]["start"] = [5.0, 5.0]
     path = write(tmp_path, data)
