@@ -90,8 +90,6 @@ def _print_plan(world: World, args: argparse.Namespace) -> int:
     algorithm = world.planner.algorithm if args.algorithm in (None, "all") else args.algorithm
     plan = plan_fleet(world, algorithm=algorithm, resolve=not args.show_conflicts)
     if args.plot:
-        from planner.base import PathResult
-
         results = {algorithm: [PathResult(robot_id=r.id, algorithm=algorithm, path=r.path, length=r.length,
                                           obstacles_considered=0, graph_nodes=0, graph_edges=0, planning_time_s=0.0)
                                for r in plan.robots]}

@@ -10,6 +10,7 @@ from typing import Mapping, Sequence
 
 import cv2
 import numpy as np
+import shapely
 
 from planner.base import PathResult
 from planner.geometry import grow, polygon_parts
@@ -77,13 +78,13 @@ def draw_world(world: World, results: Mapping[str, Sequence[PathResult]], *, wid
     radius, safety = world.robot.radius, world.planner.safety_distance
     polygons = world.obstacle_polygons()
     if "oca" in results and safety > 0:
-        for part in polygon_parts(_union(grow(polygons, radius + safety))):
+        for part in polygon_parts(shapely.union_all(grow(polygons, radius + safety))):
             canvas.polygon(part.exterior.coords, INFLATED, fill=True)
-    for part in polygon_parts(_union(grow(polygons, radius))):
+    for part in polygon_parts(shapely.union_all(grow(polygons, radius))):
         canvas.polygon(part.exterior.coords, GROWN, fill=True)
         for ring in part.interiors:
             canvas.polygon(ring.coords, (255, 255, 255), fill=True)
-    for poly, obstacle in zip(polygons, world.obstacles):
+    for poly in polygons:
         canvas.polygon(poly.exterior.coords, OBSTACLE, fill=True)
     canvas.polygon([(xmin, ymin), (xmax, ymin), (xmax, ymax), (xmin, ymax)], TEXT, thickness=3)
     for task in world.robots:
@@ -100,12 +101,6 @@ def draw_world(world: World, results: Mapping[str, Sequence[PathResult]], *, wid
         canvas.text(task.start, task.id)
     _legend(canvas, world, list(results))
     return canvas.image
-
-
-def _union(polys):
-    import shapely
-
-    return shapely.union_all(polys)
 
 
 def _legend(canvas: Canvas, world: World, algorithms: list[str]) -> None:
