@@ -170,13 +170,15 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     from tqdm import tqdm
 
-    limit = config.physics.time_limit_s or None
-    from sim.simulation import default_time_limit
-    total = round(limit or default_time_limit(plan), 1)
+    # The bar runs to the latest planned arrival (the expected end), not to the time limit.
+    total = round(max((r.arrival_time for r in plan.robots), default=0.0), 1) or 1.0
     with tqdm(total=total, unit="sim s", desc=f"{world.name} ({algorithm})", file=sys.stderr,
               bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} sim s [{elapsed}<{remaining}]", mininterval=0.5) as bar:
         def progress(t: float) -> None:
-            bar.update(min(t, total) - bar.n)
+            if t > bar.total:  # running late: stretch the bar rather than overflow it
+                bar.total = round(t + 1.0, 1)
+            if t > bar.n:
+                bar.update(t - bar.n)
 
         try:
             result = simulate(world, plan, config=config, seed=args.seed, video=video, progress=progress,
@@ -185,7 +187,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             bar.close()
             print(f"error: {exc}", file=sys.stderr)
             return 2
-        bar.update(total - bar.n)
+        bar.total = round(result.sim_time_s, 1)
+        bar.update(max(bar.total - bar.n, 0.0))
     metrics_path = out / "metrics.json"
     write_json_atomic(metrics_path, result.to_metrics())
     print(summary(result, seed=args.seed, metrics_path=metrics_path, render=config.render))
