@@ -202,6 +202,8 @@ def simulate(world, plan: FleetPlan, *, config: SimConfig | None = None, seed: i
             renderer.close()
         p.disconnect(physicsClientId=client)
     wall = time.perf_counter() - started
+    log.debug("simulated %.2f s of %s in %.2f s wall (%d contact reads)", sim_time, world.name, wall,
+              monitor.contact_reads)
     return _result(world, plan, monitor, controllers, poses, sim_time, wall, limit, phys.arrival_tolerance_s,
                    frames, None if video is None else str(video))
 

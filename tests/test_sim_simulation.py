@@ -133,3 +133,18 @@ def test_same_world_and_seed_give_the_same_metrics():
     first = metrics(7)
     assert metrics(7) == first
     assert metrics(8) != first  # the seed does reach the run (start offsets)
+
+
+@pytest.mark.slow
+def test_a_start_touching_an_obstacle_is_exempt_only_until_the_robot_leaves():
+    world = small_world(obstacles=[{"id": "wall_block", "box": {"center": [2.0, 5.0], "size": [1.0, 2.0]}}],
+                        robots=[{"id": "r", "start": [2.8, 5.0], "goal": [5.0, 5.0]}])  # starts touching (0.3 m)
+    away = timed_plan(world, [[(2.8, 5.0), (5.0, 5.0)]])
+    result = simulate(world, away)
+    assert result.passed, result.failures
+    assert result.robots[0].min_obstacle_clearance_m == pytest.approx(0.0, abs=1e-3)
+    # away and back into the block: that touch is counted
+    back = timed_plan(world, [[(2.8, 5.0), (4.0, 5.0), (2.2, 5.0)]])
+    result = simulate(world, back, time_limit_s=12.0)
+    assert result.robot_obstacle_contacts >= 1
+    assert result.contact_events[0]["time_s"] > 2.0 and result.contact_events[0]["b"] == "wall_block"
