@@ -374,12 +374,35 @@ class Traffic:
         self._parts: list[Pieces] = []
         self._pieces: Pieces | None = None
         self._tree: shapely.STRtree | None = None
+        self.hidden: set[int] = set()
+        """Indices (into ids) of committed trajectories taken out again (the local search re-plans them): their
+        pieces stay indexed, so windows cached against them stay valid, but no check counts them."""
+        self._dead = np.zeros(0, dtype=bool)
 
-    def add(self, plan: RobotPlan) -> None:
+    def add(self, plan: RobotPlan) -> int:
+        """Commit one more trajectory; its index (into ids)."""
         self._parts.append(piece_arrays(plan.path, plan.times, len(self.ids)))
         self.ids.append(plan.id)
+        self._dead = np.append(self._dead, False)
         self._pieces = None
         self._tree = None
+        return len(self.ids) - 1
+
+    def hide(self, indices) -> None:
+        """Take committed trajectories (indices into ids) out of every check; show() puts them back."""
+        self.hidden.update(int(k) for k in indices)
+        self._dead[list(self.hidden)] = True
+
+    def show(self, indices) -> None:
+        self.hidden.difference_update(int(k) for k in indices)
+        self._dead[:] = False
+        self._dead[list(self.hidden)] = True
+
+    def live(self, robot: np.ndarray) -> np.ndarray:
+        """Mask of robot indices (per piece or window) that still count (not hidden)."""
+        if not self.hidden:
+            return np.ones(len(robot), dtype=bool)
+        return ~self._dead[robot]
 
     @property
     def pieces(self) -> Pieces:
@@ -403,9 +426,10 @@ class Traffic:
         if not len(theirs):
             return []
         i, j = candidate_pairs(mine, theirs, self.allowed, tree=self._tree)
+        keep = self.live(theirs.robot[j])
         if only is not None:
-            keep = theirs.robot[j] == self.ids.index(only)
-            i, j = i[keep], j[keep]
+            keep &= np.asarray([self.ids[r] == only for r in theirs.robot[j].tolist()], dtype=bool)
+        i, j = i[keep], j[keep]
         ids = [*self.ids, my_id]  # the new robot has index -1, i.e. the last name
         return conflicts_from(mine, theirs, closest_approach(mine, theirs, i, j, self.allowed), ids, self.allowed)
 
@@ -438,6 +462,8 @@ class Traffic:
             j = np.tile(near, len(mine))
             overlap = np.maximum(mine.t0[i], theirs.t0[j]) < np.minimum(mine.t1[i], theirs.t1[j])
             i, j = i[overlap], j[overlap]
+        keep = self.live(theirs.robot[j])
+        i, j = i[keep], j[keep]
         if not len(i):
             return True
         return not bool(closest_approach(mine, theirs, i, j, self.allowed).hit.any())
@@ -448,6 +474,7 @@ class Traffic:
         if not len(theirs):
             return []
         hits = self._tree.query(shapely.points([point]), predicate="dwithin", distance=self.allowed)[1]
+        hits = hits[self.live(theirs.robot[hits])]
         if not len(hits):
             return []
         me = Pieces(np.array([-1]), np.array([-math.inf]), np.array([math.inf]), np.asarray([point], dtype=float),

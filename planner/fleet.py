@@ -46,6 +46,12 @@ WAIT_VERTICES_TRIED = 3
 FIRST_DELAY = 0.25
 #: Detour nodes are placed around committed goals within allowed + this distance [m] of the robot's own path.
 DETOUR_REACH = 0.3
+#: Local search: robots re-planned together (the delayed one and those its lone motion runs into).
+LNS_GROUP = 4
+#: Local search: robots delayed less than this [s] over their lower bound are not worth a group.
+LNS_MIN_DELAY = 0.05
+#: Local search: a change is kept only when the sum of travel times drops by more than this [s].
+LNS_MIN_GAIN = 1e-6
 
 
 class UnresolvableConflictError(PlanningError):
@@ -115,7 +121,7 @@ def plan_fleet(world: World, *, algorithm: str | None = None, resolve: bool = Tr
     order = priority_order(world, {rid: s.duration for rid, s in lone.items()}, settings.priority)
     order = precedence_order(world, {rid: m.path for rid, m in base.items()}, order, scheduler.allowed)
     if resolve:
-        motions, orders_tried, order = scheduler.resolve(base, order)
+        motions, orders_tried, order = scheduler.resolve(base, order, bounds=bound)
     else:
         motions, orders_tried = base, 0
     finished = time.perf_counter()
@@ -147,6 +153,8 @@ def plan_fleet(world: World, *, algorithm: str | None = None, resolve: bool = Tr
         "priority_rule": settings.priority,
         "priority_order": list(order),
         "priority_orders_tried": orders_tried,
+        "improve_iterations": scheduler.iterations_run,
+        "improvements": scheduler.improvements,
         "build_time_s": float(planner.build_time_s),
         "planning_time_s": planned - started,
         "scheduling_time_s": finished - planned,
@@ -257,8 +265,14 @@ class FleetScheduler:
         self._cspace = cspace
         self._graph = graph
         self._roadmaps: dict[int, Roadmap] = {}
+        self._traffic = Traffic(self.allowed)
+        self._planners: dict[int, SafeIntervalPlanner] = {}
         self.stuck: list[_Stuck] = []
         self.expansions = 0
+        self.fastest: dict[str, Motion] = {}
+        """Each robot's fastest lone motion on the roadmap (filled by lower_bounds; seeds the local search)."""
+        self.improvements = 0
+        self.iterations_run = 0
 
     # -- schedules --------------------------------------------------------------------------------------------
 
@@ -283,17 +297,28 @@ class FleetScheduler:
         for rid in self.ids:
             fastest = self._sipp(rid, base[rid], empty, planners)
             alone = self.schedule(rid, fastest).duration if fastest is not None else math.inf
+            self.fastest[rid] = fastest if fastest is not None and alone <= lone[rid] else base[rid]
             out[rid] = float(min(lone[rid], alone))
         return out
 
     # -- resolution -------------------------------------------------------------------------------------------
 
-    def resolve(self, base: dict[str, Motion], order: Sequence[str]) -> tuple[dict[str, Motion], int, list[str]]:
+    def resolve(self, base: dict[str, Motion], order: Sequence[str], *,
+                bounds: dict[str, float] | None = None) -> tuple[dict[str, Motion], int, list[str]]:
         """Conflict-free motions for every robot; (motions, orders tried, the order that worked).
 
         A robot that cannot be fitted is moved just before the committed robot that blocks it (or to the
         front) and the fleet is planned again from there; the robots before that point keep their motions.
+        With bounds (each robot's lower bound [s], from lower_bounds) the result is then improved by the local
+        search (improve), up to settings.improve_iterations; the order returned is then the order in which the
+        final motions were last planned.
         """
+        motions, tried, order = self._prioritised(base, order)
+        if bounds is not None and self.settings.improve_iterations > 0:
+            motions, order = self.improve(base, motions, order, bounds)
+        return motions, tried, order
+
+    def _prioritised(self, base: dict[str, Motion], order: Sequence[str]) -> tuple[dict[str, Motion], int, list[str]]:
         self._check_ends()
         tried: list[tuple[str, ...]] = []
         order = list(order)
@@ -324,6 +349,92 @@ class FleetScheduler:
         raise UnresolvableConflictError((last.robot, last.other), f"{last.why} (after {len(tried)} priority orders)",
                                         last.conflict)
 
+    def improve(self, base: dict[str, Motion], motions: dict[str, Motion], order: Sequence[str],
+                bounds: dict[str, float]) -> tuple[dict[str, Motion], list[str]]:
+        """Large neighbourhood search (after MAPF-LNS, Li et al. 2021) on a conflict-free fleet; (motions, order).
+
+        Each iteration takes the robot with the largest delay over its lower bound (not yet tried with the
+        same group) and the committed robots its fastest lone motion runs into (up to LNS_GROUP in all, the
+        earliest encounters first), and re-plans that group against everyone else: the delayed robot first,
+        then the others in their current order. The change is kept only when the group's sum of travel times
+        drops (so the fleet's does: the others are untouched) and every robot fits. settings.improve_iterations
+        groups are tried at most: an iteration count, so the result is deterministic.
+        """
+        motions, order = dict(motions), list(order)
+        plans = {rid: self.robot_plan(rid, motions[rid]) for rid in self.ids}
+        index = {rid: k for k, rid in enumerate(self.ids)}
+        traffic = self._traffic  # every robot committed; a group is hidden while it is re-planned
+        slot = {rid: k for k, rid in enumerate(traffic.ids)}
+        tried: set[tuple[str, frozenset[str]]] = set()
+        for _ in range(self.settings.improve_iterations):
+            delays = sorted((-(plans[r].times[-1] - bounds[r]), index[r], r) for r in self.ids)
+            group = None
+            for neg, _, rid in delays:
+                if -neg <= LNS_MIN_DELAY:
+                    break
+                group = self._neighbourhood(rid, traffic, order)
+                if (rid, frozenset(group)) not in tried:
+                    break
+                group = None
+            if group is None:
+                break
+            tried.add((group[0], frozenset(group)))
+            self.iterations_run += 1
+            old_sum = sum(plans[r].times[-1] for r in group)
+            old = [slot[r] for r in group]
+            traffic.hide(old)
+            new, added = self._replan(base, group, traffic, bounds, old_sum - LNS_MIN_GAIN)
+            if new is None:
+                traffic.hide(added)
+                traffic.show(old)
+                continue
+            new_sum = sum(p.times[-1] for p in new[1].values())
+            log.info("local search: %s re-planned, sum %.2f s -> %.2f s", group, old_sum, new_sum)
+            motions.update(new[0])
+            plans.update(new[1])
+            slot.update(zip(group, added))
+            order = [r for r in order if r not in group] + list(group)
+            self.improvements += 1
+        return motions, order
+
+    def _neighbourhood(self, rid: str, traffic: Traffic, order: Sequence[str]) -> list[str]:
+        """rid and the robots its fastest lone motion runs into (earliest first), up to LNS_GROUP robots."""
+        task = self.tasks[rid]
+        lone = self.fastest.get(rid) or Motion.straight([task.start, task.goal])
+        group = [rid]
+        for c in traffic.conflicts(self.robot_plan(rid, lone)):
+            other = c.robot_b if c.robot_a == rid else c.robot_a
+            if c.robot_a == c.robot_b or other in group:
+                continue  # its own committed trajectory
+            group.append(other)
+            if len(group) >= LNS_GROUP:
+                break
+        rank = {r: k for k, r in enumerate(order)}
+        return [rid] + sorted(group[1:], key=lambda r: rank[r])
+
+    def _replan(self, base: dict[str, Motion], group: Sequence[str], traffic: Traffic, bounds: dict[str, float],
+                budget: float) -> tuple[tuple[dict[str, Motion], dict[str, RobotPlan]] | None, list[int]]:
+        """The group (hidden in traffic) planned one by one, in the given order, against every other robot and
+        committed; ((motions, plans) or None, the traffic indices added). None when one does not fit or the
+        group's sum of travel times cannot stay under budget [s]: each search is bounded by what the budget
+        leaves after the robots planned so far and the lower bounds of the rest."""
+        motions: dict[str, Motion] = {}
+        out: dict[str, RobotPlan] = {}
+        added: list[int] = []
+        for k, rid in enumerate(group):
+            left = budget - sum(p.times[-1] for p in out.values()) - sum(bounds[r] for r in group[k + 1:])
+            if left < bounds[rid]:
+                return None, added
+            try:
+                motions[rid] = self._fit(rid, base[rid], traffic, self._planners, max_arrival=left)
+            except _Stuck:
+                return None, added
+            out[rid] = self.robot_plan(rid, motions[rid])
+            if out[rid].times[-1] > left:
+                return None, added
+            added.append(traffic.add(out[rid]))
+        return (motions, out), added
+
     def _check_ends(self) -> None:
         """Robots that start or end closer than allowed can never be separated: say so up front."""
         tasks = list(self.tasks.values())
@@ -349,11 +460,15 @@ class FleetScheduler:
                 memo[prefix] = self._fit(rid, base[rid], traffic, planners)
             out[rid] = memo[prefix]
             traffic.add(self.robot_plan(rid, out[rid]))
+        self._traffic, self._planners = traffic, planners  # kept for the local search (its caches too)
         return out
 
-    def _fit(self, rid: str, motion: Motion, traffic: Traffic, planners: dict[int, SafeIntervalPlanner]) -> Motion:
-        """The robot's earliest-arriving motion around the committed ones (SIPP), checked by the exact test."""
-        fitted = self._sipp(rid, motion, traffic, planners)
+    def _fit(self, rid: str, motion: Motion, traffic: Traffic, planners: dict[int, SafeIntervalPlanner], *,
+             max_arrival: float = math.inf) -> Motion:
+        """The robot's earliest-arriving motion around the committed ones (SIPP), checked by the exact test.
+
+        max_arrival [s]: the search gives up on routes arriving later (the local search's bound)."""
+        fitted = self._sipp(rid, motion, traffic, planners, max_arrival=max_arrival)
         if fitted is not None:
             if not traffic.conflicts(self.robot_plan(rid, fitted)):
                 return fitted
@@ -452,7 +567,8 @@ class FleetScheduler:
                 return roadmap
         return None
 
-    def _sipp(self, rid: str, motion: Motion, traffic: Traffic, planners: dict[int, SafeIntervalPlanner]) -> Motion | None:
+    def _sipp(self, rid: str, motion: Motion, traffic: Traffic, planners: dict[int, SafeIntervalPlanner], *,
+              max_arrival: float = math.inf) -> Motion | None:
         """The earliest-arriving motion over the roadmap (or, without corrections, along the planner path)."""
         task = self.tasks[rid]
         if not self.settings.corrections:
@@ -467,13 +583,13 @@ class FleetScheduler:
                 planners[id(roadmap)] = SafeIntervalPlanner(roadmap, traffic, self.model, self.settings)
             planner = planners[id(roadmap)]
             pieces = traffic.pieces
-            goals = pieces.p0[pieces.state == GOAL]
+            goals = pieces.p0[(pieces.state == GOAL) & traffic.live(pieces.robot)]
             if len(goals):
                 line = shapely.linestrings(motion.path) if len(motion.path) > 1 else shapely.points(motion.path[0])
                 goals = goals[shapely.distance(line, shapely.points(goals)) <= DETOUR_REACH + self.allowed]
             extra = np.concatenate([np.asarray(motion.path, dtype=float).reshape(-1, 2), detour_nodes(goals, self.allowed)])
         route = planner.plan(task.start, task.goal, start_heading=task.start_heading, extra=extra,
-                             max_wait=self.settings.max_wait)
+                             max_wait=self.settings.max_wait, max_arrival=max_arrival)
         self.expansions += planner.expansions
         planner.expansions = 0
         if route is None:

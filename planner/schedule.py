@@ -51,6 +51,10 @@ class ScheduleSettings:
     """Allow path correction (safe-interval search on the roadmap) where waiting cannot separate two robots."""
     wait_tolerance: float = 0.001
     """Precision [s] of the shortest wait found by bisection."""
+    improve_iterations: int = 0
+    """Local-search budget (large neighbourhood search, MAPF-LNS style) after the prioritised pass: groups of
+    robots re-planned in another order, each change kept only when the sum of travel times drops. An
+    iteration count, not a wall-clock budget, so the same input gives the same plan (0: off)."""
 
     def __post_init__(self) -> None:
         _check_number("margin", self.margin, minimum=0.0)
@@ -68,6 +72,9 @@ class ScheduleSettings:
         if isinstance(self.max_orders, bool) or not isinstance(self.max_orders, int) or self.max_orders < 1:
             raise ValueError(f"max_orders: must be an integer >= 1, got {self.max_orders!r}")
         _check_number("wait_tolerance", self.wait_tolerance, minimum=1e-6, maximum=1.0)
+        if isinstance(self.improve_iterations, bool) or not isinstance(self.improve_iterations, int) \
+                or not 0 <= self.improve_iterations <= 10000:
+            raise ValueError(f"improve_iterations: must be an integer from 0 to 10000, got {self.improve_iterations!r}")
 
     def allowed_distance(self, radius: float) -> float:
         """Smallest allowed distance [m] between two robot centres."""

@@ -408,37 +408,47 @@ class SafeIntervalPlanner:
         seen = np.asarray([self._nodes.get(k, (0,))[0] for k in todo])
         if n == 0:
             for k in todo:
-                self._nodes[k] = (0, empty, empty)
+                self._nodes[k] = (0, empty, empty, empty.astype(int))
             return
         ni, pj = self.traffic.tree.query(shapely.points(rm.points[todo]), predicate="dwithin", distance=self.allowed)
         keep = pj >= seen[ni]
         ni, pj = ni[keep], pj[keep]
         lo, hi = standing_windows(rm.points[np.asarray(todo)[ni]], pieces.p0[pj], pieces.v[pj], pieces.t0[pj], pieces.t1[pj],
                                   pieces.state[pj] == MOVING, self.allowed)
-        self._store(self._nodes, todo, ni, lo, hi, n)
+        self._store(self._nodes, todo, ni, lo, hi, pieces.robot[pj], n)
 
-    def _store(self, cache: dict, keys: list, owner: np.ndarray, lo: np.ndarray, hi: np.ndarray, n: int) -> None:
-        """Append each key's new windows (owner: position in keys) to its cached ones, now seen up to n pieces."""
+    def _store(self, cache: dict, keys: list, owner: np.ndarray, lo: np.ndarray, hi: np.ndarray, who: np.ndarray,
+               n: int) -> None:
+        """Append each key's new windows (owner: position in keys; who: the committed robot's index) to its
+        cached ones, now seen up to n pieces."""
         keep = (lo < hi) & (hi > 0.0)
-        owner, lo, hi = owner[keep], lo[keep], hi[keep]
+        owner, lo, hi, who = owner[keep], lo[keep], hi[keep], who[keep]
         order = np.argsort(owner, kind="stable")
-        owner, lo, hi = owner[order], lo[order], hi[order]
+        owner, lo, hi, who = owner[order], lo[order], hi[order], who[order]
         cuts = np.searchsorted(owner, np.arange(len(keys) + 1))
         for k, key in enumerate(keys):
             a, b = cuts[k], cuts[k + 1]
             old = cache.get(key)
             if old is None or old[0] == 0 or not len(old[1]):
-                cache[key] = (n, lo[a:b], hi[a:b])
+                cache[key] = (n, lo[a:b], hi[a:b], who[a:b])
             elif a == b:
-                cache[key] = (n, old[1], old[2])
+                cache[key] = (n, old[1], old[2], old[3])
             else:
-                cache[key] = (n, np.concatenate([old[1], lo[a:b]]), np.concatenate([old[2], hi[a:b]]))
+                cache[key] = (n, np.concatenate([old[1], lo[a:b]]), np.concatenate([old[2], hi[a:b]]),
+                              np.concatenate([old[3], who[a:b]]))
+
+    def _live(self, entry: tuple) -> tuple[np.ndarray, np.ndarray]:
+        """A cached entry's windows (lo, hi) of the committed robots that still count (Traffic.hide)."""
+        _, lo, hi, who = entry
+        if not self.traffic.hidden or not len(who):
+            return lo, hi
+        keep = self.traffic.live(who)
+        return lo[keep], hi[keep]
 
     def node_windows(self, rm: Roadmap, node: int) -> tuple[np.ndarray, np.ndarray]:
         """Open windows [s] when a robot standing at node is too close to a committed robot (may overlap)."""
         self.prepare_nodes(rm, [node])
-        _, lo, hi = self._nodes[node]
-        return lo, hi
+        return self._live(self._nodes[node])
 
     def intervals(self, rm: Roadmap, node: int, memo: dict[int, list[tuple[float, float]]]) -> list[tuple[float, float]]:
         if node not in memo:
@@ -473,7 +483,7 @@ class SafeIntervalPlanner:
         empty = np.zeros(0)
         if n == 0:
             for key in keys:
-                self._edges[key] = (0, empty, empty)
+                self._edges[key] = (0, empty, empty, empty.astype(int))
             return
         seen = np.asarray([self._edges.get(key, (0,))[0] for key in keys])
         # prefilter by envelopes grown by the allowed distance (cheaper than an exact dwithin on long segments;
@@ -481,9 +491,14 @@ class SafeIntervalPlanner:
         ends = rm.points[[v for _, v in keys]]
         lo_xy = np.minimum(rm.points[u][None], ends) - self.allowed
         hi_xy = np.maximum(rm.points[u][None], ends) + self.allowed
-        ei, pj = self.traffic.tree.query(shapely.box(lo_xy[:, 0], lo_xy[:, 1], hi_xy[:, 0], hi_xy[:, 1]))
-        keep = pj >= seen[ei]
+        tree = self.traffic.tree
+        ei, pj = tree.query(shapely.box(lo_xy[:, 0], lo_xy[:, 1], hi_xy[:, 0], hi_xy[:, 1]))
+        keep = pj >= seen[ei]  # hidden robots too: the cache must stay valid when they are shown again
         ei, pj = ei[keep], pj[keep]
+        if len(ei):  # then the exact distance of the edge to each swept piece (vectorised): most box hits are far
+            lines = shapely.linestrings(np.stack([np.repeat(rm.points[u][None], len(keys), axis=0), ends], axis=1))
+            near = shapely.distance(lines[ei], tree.geometries[pj]) <= self.allowed + 1e-9
+            ei, pj = ei[near], pj[near]
         moves = [self._move(rm, *key) for key in keys]
         count = np.asarray([len(m[0]) for m in moves])
         offset = np.concatenate([[0], np.cumsum(count)[:-1]])
@@ -499,13 +514,12 @@ class SafeIntervalPlanner:
         owner = np.repeat(ei, reps)
         lo, hi = departure_windows(a[mine], w[mine], s0[mine], h[mine], pieces.p0[theirs], pieces.v[theirs],
                                    pieces.t0[theirs], pieces.t1[theirs], pieces.state[theirs] == MOVING, self.allowed)
-        self._store(self._edges, keys, owner, lo, hi, n)
+        self._store(self._edges, keys, owner, lo, hi, pieces.robot[theirs], n)
 
     def edge_windows(self, rm: Roadmap, u: int, v: int) -> tuple[np.ndarray, np.ndarray]:
         """Open windows of departure times [s] at which the drive u -> v runs into a committed robot (may overlap)."""
         self.prepare_edges(rm, u, [v])
-        _, lo, hi = self._edges[(u, v)]
-        return lo, hi
+        return self._live(self._edges[(u, v)])
 
     def forget(self, nodes_from: int) -> None:
         """Drop the cached windows of nodes numbered from nodes_from (one robot's own nodes)."""
@@ -516,7 +530,7 @@ class SafeIntervalPlanner:
     # -- search ----------------------------------------------------------------------------------------------
 
     def plan(self, start: Point2, goal: Point2, *, start_heading: float | None, extra: np.ndarray | None = None,
-             max_wait: float = math.inf) -> Route | None:
+             max_wait: float = math.inf, max_arrival: float = math.inf) -> Route | None:
         """The earliest-arriving timed route from start to goal around the traffic, or None.
 
         extra: more nodes for this robot only (its planner path, detour nodes), linked to every node they see;
@@ -530,7 +544,7 @@ class SafeIntervalPlanner:
         if extra is not None and len(extra):
             rm.add_points(np.asarray(extra, dtype=float).reshape(-1, 2))
         try:
-            route = self._search(rm, src, dst, start_heading, max_wait)
+            route = self._search(rm, src, dst, start_heading, max_wait, max_arrival)
         finally:
             self.forget(self.static)
         if route is not None:  # the exact start and goal, not a roadmap node within 1e-9 m of them
@@ -550,9 +564,10 @@ class SafeIntervalPlanner:
         finally:
             g.remove_nodes_from([n for n in range(base, len(rm)) if n in g])
 
-    def _search(self, rm: Roadmap, src: int, dst: int, start_heading: float | None, max_wait: float) -> Route | None:
+    def _search(self, rm: Roadmap, src: int, dst: int, start_heading: float | None, max_wait: float,
+                max_arrival: float = math.inf) -> Route | None:
         h = self._heuristic(rm, dst)
-        if src not in h:
+        if src not in h or h[src] > max_arrival + 1e-9:
             return None
         memo: dict[int, list[tuple[float, float]]] = {}
         start_iv = self.intervals(rm, src, memo)
@@ -600,7 +615,7 @@ class SafeIntervalPlanner:
                 ready = arrival + turn(heading, move[5])
                 if ready > end:
                     continue
-                _, wlo, whi = self._edges[(node, nbr)]
+                wlo, whi = self._live(self._edges[(node, nbr)])
                 for j, (s, e) in enumerate(self.intervals(rm, nbr, memo)):
                     if s - duration > end:
                         break
@@ -613,7 +628,7 @@ class SafeIntervalPlanner:
                         continue
                     arr = lo_d + duration
                     mv = moved + (ready - arrival) + duration
-                    if arr - mv > max_wait + 1e-9:
+                    if arr - mv > max_wait + 1e-9 or arr + h[nbr] > max_arrival + 1e-9:
                         continue
                     heapq.heappush(heap, (arr + h[nbr], arr, next(counter), nbr, j, node, mv, key, lo_d))
         self.expansions += expansions

@@ -115,7 +115,7 @@ def test_settings_defaults_and_values():
     ({"turn_in_place": 1}, "w.json: schedule.turn_in_place: must be true or false, got 1"),
     ({"max_orders": 0}, "w.json: schedule.max_orders: must be an integer >= 1, got 0"),
     ({"speed": 1}, "w.json: schedule.speed: unknown field (allowed: margin, ramp_pieces, turn_in_place, turn_tolerance, "
-                   "vertex_window, priority, max_wait, max_orders, corrections, wait_tolerance)"),
+                   "vertex_window, priority, max_wait, max_orders, corrections, wait_tolerance, improve_iterations)"),
 ])
 def test_bad_settings_name_the_field(schedule, message):
     with pytest.raises(WorldError) as err:
