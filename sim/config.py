@@ -7,6 +7,8 @@ them). Unknown keys and bad values raise ``WorldError(world.source, "sim.<field>
 >>> cfg = sim_config_from_dict({"lookahead_distance": 0.5, "fps": 24})
 >>> cfg.controller.lookahead_distance, cfg.render.fps, cfg.physics.physics_hz
 (0.5, 24, 240)
+>>> sim_config_from_dict({"physics_hz": 200, "control_hz": 50}).physics.steps_per_control
+4
 >>> sim_config_from_dict({"control_hz": 70})
 Traceback (most recent call last):
 ...
@@ -188,12 +190,14 @@ class SimConfig:
 
     def with_changes(self, **changes: Any) -> "SimConfig":
         """A copy with flat field overrides (e.g. from the CLI); raises ValueError for bad values."""
-        parts = {"physics": self.physics, "controller": self.controller, "render": self.render}
+        grouped: dict[str, dict[str, Any]] = {"physics": {}, "controller": {}, "render": {}}
         for key, value in changes.items():
             owner = _OWNER.get(key)
             if owner is None:
                 raise _ConfigError(key, f"unknown field (allowed: {', '.join(sorted(_OWNER))})")
-            parts[owner] = replace(parts[owner], **{key: value})
+            grouped[owner][key] = value
+        # one replace per component, so cross-field checks see all of its new values together
+        parts = {name: replace(getattr(self, name), **values) for name, values in grouped.items()}
         return SimConfig(**parts)
 
 
