@@ -31,7 +31,8 @@ from shapely.geometry import LineString
 
 from planner.base import PathResult, Planner, register
 from planner.errors import NoPathError
-from planner.geometry import ConfigurationSpace, Point2
+from planner.geometry import ConfigurationSpace, Point2, path_length
+from planner.visibility import drop_short_hops
 
 #: How many times a blocked link is itself treated as a baseline (recursion depth of the construction).
 MAX_DEPTH = 16
@@ -286,8 +287,9 @@ class CAPlanner(Planner):
                       safety_distance_m=self._clearance - self.world.robot.radius)
         if roadmap.path is None:
             return self._fall_back(robot_id, start, goal, started, roadmap, common)
+        path = drop_short_hops(cs, roadmap.path)
         return PathResult(
-            path=roadmap.path, length=roadmap.length, obstacles_considered=self._considered_originals(roadmap.considered),
+            path=path, length=path_length(path), obstacles_considered=self._considered_originals(roadmap.considered),
             graph_nodes=roadmap.nodes, graph_edges=roadmap.edges,
             planning_time_s=time.perf_counter() - started, **common,
         )

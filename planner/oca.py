@@ -89,6 +89,35 @@ class OCAPlanner(Planner):
             return None
         return s_in, g_in
 
+    def _clearance_of(self, segment: tuple[Point2, Point2]) -> float:
+        """Smallest distance [m] of a segment to the original obstacles and the walls."""
+        return min(path_clearance(segment, self.world.obstacle_polygons()), wall_clearance(segment, self.world.bounds))
+
+    def _join_ends(self, core: list[Point2], start: Point2, goal: Point2, full: float) -> tuple[list[Point2], float, int]:
+        """Join a start/goal that lies inside the inflation to the core path: (path, clearance kept [m], legs used).
+
+        The straight leg to the nearest inflated-free point is the default; where the neighbouring link can run
+        straight to the start or goal instead (free at the radius, and no closer to any obstacle than that leg),
+        the entry point is dropped: no millimetre hop with a turn in place on it.
+        """
+        path, clearance, legs = list(core), full, 0
+        for at_start, end in ((True, start), (False, goal)):
+            entry = path[0] if at_start else path[-1]
+            if entry == end:
+                continue
+            legs += 1
+            leg_clearance = self._clearance_of((end, entry))
+            if len(path) >= 2:
+                neighbour = path[1] if at_start else path[-2]
+                direct = (end, neighbour)
+                if self._base.segment_free(*direct) and self._clearance_of(direct) >= leg_clearance - 1e-12:
+                    path[0 if at_start else -1] = end
+                    clearance = min(clearance, leg_clearance)
+                    continue
+            path.insert(0, end) if at_start else path.append(end)
+            clearance = min(clearance, leg_clearance)
+        return path, clearance, legs
+
     def plan(self, robot_id: str, start: Point2, goal: Point2) -> PathResult:
         started = time.perf_counter()
         radius = self.world.robot.radius
@@ -127,23 +156,12 @@ class OCAPlanner(Planner):
         else:
             core = tighten(cs, roadmap.path, roadmap.considered)
         core = shortest_subsequence(cs, core)
-        path = list(core)
-        legs = []
-        if path[0] != tuple(start):
-            legs.append((tuple(start), path[0]))
-            path.insert(0, tuple(start))
-        if path[-1] != tuple(goal):
-            legs.append((path[-1], tuple(goal)))
-            path.append(tuple(goal))
-        clearance = radius + safety
-        polygons = self.world.obstacle_polygons()
-        for leg in legs:
-            clearance = min(clearance, path_clearance(leg, polygons), wall_clearance(leg, self.world.bounds))
+        path, clearance, legs = self._join_ends(list(core), tuple(start), tuple(goal), radius + safety)
         if legs:
             ends = " and ".join(label for label, p, q in (("start", start, s_in), ("goal", goal, g_in)) if p != q)
             note = "; ".join(x for x in (note, (
                 f"the {ends} lies closer than radius + D_s = {radius + safety:g} m to an obstacle or wall: "
-                f"a straight leg joins it to the inflated free region, so the path keeps {clearance:.3f} m there")) if x)
+                f"it is joined straight to the inflated free region, so the path keeps {clearance:.3f} m there")) if x)
         return PathResult(
             robot_id=robot_id, algorithm=self.name, path=tuple(path), length=path_length(path),
             obstacles_considered=considered, graph_nodes=nodes, graph_edges=edges,

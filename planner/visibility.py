@@ -144,6 +144,30 @@ class VisibilityGraph:
             g.remove_nodes_from([START, GOAL])
 
 
+#: Links shorter than this [m] are merged into their neighbours where the merged link is free (no turn on a hop).
+MIN_HOP = 0.01
+
+
+def drop_short_hops(cspace: ConfigurationSpace, path: Sequence[Point2], *, min_hop: float = MIN_HOP) -> tuple[Point2, ...]:
+    """The path without inner waypoints that sit closer than min_hop [m] to the previous one (where the link skipping them is free).
+
+    >>> from shapely.geometry import box
+    >>> cs = ConfigurationSpace.build((0, 0, 10, 10), [box(4, 4, 6, 6)], 0.5)
+    >>> drop_short_hops(cs, [(1, 1), (3, 1), (3.005, 1.0), (9, 1)])
+    ((1, 1), (3, 1), (9, 1))
+    """
+    out = [tuple(path[0])]
+    for k in range(1, len(path) - 1):
+        if math.dist(out[-1], path[k]) < min_hop and cspace.segment_free(out[-1], path[k + 1]):
+            continue
+        out.append(tuple(path[k]))
+    if len(path) > 1:
+        if len(out) > 1 and math.dist(out[-1], path[-1]) < min_hop and cspace.segment_free(out[-2], path[-1]):
+            out.pop()
+        out.append(tuple(path[-1]))
+    return tuple(out)
+
+
 def shortest_subsequence(cspace: ConfigurationSpace, path: Sequence[Point2]) -> tuple[Point2, ...]:
     """The shortest path through a subsequence of the given waypoints (ends kept) whose links are all free.
 
