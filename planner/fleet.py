@@ -33,7 +33,7 @@ from planner.errors import PlanningError
 from planner.geometry import ConfigurationSpace, Point2, path_length
 from planner.plan import FleetPlan, RobotPlan
 from planner.schedule import Schedule, ScheduleSettings, schedule_settings, timed_path
-from planner.sipp import Roadmap, Route, SafeIntervalPlanner, detour_nodes
+from planner.sipp import MAX_EXPANSIONS, Roadmap, Route, SafeIntervalPlanner, detour_nodes
 from planner.world import RobotTask, World
 
 log = logging.getLogger(__name__)
@@ -47,7 +47,7 @@ FIRST_DELAY = 0.25
 #: Detour nodes are placed around committed goals within allowed + this distance [m] of the robot's own path.
 DETOUR_REACH = 0.3
 #: Local search: robots re-planned together (the delayed one and those its lone motion runs into).
-LNS_GROUP = 4
+LNS_GROUP = 6
 #: Local search: robots delayed less than this [s] over their lower bound are not worth a group.
 LNS_MIN_DELAY = 0.05
 #: Local search: a change is kept only when the sum of travel times drops by more than this [s].
@@ -464,11 +464,11 @@ class FleetScheduler:
         return out
 
     def _fit(self, rid: str, motion: Motion, traffic: Traffic, planners: dict[int, SafeIntervalPlanner], *,
-             max_arrival: float = math.inf) -> Motion:
+             max_arrival: float = math.inf, max_expansions: int = MAX_EXPANSIONS) -> Motion:
         """The robot's earliest-arriving motion around the committed ones (SIPP), checked by the exact test.
 
         max_arrival [s]: the search gives up on routes arriving later (the local search's bound)."""
-        fitted = self._sipp(rid, motion, traffic, planners, max_arrival=max_arrival)
+        fitted = self._sipp(rid, motion, traffic, planners, max_arrival=max_arrival, max_expansions=max_expansions)
         if fitted is not None:
             if not traffic.conflicts(self.robot_plan(rid, fitted)):
                 return fitted
@@ -568,7 +568,7 @@ class FleetScheduler:
         return None
 
     def _sipp(self, rid: str, motion: Motion, traffic: Traffic, planners: dict[int, SafeIntervalPlanner], *,
-              max_arrival: float = math.inf) -> Motion | None:
+              max_arrival: float = math.inf, max_expansions: int = MAX_EXPANSIONS) -> Motion | None:
         """The earliest-arriving motion over the roadmap (or, without corrections, along the planner path)."""
         task = self.tasks[rid]
         if not self.settings.corrections:
@@ -589,7 +589,7 @@ class FleetScheduler:
                 goals = goals[shapely.distance(line, shapely.points(goals)) <= DETOUR_REACH + self.allowed]
             extra = np.concatenate([np.asarray(motion.path, dtype=float).reshape(-1, 2), detour_nodes(goals, self.allowed)])
         route = planner.plan(task.start, task.goal, start_heading=task.start_heading, extra=extra,
-                             max_wait=self.settings.max_wait, max_arrival=max_arrival)
+                             max_wait=self.settings.max_wait, max_arrival=max_arrival, max_expansions=max_expansions)
         self.expansions += planner.expansions
         planner.expansions = 0
         if route is None:

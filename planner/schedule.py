@@ -51,7 +51,7 @@ class ScheduleSettings:
     """Allow path correction (safe-interval search on the roadmap) where waiting cannot separate two robots."""
     wait_tolerance: float = 0.001
     """Precision [s] of the shortest wait found by bisection."""
-    improve_iterations: int = 0
+    improve_iterations: int = 16
     """Local-search budget (large neighbourhood search, MAPF-LNS style) after the prioritised pass: groups of
     robots re-planned in another order, each change kept only when the sum of travel times drops. An
     iteration count, not a wall-clock budget, so the same input gives the same plan (0: off)."""

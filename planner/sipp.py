@@ -389,6 +389,7 @@ class SafeIntervalPlanner:
         self._nodes: dict[int, tuple[int, np.ndarray, np.ndarray]] = {}
         self._edges: dict[tuple[int, int], tuple[int, np.ndarray, np.ndarray]] = {}
         self._moves: dict[tuple[int, int], tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]] = {}
+        self._own: list[tuple[dict, Any]] = []  # cache entries of the current robot's own nodes (forget)
         self._graph = nx.Graph()
         for u, nbrs in enumerate(roadmap.adjacency):
             for v, w in nbrs.items():
@@ -409,6 +410,8 @@ class SafeIntervalPlanner:
         if n == 0:
             for k in todo:
                 self._nodes[k] = (0, empty, empty, empty.astype(int))
+                if k >= self.static:
+                    self._own.append((self._nodes, k))
             return
         ni, pj = self.traffic.tree.query(shapely.points(rm.points[todo]), predicate="dwithin", distance=self.allowed)
         keep = pj >= seen[ni]
@@ -426,9 +429,12 @@ class SafeIntervalPlanner:
         order = np.argsort(owner, kind="stable")
         owner, lo, hi, who = owner[order], lo[order], hi[order], who[order]
         cuts = np.searchsorted(owner, np.arange(len(keys) + 1))
+        static = self.static
         for k, key in enumerate(keys):
             a, b = cuts[k], cuts[k + 1]
             old = cache.get(key)
+            if old is None and (key >= static if cache is self._nodes else max(key) >= static):
+                self._own.append((cache, key))
             if old is None or old[0] == 0 or not len(old[1]):
                 cache[key] = (n, lo[a:b], hi[a:b], who[a:b])
             elif a == b:
@@ -472,6 +478,8 @@ class SafeIntervalPlanner:
             dt = np.diff(t)
             vel = (pts[1:] - pts[:-1]) / dt[:, None]
             move = self._moves[key] = (pts[:-1], vel, t[:-1], dt, total, math.atan2(float(unit[1]), float(unit[0])))
+            if u >= self.static or v >= self.static:
+                self._own.append((self._moves, key))
         return move
 
     def prepare_edges(self, rm: Roadmap, u: int, targets: Sequence[int]) -> None:
@@ -484,6 +492,8 @@ class SafeIntervalPlanner:
         if n == 0:
             for key in keys:
                 self._edges[key] = (0, empty, empty, empty.astype(int))
+                if max(key) >= self.static:
+                    self._own.append((self._edges, key))
             return
         seen = np.asarray([self._edges.get(key, (0,))[0] for key in keys])
         # prefilter by envelopes grown by the allowed distance (cheaper than an exact dwithin on long segments;
@@ -521,16 +531,17 @@ class SafeIntervalPlanner:
         self.prepare_edges(rm, u, [v])
         return self._live(self._edges[(u, v)])
 
-    def forget(self, nodes_from: int) -> None:
-        """Drop the cached windows of nodes numbered from nodes_from (one robot's own nodes)."""
-        self._nodes = {k: x for k, x in self._nodes.items() if k < nodes_from}
-        self._edges = {k: x for k, x in self._edges.items() if k[0] < nodes_from and k[1] < nodes_from}
-        self._moves = {k: x for k, x in self._moves.items() if k[0] < nodes_from and k[1] < nodes_from}
+    def forget(self) -> None:
+        """Drop the cached windows and moves of one robot's own nodes (numbered from static)."""
+        for cache, key in self._own:
+            cache.pop(key, None)
+        self._own = []
 
     # -- search ----------------------------------------------------------------------------------------------
 
     def plan(self, start: Point2, goal: Point2, *, start_heading: float | None, extra: np.ndarray | None = None,
-             max_wait: float = math.inf, max_arrival: float = math.inf) -> Route | None:
+             max_wait: float = math.inf, max_arrival: float = math.inf,
+             max_expansions: int = MAX_EXPANSIONS) -> Route | None:
         """The earliest-arriving timed route from start to goal around the traffic, or None.
 
         extra: more nodes for this robot only (its planner path, detour nodes), linked to every node they see;
@@ -544,9 +555,9 @@ class SafeIntervalPlanner:
         if extra is not None and len(extra):
             rm.add_points(np.asarray(extra, dtype=float).reshape(-1, 2))
         try:
-            route = self._search(rm, src, dst, start_heading, max_wait, max_arrival)
+            route = self._search(rm, src, dst, start_heading, max_wait, max_arrival, max_expansions)
         finally:
-            self.forget(self.static)
+            self.forget()
         if route is not None:  # the exact start and goal, not a roadmap node within 1e-9 m of them
             path = (tuple(map(float, start)), *route.path[1:-1], tuple(map(float, goal)))
             route = Route(path=path if len(route.path) > 1 else path[:1], waits=route.waits, arrival=route.arrival,
@@ -565,7 +576,7 @@ class SafeIntervalPlanner:
             g.remove_nodes_from([n for n in range(base, len(rm)) if n in g])
 
     def _search(self, rm: Roadmap, src: int, dst: int, start_heading: float | None, max_wait: float,
-                max_arrival: float = math.inf) -> Route | None:
+                max_arrival: float = math.inf, max_expansions: int = MAX_EXPANSIONS) -> Route | None:
         h = self._heuristic(rm, dst)
         if src not in h or h[src] > max_arrival + 1e-9:
             return None
@@ -588,7 +599,7 @@ class SafeIntervalPlanner:
                 return 0.0
             return turn_duration(wrap_angle(b - a), model)
 
-        while heap and expansions < MAX_EXPANSIONS:
+        while heap and expansions < max_expansions:
             f, arrival, _, node, iv, prev, moved, from_key, depart = heapq.heappop(heap)
             key = (node, iv, prev)
             if key in closed:

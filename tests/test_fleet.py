@@ -6,6 +6,7 @@ from __future__ import annotations
 import glob
 import json
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -157,6 +158,47 @@ def test_robot_parked_at_its_goal_first_makes_the_other_detour():
     assert near and min(math.dist(pt, (5, 1)) for pt in near) >= 0.65 - 1e-9
     smallest, bad = sampled_violations(plans, 0.65)
     assert not bad and smallest >= 0.65 - 1e-6
+
+
+def test_local_search_undoes_a_bad_order_and_keeps_only_a_lower_sum():
+    # p parked first forces q round it; the local search re-plans q (the delayed robot) first, then p: q drives
+    # its 9 m as if alone (10 s) and p waits for it, as in the precedence order; the sum drops, so it is kept
+    world = open_world(PARKER, bounds=(0, 0, 10, 6))
+    scheduler = FleetScheduler(world, ScheduleSettings())
+    base = {"p": Motion.straight([(5, 5), (5, 1)]), "q": Motion.straight([(0.5, 1), (9.5, 1)])}
+    lone = {r: scheduler.schedule(r, m).duration for r, m in base.items()}
+    bounds = scheduler.lower_bounds(base, lone)
+    assert bounds == {"p": 5.0, "q": 10.0}  # 4 m and 9 m from rest to rest, no turns
+    detour, _, _ = scheduler.resolve(base, ["p", "q"])
+    detour_sum = sum(scheduler.schedule(r, m).duration for r, m in detour.items())
+    motions, orders, order = scheduler.resolve(base, ["p", "q"], bounds=bounds)
+    assert orders == 1 and order == ["q", "p"] and scheduler.improvements == 1
+    q, p = scheduler.schedule("q", motions["q"]), scheduler.schedule("p", motions["p"])
+    assert motions["q"].correction == "" and q.duration == 10.0 and q.waiting == 0.0
+    assert p.waiting > 0 and p.duration + q.duration < detour_sum
+    plans = [scheduler.robot_plan(r, m) for r, m in motions.items()]
+    smallest, bad = sampled_violations(plans, 0.65)
+    assert not bad and smallest >= 0.65 - 1e-6
+    # with the good order there is nothing to gain: the local search keeps the plan
+    again = FleetScheduler(world, ScheduleSettings())
+    again.lower_bounds(base, lone)
+    kept, _, order = again.resolve(base, ["q", "p"], bounds=bounds)
+    assert again.improvements == 0 and order == ["q", "p"]
+    assert kept["q"].waits == (0.0, 0.0) and kept["p"] == motions["p"]
+
+
+def test_local_search_is_deterministic_and_never_worse():
+    world = warehouse_world(20, seed=1)
+    first, second = plan_fleet(world, algorithm="vg"), plan_fleet(world, algorithm="vg")
+    assert first.metrics["improve_iterations"] > 0
+    assert [(r.path, r.times) for r in first.robots] == [(r.path, r.times) for r in second.robots]
+    assert first.metrics["priority_order"] == second.metrics["priority_order"]
+    plain = plan_fleet(replace(world, schedule={"improve_iterations": 0}), algorithm="vg")
+    assert plain.metrics["improve_iterations"] == 0 and plain.metrics["improvements"] == 0
+    assert first.metrics["sum_of_travel_times_s"] <= plain.metrics["sum_of_travel_times_s"]
+    if first.metrics["improvements"]:
+        assert first.metrics["sum_of_travel_times_s"] < plain.metrics["sum_of_travel_times_s"]
+    assert_separated(first, world)
 
 
 def test_unresolved_plan_lists_the_conflicts_and_json_round_trips():
