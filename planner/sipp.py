@@ -505,10 +505,6 @@ class SafeIntervalPlanner:
         ei, pj = tree.query(shapely.box(lo_xy[:, 0], lo_xy[:, 1], hi_xy[:, 0], hi_xy[:, 1]))
         keep = pj >= seen[ei]  # hidden robots too: the cache must stay valid when they are shown again
         ei, pj = ei[keep], pj[keep]
-        if len(ei):  # then the exact distance of the edge to each swept piece (vectorised): most box hits are far
-            lines = shapely.linestrings(np.stack([np.repeat(rm.points[u][None], len(keys), axis=0), ends], axis=1))
-            near = shapely.distance(lines[ei], tree.geometries[pj]) <= self.allowed + 1e-9
-            ei, pj = ei[near], pj[near]
         moves = [self._move(rm, *key) for key in keys]
         count = np.asarray([len(m[0]) for m in moves])
         offset = np.concatenate([[0], np.cumsum(count)[:-1]])
@@ -522,6 +518,12 @@ class SafeIntervalPlanner:
         mine = np.repeat(offset[ei], reps) + (np.arange(total) - first)
         theirs = np.repeat(pj, reps)
         owner = np.repeat(ei, reps)
+        if total:  # and per pair of pieces, by envelopes: a far pair has no window whatever the departure
+            b = a + w * h[:, None]
+            my_lo, my_hi = np.minimum(a, b) - self.allowed, np.maximum(a, b) + self.allowed
+            their_lo, their_hi = np.minimum(pieces.p0, pieces.p1), np.maximum(pieces.p0, pieces.p1)
+            near = np.all((my_lo[mine] <= their_hi[theirs]) & (their_lo[theirs] <= my_hi[mine]), axis=1)
+            mine, theirs, owner = mine[near], theirs[near], owner[near]
         lo, hi = departure_windows(a[mine], w[mine], s0[mine], h[mine], pieces.p0[theirs], pieces.v[theirs],
                                    pieces.t0[theirs], pieces.t1[theirs], pieces.state[theirs] == MOVING, self.allowed)
         self._store(self._edges, keys, owner, lo, hi, pieces.robot[theirs], n)
