@@ -130,7 +130,7 @@ class ConfigurationSpace:
         ok = self.in_bounds(pts)
         if len(self._blockers) and len(pts):
             hits = self._tree.query(shapely.points(pts), predicate="intersects")
-            ok[np.unique(hits[0])] = False
+            ok[hits[0]] = False
         return ok
 
     def point_free(self, point: Point2) -> bool:
@@ -163,7 +163,7 @@ class ConfigurationSpace:
         if len(todo):
             lines = shapely.linestrings(np.stack([a[todo], b[todo]], axis=1))
             hits = self._tree.query(lines, predicate="intersects")
-            ok[todo[np.unique(hits[0])]] = False
+            ok[todo[hits[0]]] = False
         return ok
 
     def segment_free(self, a: Point2, b: Point2) -> bool:

@@ -52,22 +52,33 @@ class VisibilityGraph:
         if n < 2:
             return
         ua, ub = unit(self._prev - self.points), unit(self._next - self.points)  # obstacle sides at each corner
-        iu, ju = np.triu_indices(n, k=1)
-        for lo in range(0, len(iu), PAIR_BLOCK):
-            i, j = iu[lo:lo + PAIR_BLOCK], ju[lo:lo + PAIR_BLOCK]
-            d = self.points[j] - self.points[i]
-            length = np.hypot(d[:, 0], d[:, 1])
-            e = d / length[:, None]
-            cross = [e[:, 0] * u[k][:, 1] - e[:, 1] * u[k][:, 0] for k in (i, j) for u in (ua, ub)]
-            tol = TANGENT_TOLERANCE
-            opposite_i = ((cross[0] > tol) & (cross[1] < -tol)) | ((cross[0] < -tol) & (cross[1] > tol))
-            opposite_j = ((cross[2] > tol) & (cross[3] < -tol)) | ((cross[2] < -tol) & (cross[3] > tol))
-            along = (np.abs(cross[0]) <= tol) | (np.abs(cross[1]) <= tol) | (np.abs(cross[2]) <= tol) | (np.abs(cross[3]) <= tol)
-            keep = ~opposite_i & ~opposite_j
-            keep[keep] = self.cspace.segments_free(self.points[i[keep]], self.points[j[keep]])
-            check = keep & along  # only edges along an obstacle side can run through a row of corners
-            keep[check] = ~self._passes_through_corner(i[check], j[check])
-            self.graph.add_weighted_edges_from(zip(i[keep].tolist(), j[keep].tolist(), length[keep].tolist()))
+        x, y = self.points[:, 0], self.points[:, 1]
+        tol = TANGENT_TOLERANCE
+        rows_per_block = max(1, PAIR_BLOCK // n)
+        for r0 in range(0, n - 1, rows_per_block):
+            rows = np.arange(r0, min(n - 1, r0 + rows_per_block))
+            # all pairs (row, column) of the block at once, broadcast: no gathers over pair index arrays
+            dx, dy = x[None, :] - x[rows, None], y[None, :] - y[rows, None]
+            length = np.hypot(dx, dy)
+            with np.errstate(invalid="ignore", divide="ignore"):
+                ex, ey = dx / length, dy / length
+            ci_a = ex * ua[rows, None, 1] - ey * ua[rows, None, 0]
+            ci_b = ex * ub[rows, None, 1] - ey * ub[rows, None, 0]
+            cj_a = ex * ua[None, :, 1] - ey * ua[None, :, 0]
+            cj_b = ex * ub[None, :, 1] - ey * ub[None, :, 0]
+            tangent = ~(((ci_a > tol) & (ci_b < -tol)) | ((ci_a < -tol) & (ci_b > tol)))
+            tangent &= ~(((cj_a > tol) & (cj_b < -tol)) | ((cj_a < -tol) & (cj_b > tol)))
+            tangent &= np.arange(n)[None, :] > rows[:, None]  # each pair once (column after row)
+            bi, j = np.nonzero(tangent)
+            i = rows[bi]
+            free = self.cspace.segments_free(self.points[i], self.points[j])
+            bi, i, j = bi[free], i[free], j[free]
+            along = np.zeros(len(i), dtype=bool)  # only edges along an obstacle side can run through a row of corners
+            for c in (ci_a, ci_b, cj_a, cj_b):
+                along |= np.abs(c[bi, j]) <= tol
+            keep = np.ones(len(i), dtype=bool)
+            keep[along] = ~self._passes_through_corner(i[along], j[along])
+            self.graph.add_weighted_edges_from(zip(i[keep].tolist(), j[keep].tolist(), length[bi[keep], j[keep]].tolist()))
 
     def _passes_through_corner(self, i: np.ndarray, j: np.ndarray) -> np.ndarray:
         """Edges i-j that pass through a third corner: redundant, the two shorter edges via it are kept.
@@ -88,12 +99,11 @@ class VisibilityGraph:
         scale = max(1.0, float(np.abs(self.points).max()))
         offset = e[:, 0] * a[:, 1] - e[:, 1] * a[:, 0]  # signed distance of the line from the origin [m]
         keys = np.stack([np.round(e[:, 0] / 1e-9), np.round(e[:, 1] / 1e-9), np.round(offset / (1e-7 * scale))], axis=1)
-        _, group = np.unique(keys, axis=0, return_inverse=True)
+        order = np.lexsort(keys.T[::-1])  # edges of one supporting line end up next to each other
         ta, tb = np.einsum("ij,ij->i", a, e), np.einsum("ij,ij->i", b, e)
         lo, hi = np.minimum(ta, tb), np.maximum(ta, tb)
         eps = 1e-9 * scale
-        order = np.argsort(group, kind="stable")
-        bounds = np.flatnonzero(np.diff(group[order])) + 1
+        bounds = np.flatnonzero(np.any(np.diff(keys[order], axis=0) != 0, axis=1)) + 1
         for members in np.split(order, bounds):
             if len(members) < 2:
                 continue
