@@ -44,7 +44,7 @@ def grow(polygons: Iterable[Polygon], distance: float) -> list[Polygon]:
     """
     if distance <= 0:
         return [Polygon(p.exterior) for p in polygons]
-    return [p.buffer(distance, join_style="mitre", mitre_limit=MITRE_LIMIT) for p in polygons]
+    return list(shapely.buffer(np.asarray(polygons, dtype=object), distance, join_style="mitre", mitre_limit=MITRE_LIMIT))
 
 
 def polygon_parts(geometry) -> list[Polygon]:
@@ -97,15 +97,16 @@ class ConfigurationSpace:
             members = [tuple(i for i, k in owner.items() if k == j) for j in range(len(merged))]
         if inner[0] < inner[2] and inner[1] < inner[3]:
             region = box(*inner)
-            free = region.difference(shapely.union_all(merged)) if merged else region
+            free = region.difference(MultiPolygon(merged)) if merged else region  # merged parts are disjoint
             free_parts = polygon_parts(free)
             free = MultiPolygon(free_parts) if len(free_parts) != 1 else free_parts[0]
         else:
             free = MultiPolygon()
         blockers: list[Polygon] = []
         owners: list[int] = []
-        for j, p in enumerate(merged):
-            for q in polygon_parts(p.buffer(-GEOMETRY_TOLERANCE, join_style="mitre")):
+        shrunk = shapely.buffer(np.asarray(merged, dtype=object), -GEOMETRY_TOLERANCE, join_style="mitre") if merged else []
+        for j, p in enumerate(shrunk):
+            for q in polygon_parts(p):
                 blockers.append(q)
                 owners.append(j)
         return cls(
@@ -263,8 +264,8 @@ class InteriorRaster:
         image = np.zeros((rows, cols), dtype=np.uint8)
         shift = 8  # sub-pixel bits of cv2.fillPoly
         # erode by 2 cells: any cell OpenCV fills then lies wholly inside the polygon, whatever its fill rule
-        for poly in polygons:
-            for part in polygon_parts(poly.buffer(-2 * cell, join_style="mitre")):
+        for eroded in shapely.buffer(np.asarray(polygons, dtype=object), -2 * cell, join_style="mitre"):
+            for part in polygon_parts(eroded):
                 rings = [part.exterior, *part.interiors]
                 pts = [np.round((np.asarray(r.coords) - (xmin, ymin)) / cell * (1 << shift) - 0.5 * (1 << shift)).astype(np.int32)
                        for r in rings]
