@@ -5,10 +5,12 @@ from __future__ import annotations
 import math
 import random
 import time
+from dataclasses import replace
 from typing import Any, Sequence
 
 from planner.fleet import plan_fleet
 from planner.geometry import ConfigurationSpace
+from planner.schedule import ScheduleSettings
 from planner.world import RobotModel, World, world_from_dict
 
 #: Rack rows and columns of the generated warehouse, rack size [m], aisle and cross-aisle widths [m].
@@ -68,9 +70,12 @@ def _box(o: dict):
     return box(cx - w / 2, cy - h / 2, cx + w / 2, cy + h / 2)
 
 
-def fleet_row(world: World, *, algorithm: str | None = None) -> dict[str, Any]:
+def fleet_row(world: World, *, algorithm: str | None = None, improve_iterations: int | None = None) -> dict[str, Any]:
     """One printable benchmark row for a world: time, ratios over the lower bound (sum_vs_paths: over each robot
-    alone on its planner path, the bound as first defined), conflicts found/resolved."""
+    alone on its planner path, the bound as first defined), conflicts found/resolved; improve_iterations
+    overrides the world's schedule.improve_iterations (local search) when given."""
+    if improve_iterations is not None:
+        world = replace(world, schedule={**dict(world.schedule), "improve_iterations": improve_iterations})
     started = time.perf_counter()
     plan = plan_fleet(world, algorithm=algorithm)
     elapsed = time.perf_counter() - started
@@ -84,16 +89,21 @@ def fleet_row(world: World, *, algorithm: str | None = None) -> dict[str, Any]:
         "conflicts_found": m["conflicts_found"], "conflicts_resolved": m["conflicts_resolved"],
         "waiting_s": round(m["total_waiting_s"], 2), "corrections": m["corrections"],
         "orders": m["priority_orders_tried"],
+        "lns": f'{m["improvements"]}/{m["improve_iterations"]}',
     }
 
 
 def fleet_benchmark(rows: list[dict[str, Any]] | None = None, *, sizes: Sequence[int] = (10, 20, 50),
-                    seeds: Sequence[int] = (0,), algorithm: str = "vg") -> list[dict[str, Any]]:
-    """Benchmark rows for generated warehouse fleets of each size and seed; appended to rows when given."""
+                    seeds: Sequence[int] = (0,), algorithm: str = "vg",
+                    improve_iterations: int | None = None) -> list[dict[str, Any]]:
+    """Benchmark rows for generated warehouse fleets of each size and seed; appended to rows when given.
+
+    improve_iterations: local-search iterations (None: the schedule default)."""
     out = rows if rows is not None else []
     for n in sizes:
         for seed in seeds:
-            out.append(fleet_row(warehouse_world(n, seed=seed, algorithm=algorithm), algorithm=algorithm))
+            out.append(fleet_row(warehouse_world(n, seed=seed, algorithm=algorithm), algorithm=algorithm,
+                                 improve_iterations=improve_iterations))
     return out
 
 
@@ -115,5 +125,9 @@ if __name__ == "__main__":  # pragma: no cover  (CLI entry point: prints)
     parser.add_argument("--sizes", type=int, nargs="+", default=[10, 20, 50])
     parser.add_argument("--seeds", type=int, nargs="+", default=[0])
     parser.add_argument("--algorithm", default="vg")
+    parser.add_argument("--improve-iterations", type=int, default=None,
+                        help="local-search iterations (schedule.improve_iterations; default: "
+                             f"{ScheduleSettings().improve_iterations}); 0: the prioritised pass only")
     args = parser.parse_args()
-    print(format_rows(fleet_benchmark(sizes=args.sizes, seeds=args.seeds, algorithm=args.algorithm)))
+    print(format_rows(fleet_benchmark(sizes=args.sizes, seeds=args.seeds, algorithm=args.algorithm,
+                                      improve_iterations=args.improve_iterations)))

@@ -14,6 +14,11 @@ motion is checked again by the exact analytic test (planner.conflicts) before it
 A robot that cannot be fitted moves just before the committed robot that blocks it (or to the front) and the
 fleet is planned again from there, up to ``max_orders`` orders; then UnresolvableConflictError names the
 robots.
+
+The conflict-free fleet is then improved by a local search (large neighbourhood search, after MAPF-LNS, Li et
+al. 2021) for ``schedule.improve_iterations`` iterations: the most delayed robot and the robots its fastest
+lone motion runs into are re-planned, the delayed one first, and the change is kept only when their sum of
+travel times drops. Iteration counts, not the clock, decide, so the same input gives the same plan.
 """
 
 from __future__ import annotations

@@ -15,8 +15,11 @@ close while a quadratic in time is negative; a move departing at d runs into a p
 interval, found as the extent of ``t - s`` over the convex set {(s, t): the two centres are closer than
 allowed} within the rectangle of both pieces' time spans (extremes on the rectangle's sides or at the
 ellipse's two extreme points). Both are cached per node and per directed edge and updated with only the
-pieces committed since, so a fleet is planned without any forward scanning in time. Edges are evaluated
-lazily: a successor is queued with its optimistic departure and its edge checked when it comes off the queue.
+pieces committed since, so a fleet is planned without any forward scanning in time. The departure windows of
+all out-edges of an expanded node are solved in one vectorised pass, after an STRtree envelope query per edge
+and an envelope test per pair of pieces. Each cached window records the committed robot it comes from, so a
+robot the local search takes out of the traffic (Traffic.hide) is skipped on reading, and the caches stay valid
+when it is put back. ``max_arrival`` bounds a search (states whose arrival plus heuristic exceed it are pruned).
 """
 
 from __future__ import annotations

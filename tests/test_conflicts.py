@@ -174,6 +174,51 @@ def test_traffic_checks_one_robot_against_the_committed_ones():
     assert not traffic.motion_free([(5, -5), (5, 5)], [0, 10])
 
 
+def test_traffic_hides_a_committed_robot_and_shows_it_again():
+    traffic = Traffic(0.65)
+    assert traffic.add(plan("a", [(0, 0), (10, 0)], [0, 10])) == 0
+    assert traffic.add(plan("b", [(0, 3), (10, 3)], [3, 13])) == 1
+    new = plan("c", [(5, -5), (5, 5)], [0, 10])
+    traffic.hide([0])
+    assert [(c.robot_a, c.robot_b) for c in traffic.conflicts(new)] == [("c", "b")]
+    assert traffic.unsafe_windows((5.0, 0.0)) == []  # only a came by there
+    assert traffic.motion_free([(5, -5), (5, 1)], [0, 6])
+    assert traffic.add(plan("a", [(0, 0.5), (10, 0.5)], [0, 10])) == 2  # a again, 0.5 m further up
+    assert sorted((c.robot_a, c.robot_b) for c in traffic.conflicts(new)) == [("c", "a"), ("c", "b")]
+    # closest at t = 5.25 s: a at (5.25, 0.5), c at (5, 0.25): the new a only, not the hidden one at (5, 0)
+    assert [c.place for c in traffic.conflicts(new, only="a")] == [pytest.approx((5.125, 0.375))]
+    traffic.hide([1, 2])
+    traffic.show([0])
+    assert [(c.robot_a, c.robot_b, c.place[1]) for c in traffic.conflicts(new)] == [("c", "a", pytest.approx(0.0))]
+    ((w0, w1),) = traffic.unsafe_windows((5.0, 0.0))
+    assert (w0, w1) == pytest.approx((4.35, 5.65))
+
+
+def test_sipp_cached_windows_skip_hidden_robots_and_return_when_shown():
+    from planner.sipp import Roadmap, SafeIntervalPlanner, safe_intervals
+    from planner.geometry import ConfigurationSpace
+    from planner.schedule import ScheduleSettings
+    from planner.world import RobotModel
+
+    cs = ConfigurationSpace.build((-1.0, -6.0, 11.0, 6.0), [], 0.3)
+    traffic = Traffic(0.65)
+    traffic.add(plan("a", [(0, 0), (10, 0)], [0, 10]))
+    sipp = SafeIntervalPlanner(Roadmap(cs, np.asarray([[5.0, 0.0], [5.0, 4.0]]), [{1: 4.0}, {0: 4.0}]), traffic,
+                               RobotModel(), ScheduleSettings())
+    rm = sipp.roadmap
+    assert safe_intervals(*sipp.node_windows(rm, 0)) == [(0.0, pytest.approx(4.35 - 1e-6)), (pytest.approx(5.65 + 1e-6), math.inf)]
+    before = [w.tolist() for w in sipp.edge_windows(rm, 1, 0)]
+    assert before[0]  # driving down onto a's line runs into a for some departures
+    traffic.hide([0])
+    assert safe_intervals(*sipp.node_windows(rm, 0)) == [(0.0, math.inf)]
+    assert len(sipp.edge_windows(rm, 1, 0)[0]) == 0
+    traffic.add(plan("b", [(0, 5), (0, 5)], [0, 0]))  # far from both nodes and the edge
+    assert safe_intervals(*sipp.node_windows(rm, 1)) == [(0.0, math.inf)]
+    traffic.show([0])
+    assert safe_intervals(*sipp.node_windows(rm, 0)) == [(0.0, pytest.approx(4.35 - 1e-6)), (pytest.approx(5.65 + 1e-6), math.inf)]
+    assert [w.tolist() for w in sipp.edge_windows(rm, 1, 0)] == before
+
+
 def test_conflict_json():
     a = plan("a", [(0, 0), (10, 0)], [0, 10])
     b = plan("b", [(5, -5), (5, 5)], [0, 10])
