@@ -551,8 +551,9 @@ class FleetScheduler:
 
     # -- safe-interval path planning ---------------------------------------------------------------------------
 
-    def _roadmap(self, rid: str) -> Roadmap | None:
-        """The planner's roadmap when the robot's start and goal are free in it, else the plain radius one."""
+    def _roadmap(self, rid: str, *, with_legs: bool = False) -> Roadmap | None:
+        """The planner's roadmap when the robot's start and goal are free in it (or, with_legs, joined to it by
+        their planner legs), else the plain radius one."""
         task = self.tasks[rid]
         candidates = []
         if self._cspace is not None:
@@ -568,9 +569,20 @@ class FleetScheduler:
                     graph = self._graph
                 self._roadmaps[key] = Roadmap.build(cs, graph)
             roadmap = self._roadmaps[key]
-            if roadmap.cspace.point_free(task.start) and roadmap.cspace.point_free(task.goal):
+            if with_legs or (roadmap.cspace.point_free(task.start) and roadmap.cspace.point_free(task.goal)):
                 return roadmap
         return None
+
+    def _legs(self, roadmap: Roadmap, motion: Motion) -> list[tuple[Point2, Point2]]:
+        """The planner path's first/last links where its start/goal lies inside the roadmap's inflated obstacles."""
+        path = motion.path
+        legs = []
+        if len(path) >= 2:
+            if not roadmap.cspace.point_free(path[0]):
+                legs.append((tuple(path[0]), tuple(path[1])))
+            if not roadmap.cspace.point_free(path[-1]):
+                legs.append((tuple(path[-2]), tuple(path[-1])))
+        return legs
 
     def _sipp(self, rid: str, motion: Motion, traffic: Traffic, planners: dict[int, SafeIntervalPlanner], *,
               max_arrival: float = math.inf, max_expansions: int = MAX_EXPANSIONS) -> Motion | None:
@@ -578,25 +590,37 @@ class FleetScheduler:
         task = self.tasks[rid]
         if not self.settings.corrections:
             cspace = self._cspace or ConfigurationSpace.build(self.world.bounds, self.world.obstacle_polygons(), self.model.radius)
-            planner = SafeIntervalPlanner(Roadmap.chain(cspace, motion.path), traffic, self.model, self.settings)
-            extra = None
+            chain = Roadmap.chain(cspace, motion.path)
+            planner = SafeIntervalPlanner(chain, traffic, self.model, self.settings)
+            route = planner.plan(task.start, task.goal, start_heading=task.start_heading, legs=self._legs(chain, motion),
+                                 max_wait=self.settings.max_wait, max_arrival=max_arrival, max_expansions=max_expansions)
+            self.expansions += planner.expansions
         else:
-            roadmap = self._roadmap(rid)
-            if roadmap is None:
-                return None
-            if id(roadmap) not in planners:
-                planners[id(roadmap)] = SafeIntervalPlanner(roadmap, traffic, self.model, self.settings)
-            planner = planners[id(roadmap)]
             pieces = traffic.pieces
             goals = pieces.p0[(pieces.state == GOAL) & traffic.live(pieces.robot)]
             if len(goals):
                 line = shapely.linestrings(motion.path) if len(motion.path) > 1 else shapely.points(motion.path[0])
                 goals = goals[shapely.distance(line, shapely.points(goals)) <= DETOUR_REACH + self.allowed]
             extra = np.concatenate([np.asarray(motion.path, dtype=float).reshape(-1, 2), detour_nodes(goals, self.allowed)])
-        route = planner.plan(task.start, task.goal, start_heading=task.start_heading, extra=extra,
-                             max_wait=self.settings.max_wait, max_arrival=max_arrival, max_expansions=max_expansions)
-        self.expansions += planner.expansions
-        planner.expansions = 0
+            route = None
+            # the planner's own roadmap first (it keeps OCA's D_s; an end inside the inflation joins by its planner
+            # leg), the plain radius roadmap only where that finds nothing
+            for with_legs in (True, False):
+                roadmap = self._roadmap(rid, with_legs=with_legs)
+                if roadmap is None:
+                    continue
+                legs = self._legs(roadmap, motion) if with_legs else []
+                if not with_legs and roadmap is self._roadmap(rid, with_legs=True):
+                    break  # the radius roadmap is the planner's: nothing else to try
+                if id(roadmap) not in planners:
+                    planners[id(roadmap)] = SafeIntervalPlanner(roadmap, traffic, self.model, self.settings)
+                planner = planners[id(roadmap)]
+                route = planner.plan(task.start, task.goal, start_heading=task.start_heading, extra=extra, legs=legs,
+                                     max_wait=self.settings.max_wait, max_arrival=max_arrival, max_expansions=max_expansions)
+                self.expansions += planner.expansions
+                planner.expansions = 0
+                if route is not None:
+                    break
         if route is None:
             return None
         return motion_of_route(route, motion)

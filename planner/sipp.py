@@ -545,20 +545,29 @@ class SafeIntervalPlanner:
     # -- search ----------------------------------------------------------------------------------------------
 
     def plan(self, start: Point2, goal: Point2, *, start_heading: float | None, extra: np.ndarray | None = None,
-             max_wait: float = math.inf, max_arrival: float = math.inf,
+             legs: Sequence[tuple[Point2, Point2]] = (), max_wait: float = math.inf, max_arrival: float = math.inf,
              max_expansions: int = MAX_EXPANSIONS) -> Route | None:
         """The earliest-arriving timed route from start to goal around the traffic, or None.
 
         extra: more nodes for this robot only (its planner path, detour nodes), linked to every node they see;
+        legs: segments known to be free at the robot's own clearance (its planner path's first and last links)
+        that join a start or goal lying inside the roadmap's inflated obstacles (OCA's D_s) to the roadmap: such
+        an end is linked by its leg only, so the route keeps D_s everywhere else;
         max_wait [s]: routes that wait longer in total are pruned.
         """
         rm = self.roadmap.copy()
         ends = np.asarray([start, goal], dtype=float)
-        if not rm.cspace.points_free(ends).all():
+        free_ends = rm.cspace.points_free(ends)
+        if not free_ends.all() and not legs:
             return None
-        src, dst = rm.add_points(ends)
+        src, dst = (rm.add_points(end[None, :], link=bool(ok))[0] for end, ok in zip(ends, free_ends.tolist()))
         if extra is not None and len(extra):
             rm.add_points(np.asarray(extra, dtype=float).reshape(-1, 2))
+        for a, b in legs:
+            ia, ib = (rm.add_points(np.asarray([p], dtype=float), link=rm.cspace.point_free(p))[0] for p in (a, b))
+            w = math.dist(a, b)
+            if ia != ib and w > 0:
+                rm.adjacency[ia][ib] = rm.adjacency[ib][ia] = w
         try:
             route = self._search(rm, src, dst, start_heading, max_wait, max_arrival, max_expansions)
         finally:

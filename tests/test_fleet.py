@@ -266,3 +266,27 @@ def test_benchmark_rows():
     (row,) = rows
     assert row["robots"] == 10 and row["algorithm"] == "vg" and row["conflicts_resolved"] == row["conflicts_found"]
     assert set(row) >= {"time_s", "sum_ratio", "makespan_ratio", "conflicts_found", "waiting_s", "corrections"}
+
+
+def test_a_correction_keeps_ocas_safety_distance_beyond_the_start_leg():
+    """b starts 0.35 m from a crate (inside OCA's radius + D_s = 0.5 m) and must go round a parked at its goal:
+    the corrected route leaves by its planner leg and keeps the full 0.5 m everywhere else."""
+    from planner.base import make_planner
+    from planner.geometry import path_clearance
+
+    world = world_from_dict({
+        "name": "hand", "bounds": [0, 0, 20, 10],
+        "obstacles": [{"id": "crate", "box": {"center": [3, 6.1], "size": [2, 1.5]}}],
+        "robots": [{"id": "a", "start": [10, 8], "goal": [10, 5]},
+                   {"id": "b", "start": [3, 5], "goal": [17, 5]}],
+        "planner": {"algorithm": "oca", "safety_distance": 0.2},
+    })
+    plan = plan_fleet(world, algorithm="oca")
+    assert_separated(plan, world)
+    b = plan.robot("b")
+    assert b.extras["correction"] == "sipp"  # a sits on b's straight line for ever
+    crate = world.obstacle_polygons()
+    leg_end = make_planner(world, "oca").plan("b", (3, 5), (17, 5)).path[1]  # where OCA's start leg joins D_s
+    k = b.path.index(leg_end)
+    assert path_clearance(b.path[:k + 1], crate) == pytest.approx(0.35)  # the start leg: what the start allows
+    assert path_clearance(b.path[k:], crate) >= 0.5 - 1e-6
