@@ -30,7 +30,7 @@ PRIORITY_RULES = ("longest_first", "shortest_first", "world_order")
 class ScheduleSettings:
     """Settings of the fleet scheduler: the world file's optional "schedule" section; defaults here only."""
 
-    margin: float = 0.05
+    margin: float = 0.1
     """Extra gap [m] two bodies must keep: centres stay at least 2 x radius + margin apart."""
     ramp_pieces: int = 2
     """Equal-time linear pieces per acceleration or deceleration ramp (0: vertices only, no breakpoints)."""

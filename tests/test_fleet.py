@@ -68,13 +68,14 @@ def test_crossing_at_a_shared_vertex_exactly_one_waits_by_the_expected_amount():
     base = {"a": Motion.straight([(0.5, 5), (5, 5), (9.5, 5)]), "b": Motion.straight([(5, 0.5), (5, 5), (5, 9.5)])}
     lone = [scheduler.robot_plan(r, m) for r, m in base.items()]
     assert lone[0].times[-1] == lone[1].times[-1] == 10.0  # 9 m: 1 s up, 8 s cruise, 1 s down
-    kinds = sorted(c.kind for c in find_conflicts(lone, 0.3, 0.05))
+    kinds = sorted(c.kind for c in find_conflicts(lone, 0.3, 0.1))
     assert kinds == ["crossing", "vertex"]  # both at (5, 5) at t = 5 s: the paper's rule sees it too
     motions, orders, order = scheduler.resolve(base, ["a", "b"])
     assert orders == 1 and order == ["a", "b"]
     assert motions["a"].waits == (0.0, 0.0, 0.0)
-    # both cruise at 1 m/s through (5, 5): b, delayed by w, passes at w / sqrt(2) m: w = 0.65 sqrt(2) s
-    expected = 0.65 * math.sqrt(2)
+    # both cruise at 1 m/s through (5, 5): b, delayed by w, passes at w / sqrt(2) m: w = 0.7 sqrt(2) s
+    # (0.7 m = 2 x radius 0.3 m + the default margin 0.1 m)
+    expected = 0.7 * math.sqrt(2)
     wb = motions["b"].waits
     assert wb[1:] == (0.0, 0.0) and expected <= wb[0] <= expected + 0.001
     # the same through the public entry point (straight VG paths, no shared waypoint)
@@ -123,7 +124,7 @@ def test_robots_that_start_too_close_get_the_clear_error():
     with pytest.raises(UnresolvableConflictError) as err:
         plan_fleet(world, algorithm="vg")
     assert str(err.value) == ("robots 'a' and 'b' cannot be separated: they start 0.620 m apart, closer than the "
-                              "allowed 0.65 m (2 x radius + schedule.margin)")
+                              "allowed 0.7 m (2 x radius + schedule.margin)")
     # with no margin they are 0.02 m clear of touching and the fleet plans
     loose = open_world([{"id": "a", "start": [2, 2], "goal": [8, 2]}, {"id": "b", "start": [2, 2.62], "goal": [8, 8]}],
                        schedule={"margin": 0.0})
@@ -213,7 +214,7 @@ def test_unresolved_plan_lists_the_conflicts_and_json_round_trips():
     assert "conflicts" not in data
     assert data["world"] == "hand" and data["algorithm"] == "vg"
     assert data["robot"]["radius"] == 0.3 and data["planner"]["algorithm"] == "oca"
-    assert data["schedule"]["margin"] == 0.05 and data["schedule"]["priority"] == "shortest_first"
+    assert data["schedule"]["margin"] == 0.1 and data["schedule"]["priority"] == "shortest_first"
     for r in data["robots"]:
         assert len(r["times"]) == len(r["path"]) and r["times"] == sorted(r["times"]) and r["times"][0] == 0.0
         assert {"id", "length", "waypoints", "waits", "planning_time_s", "graph_nodes", "fell_back", "note"} <= set(r)

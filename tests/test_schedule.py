@@ -105,7 +105,7 @@ def test_settings_defaults_and_values():
     s = schedule_settings(_world({"margin": 0.1, "priority": "world_order", "ramp_pieces": 0}))
     assert (s.margin, s.priority, s.ramp_pieces) == (0.1, "world_order", 0)
     assert s.allowed_distance(0.3) == pytest.approx(0.7)
-    assert ScheduleSettings().window(MODEL) == pytest.approx(0.65)
+    assert ScheduleSettings().window(MODEL) == pytest.approx(0.7)  # (2 x 0.3 m + 0.1 m) / 1 m/s
 
 
 @pytest.mark.parametrize("schedule, message", [
