@@ -148,6 +148,8 @@ def central_roadmap(cs: ConfigurationSpace, start: Point2, goal: Point2, delta: 
     detour; A* with the straight-line bound, which finds what Dijkstra would); the unchecked links on that path are checked, and each blocked one is refined by the same
     construction with the link as its baseline. It stops when the shortest path uses free links only.
     """
+    if math.dist(start, goal) == 0.0:  # already there (a robot parked from the start)
+        return CentralRoadmap(path=(tuple(start), tuple(goal)), length=0.0, nodes=1, edges=0, considered=frozenset())
     roadmap = _Roadmap(cs, start, goal, delta)
     gx, gy = goal
     pos = roadmap.graph.nodes

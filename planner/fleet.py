@@ -27,7 +27,7 @@ import logging
 import math
 import time
 from dataclasses import dataclass, replace
-from typing import Any, Sequence
+from typing import Any, Iterator, Sequence
 
 import numpy as np
 import shapely
@@ -269,7 +269,8 @@ class FleetScheduler:
         self.allowed = settings.allowed_distance(world.robot.radius)
         self._cspace = cspace
         self._graph = graph
-        self._roadmaps: dict[int, Roadmap] = {}
+        self._roadmap_spaces: list[ConfigurationSpace] = []
+        self._roadmap_order: list[Roadmap | None] = []
         self._traffic = Traffic(self.allowed)
         self._planners: dict[int, SafeIntervalPlanner] = {}
         self.stuck: list[_Stuck] = []
@@ -551,27 +552,26 @@ class FleetScheduler:
 
     # -- safe-interval path planning ---------------------------------------------------------------------------
 
-    def _roadmap(self, rid: str, *, with_legs: bool = False) -> Roadmap | None:
-        """The planner's roadmap when the robot's start and goal are free in it (or, with_legs, joined to it by
-        their planner legs), else the plain radius one."""
-        task = self.tasks[rid]
-        candidates = []
-        if self._cspace is not None:
-            candidates.append(self._cspace)
-        candidates.append(None)  # the plain radius configuration space, built on demand
-        for cs in candidates:
-            key = id(cs)
-            if key not in self._roadmaps:
-                if cs is None:
-                    cs = ConfigurationSpace.build(self.world.bounds, self.world.obstacle_polygons(), self.model.radius)
-                    graph = None
-                else:
-                    graph = self._graph
-                self._roadmaps[key] = Roadmap.build(cs, graph)
-            roadmap = self._roadmaps[key]
-            if with_legs or (roadmap.cspace.point_free(task.start) and roadmap.cspace.point_free(task.goal)):
-                return roadmap
-        return None
+    def _roadmaps_in_order(self) -> Iterator[Roadmap]:
+        """Roadmaps to search, most clearance first: the planner's own (OCA: radius + D_s), then, where that is
+        more than the radius, one halfway to it and one a quarter of the way, then the plain radius one. Built
+        once, on first use.
+
+        A fleet may need the extra room of a smaller clearance (passing a robot parked in an aisle), but a route
+        at the bare radius grazes obstacles in physics, so the halfway roadmap is tried before it."""
+        if not self._roadmap_order:
+            radius = self.model.radius
+            spaces = [self._cspace] if self._cspace is not None else []
+            top = self._cspace.clearance if self._cspace is not None else radius
+            for clearance in ((top + radius) / 2, (top + 3 * radius) / 4, radius):
+                if all(abs(cs.clearance - clearance) > 1e-9 for cs in spaces):
+                    spaces.append(ConfigurationSpace.build(self.world.bounds, self.world.obstacle_polygons(), clearance))
+            self._roadmap_spaces = spaces
+            self._roadmap_order = [None] * len(spaces)
+        for k, cs in enumerate(self._roadmap_spaces):
+            if self._roadmap_order[k] is None:
+                self._roadmap_order[k] = Roadmap.build(cs, self._graph if cs is self._cspace else None)
+            yield self._roadmap_order[k]
 
     def _legs(self, roadmap: Roadmap, motion: Motion) -> list[tuple[Point2, Point2]]:
         """The planner path's first/last links where its start/goal lies inside the roadmap's inflated obstacles."""
@@ -603,20 +603,15 @@ class FleetScheduler:
                 goals = goals[shapely.distance(line, shapely.points(goals)) <= DETOUR_REACH + self.allowed]
             extra = np.concatenate([np.asarray(motion.path, dtype=float).reshape(-1, 2), detour_nodes(goals, self.allowed)])
             route = None
-            # the planner's own roadmap first (it keeps OCA's D_s; an end inside the inflation joins by its planner
-            # leg), the plain radius roadmap only where that finds nothing
-            for with_legs in (True, False):
-                roadmap = self._roadmap(rid, with_legs=with_legs)
-                if roadmap is None:
-                    continue
-                legs = self._legs(roadmap, motion) if with_legs else []
-                if not with_legs and roadmap is self._roadmap(rid, with_legs=True):
-                    break  # the radius roadmap is the planner's: nothing else to try
+            # most clearance first (OCA keeps D_s; an end inside the inflation joins by its planner leg, which is
+            # free at the radius); less clearance only where that finds nothing
+            for roadmap in self._roadmaps_in_order():
                 if id(roadmap) not in planners:
                     planners[id(roadmap)] = SafeIntervalPlanner(roadmap, traffic, self.model, self.settings)
                 planner = planners[id(roadmap)]
-                route = planner.plan(task.start, task.goal, start_heading=task.start_heading, extra=extra, legs=legs,
-                                     max_wait=self.settings.max_wait, max_arrival=max_arrival, max_expansions=max_expansions)
+                route = planner.plan(task.start, task.goal, start_heading=task.start_heading, extra=extra,
+                                     legs=self._legs(roadmap, motion), max_wait=self.settings.max_wait,
+                                     max_arrival=max_arrival, max_expansions=max_expansions)
                 self.expansions += planner.expansions
                 planner.expansions = 0
                 if route is not None:

@@ -291,3 +291,24 @@ def test_a_correction_keeps_ocas_safety_distance_beyond_the_start_leg():
     k = b.path.index(leg_end)
     assert path_clearance(b.path[:k + 1], crate) == pytest.approx(0.35)  # the start leg: what the start allows
     assert path_clearance(b.path[k:], crate) >= 0.5 - 1e-6
+
+
+def test_a_correction_gives_up_safety_distance_only_as_far_as_it_must():
+    """A 2 m wide hall (walls on the bounds); p is parked at (10, 0.85), q drives through. Past p, q's centre
+    must be at y >= 0.85 + 0.7 = 1.55: outside OCA's band (y <= 2 - 0.5 = 1.5) but inside the band of the
+    halfway clearance 0.4 m (y <= 1.6). So q's route keeps at least 0.4 m from the walls; on the bare-radius
+    roadmap it would pass over the top of p's detour octagon, 0.39 m from the wall."""
+    from planner.geometry import wall_clearance
+
+    world = world_from_dict({
+        "name": "hall", "bounds": [0, 0, 20, 2], "obstacles": [],
+        "robots": [{"id": "p", "start": [10, 0.85], "goal": [10, 0.85]},
+                   {"id": "q", "start": [1, 1.0], "goal": [19, 1.0]}],
+        "planner": {"algorithm": "oca", "safety_distance": 0.2},
+    })
+    plan = plan_fleet(world, algorithm="oca")
+    assert_separated(plan, world)
+    q = plan.robot("q")
+    assert q.extras["correction"] == "sipp"
+    kept = wall_clearance(q.path, world.bounds)
+    assert 0.4 - 1e-6 <= kept < 0.5  # less than radius + D_s, but never down to the bare radius 0.3 m

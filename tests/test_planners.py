@@ -196,3 +196,9 @@ def test_cli_no_path_at_the_safety_distance_exits_1(tmp_path, capsys):
     path = write_world(tmp_path, corridor_world(False))
     assert main([str(path), "--algorithm", "oca"]) == 1
     assert "no path keeps the safety distance" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("algorithm", ["vg", "ca", "oca"])
+def test_a_robot_already_at_its_goal_gets_a_zero_length_path(algorithm):
+    result = make_planner(one_box_world(), algorithm).plan("r", (2, 5), (2, 5))
+    assert result.path[0] == result.path[-1] == (2, 5) and result.length == 0.0
