@@ -599,7 +599,6 @@ class SafeIntervalPlanner:
         if not start_iv or start_iv[0][0] > 0.0:
             return None
         model, turning = self.model, self.settings.turn_in_place
-        pts = rm.points
         counter = itertools.count()
         # heap entry: (f, arrival, tie, node, interval, prev, motion time, parent key, departure)
         heap: list[tuple] = [(h[src], 0.0, next(counter), src, 0, -1, 0.0, None, 0.0)]

@@ -15,7 +15,6 @@ from typing import Sequence
 
 import networkx as nx
 import numpy as np
-import shapely
 
 from planner.geometry import TANGENT_TOLERANCE, ConfigurationSpace, Point2, tangent_at, unit
 

@@ -24,7 +24,7 @@ from planner.base import make_planner
 from planner.errors import NoPathError, WorldError
 from planner.geometry import ConfigurationSpace, grow
 from planner.vg import VGPlanner
-from planner.world import Obstacle, RobotModel, RobotTask, World, load_world, world_from_dict
+from planner.world import World, load_world, world_from_dict
 
 ROOT = Path(__file__).resolve().parents[1]
 WORLD_FILES = sorted(glob.glob(str(ROOT / "worlds" / "*.json")))

@@ -10,7 +10,7 @@ import pytest
 from planner.fleet import plan_fleet
 from planner.plan import FleetPlan, RobotPlan
 from planner.schedule import ScheduleSettings, timed_path
-from planner.world import RobotModel, load_world, world_from_dict
+from planner.world import load_world, world_from_dict
 from sim.config import SimConfig
 from sim.robot import Robot
 from sim.simulation import simulate
