@@ -57,6 +57,7 @@ class OCAPlanner(Planner):
     name = "oca"
 
     def _build(self) -> None:
+        self._polygons = self.world.obstacle_polygons()
         self._spaces: dict[float, ConfigurationSpace] = {}
         self._graphs: dict[float, VisibilityGraph] = {}
         self._base = self._space(0.0)
@@ -69,7 +70,7 @@ class OCAPlanner(Planner):
     def _space(self, safety: float) -> ConfigurationSpace:
         if safety not in self._spaces:
             self._spaces[safety] = ConfigurationSpace.build(
-                self.world.bounds, self.world.obstacle_polygons(), self.world.robot.radius + safety)
+                self.world.bounds, self._polygons, self.world.robot.radius + safety)
         return self._spaces[safety]
 
     def _entry(self, cs: ConfigurationSpace, point: Point2) -> Point2 | None:
@@ -91,7 +92,7 @@ class OCAPlanner(Planner):
 
     def _clearance_of(self, segment: tuple[Point2, Point2]) -> float:
         """Smallest distance [m] of a segment to the original obstacles and the walls."""
-        return min(path_clearance(segment, self.world.obstacle_polygons()), wall_clearance(segment, self.world.bounds))
+        return min(path_clearance(segment, self._polygons), wall_clearance(segment, self.world.bounds))
 
     def _join_ends(self, core: list[Point2], start: Point2, goal: Point2, full: float) -> tuple[list[Point2], float, int]:
         """Join a start/goal that lies inside the inflation to the core path: (path, clearance kept [m], legs used).
