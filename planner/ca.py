@@ -31,7 +31,7 @@ from shapely.geometry import LineString
 
 from planner.base import PathResult, Planner, register
 from planner.errors import NoPathError
-from planner.geometry import ConfigurationSpace, Point2, path_length
+from planner.geometry import ConfigurationSpace, Point2, parts, path_length
 from planner.visibility import drop_short_hops
 
 #: How many times a blocked link is itself treated as a baseline (recursion depth of the construction).
@@ -74,10 +74,9 @@ def offset_waypoints(cs: ConfigurationSpace, p: np.ndarray, q: np.ndarray, k: in
     pieces = cs.obstacles[k].intersection(LineString([tuple(p), tuple(q)]))
     if pieces.is_empty:
         return []
-    coords = np.array([c for g in getattr(pieces, "geoms", [pieces]) for c in g.coords])
-    t = (coords - p) @ e
+    t = (shapely.get_coordinates(pieces) - p) @ e
     u_in, u_out = p + e * t.min(), p + e * t.max()
-    verts = _vertices(cs, k)
+    verts = shapely.get_coordinates(cs.obstacles[k])  # exterior and holes
     offsets = {side: max(0.0, float(((verts - p) @ n * side).max())) + delta for side in (1.0, -1.0)}
     bases = [(side, u) for side in (1.0, -1.0) for u in (u_in, u_out)]
     candidates = np.array([u + side * offsets[side] * n for side, u in bases])
@@ -104,7 +103,7 @@ def nearest_free_on_ray(cs: ConfigurationSpace, origin: np.ndarray, direction: n
     hits = cs.obstacles_crossed(ray)
     blocked = []
     for piece in shapely.intersection(np.asarray(cs.obstacles, dtype=object)[hits], ray) if hits else []:
-        for line in polygon_lines(piece):
+        for line in parts(piece, "LineString"):
             ts = (np.asarray(line.coords) - origin) @ direction
             blocked.append((float(ts.min()), float(ts.max())))
     blocked.sort()
@@ -123,19 +122,6 @@ def nearest_free_on_ray(cs: ConfigurationSpace, origin: np.ndarray, direction: n
             best, best_gap = origin + direction * t, abs(t - target)
     return best
 
-
-def polygon_lines(geometry) -> list:
-    """The line pieces of an intersection result (points, zero-length stretches, are skipped)."""
-    if geometry.is_empty:
-        return []
-    if geometry.geom_type == "LineString":
-        return [geometry]
-    return [g for part in getattr(geometry, "geoms", []) for g in polygon_lines(part)]
-
-
-def _vertices(cs: ConfigurationSpace, k: int) -> np.ndarray:
-    poly = cs.obstacles[k]
-    return np.concatenate([np.asarray(r.coords) for r in [poly.exterior, *poly.interiors]])
 
 
 def central_roadmap(cs: ConfigurationSpace, start: Point2, goal: Point2, delta: float) -> CentralRoadmap:

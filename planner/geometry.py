@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 from typing import Iterable, Sequence
 
 import cv2
@@ -47,15 +48,18 @@ def grow(polygons: Iterable[Polygon], distance: float) -> list[Polygon]:
     return list(shapely.buffer(np.asarray(polygons, dtype=object), distance, join_style="mitre", mitre_limit=MITRE_LIMIT))
 
 
-def polygon_parts(geometry) -> list[Polygon]:
-    """The non-empty polygons of a (multi)polygon or collection."""
+def parts(geometry, kind: str) -> list:
+    """The non-empty pieces of one geometry type ("Polygon", "LineString"...) in a geometry or collection."""
     if geometry.is_empty:
         return []
-    if isinstance(geometry, Polygon):
+    if geometry.geom_type == kind:
         return [geometry]
-    if isinstance(geometry, MultiPolygon):
-        return list(geometry.geoms)
-    return [g for part in getattr(geometry, "geoms", []) for g in polygon_parts(part)]
+    return [g for part in getattr(geometry, "geoms", []) for g in parts(part, kind)]
+
+
+def polygon_parts(geometry) -> list[Polygon]:
+    """The non-empty polygons of a (multi)polygon or collection."""
+    return parts(geometry, "Polygon")
 
 
 @dataclass(frozen=True, eq=False)
@@ -194,33 +198,40 @@ class ConfigurationSpace:
         return sorted({int(k) for k in self._owners[hits[1]]})
 
     def obstacles_crossed(self, line) -> list[int]:
-        """Indices of the merged obstacles whose interior the geometry enters (unsorted)."""
+        """Indices of the merged obstacles whose interior the geometry enters, in index order."""
         return sorted({int(k) for k in self._owners[self._tree.query(line, predicate="intersects")]})
 
     def blocking(self, a: Point2, b: Point2) -> list[int]:
         """Indices of the merged obstacles whose interior the segment a -> b enters, sorted along it."""
-        line = shapely.linestrings([a, b])
-        hits = self._tree.query(line, predicate="intersects")
         pa = Point(a)
-        owners = {int(k) for k in self._owners[hits]}
-        return sorted(owners, key=lambda k: pa.distance(self.obstacles[k]))
+        return sorted(self.obstacles_crossed(shapely.linestrings([a, b])), key=lambda k: pa.distance(self.obstacles[k]))
 
     # -- corners --------------------------------------------------------------------------------------------
 
     def corners_of(self, obstacles: Sequence[int]) -> list[np.ndarray]:
         """The free convex corners (see corners) of the given merged obstacles."""
-        if "_corner_owner" not in self.__dict__:
-            object.__setattr__(self, "_corner_owner", _corner_owner_index(self))
-        pts, owner = self.__dict__["_corner_owner"]
-        return list(pts[np.isin(owner, list(obstacles))])
+        return list(self._corners[0][np.isin(self._corner_owner, list(obstacles))])
 
     def corners(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Convex corners of the grown obstacles that lie in the free region: the visibility graph's nodes.
 
         Returns (points, previous neighbour, next neighbour), each (n, 2). Only vertices where the free region
         turns (a reflex free-space angle) can be on a shortest path; straight-through and concave vertices
-        and corners outside the shrunk bounds are left out.
+        and corners outside the shrunk bounds are left out. Computed once per configuration space.
         """
+        return self._corners
+
+    @cached_property
+    def _corner_owner(self) -> np.ndarray:
+        """For each corner, the index of the merged obstacle it belongs to (-1: none)."""
+        tree = shapely.STRtree(list(self.obstacles))
+        inp, obs = tree.query(shapely.points(self._corners[0]), predicate="dwithin", distance=10 * GEOMETRY_TOLERANCE)
+        owner = np.full(len(self._corners[0]), -1)
+        owner[inp] = obs
+        return owner
+
+    @cached_property
+    def _corners(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         pts, prev, nxt = [], [], []
         for part in polygon_parts(self.free):
             part = shapely.orient_polygons(part)
@@ -291,15 +302,6 @@ class InteriorRaster:
         return hit.any(axis=1)
 
 
-def _corner_owner_index(cs: "ConfigurationSpace") -> tuple[np.ndarray, np.ndarray]:
-    pts, _, _ = cs.corners()
-    tree = shapely.STRtree(list(cs.obstacles))
-    inp, obs = tree.query(shapely.points(pts), predicate="dwithin", distance=10 * GEOMETRY_TOLERANCE)
-    owner = np.full(len(pts), -1)
-    owner[inp] = obs
-    return pts, owner
-
-
 #: |sin| of the angle under which a line counts as running along an obstacle side (tangent, not crossing).
 TANGENT_TOLERANCE = 1e-9
 
@@ -308,6 +310,15 @@ def unit(v: np.ndarray) -> np.ndarray:
     """Rows of v scaled to length 1 (zero rows stay zero)."""
     n = np.hypot(v[..., 0], v[..., 1])
     return v / np.where(n > 0, n, 1.0)[..., None]
+
+
+def opposite_sides(cross_a: np.ndarray, cross_b: np.ndarray) -> np.ndarray:
+    """Whether a line crosses into the obstacle at a corner: its two sides lie strictly on opposite sides of it.
+
+    cross_a, cross_b: cross products of the line's unit direction with the unit vectors along the two sides.
+    """
+    tol = TANGENT_TOLERANCE
+    return ((cross_a > tol) & (cross_b < -tol)) | ((cross_a < -tol) & (cross_b > tol))
 
 
 def tangent_at(corner: np.ndarray, prev: np.ndarray, nxt: np.ndarray, other: np.ndarray) -> np.ndarray:
@@ -326,9 +337,7 @@ def tangent_at(corner: np.ndarray, prev: np.ndarray, nxt: np.ndarray, other: np.
     ua, ub = unit(prev - corner), unit(nxt - corner)
     ca = e[..., 0] * ua[..., 1] - e[..., 1] * ua[..., 0]
     cb = e[..., 0] * ub[..., 1] - e[..., 1] * ub[..., 0]
-    tol = TANGENT_TOLERANCE
-    opposite = ((ca > tol) & (cb < -tol)) | ((ca < -tol) & (cb > tol))
-    return ~opposite
+    return ~opposite_sides(ca, cb)
 
 
 def path_length(path: Sequence[Point2]) -> float:

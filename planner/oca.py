@@ -17,8 +17,6 @@ from __future__ import annotations
 
 import time
 
-import networkx as nx
-import numpy as np
 from shapely.geometry import Point
 from shapely.ops import nearest_points
 
@@ -26,7 +24,7 @@ from planner.base import PathResult, Planner, register
 from planner.ca import central_roadmap
 from planner.errors import NoPathError
 from planner.geometry import ConfigurationSpace, Point2, path_clearance, path_length, wall_clearance
-from planner.visibility import VisibilityGraph, shortest_subsequence
+from planner.visibility import VisibilityGraph, shortest_subsequence, shortest_via
 
 #: Bisection steps for the adaptive safety distance (D_s / 2^12 resolution).
 ADAPT_STEPS = 12
@@ -38,16 +36,7 @@ def tighten(cs: ConfigurationSpace, path: tuple[Point2, ...], considered: frozen
     The inflated obstacles already keep D_s, so the path may touch them: this takes the slack of the m + delta
     offsets out without looking at any obstacle CA discarded (every link is still checked against all).
     """
-    pts = np.asarray(list(path) + cs.corners_of(sorted(considered)), dtype=float).reshape(-1, 2)
-    n = len(pts)
-    i, j = np.triu_indices(n, k=1)
-    free = cs.segments_free(pts[i], pts[j])
-    graph = nx.Graph()
-    w = np.linalg.norm(pts[i] - pts[j], axis=1)
-    graph.add_weighted_edges_from(zip(i[free].tolist(), j[free].tolist(), w[free].tolist()))
-    graph.add_weighted_edges_from((k, k + 1, float(np.linalg.norm(pts[k + 1] - pts[k]))) for k in range(len(path) - 1))
-    order = nx.dijkstra_path(graph, 0, len(path) - 1, weight="weight")
-    return tuple((float(pts[k][0]), float(pts[k][1])) for k in order)
+    return shortest_via(cs, list(path) + cs.corners_of(sorted(considered)), len(path))
 
 
 @register

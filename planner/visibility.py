@@ -16,7 +16,7 @@ from typing import Sequence
 import networkx as nx
 import numpy as np
 
-from planner.geometry import TANGENT_TOLERANCE, ConfigurationSpace, Point2, tangent_at, unit
+from planner.geometry import TANGENT_TOLERANCE, ConfigurationSpace, Point2, opposite_sides, tangent_at, unit
 
 #: How many candidate pairs are checked per vectorised query (bounds memory on large maps).
 PAIR_BLOCK = 200_000
@@ -65,8 +65,7 @@ class VisibilityGraph:
             ci_b = ex * ub[rows, None, 1] - ey * ub[rows, None, 0]
             cj_a = ex * ua[None, :, 1] - ey * ua[None, :, 0]
             cj_b = ex * ub[None, :, 1] - ey * ub[None, :, 0]
-            tangent = ~(((ci_a > tol) & (ci_b < -tol)) | ((ci_a < -tol) & (ci_b > tol)))
-            tangent &= ~(((cj_a > tol) & (cj_b < -tol)) | ((cj_a < -tol) & (cj_b > tol)))
+            tangent = ~opposite_sides(ci_a, ci_b) & ~opposite_sides(cj_a, cj_b)
             tangent &= np.arange(n)[None, :] > rows[:, None]  # each pair once (column after row)
             bi, j = np.nonzero(tangent)
             i = rows[bi]
@@ -177,20 +176,28 @@ def drop_short_hops(cspace: ConfigurationSpace, path: Sequence[Point2], *, min_h
     return tuple(out)
 
 
+def shortest_via(cspace: ConfigurationSpace, points: Sequence[Point2], path_len: int, *,
+                 in_order: bool = False) -> tuple[Point2, ...]:
+    """Shortest free path from points[0] to points[path_len - 1] over every free link among the points.
+
+    The first path_len points are a path whose own links are free already (so there always is an answer);
+    any further points are extra candidates. in_order: only links i -> j with i < j, i.e. a subsequence.
+    """
+    pts = np.asarray(points, dtype=float).reshape(-1, 2)
+    if path_len <= 2 and len(pts) <= path_len:
+        return tuple((float(p[0]), float(p[1])) for p in pts)
+    i, j = np.triu_indices(len(pts), k=1)
+    free = cspace.segments_free(pts[i], pts[j]) | ((j == i + 1) & (j < path_len))
+    w = np.linalg.norm(pts[i] - pts[j], axis=1)
+    graph = nx.DiGraph() if in_order else nx.Graph()
+    graph.add_weighted_edges_from(zip(i[free].tolist(), j[free].tolist(), w[free].tolist()))
+    order = nx.dijkstra_path(graph, 0, path_len - 1, weight="weight")
+    return tuple((float(pts[k][0]), float(pts[k][1])) for k in order)
+
+
 def shortest_subsequence(cspace: ConfigurationSpace, path: Sequence[Point2]) -> tuple[Point2, ...]:
     """The shortest path through a subsequence of the given waypoints (ends kept) whose links are all free.
 
     Removes redundant waypoints (OCA's last step): Dijkstra over the DAG of free shortcuts i -> j, i < j.
     """
-    pts = np.asarray(path, dtype=float)
-    n = len(pts)
-    if n <= 2:
-        return tuple(tuple(map(float, p)) for p in pts)
-    i, j = np.triu_indices(n, k=1)
-    free = cspace.segments_free(pts[i], pts[j])
-    free |= (j == i + 1)  # the given links are free already
-    dag = nx.DiGraph()
-    w = np.linalg.norm(pts[i] - pts[j], axis=1)
-    dag.add_weighted_edges_from(zip(i[free].tolist(), j[free].tolist(), w[free].tolist()))
-    order = nx.dijkstra_path(dag, 0, n - 1, weight="weight")
-    return tuple((float(pts[k][0]), float(pts[k][1])) for k in order)
+    return shortest_via(cspace, path, len(path), in_order=True)
