@@ -6,11 +6,12 @@ import argparse
 import json
 import re
 import sys
-from typing import Sequence
+from collections.abc import Sequence
 
-from planner.base import PathResult, make_planner
+from planner import load_world
 from planner.errors import PlanningError, WorldError
-from planner.world import ALGORITHMS, World, load_world
+from planner.paths import PathResult, make_planner
+from planner.world import ALGORITHMS, World
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 
@@ -84,7 +85,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def _print_plan(world: World, args: argparse.Namespace) -> int:
-    from planner.fleet import plan_fleet
+    from planner.fleet.scheduler import plan_fleet
     from planner.plan import fleet_plan_to_dict
 
     algorithm = world.planner.algorithm if args.algorithm in (None, "all") else args.algorithm

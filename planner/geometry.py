@@ -9,9 +9,9 @@ that is where shortest paths go, and the growth already keeps the robot's body c
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from functools import cached_property
-from typing import Iterable, Sequence
 
 import cv2
 import numpy as np
@@ -81,10 +81,10 @@ class ConfigurationSpace:
     _blockers: tuple[Polygon, ...]
     _owners: np.ndarray
     _tree: shapely.STRtree
-    _raster: "InteriorRaster | None"
+    _raster: InteriorRaster | None
 
     @classmethod
-    def build(cls, bounds: Sequence[float], polygons: Sequence[Polygon], clearance: float) -> "ConfigurationSpace":
+    def build(cls, bounds: Sequence[float], polygons: Sequence[Polygon], clearance: float) -> ConfigurationSpace:
         """Grow, merge and index the obstacles once per world and clearance."""
         xmin, ymin, xmax, ymax = (float(v) for v in bounds)
         inner = (xmin + clearance, ymin + clearance, xmax - clearance, ymax - clearance)
@@ -266,7 +266,7 @@ class InteriorRaster:
     """(rows, cols) bool: cell wholly inside an obstacle."""
 
     @classmethod
-    def build(cls, bounds: Sequence[float], polygons: Sequence[Polygon]) -> "InteriorRaster | None":
+    def build(cls, bounds: Sequence[float], polygons: Sequence[Polygon]) -> InteriorRaster | None:
         if not polygons:
             return None
         xmin, ymin, xmax, ymax = bounds

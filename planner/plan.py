@@ -4,12 +4,10 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from planner.geometry import Point2
-
-if TYPE_CHECKING:  # pragma: no cover
-    from planner.world import World
+from planner.world import World, settings_dict
 
 
 @dataclass(frozen=True)
@@ -43,6 +41,47 @@ class RobotPlan:
 
 
 @dataclass(frozen=True)
+class Conflict:
+    """Two robots closer than allowed during [t_start, t_end] [s]; the closest moment, place and distance."""
+
+    robot_a: str
+    robot_b: str
+    kind: str
+    """One of KINDS: crossing, following, head-on (both moving), waiting, start, goal (one stands), vertex (paper)."""
+    t_start: float
+    t_end: float
+    """End of the window [s]; inf when a robot is parked on the other's goal for ever."""
+    time: float
+    """Moment of closest approach [s]."""
+    place: Point2
+    """Midpoint of the two centres at closest approach (the shared vertex for kind vertex) [m]."""
+    min_distance: float | None
+    """Smallest centre distance [m]; None for the vertex rule, which compares times only."""
+    allowed: float
+    """Distance [m] the centres must keep (vertex rule: the time window [s])."""
+    parked: str | None = None
+    """For waiting/start/goal: the robot that stands still."""
+
+
+def conflict_to_dict(conflict: Conflict) -> dict[str, Any]:
+    """The conflict as JSON-ready data (an infinite end becomes null).
+
+    >>> conflict_to_dict(Conflict("a", "b", "goal", 2.0, math.inf, 2.5, (1.0, 2.0), 0.1, 0.65, "b"))["t_end"] is None
+    True
+    """
+    def num(x: float | None) -> float | None:
+        return None if x is None or not math.isfinite(x) else round(float(x), 6)
+
+    return {
+        "robots": [conflict.robot_a, conflict.robot_b], "kind": conflict.kind,
+        "t_start": num(conflict.t_start), "t_end": num(conflict.t_end), "time": num(conflict.time),
+        "place": [round(float(conflict.place[0]), 6), round(float(conflict.place[1]), 6)],
+        "min_distance": num(conflict.min_distance), "allowed": num(conflict.allowed), "parked": conflict.parked,
+    }
+
+
+
+@dataclass(frozen=True)
 class FleetPlan:
     """Timed paths for the whole fleet of one world, with the fleet figures."""
 
@@ -50,8 +89,10 @@ class FleetPlan:
     algorithm: str
     robots: tuple[RobotPlan, ...]
     metrics: dict[str, Any] = field(default_factory=dict, compare=False)
-    conflicts: tuple[Any, ...] | None = field(default=None, compare=False)
-    """planner.conflicts.Conflict list when the plan was left unresolved (resolve=False), else None."""
+    conflicts: tuple[Conflict, ...] | None = field(default=None, compare=False)
+    """Conflict list when the plan was left unresolved (resolve=False), else None."""
+    schedule: Any = field(default=None, compare=False)
+    """The planner.fleet.schedule.ScheduleSettings the plan was timed with (None for a hand-made plan)."""
 
     def robot(self, robot_id: str) -> RobotPlan:
         for r in self.robots:
@@ -100,22 +141,18 @@ def robot_plan_to_dict(plan: RobotPlan) -> dict[str, Any]:
     return entry
 
 
-def fleet_plan_to_dict(plan: FleetPlan, world: "World") -> dict[str, Any]:
+def fleet_plan_to_dict(plan: FleetPlan, world: World) -> dict[str, Any]:
     """The plan JSON: world name, algorithm, robot model, planner and schedule settings, robots, metrics.
 
     Adds a "conflicts" list when the plan was left unresolved. Infinite times (a robot parked for ever)
     become null.
     """
-    from planner.conflicts import conflict_to_dict
-    from planner.schedule import schedule_settings
-    from planner.world import settings_dict
-
     data: dict[str, Any] = {
         "world": plan.world,
         "algorithm": plan.algorithm,
         "robot": settings_dict(world.robot),
         "planner": settings_dict(world.planner),
-        "schedule": settings_dict(schedule_settings(world)),
+        "schedule": None if plan.schedule is None else settings_dict(plan.schedule),
         "robots": [robot_plan_to_dict(r) for r in plan.robots],
         "metrics": _plain(plan.metrics),
     }

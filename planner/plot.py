@@ -3,17 +3,16 @@
 from __future__ import annotations
 
 import math
-import os
-import tempfile
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Mapping, Sequence
 
 import cv2
 import numpy as np
 import shapely
 
-from planner.base import PathResult
+from planner.atomic import write_atomically
 from planner.geometry import grow, polygon_parts
+from planner.paths.base import PathResult
 from planner.world import World
 
 #: BGR colours per algorithm, chosen to stay apart for colour-blind readers (blue, orange, green).
@@ -143,15 +142,8 @@ def _legend(canvas: Canvas, world: World, algorithms: list[str]) -> None:
 
 
 def save_png(image: np.ndarray, path: str | Path) -> None:
-    """Write the PNG whole or not at all (temporary file, then rename)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(suffix=".png", dir=path.parent)
-    os.close(fd)
-    try:
-        if not cv2.imwrite(tmp, image):
-            raise OSError(f"{path}: OpenCV could not encode the PNG")
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+    """Write the PNG whole or not at all (planner.atomic)."""
+    ok, encoded = cv2.imencode(".png", image)
+    if not ok:
+        raise OSError(f"{path}: OpenCV could not encode the PNG")
+    write_atomically(path, encoded.tobytes())

@@ -4,15 +4,17 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import shapely
 from shapely.geometry import Point, Polygon
 from shapely.validation import explain_validity
 
 from planner.errors import WorldError
+from planner.geometry import ConfigurationSpace
 
 Point2 = tuple[float, float]
 
@@ -136,7 +138,7 @@ class World:
     def obstacle_polygons(self) -> list[Polygon]:
         return [o.polygon for o in self.obstacles]
 
-    def with_planner(self, **changes: Any) -> "World":
+    def with_planner(self, **changes: Any) -> World:
         """A copy with some planner settings replaced (e.g. algorithm)."""
         return replace(self, planner=replace(self.planner, **changes))
 
@@ -171,17 +173,9 @@ def settings_dict(settings: Any) -> dict[str, Any]:
 # Loading and validation
 
 
-#: File name endings read as occupancy-grid maps (converted by planner.import_map) instead of world JSON.
-MAP_SUFFIXES = (".map", ".yaml", ".yml", ".png", ".pgm", ".bmp", ".jpg", ".jpeg", ".tif", ".tiff")
-
-
-def load_world(path: str | Path) -> World:
-    """Read and validate a world JSON file (or a map file, converted with defaults); raises WorldError."""
+def read_world(path: str | Path) -> World:
+    """Read and validate a world JSON file; raises WorldError. (planner.load_world also reads map files.)"""
     source = str(path)
-    if Path(path).suffix.lower() in MAP_SUFFIXES:
-        from planner.import_map import world_from_map  # maps are optional; keep JSON loading light
-
-        return world_from_map(path)
     try:
         text = Path(path).read_text(encoding="utf-8")
     except FileNotFoundError:
@@ -236,8 +230,6 @@ def world_from_dict(data: Any, *, source: str = "<memory>", default_name: str = 
 
 def validate_geometry(world: World) -> None:
     """Check starts and goals against bounds, obstacles and each other, and that every goal is reachable."""
-    from planner.geometry import ConfigurationSpace  # local: geometry imports this module's types
-
     source, radius = world.source, world.robot.radius
     xmin, ymin, xmax, ymax = world.bounds
     if min(xmax - xmin, ymax - ymin) <= 2 * radius:

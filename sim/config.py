@@ -18,8 +18,9 @@ planner.errors.WorldError: <memory>: sim.control_hz: physics_hz 240 must be a mu
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field, fields, replace
-from typing import Any, Mapping
+from typing import Any
 
 from planner.errors import WorldError
 
@@ -188,7 +189,7 @@ class SimConfig:
     controller: ControllerConfig = field(default_factory=ControllerConfig)
     render: RenderConfig = field(default_factory=RenderConfig)
 
-    def with_changes(self, **changes: Any) -> "SimConfig":
+    def with_changes(self, **changes: Any) -> SimConfig:
         """A copy with flat field overrides (e.g. from the CLI); raises ValueError for bad values."""
         grouped: dict[str, dict[str, Any]] = {"physics": {}, "controller": {}, "render": {}}
         for key, value in changes.items():

@@ -26,8 +26,8 @@ The monitor measures independently of the controller (it never asks the controll
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 import pybullet as p

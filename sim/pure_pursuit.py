@@ -24,8 +24,8 @@ from __future__ import annotations
 
 import bisect
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 
@@ -62,7 +62,7 @@ class DriveLimits:
     """[m]"""
 
     @classmethod
-    def from_robot(cls, robot) -> "DriveLimits":
+    def from_robot(cls, robot) -> DriveLimits:
         return cls(robot.max_speed, robot.max_acceleration, robot.max_angular_speed,
                    robot.max_angular_acceleration, robot.wheel_radius, robot.track_width)
 

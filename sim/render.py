@@ -9,8 +9,8 @@ exactly on the rendered floor.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
 import cv2
 import numpy as np
@@ -130,7 +130,7 @@ class VideoRenderer:
     def close(self) -> None:
         self.writer.release()
 
-    def __enter__(self) -> "VideoRenderer":
+    def __enter__(self) -> VideoRenderer:
         return self
 
     def __exit__(self, *exc) -> None:

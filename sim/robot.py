@@ -66,7 +66,7 @@ class Robot:
 
     @classmethod
     def spawn(cls, robot_id: str, model, pose: Pose, *, client: int, index: int = 0,
-              wheel_friction: float = 1.0, caster_friction: float = 0.0) -> "Robot":
+              wheel_friction: float = 1.0, caster_friction: float = 0.0) -> Robot:
         """Create the multibody at pose (x, y, yaw) resting on the ground."""
         r, wr, track, height = model.radius, model.wheel_radius, model.track_width, model.height
         wheel_mass = WHEEL_MASS_FRACTION * model.mass

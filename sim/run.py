@@ -10,16 +10,15 @@ Exit codes: 0 the run passed every check, 1 a check failed (the summary says whi
 from __future__ import annotations
 
 import argparse
-import json
-import os
 import sys
-import tempfile
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
 
+from planner import load_world, plan_fleet
+from planner.atomic import write_json_atomically
 from planner.errors import TestbedError
 from planner.plan import FleetPlan
-from planner.world import ALGORITHMS, load_world
+from planner.world import ALGORITHMS
 from sim.config import PhysicsConfig, RenderConfig, sim_config
 
 #: Where generated output goes unless --out / --video say otherwise.
@@ -33,9 +32,7 @@ class UsageError(TestbedError):
 
 
 def plan_world(world, algorithm: str) -> FleetPlan:
-    """The conflict-free timed fleet plan (planner.fleet); the simulator never plans by itself."""
-    from planner.fleet import plan_fleet
-
+    """The conflict-free timed fleet plan (planner.plan_fleet); the simulator never plans by itself."""
     return plan_fleet(world, algorithm=algorithm)
 
 
@@ -84,22 +81,6 @@ def build_parser() -> argparse.ArgumentParser:
                     help="simulated time limit [s] (default: sim.time_limit_s, else 1.5 x latest planned arrival + 10 s)"
                     if physics.time_limit_s is None else f"simulated time limit [s] (default {physics.time_limit_s})")
     return ap
-
-
-def write_json_atomic(path: Path, data: dict) -> None:
-    """Write data as JSON to path whole or not at all (temporary file in the same folder, then rename)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            json.dump(data, fh, indent=2)
-            fh.write("\n")
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def summary(result, *, seed: int, metrics_path: Path, render=None) -> str:
@@ -190,7 +171,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         bar.total = round(result.sim_time_s, 1)
         bar.update(max(bar.total - bar.n, 0.0))
     metrics_path = out / "metrics.json"
-    write_json_atomic(metrics_path, result.to_metrics())
+    write_json_atomically(metrics_path, result.to_metrics())
     print(summary(result, seed=args.seed, metrics_path=metrics_path, render=config.render))
     return 0 if result.passed else 1
 

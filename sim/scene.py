@@ -9,6 +9,7 @@ obstacle's id.
 from __future__ import annotations
 
 from dataclasses import dataclass
+
 import pybullet as p
 import shapely
 import shapely.affinity

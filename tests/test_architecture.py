@@ -1,4 +1,5 @@
-"""Dependencies point one way: sim imports planner, never the reverse; planner never loads PyBullet."""
+"""The house rules, read from the source: one-way dependencies, no import cycle (imports inside functions
+counted), planner free of PyBullet and sim, no benchmark code inside the packages, modules of one concern."""
 
 from __future__ import annotations
 
@@ -7,41 +8,115 @@ import subprocess
 import sys
 from pathlib import Path
 
+import networkx as nx
+
 ROOT = Path(__file__).resolve().parents[1]
+PACKAGES = ("planner", "sim")
 
 
-def imported_modules(path: Path) -> set[str]:
-    tree = ast.parse(path.read_text(encoding="utf-8"))
-    names = set()
-    for node in ast.walk(tree):
+def module_name(path: Path) -> str:
+    parts = list(path.relative_to(ROOT).with_suffix("").parts)
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+def project_modules() -> dict[str, Path]:
+    return {module_name(p): p for pkg in PACKAGES for p in sorted((ROOT / pkg).rglob("*.py"))}
+
+
+def imported_names(path: Path, package: str) -> set[str]:
+    """Every module named by an import statement anywhere in the file (functions included), made absolute."""
+    names: set[str] = set()
+    for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
         if isinstance(node, ast.Import):
-            names.update(alias.name.split(".")[0] for alias in node.names)
-        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
-            names.add(node.module.split(".")[0])
+            names.update(alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                anchor = package.split(".")[: len(package.split(".")) - node.level + 1]
+                base = ".".join(anchor + ([base] if base else []))
+            names.add(base)
+            names.update(f"{base}.{alias.name}" for alias in node.names)
     return names
 
 
+def import_graph() -> nx.DiGraph:
+    """Edges module -> project module it imports (a name resolves to its longest project-module prefix)."""
+    mods = project_modules()
+    graph = nx.DiGraph()
+    graph.add_nodes_from(mods)
+    for name, path in mods.items():
+        package = name if path.name == "__init__.py" else name.rpartition(".")[0]
+        for target in imported_names(path, package):
+            while target and target not in mods:
+                target = target.rpartition(".")[0]
+            if target and target != name:
+                graph.add_edge(name, target)
+    return graph
+
+
+def test_no_import_cycle_anywhere():
+    cycles = [sorted(c) for c in nx.strongly_connected_components(import_graph()) if len(c) > 1]
+    assert cycles == []
+
+
+def test_the_cycle_check_can_fail(tmp_path):
+    """Negative control: two modules importing each other inside functions are a cycle for this parser."""
+    a = tmp_path / "a.py"
+    a.write_text("def f():\n    from planner.world import World\n")
+    assert "planner.world" in imported_names(a, "planner")
+    graph = nx.DiGraph([("planner.world", "planner.fleet"), ("planner.fleet", "planner.world")])
+    assert [c for c in nx.strongly_connected_components(graph) if len(c) > 1]
+
+
+def test_layers_point_one_way():
+    """fleet -> paths -> geometry -> world; plan.py (the planner/sim contract) imports nothing above it."""
+    graph = import_graph()
+    below = {
+        "planner.world": {"planner.errors", "planner.geometry"},
+        "planner.geometry": set(),
+        "planner.plan": {"planner.geometry", "planner.world"},
+    }
+    for module, allowed in below.items():
+        assert set(graph.successors(module)) <= allowed, module
+    for module in graph:
+        targets = set(graph.successors(module))
+        if module.startswith("planner.paths"):
+            assert not {t for t in targets if t.startswith(("planner.fleet", "planner.maps"))}, module
+        if module.startswith("planner.") and not module.startswith("planner.__"):
+            assert not {t for t in targets if t == "planner" or t.startswith("sim")}, module
+
+
 def test_planner_never_imports_pybullet_or_sim():
-    offenders = {p.name: imported_modules(p) & {"pybullet", "pybullet_data", "sim"}
-                 for p in (ROOT / "planner").glob("*.py")}
-    assert {k: v for k, v in offenders.items() if v} == {}
+    offenders = {}
+    for name, path in project_modules().items():
+        if name.startswith("planner"):
+            bad = {n for n in imported_names(path, name) if n.split(".")[0] in {"pybullet", "pybullet_data", "sim"}}
+            if bad:
+                offenders[name] = bad
+    assert offenders == {}
 
 
 def test_importing_every_planner_module_loads_no_pybullet():
-    modules = sorted(p.stem for p in (ROOT / "planner").glob("*.py") if p.stem not in {"__main__", "__init__"})
+    modules = sorted(m for m in project_modules() if m.startswith("planner") and not m.endswith("__main__"))
     code = ("import importlib, sys\n"
-            f"for m in {modules!r}: importlib.import_module('planner.' + m)\n"
+            f"for m in {modules!r}: importlib.import_module(m)\n"
             "assert 'pybullet' not in sys.modules, 'pybullet loaded'\n"
             "assert not any(k == 'sim' or k.startswith('sim.') for k in sys.modules), 'sim loaded'\n")
     subprocess.run([sys.executable, "-c", code], check=True, cwd=ROOT)
 
 
 def test_sim_holds_no_planning_logic():
-    # the simulator consumes plans; it must not build roadmaps or search graphs itself
-    for path in (ROOT / "sim").glob("*.py"):
-        used = imported_modules(path)
-        assert "networkx" not in used, f"{path.name} imports networkx"
-        text = path.read_text(encoding="utf-8")
-        for planner_internal in ("planner.visibility", "planner.ca", "planner.oca", "planner.vg", "planner.conflicts"):
-            assert f"from {planner_internal} import" not in text and f"import {planner_internal}" not in text, (
-                f"{path.name} reaches into {planner_internal}")
+    """The simulator consumes plans: it reaches planner only through its public API and data modules."""
+    allowed = {"planner", "planner.plan", "planner.world", "planner.errors", "planner.geometry", "planner.atomic",
+               "planner.validation"}
+    graph = import_graph()
+    for module in graph:
+        if module.startswith("sim"):
+            reached = {t for t in graph.successors(module) if t.startswith("planner")}
+            assert reached <= allowed, (module, reached - allowed)
+            assert "networkx" not in {n.split(".")[0] for n in imported_names(project_modules()[module], module)}
+
+
+def test_no_benchmark_code_inside_the_packages():
+    assert [m for m in project_modules() if "bench" in m.rpartition(".")[2]] == []
+    assert (ROOT / "benchmarks" / "bench_planners.py").exists()

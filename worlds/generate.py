@@ -5,7 +5,7 @@ planner.world.world_from_dict (bounds, clearances, reachability) before it is wr
 always loads. Coordinates are rounded to 1e-4 m (cluttered) or written exactly as given, so the JSON is
 stable across runs and machines.
 
-Worlds and what each one exercises (see notes/readme-planner-tests.md for the long form):
+Worlds and what each one exercises (README, "Shipped worlds", has the long form):
 
 - warehouse:    30 m x 20 m, two blocks of shelving racks, a cross aisle, pillars, docks; 10 robots.
 - paper:        the paper's scenario (Figs 4-6): 3 robots, 3 goals, 6 obstacles, baselines cross some of them.
@@ -33,77 +33,10 @@ from shapely.geometry import Polygon
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))  # run as a script from anywhere: find the planner package
 
+from planner.scenarios import RADIUS, box, dock_warehouse, poly, robot  # noqa: E402
 from planner.world import world_from_dict  # noqa: E402
 
-#: Robot radius [m] used by every shipped world (the RobotModel default).
-RADIUS = 0.3
-
-
-def box(oid: str, cx: float, cy: float, w: float, h: float, yaw: float | None = None) -> dict[str, Any]:
-    """A box obstacle in the world format's shorthand (centre, size [m], yaw [rad])."""
-    entry: dict[str, Any] = {"id": oid, "box": {"center": [cx, cy], "size": [w, h]}}
-    if yaw is not None:
-        entry["box"]["yaw"] = yaw
-    return entry
-
-
-def poly(oid: str, vertices: list[tuple[float, float]]) -> dict[str, Any]:
-    return {"id": oid, "polygon": [[float(x), float(y)] for x, y in vertices]}
-
-
-def robot(rid: str, start: tuple[float, float], goal: tuple[float, float], heading: float | None = None) -> dict[str, Any]:
-    entry: dict[str, Any] = {"id": rid, "start": [float(start[0]), float(start[1])], "goal": [float(goal[0]), float(goal[1])]}
-    if heading is not None:
-        entry["start_heading"] = heading
-    return entry
-
-
 # ----------------------------------------------------------------------------------------------------------------
-
-
-def warehouse() -> dict[str, Any]:
-    """Two blocks of 5 rack rows (10 m x 1 m) with 2 m aisles, a 3 m cross aisle with pillars, 8 docks.
-
-    Aisles are 2 m: grown by radius + D_s = 0.5 m on both racks they leave 1.0 m, so OCA fits, and two
-    robots of radius 0.3 m can pass each other (1.2 m needed). Docks are bays between 0.2 m bumpers along
-    the south wall; robots go from docks to rack faces and across the hall.
-    """
-    obstacles = []
-    rack_rows = [4.5, 7.5, 10.5, 13.5, 16.5]  # rack centre lines [m]; racks 1 m deep -> aisles 2 m wide
-    for k, y in enumerate(rack_rows):
-        obstacles.append(box(f"rack_W{k + 1}", 7.0, y, 10.0, 1.0))   # x 2..12
-        obstacles.append(box(f"rack_E{k + 1}", 22.0, y, 10.0, 1.0))  # x 17..27 (cross aisle x 12..17)
-    # pillars in the cross aisle, in line with the racks (leave 2 m on each side), and two in the dock area
-    for k, y in enumerate([4.5, 10.5, 16.5]):
-        obstacles.append(box(f"pillar_{k + 1}", 14.5, y, 0.5, 0.5))
-    obstacles.append(box("pillar_4", 8.0, 2.3, 0.5, 0.5, yaw=math.pi / 4))
-    obstacles.append(box("pillar_5", 21.0, 2.3, 0.5, 0.5, yaw=math.pi / 4))
-    # dock bumpers on the south wall; bays between them at x = 4.5, 7.5, ..., 25.5
-    for k, x in enumerate([3.0, 6.0, 9.0, 12.0, 18.0, 21.0, 24.0, 27.0]):
-        obstacles.append(box(f"dock_bumper_{k + 1}", x, 0.6, 0.2, 1.2))
-    robots = [
-        robot("dock1", (4.5, 0.8), (6.0, 6.0), math.pi / 2),
-        robot("dock2", (7.5, 0.8), (20.0, 9.0), math.pi / 2),
-        robot("dock3", (10.5, 0.8), (25.0, 15.0), math.pi / 2),
-        robot("dock4", (13.5, 1.0), (3.0, 12.0), math.pi / 2),
-        robot("dock5", (16.0, 1.0), (9.0, 18.5), math.pi / 2),
-        robot("dock6", (19.5, 0.8), (22.0, 6.0), math.pi / 2),
-        robot("dock7", (22.5, 0.8), (5.0, 15.0), math.pi / 2),
-        robot("dock8", (25.5, 0.8), (18.0, 12.0), math.pi / 2),
-        robot("across_W", (1.0, 9.0), (29.0, 12.0), 0.0),
-        robot("across_E", (29.0, 18.5), (1.0, 3.0), math.pi),
-    ]
-    return {
-        "name": "warehouse",
-        "description": "30 m x 20 m warehouse: 10 shelving racks (10 m x 1 m) in two blocks with 2 m aisles, "
-                       "a 5 m cross aisle with pillars, 8 dock bays on the south wall; 8 robots from docks to "
-                       "shelves, 2 across the hall.",
-        "bounds": [0.0, 0.0, 30.0, 20.0],
-        "obstacles": obstacles,
-        "robots": robots,
-        "robot": {"radius": RADIUS, "max_speed": 1.0},
-        "planner": {"algorithm": "oca", "delta": 0.1, "safety_distance": 0.2},
-    }
 
 
 def paper() -> dict[str, Any]:
@@ -320,7 +253,7 @@ def far_origin() -> dict[str, Any]:
 
 
 WORLDS = {
-    "warehouse": warehouse,
+    "warehouse": dock_warehouse,
     "paper": paper,
     "u_trap": u_trap,
     "corridor": corridor,

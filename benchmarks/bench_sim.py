@@ -1,0 +1,102 @@
+"""Benchmark: real-time factor without video for warehouse fleets of 8, 20 and 50 robots, and the render cost per frame.
+
+    python benchmarks/bench_sim.py [--sizes 8 20 50] [--seed 1] [--algorithm oca] [--frames 40] [--size WxH]
+
+The fleets are planner.scenarios.warehouse fleets (racks in rows, random starts and goals), planned with
+planner.fleet.plan_fleet (not timed here), then simulated headless. The real-time factor is simulated
+seconds per wall-clock second of the simulation alone; CPU seconds are shown too, since on a shared
+machine the wall clock also counts other processes. The render cost is the wall time of one video frame
+(camera image, overlay, encoding) at the given size with the 20-robot fleet in view.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import pybullet as p
+
+from planner.fleet import plan_fleet
+from planner.scenarios import warehouse
+from sim.config import PhysicsConfig, RenderConfig, SimConfig
+from sim.render import VideoRenderer
+from sim.robot import Robot
+from sim.run import parse_size
+from sim.scene import build_scene
+from sim.simulation import simulate, start_pose
+
+
+def fleet_row(n: int, *, seed: int, algorithm: str) -> dict:
+    """Plan and simulate one generated warehouse fleet without video."""
+    world = warehouse(n, seed=seed, algorithm=algorithm)
+    started = time.perf_counter()
+    plan = plan_fleet(world)
+    planned = time.perf_counter() - started
+    cpu = time.process_time()
+    result = simulate(world, plan)
+    cpu = time.process_time() - cpu
+    return {"robots": n, "plan_s": planned, "sim_s": result.sim_time_s, "wall_s": result.wall_time_s,
+            "cpu_s": cpu, "rtf": result.real_time_factor, "cpu_rtf": result.sim_time_s / cpu if cpu > 0 else float("inf"),
+            "passed": result.passed, "contacts": result.robot_obstacle_contacts + result.robot_robot_contacts,
+            "max_dev": max((r.max_arrival_deviation_s or 0.0) for r in result.robots), "failures": result.failures}
+
+
+def render_cost(n: int, *, seed: int, algorithm: str, frames: int, config: RenderConfig) -> dict:
+    """Milliseconds per video frame (render + overlay + encode) with an n-robot fleet in the scene."""
+    world = warehouse(n, seed=seed, algorithm=algorithm)
+    plan = plan_fleet(world)
+    client = p.connect(p.DIRECT)
+    try:
+        build_scene(world, PhysicsConfig(), client=client)
+        for i, rplan in enumerate(plan.robots):
+            Robot.spawn(rplan.id, world.robot, start_pose(rplan), client=client, index=i)
+        poses = np.array([start_pose(r) for r in plan.robots])
+        with tempfile.TemporaryDirectory() as tmp:
+            with VideoRenderer(Path(tmp) / "bench.mp4", world, plan.robots, config, client=client) as video:
+                video.frame(0.0, poses)  # warm-up
+                started = time.perf_counter()
+                for k in range(frames):
+                    video.frame(k / config.fps, poses)
+                elapsed = time.perf_counter() - started
+    finally:
+        p.disconnect(client)
+    per_frame = elapsed / frames
+    return {"robots": n, "size": f"{config.width}x{config.height}", "ms_per_frame": 1000 * per_frame,
+            "fps": config.fps, "wall_per_sim_s": per_frame * config.fps}
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    defaults = SimConfig().render
+    ap = argparse.ArgumentParser(prog="python benchmarks/bench_sim.py", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--sizes", type=int, nargs="+", default=[8, 20, 50], help="fleet sizes (default 8 20 50)")
+    ap.add_argument("--seed", type=int, default=1, help="seed of the generated fleets (default 1)")
+    ap.add_argument("--algorithm", default="oca", help="planner variant (default oca)")
+    ap.add_argument("--frames", type=int, default=40, help="frames timed for the render cost (default 40)")
+    ap.add_argument("--size", default=f"{defaults.width}x{defaults.height}", help="frame size WxH (default the video's)")
+    args = ap.parse_args(argv)
+    try:
+        width, height = parse_size(args.size)
+        render = RenderConfig(width=width, height=height)
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print(f"{'robots':>6} {'plan s':>7} {'sim s':>7} {'wall s':>7} {'cpu s':>7} {'RTF':>7} {'CPU RTF':>8} "
+          f"{'max dev':>8} {'contacts':>8}  verdict")
+    for n in args.sizes:
+        r = fleet_row(n, seed=args.seed, algorithm=args.algorithm)
+        verdict = "pass" if r["passed"] else "FAIL: " + "; ".join(r["failures"][:2])
+        print(f"{r['robots']:>6} {r['plan_s']:>7.1f} {r['sim_s']:>7.1f} {r['wall_s']:>7.1f} {r['cpu_s']:>7.1f} "
+              f"{r['rtf']:>6.1f}x {r['cpu_rtf']:>7.1f}x {r['max_dev']:>7.2f}s {r['contacts']:>8}  {verdict}", flush=True)
+    c = render_cost(20, seed=args.seed, algorithm=args.algorithm, frames=args.frames, config=render)
+    print(f"render: {c['ms_per_frame']:.1f} ms per frame at {c['size']} with {c['robots']} robots; "
+          f"at {c['fps']} fps that is {c['wall_per_sim_s']:.2f} wall s per simulated s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

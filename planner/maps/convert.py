@@ -1,0 +1,273 @@
+"""Worlds from occupancy-grid maps (ROS map_server, MAPF benchmark .map/.scen, plain images).
+
+The map is read by planner.maps.readers, its blocked cells become polygons by planner.maps.polygonize (exact cell
+outlines from OpenCV contours, outward simplification, hole-free pieces), the polygons are placed in metres
+(x = origin_x + column * resolution, y = origin_y + (rows - row) * resolution: row 0 is the top of the file,
+y points up in the world), robots come from a .scen file (cell centres) or are drawn at random with a seed,
+and the result is validated by planner.world like any world file. The CLI is planner/maps/__main__.py.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import shapely
+from shapely.geometry import Polygon
+
+from planner.errors import WorldError
+from planner.maps.polygonize import grid_polygons, simplify_outward, split_holes, vertex_count
+from planner.maps.readers import OccupancyGrid, ScenarioAgent, cell_centre, read_grid, read_scenario
+from planner.scenarios import random_tasks
+from planner.world import PlannerSettings, RobotModel, RobotTask, World, settings_dict, world_from_dict
+
+log = logging.getLogger(__name__)
+
+#: Decimals kept for vertex and robot coordinates [m] in the world (1e-9 m: removes float noise of origin + k * res).
+COORD_DECIMALS = 9
+
+UNKNOWN_CHOICES = ("occupied", "free")
+
+
+@dataclass(frozen=True)
+class ImportSettings:
+    """How a map becomes a world; the CLI's defaults are these fields."""
+
+    resolution: float | None = None
+    """Cell side [m] for .map files and plain images (None: 1 m); a ROS YAML always uses its own."""
+    simplify: float | None = None
+    """Outward simplification tolerance [m]: obstacles grow by at most this (None: one cell for ROS maps, 0 otherwise)."""
+    robots: int = 4
+    """Random robots to draw when no scenario is given."""
+    seed: int = 0
+    """Seed of the random robots."""
+    scen: str | None = None
+    """A MAPF .scen file: robots are its first ``agents`` start/goal cell centres."""
+    agents: int | None = None
+    """How many scenario agents to take (required with scen)."""
+    radius: float = RobotModel.radius
+    """Robot footprint radius [m]."""
+    unknown: str = "occupied"
+    """What unknown cells of a ROS map are: 'occupied' (never plan through unexplored space) or 'free'."""
+    random_margin: float = 0.05
+    """Extra gap [m] random robots keep from obstacles, walls and each other beyond the radius / a body."""
+    safety_distance: float | None = None
+    """OCA D_s [m] (None: for .map grids half the gap a cell-centred robot leaves in a one-cell aisle,
+    (resolution / 2 - radius) / 2, capped at the planner default; otherwise the planner default)."""
+    name: str | None = None
+    """World name (None: 'map-' + the map file's stem)."""
+
+    def __post_init__(self) -> None:
+        for name in ("resolution", "simplify", "safety_distance"):
+            value = getattr(self, name)
+            if value is not None and (isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value)
+                                      or value < 0 or (name == "resolution" and value == 0)):
+                raise ValueError(f"{name}: must be a {'positive' if name == 'resolution' else 'non-negative'} number, got {value!r}")
+        if not (isinstance(self.radius, (int, float)) and math.isfinite(self.radius) and self.radius > 0):
+            raise ValueError(f"radius: must be a positive number, got {self.radius!r}")
+        if isinstance(self.robots, bool) or not isinstance(self.robots, int) or self.robots < 1:
+            raise ValueError(f"robots: must be a positive integer, got {self.robots!r}")
+        if self.scen is not None and (self.agents is None or self.agents < 1):
+            raise ValueError("agents: a scenario needs the number of agents to take (a positive integer)")
+        if self.scen is None and self.agents is not None:
+            raise ValueError("agents: only meaningful with a scenario (scen)")
+        if self.unknown not in UNKNOWN_CHOICES:
+            raise ValueError(f"unknown: must be one of {', '.join(UNKNOWN_CHOICES)}, got {self.unknown!r}")
+        if self.random_margin < 0:
+            raise ValueError(f"random_margin: must be >= 0, got {self.random_margin!r}")
+
+
+@dataclass(frozen=True)
+class MapPolygons:
+    """Obstacle polygons of one grid in metres, with the figures of each conversion step."""
+
+    obstacles: tuple[Polygon, ...]
+    """Hole-free obstacle polygons [m], as they go into the world."""
+    rows: int
+    cols: int
+    blocked_cells: int
+    """Cells turned into obstacles (occupied, plus unknown when they count as occupied)."""
+    unknown_cells: int
+    outer_contours: int
+    hole_contours: int
+    contour_points: int
+    """Pixels OpenCV traced (on the doubled lattice), before merging collinear runs."""
+    vertices_exact: int
+    """Vertices of the exact cell outlines (corners only), holes included."""
+    vertices_simplified: int
+    """Vertices after outward simplification."""
+    vertices_world: int
+    """Vertices of the hole-free pieces written to the world."""
+    tolerance: float
+    """Simplification tolerance used [m]."""
+    seconds: float
+    """Wall time of contours + simplification + hole splitting [s]."""
+
+
+@dataclass(frozen=True)
+class MapConversion:
+    """A converted map: the validated world, its JSON form (with a description) and the figures."""
+
+    world: World
+    data: dict[str, Any]
+    polygons: MapPolygons
+    robots_from: str
+    """Where the robots came from (scenario lines or random seed), for messages."""
+    seconds: float
+    """Wall time of the whole conversion, validation included [s]."""
+
+
+def default_tolerance(grid: OccupancyGrid) -> float:
+    """The default simplification tolerance [m]: one cell for ROS (SLAM) maps, whose walls are noisy staircases,
+    and 0 for MAPF grids and images, whose cells are meant exactly."""
+    return grid.resolution if grid.kind == "ros" else 0.0
+
+
+def polygonize_grid(grid: OccupancyGrid, *, tolerance: float = 0.0, unknown_is_occupied: bool = True) -> MapPolygons:
+    """The grid's blocked cells as hole-free polygons [m], simplified outward by at most tolerance [m]."""
+    started = time.perf_counter()
+    blocked = grid.blocked(unknown_is_occupied=unknown_is_occupied)
+    rows, cols = grid.shape
+    found = grid_polygons(blocked)
+    tol_cells = tolerance / grid.resolution
+    simplified = [simplify_outward(p, tol_cells) for p in found.polygons] if tol_cells > 0 else list(found.polygons)
+    pieces = [piece for p in simplified for piece in split_holes(p)]
+    ox, oy = grid.origin
+    res = grid.resolution
+
+    def to_metres(coords: np.ndarray) -> np.ndarray:
+        out = np.empty_like(coords)
+        out[:, 0] = ox + coords[:, 0] * res
+        out[:, 1] = oy + (rows - coords[:, 1]) * res
+        return np.round(out, COORD_DECIMALS)
+
+    obstacles = tuple(shapely.orient_polygons(shapely.transform(np.asarray(pieces, dtype=object), to_metres))) if pieces else ()
+    return MapPolygons(
+        obstacles=obstacles, rows=rows, cols=cols, blocked_cells=int(blocked.sum()),
+        unknown_cells=int(grid.unknown.sum()), outer_contours=found.outer, hole_contours=found.holes,
+        contour_points=found.contour_points, vertices_exact=vertex_count(found.polygons),
+        vertices_simplified=vertex_count(simplified), vertices_world=vertex_count(obstacles),
+        tolerance=float(tolerance), seconds=time.perf_counter() - started,
+    )
+
+
+def robot_model(radius: float) -> RobotModel:
+    """The default robot with the given radius [m]; track and wheels shrink with a smaller body so it stays valid."""
+    default = RobotModel()
+    if radius >= default.radius:
+        return RobotModel(radius=radius)
+    scale = radius / default.radius
+    return RobotModel(radius=radius, track_width=default.track_width * scale, wheel_radius=default.wheel_radius * scale)
+
+
+def scenario_robots(grid: OccupancyGrid, agents: Sequence[ScenarioAgent]) -> list[RobotTask]:
+    """Robots at the centres of the agents' start and goal cells, ids a0, a1, ... in file order."""
+    tasks = []
+    for k, agent in enumerate(agents):
+        start = cell_centre(grid, *agent.start)
+        goal = cell_centre(grid, *agent.goal)
+        tasks.append(RobotTask(id=f"a{k}", start=_rounded(start), goal=_rounded(goal)))
+    return tasks
+
+
+def convert_map(path: str | Path, settings: ImportSettings = ImportSettings(), *, command: str | None = None) -> MapConversion:
+    """Read, polygonise, populate and validate: the world of a map file. Raises WorldError for a bad map.
+
+    command, when given, is recorded in the world's description (the CLI passes the command line).
+    """
+    started = time.perf_counter()
+    grid = read_grid(path, resolution=settings.resolution)
+    return convert_grid(grid, settings, command=command, started=started)
+
+
+def convert_grid(grid: OccupancyGrid, settings: ImportSettings = ImportSettings(), *, command: str | None = None,
+                 started: float | None = None) -> MapConversion:
+    """The world of an already-read grid (see convert_map); settings.resolution is not applied here."""
+    started = time.perf_counter() if started is None else started
+    source = grid.source
+    rows, cols = grid.shape
+    unknown_is_occupied = settings.unknown == "occupied"
+    blocked = grid.blocked(unknown_is_occupied=unknown_is_occupied)
+    if blocked.all():
+        raise WorldError(source, "", f"no free space: all {rows * cols} cells are blocked"
+                                     + (" (unknown cells count as blocked; try --unknown free)" if grid.unknown.any() else ""))
+    tolerance = default_tolerance(grid) if settings.simplify is None else float(settings.simplify)
+    polys = polygonize_grid(grid, tolerance=tolerance, unknown_is_occupied=unknown_is_occupied)
+    bounds = grid.bounds
+
+    if settings.scen is not None:
+        if settings.radius >= grid.resolution / 2:
+            raise WorldError(settings.scen, "", f"a robot of radius {settings.radius:g} m does not fit in a {grid.resolution:g} m cell "
+                                                f"between blocked neighbours; pass --radius below {grid.resolution / 2:g}")
+        agents = read_scenario(settings.scen, grid, agents=settings.agents)
+        tasks = scenario_robots(grid, agents)
+        lines = f"lines {agents[0].line}-{agents[-1].line}" if len(agents) > 1 else f"line {agents[0].line}"
+        robots_from = f"the first {len(agents)} agents of {Path(settings.scen).name} ({lines}) at cell centres"
+    else:
+        tasks = random_tasks(source, bounds, polys.obstacles, count=settings.robots, radius=settings.radius,
+                              seed=settings.seed, margin=settings.random_margin)
+        robots_from = f"{len(tasks)} random robots, seed {settings.seed}"
+
+    if settings.safety_distance is not None:
+        safety = float(settings.safety_distance)
+    elif grid.kind == "mapf":
+        safety = min(PlannerSettings.safety_distance, max(0.0, (grid.resolution / 2 - settings.radius) / 2))
+    else:
+        safety = PlannerSettings.safety_distance
+    planner_settings = PlannerSettings(safety_distance=round(safety, COORD_DECIMALS), adaptive_safety_distance=True)
+    name = settings.name or f"map-{Path(source).stem}"
+    description = describe(grid, polys, robots_from, settings.radius, safety, command)
+    data: dict[str, Any] = {
+        "name": name,
+        "description": description,
+        "bounds": [float(v) for v in bounds],
+        "obstacles": [{"id": f"m{k}", "polygon": [[float(x), float(y)] for x, y in np.asarray(p.exterior.coords)[:-1]]}
+                      for k, p in enumerate(polys.obstacles)],
+        "robots": [{"id": t.id, "start": list(t.start), "goal": list(t.goal)} for t in tasks],
+        "robot": settings_dict(robot_model(settings.radius)),
+        "planner": settings_dict(planner_settings),
+    }
+    world = world_from_dict(data, source=source, default_name=name)
+    log.info("%s: %d cells, %d blocked; %d outer and %d hole contours; vertices %d exact, %d simplified, %d in %d obstacles",
+             source, rows * cols, polys.blocked_cells, polys.outer_contours, polys.hole_contours, polys.vertices_exact,
+             polys.vertices_simplified, polys.vertices_world, len(polys.obstacles))
+    return MapConversion(world=world, data=data, polygons=polys, robots_from=robots_from,
+                         seconds=time.perf_counter() - started)
+
+
+def world_from_map(path: str | Path, settings: ImportSettings = ImportSettings()) -> World:
+    """The validated World of a map file (defaults: 1 m cells for .map/images, 4 random robots, seed 0)."""
+    return convert_map(path, settings).world
+
+
+def describe(grid: OccupancyGrid, polys: MapPolygons, robots_from: str, radius: float, safety: float,
+             command: str | None) -> str:
+    """One paragraph for the world's description: origin, cells, contours, vertices, robots, the command."""
+    unknown = f", {polys.unknown_cells} unknown" if polys.unknown_cells else ""
+    text = (
+        f"Converted from {Path(grid.source).name} ({grid.kind}): {polys.cols} x {polys.rows} cells of {grid.resolution:g} m, "
+        f"{polys.blocked_cells} blocked{unknown}; map row 0 is the top (y up in the world), bottom-left corner at "
+        f"({grid.origin[0]:g}, {grid.origin[1]:g}) m. OpenCV contours: {polys.outer_contours} outer, {counted(polys.hole_contours, 'hole')}; "
+        f"vertices {polys.vertices_exact} exact, {polys.vertices_simplified} after outward simplification "
+        f"(tolerance {polys.tolerance:g} m), {polys.vertices_world} in {len(polys.obstacles)} hole-free obstacles. "
+        f"Robots: {robots_from}, radius {radius:g} m; OCA safety distance {safety:g} m (adaptive)."
+    )
+    if command:
+        text += f" Made by: {command}"
+    return text
+
+
+def counted(n: int, noun: str) -> str:
+    """"1 hole", "2 holes"."""
+    return f"{n} {noun}" if n == 1 else f"{n} {noun}s"
+
+
+
+def _rounded(point: tuple[float, float]) -> tuple[float, float]:
+    return (round(point[0], COORD_DECIMALS), round(point[1], COORD_DECIMALS))

@@ -1,0 +1,67 @@
+"""The one interface every planner variant implements, its result type, and the registry that picks one by name."""
+
+from __future__ import annotations
+
+import time
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+from typing import ClassVar
+
+from planner.geometry import ConfigurationSpace, Point2
+from planner.world import World
+
+
+@dataclass(frozen=True)
+class PathResult:
+    """One robot's path from one planner, with the figures the paper's Table 1 reports and more."""
+
+    robot_id: str
+    algorithm: str
+    path: tuple[Point2, ...]
+    """Waypoints from start to goal [m]."""
+    length: float
+    """[m]"""
+    obstacles_considered: int
+    """Original obstacles the planner built its graph from (VG: all of them)."""
+    graph_nodes: int
+    graph_edges: int
+    planning_time_s: float
+    """Wall time of this query [s] (excludes the once-per-world graph build, reported by the planner)."""
+    fell_back: bool = False
+    """True where CA/OCA found no path and VG answered instead."""
+    clearance_m: float = 0.0
+    """Distance [m] the path keeps from every obstacle by construction: radius, plus D_s for OCA."""
+    safety_distance_m: float = 0.0
+    """The D_s [m] actually used (OCA may lower it with adaptive_safety_distance)."""
+    note: str = ""
+    """Human-readable remark (why it fell back, why D_s was lowered)."""
+
+
+class Planner(ABC):
+    """Built once per world (grows obstacles, builds indexes), then answers one query per robot."""
+
+    name: ClassVar[str]
+    build_time_s: float
+
+    def __init__(self, world: World):
+        self.world = world
+        started = time.perf_counter()
+        self._build()
+        self.build_time_s = time.perf_counter() - started
+
+    @abstractmethod
+    def _build(self) -> None:
+        """Prepare what every query shares (configuration space, graphs)."""
+
+    @abstractmethod
+    def plan(self, robot_id: str, start: Point2, goal: Point2) -> PathResult:
+        """A collision-free path; raises NoPathError when there is none."""
+
+    def plan_all(self) -> list[PathResult]:
+        """Paths for every robot of the world, in the world's order."""
+        return [self.plan(r.id, r.start, r.goal) for r in self.world.robots]
+
+    @property
+    @abstractmethod
+    def cspace(self) -> ConfigurationSpace:
+        """The configuration space this planner's paths are free in."""

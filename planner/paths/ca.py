@@ -1,0 +1,293 @@
+"""CA (Central Algorithm): waypoints around only the obstacles the start-goal line (central baseline) crosses.
+
+How it differs from VG: VG links all obstacle corners; CA draws the central baseline S -> G, takes the
+obstacles it crosses, and for each places four waypoints by Eq. (1): the entry and exit points of the
+baseline on the obstacle, offset perpendicular to the baseline on both sides by m + delta, where m is the
+largest distance from the baseline of that obstacle's vertices on that side. Dijkstra then runs on the
+graph of those waypoints.
+
+Where it goes beyond the paper (which leaves these gaps open):
+- A link between waypoints may be blocked by an obstacle that does not cross the baseline. The
+  construction is applied again to that link, as its own baseline (around its first obstacle; the rest
+  is refined when needed), up to ``MAX_DEPTH`` levels. Links are checked lazily, best first, so only the
+  links a candidate shortest path uses are checked and refined.
+- An offset waypoint may fall inside another obstacle or beyond the walls. It then slides along its own
+  perpendicular to the nearest free stretch (a gap between obstacles, or just inside the wall); only a
+  side with no free stretch at all is dropped.
+- If no path is found this way but one exists, VG answers and the result says it fell back.
+Every link is checked with the one shared predicate, so CA never returns a path through an obstacle.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import networkx as nx
+import numpy as np
+import shapely
+from shapely.geometry import LineString
+
+from planner.errors import NoPathError
+from planner.geometry import ConfigurationSpace, Point2, parts, path_length
+from planner.paths.base import PathResult, Planner
+from planner.paths.vg import VGPlanner
+from planner.paths.visibility import drop_short_hops
+
+#: How many times a blocked link is itself treated as a baseline (recursion depth of the construction).
+MAX_DEPTH = 16
+#: Upper bound on waypoints per query, a guard against runaway refinement in pathological worlds.
+MAX_WAYPOINTS = 400
+#: Upper bound on refinement rounds per query (each refines every blocked link on the optimistic path).
+MAX_REFINEMENTS = 200
+
+
+@dataclass(frozen=True)
+class CentralRoadmap:
+    """The outcome of one CA query: the shortest free path on the waypoint graph, if any, and its size."""
+
+    path: tuple[Point2, ...] | None
+    """Start to goal through free links; None when the construction gave up."""
+    length: float
+    """[m], inf without a path."""
+    nodes: int
+    edges: int
+    considered: frozenset[int]
+    """Indices of merged obstacles whose waypoints were placed."""
+
+
+def offset_waypoints(cs: ConfigurationSpace, p: np.ndarray, q: np.ndarray, k: int, delta: float) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Eq. (1) for obstacle k crossed by baseline p -> q: [(in, out)] pairs of waypoints, one per usable side.
+
+    u = entry/exit point on the baseline, u' = u +/- (m + delta) n, with n the baseline's unit normal and
+    m the largest distance from the baseline of the obstacle's vertices on that side. Where u' is not free
+    (inside another obstacle or beyond the walls), it moves along the same normal ray to the nearest free
+    stretch (``nearest_free_on_ray``): it stays on the paper's perpendicular, as close to m + delta as the
+    free space allows. A side with no free stretch is dropped.
+    """
+    d = q - p
+    length = float(np.hypot(*d))
+    if length == 0.0:
+        return []
+    e = d / length
+    n = np.array([-e[1], e[0]])
+    pieces = cs.obstacles[k].intersection(LineString([tuple(p), tuple(q)]))
+    if pieces.is_empty:
+        return []
+    t = (shapely.get_coordinates(pieces) - p) @ e
+    u_in, u_out = p + e * t.min(), p + e * t.max()
+    verts = shapely.get_coordinates(cs.obstacles[k])  # exterior and holes
+    offsets = {side: max(0.0, float(((verts - p) @ n * side).max())) + delta for side in (1.0, -1.0)}
+    bases = [(side, u) for side in (1.0, -1.0) for u in (u_in, u_out)]
+    candidates = np.array([u + side * offsets[side] * n for side, u in bases])
+    free = cs.points_free(candidates)
+    ends = [w if ok else nearest_free_on_ray(cs, u, side * n, offsets[side], delta)
+            for (side, u), w, ok in zip(bases, candidates, free.tolist())]
+    return [(ends[i], ends[i + 1]) for i in (0, 2) if ends[i] is not None and ends[i + 1] is not None]
+
+
+def nearest_free_on_ray(cs: ConfigurationSpace, origin: np.ndarray, direction: np.ndarray, target: float, margin: float) -> np.ndarray | None:
+    """The free point on the ray origin + t * direction (t > 0) nearest to t = target, kept margin inside its free stretch.
+
+    The ray is cut at the shrunk bounds; the obstacles it meets (from the spatial index) cut out the
+    stretches that are blocked.
+    """
+    x0, y0, x1, y1 = cs.inner_bounds
+    with np.errstate(divide="ignore", invalid="ignore"):
+        exits = [((x1 if direction[0] > 0 else x0) - origin[0]) / direction[0] if direction[0] else np.inf,
+                 ((y1 if direction[1] > 0 else y0) - origin[1]) / direction[1] if direction[1] else np.inf]
+    reach = float(min(exits))
+    if not reach > 0:
+        return None
+    ray = LineString([tuple(origin), tuple(origin + direction * reach)])
+    hits = cs.obstacles_crossed(ray)
+    blocked = []
+    for piece in shapely.intersection(np.asarray(cs.obstacles, dtype=object)[hits], ray) if hits else []:
+        for line in parts(piece, "LineString"):
+            ts = (np.asarray(line.coords) - origin) @ direction
+            blocked.append((float(ts.min()), float(ts.max())))
+    blocked.sort()
+    stretches, t = [], 0.0
+    for b0, b1 in blocked:
+        if b0 > t:
+            stretches.append((t, b0))
+        t = max(t, b1)
+    if t < reach:
+        stretches.append((t, reach))
+    best, best_gap = None, np.inf
+    for t0, t1 in stretches:
+        inset = min(margin, 0.5 * (t1 - t0))
+        t = min(max(target, t0 + inset), t1 - inset)
+        if abs(t - target) < best_gap:
+            best, best_gap = origin + direction * t, abs(t - target)
+    return best
+
+
+
+def central_roadmap(cs: ConfigurationSpace, start: Point2, goal: Point2, delta: float) -> CentralRoadmap:
+    """Build the CA graph of one query, refining lazily until its shortest path is free.
+
+    The baseline start -> goal is refined first: the paper's CA. Links follow the paper's succession
+    (start -> entry waypoints, entry -> exit on the same side, exit -> next obstacle's entry waypoints,
+    last exit -> goal). Links are checked lazily, best first: Dijkstra runs on the links not known to be
+    blocked, unchecked or still refinable ones counted at their straight length (a lower bound of any
+    detour; A* with the straight-line bound, which finds what Dijkstra would); the unchecked links on that path are checked, and each blocked one is refined by the same
+    construction with the link as its baseline. It stops when the shortest path uses free links only.
+    """
+    if math.dist(start, goal) == 0.0:  # already there (a robot parked from the start)
+        return CentralRoadmap(path=(tuple(start), tuple(goal)), length=0.0, nodes=1, edges=0, considered=frozenset())
+    roadmap = _Roadmap(cs, start, goal, delta)
+    gx, gy = goal
+    pos = roadmap.graph.nodes
+
+    def to_goal(u, _target) -> float:  # admissible and consistent: straight-line distance [m]
+        x, y = pos[u]["pos"]
+        return math.hypot(gx - x, gy - y)
+
+    for _ in range(MAX_REFINEMENTS):
+        try:
+            order = nx.astar_path(roadmap.graph, 0, 1, heuristic=to_goal, weight="weight")
+        except nx.NetworkXNoPath:
+            break
+        links = [(min(a, b), max(a, b)) for a, b in zip(order, order[1:])]
+        roadmap.check([ln for ln in links if roadmap.state[ln] is None])
+        blocked = [ln for ln in links if roadmap.state[ln] is False and roadmap.graph.has_edge(*ln)]
+        if all(roadmap.state[ln] for ln in links):
+            return roadmap.result(order)
+        for ln in blocked:
+            roadmap.refine(*ln)
+        if len(roadmap.points) >= MAX_WAYPOINTS:
+            break
+    return roadmap.result(None)
+
+
+class _Roadmap:
+    """Mutable state of one CA query: waypoints, links with their state (None unchecked, True free, False blocked)."""
+
+    def __init__(self, cs: ConfigurationSpace, start: Point2, goal: Point2, delta: float):
+        self.cs, self.delta = cs, delta
+        self.points: list[np.ndarray] = []
+        self.depth: list[int] = []
+        self.keys: dict[tuple[float, float], int] = {}
+        self.graph = nx.Graph()
+        self.state: dict[tuple[int, int], bool | None] = {}
+        self.considered: set[int] = set()
+        s, g = self.node(np.asarray(start, float), 0), self.node(np.asarray(goal, float), 0)
+        self.link(s, g)
+
+    def node(self, p: np.ndarray, depth: int) -> int:
+        key = (round(float(p[0]), 9), round(float(p[1]), 9))
+        if key not in self.keys:
+            self.keys[key] = len(self.points)
+            self.points.append(np.asarray(p, float))
+            self.depth.append(depth)
+            self.graph.add_node(self.keys[key], pos=(float(p[0]), float(p[1])))
+        return self.keys[key]
+
+    def link(self, a: int, b: int) -> None:
+        if a == b:
+            return
+        ln = (min(a, b), max(a, b))
+        if ln not in self.state:
+            self.state[ln] = None
+            self.graph.add_edge(*ln, weight=math.dist(self.points[a], self.points[b]))
+
+    def check(self, links: list[tuple[int, int]]) -> None:
+        """Check unchecked links in one vectorised call; blocked links stay only while they can be refined."""
+        if not links:
+            return
+        pts = np.asarray(self.points)
+        a, b = np.array([ln[0] for ln in links]), np.array([ln[1] for ln in links])
+        for ln, ok in zip(links, self.cs.segments_free(pts[a], pts[b]).tolist()):
+            self.state[ln] = ok
+            if not ok and max(self.depth[ln[0]], self.depth[ln[1]]) >= MAX_DEPTH:
+                self.graph.remove_edge(*ln)
+
+    def refine(self, a: int, b: int) -> None:
+        """Apply Eq. (1) to the blocked link a -> b as its own baseline and link the waypoints in succession."""
+        self.graph.remove_edge(a, b)
+        pa, pb = self.points[a], self.points[b]
+        depth = max(self.depth[a], self.depth[b]) + 1
+        blockers = self.cs.blocking(tuple(pa), tuple(pb))
+        if depth > 1:
+            blockers = blockers[:1]  # a sub-link: go round its first obstacle; what lies beyond is refined on demand
+        self.considered.update(blockers)
+        previous = [a]
+        for k in blockers:
+            pairs = [(self.node(w_in, depth), self.node(w_out, depth))
+                     for w_in, w_out in offset_waypoints(self.cs, pa, pb, k, self.delta)]
+            if not pairs:
+                continue
+            for u in previous:
+                for w_in, _ in pairs:
+                    self.link(u, w_in)
+            for w_in, w_out in pairs:
+                self.link(w_in, w_out)
+            previous = [w_out for _, w_out in pairs]
+        for u in previous:
+            if u != a:
+                self.link(u, b)
+
+    def result(self, order: list[int] | None) -> CentralRoadmap:
+        """The query's outcome; order is the node sequence of a path whose links are all free, or None."""
+        path = None if order is None else tuple(self.graph.nodes[k]["pos"] for k in order)
+        length = math.inf if order is None else float(sum(self.graph[a][b]["weight"] for a, b in zip(order, order[1:])))
+        return CentralRoadmap(path=path, length=length, nodes=self.graph.number_of_nodes(),
+                              edges=self.graph.number_of_edges(), considered=frozenset(self.considered))
+
+
+class CAPlanner(Planner):
+    """Central Algorithm on obstacles grown by the robot radius; VG fallback where it finds nothing."""
+
+    name = "ca"
+
+    def __init__(self, world, *, clearance: float | None = None):
+        self._clearance = world.robot.radius if clearance is None else clearance
+        self._fallback = None
+        super().__init__(world)
+
+    def _build(self) -> None:
+        self._cspace = ConfigurationSpace.build(self.world.bounds, self.world.obstacle_polygons(), self._clearance)
+
+    @property
+    def cspace(self) -> ConfigurationSpace:
+        return self._cspace
+
+    def _vg(self):
+        if self._fallback is None:
+            self._fallback = VGPlanner(self.world, clearance=self._clearance)
+        return self._fallback
+
+    def _considered_originals(self, merged: frozenset[int]) -> int:
+        return len({i for k in merged for i in self._cspace.members[k]})
+
+    def plan(self, robot_id: str, start: Point2, goal: Point2) -> PathResult:
+        started = time.perf_counter()
+        cs = self._cspace
+        for label, p in (("start", start), ("goal", goal)):
+            if not cs.point_free(p):
+                raise NoPathError(robot_id, f"{label} {list(p)} is closer than {self._clearance:g} m to an obstacle or wall")
+        roadmap = central_roadmap(cs, start, goal, self.world.planner.delta)
+        common = dict(robot_id=robot_id, algorithm=self.name, clearance_m=self._clearance,
+                      safety_distance_m=self._clearance - self.world.robot.radius)
+        if roadmap.path is None:
+            return self._fall_back(robot_id, start, goal, started, roadmap, common)
+        path = drop_short_hops(cs, roadmap.path)
+        return PathResult(
+            path=path, length=path_length(path), obstacles_considered=self._considered_originals(roadmap.considered),
+            graph_nodes=roadmap.nodes, graph_edges=roadmap.edges,
+            planning_time_s=time.perf_counter() - started, **common,
+        )
+
+    def _fall_back(self, robot_id, start, goal, started, roadmap, common) -> PathResult:
+        route = self._vg().graph.query(start, goal)
+        if route is None:
+            raise NoPathError(robot_id, f"no path keeps {self._clearance:g} m from every obstacle")
+        return PathResult(
+            path=route.path, length=route.length, obstacles_considered=len(self.world.obstacles),
+            graph_nodes=route.graph_nodes, graph_edges=route.graph_edges,
+            planning_time_s=time.perf_counter() - started, fell_back=True,
+            note=f"{self.name.upper()} waypoints ({roadmap.nodes} nodes) gave no path; VG answered",
+            **common,
+        )

@@ -1,0 +1,203 @@
+"""Reduced visibility graph on networkx: tangent edges between convex grown corners, built once per world.
+
+Only edges a shortest path can use are kept: both ends at convex corners of the grown obstacles and the
+line tangent to the obstacle at both ends. This is the classic reduced (tangent) visibility graph; it gives
+the same shortest paths as the full graph over all vertex pairs with a fraction of the edges. Candidates
+are filtered with numpy and checked with one vectorised STRtree query per block of pairs.
+Node ids are ints 0..n-1 with attribute ``pos``; edges carry ``weight`` = Euclidean length [m].
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import networkx as nx
+import numpy as np
+
+from planner.geometry import TANGENT_TOLERANCE, ConfigurationSpace, Point2, opposite_sides, tangent_at, unit
+
+#: How many candidate pairs are checked per vectorised query (bounds memory on large maps).
+PAIR_BLOCK = 200_000
+
+START, GOAL = "start", "goal"
+
+
+@dataclass(frozen=True)
+class Route:
+    """A shortest path found on a roadmap."""
+
+    path: tuple[Point2, ...]
+    length: float
+    """[m]"""
+    graph_nodes: int
+    graph_edges: int
+
+
+class VisibilityGraph:
+    """The reduced visibility graph of one configuration space; answer many start/goal queries on it."""
+
+    def __init__(self, cspace: ConfigurationSpace):
+        self.cspace = cspace
+        self.points, self._prev, self._next = cspace.corners()
+        self.graph = nx.Graph()
+        for i, p in enumerate(self.points):
+            self.graph.add_node(i, pos=(float(p[0]), float(p[1])))
+        self._add_corner_edges()
+
+    def _add_corner_edges(self) -> None:
+        n = len(self.points)
+        if n < 2:
+            return
+        ua, ub = unit(self._prev - self.points), unit(self._next - self.points)  # obstacle sides at each corner
+        x, y = self.points[:, 0], self.points[:, 1]
+        tol = TANGENT_TOLERANCE
+        rows_per_block = max(1, PAIR_BLOCK // n)
+        for r0 in range(0, n - 1, rows_per_block):
+            rows = np.arange(r0, min(n - 1, r0 + rows_per_block))
+            # all pairs (row, column) of the block at once, broadcast: no gathers over pair index arrays
+            dx, dy = x[None, :] - x[rows, None], y[None, :] - y[rows, None]
+            length = np.hypot(dx, dy)
+            with np.errstate(invalid="ignore", divide="ignore"):
+                ex, ey = dx / length, dy / length
+            ci_a = ex * ua[rows, None, 1] - ey * ua[rows, None, 0]
+            ci_b = ex * ub[rows, None, 1] - ey * ub[rows, None, 0]
+            cj_a = ex * ua[None, :, 1] - ey * ua[None, :, 0]
+            cj_b = ex * ub[None, :, 1] - ey * ub[None, :, 0]
+            tangent = ~opposite_sides(ci_a, ci_b) & ~opposite_sides(cj_a, cj_b)
+            tangent &= np.arange(n)[None, :] > rows[:, None]  # each pair once (column after row)
+            bi, j = np.nonzero(tangent)
+            i = rows[bi]
+            free = self.cspace.segments_free(self.points[i], self.points[j])
+            bi, i, j = bi[free], i[free], j[free]
+            along = np.zeros(len(i), dtype=bool)  # only edges along an obstacle side can run through a row of corners
+            for c in (ci_a, ci_b, cj_a, cj_b):
+                along |= np.abs(c[bi, j]) <= tol
+            keep = np.ones(len(i), dtype=bool)
+            keep[along] = ~self._passes_through_corner(i[along], j[along])
+            self.graph.add_weighted_edges_from(zip(i[keep].tolist(), j[keep].tolist(), length[bi[keep], j[keep]].tolist()))
+
+    def _passes_through_corner(self, i: np.ndarray, j: np.ndarray) -> np.ndarray:
+        """Edges i-j that pass through a third corner: redundant, the two shorter edges via it are kept.
+
+        Rows of racks put dozens of corners on one line; dropping these edges halves the graph without
+        changing any shortest-path length. Edges are grouped by their supporting line (direction and
+        offset, quantised); within a line, an edge is redundant when another endpoint of that line lies
+        strictly between its ends. Quantisation may split a line and leave a redundant edge: that costs
+        speed, never correctness.
+        """
+        through = np.zeros(len(i), dtype=bool)
+        if not len(i):
+            return through
+        a, b = self.points[i], self.points[j]
+        flip = (b[:, 0] < a[:, 0]) | ((b[:, 0] == a[:, 0]) & (b[:, 1] < a[:, 1]))
+        d = np.where(flip[:, None], a - b, b - a)
+        e = unit(d)
+        scale = max(1.0, float(np.abs(self.points).max()))
+        offset = e[:, 0] * a[:, 1] - e[:, 1] * a[:, 0]  # signed distance of the line from the origin [m]
+        keys = np.stack([np.round(e[:, 0] / 1e-9), np.round(e[:, 1] / 1e-9), np.round(offset / (1e-7 * scale))], axis=1)
+        order = np.lexsort(keys.T[::-1])  # edges of one supporting line end up next to each other
+        ta, tb = np.einsum("ij,ij->i", a, e), np.einsum("ij,ij->i", b, e)
+        lo, hi = np.minimum(ta, tb), np.maximum(ta, tb)
+        eps = 1e-9 * scale
+        bounds = np.flatnonzero(np.any(np.diff(keys[order], axis=0) != 0, axis=1)) + 1
+        for members in np.split(order, bounds):
+            if len(members) < 2:
+                continue
+            ts = np.unique(np.concatenate([ta[members], tb[members]]))
+            inside = np.searchsorted(ts, hi[members] - eps) - np.searchsorted(ts, lo[members] + eps, side="right")
+            through[members] = inside > 0
+        return through
+
+    def visible_corners(self, point: Point2) -> tuple[np.ndarray, np.ndarray]:
+        """Corners reachable in a straight free line from point, tangent at the corner: (indices, distances)."""
+        if not len(self.points):
+            return np.zeros(0, dtype=int), np.zeros(0)
+        p = np.asarray(point, dtype=float)
+        cand = np.nonzero(tangent_at(self.points, self._prev, self._next, p[None, :]))[0]
+        d = np.linalg.norm(self.points[cand] - p, axis=1)
+        free = self.cspace.segments_free(np.repeat(p[None, :], len(cand), axis=0), self.points[cand])
+        at_corner = d <= 1e-12
+        keep = free | at_corner
+        return cand[keep], d[keep]
+
+    def query(self, start: Point2, goal: Point2) -> Route | None:
+        """Shortest free path start -> goal (Dijkstra), or None when there is none. start/goal must be free."""
+        if self.cspace.segment_free(start, goal):
+            return Route(path=(tuple(start), tuple(goal)), length=math.dist(start, goal),
+                         graph_nodes=self.graph.number_of_nodes() + 2, graph_edges=self.graph.number_of_edges() + 1)
+        g = self.graph
+        try:
+            for name, point in ((START, start), (GOAL, goal)):
+                g.add_node(name, pos=(float(point[0]), float(point[1])))
+                idx, dist = self.visible_corners(point)
+                g.add_weighted_edges_from(zip([name] * len(idx), idx.tolist(), dist.tolist()))
+            nodes, edges = g.number_of_nodes(), g.number_of_edges()
+            pos = g.nodes
+            gx, gy = pos[GOAL]["pos"]
+
+            def to_goal(u, _target) -> float:  # admissible: straight-line distance [m]
+                x, y = pos[u]["pos"]
+                return math.hypot(gx - x, gy - y)
+
+            try:
+                names = nx.astar_path(g, START, GOAL, heuristic=to_goal, weight="weight")
+            except nx.NetworkXNoPath:
+                return None
+            path = tuple(g.nodes[k]["pos"] for k in names)
+            length = nx.path_weight(g, names, weight="weight")
+            return Route(path=path, length=float(length), graph_nodes=nodes, graph_edges=edges)
+        finally:
+            g.remove_nodes_from([START, GOAL])
+
+
+#: Links shorter than this [m] are merged into their neighbours where the merged link is free (no turn on a hop).
+MIN_HOP = 0.01
+
+
+def drop_short_hops(cspace: ConfigurationSpace, path: Sequence[Point2], *, min_hop: float = MIN_HOP) -> tuple[Point2, ...]:
+    """The path without inner waypoints that sit closer than min_hop [m] to the previous one (where the link skipping them is free).
+
+    >>> from shapely.geometry import box
+    >>> cs = ConfigurationSpace.build((0, 0, 10, 10), [box(4, 4, 6, 6)], 0.5)
+    >>> drop_short_hops(cs, [(1, 1), (3, 1), (3.005, 1.0), (9, 1)])
+    ((1, 1), (3, 1), (9, 1))
+    """
+    out = [tuple(path[0])]
+    for k in range(1, len(path) - 1):
+        if math.dist(out[-1], path[k]) < min_hop and cspace.segment_free(out[-1], path[k + 1]):
+            continue
+        out.append(tuple(path[k]))
+    if len(path) > 1:
+        if len(out) > 1 and math.dist(out[-1], path[-1]) < min_hop and cspace.segment_free(out[-2], path[-1]):
+            out.pop()
+        out.append(tuple(path[-1]))
+    return tuple(out)
+
+
+def shortest_via(cspace: ConfigurationSpace, points: Sequence[Point2], path_len: int, *,
+                 in_order: bool = False) -> tuple[Point2, ...]:
+    """Shortest free path from points[0] to points[path_len - 1] over every free link among the points.
+
+    The first path_len points are a path whose own links are free already (so there always is an answer);
+    any further points are extra candidates. in_order: only links i -> j with i < j, i.e. a subsequence.
+    """
+    pts = np.asarray(points, dtype=float).reshape(-1, 2)
+    if path_len <= 2 and len(pts) <= path_len:
+        return tuple((float(p[0]), float(p[1])) for p in pts)
+    i, j = np.triu_indices(len(pts), k=1)
+    free = cspace.segments_free(pts[i], pts[j]) | ((j == i + 1) & (j < path_len))
+    w = np.linalg.norm(pts[i] - pts[j], axis=1)
+    graph = nx.DiGraph() if in_order else nx.Graph()
+    graph.add_weighted_edges_from(zip(i[free].tolist(), j[free].tolist(), w[free].tolist()))
+    order = nx.dijkstra_path(graph, 0, path_len - 1, weight="weight")
+    return tuple((float(pts[k][0]), float(pts[k][1])) for k in order)
+
+
+def shortest_subsequence(cspace: ConfigurationSpace, path: Sequence[Point2]) -> tuple[Point2, ...]:
+    """The shortest path through a subsequence of the given waypoints (ends kept) whose links are all free.
+
+    Removes redundant waypoints (OCA's last step): Dijkstra over the DAG of free shortcuts i -> j, i < j.
+    """
+    return shortest_via(cspace, path, len(path), in_order=True)

@@ -1,0 +1,39 @@
+"""The benchmarks (benchmarks/, outside the packages) produce their rows: the figures are real, not asserted on time."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+MAPF = ROOT / "worlds" / "maps" / "mapf"
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+import bench_fleet  # noqa: E402
+import bench_maps  # noqa: E402
+import bench_planners  # noqa: E402
+
+
+def test_fleet_benchmark_rows():
+    (row,) = bench_fleet.fleet_benchmark(sizes=(10,), seeds=(2,))
+    assert row["robots"] == 10 and row["algorithm"] == "vg"
+    assert set(row) >= {"time_s", "sum_ratio", "makespan_ratio", "conflicts_found", "waiting_s", "corrections"}
+    assert row["sum_ratio"] >= 1.0 - 1e-9  # the lower bound is a bound
+
+
+def test_import_benchmark_rows():
+    rows = bench_maps.import_benchmark(mapf_dir=MAPF, grid_size=128, repeat=1)
+    by_case = {r["case"]: r for r in rows}
+    assert len(by_case) == 6
+    warehouse = by_case["mapf warehouse-10-20-10-2-1 polygons"]
+    assert (warehouse["cells"], warehouse["vertices_exact"], warehouse["vertices_world"], warehouse["obstacles"]) == (10143, 808, 816, 202)
+    exact = by_case["synthetic 128x128 blobs polygons (tolerance 0 cell)"]
+    simple = by_case["synthetic 128x128 blobs polygons (tolerance 1 cell)"]
+    assert exact["cells"] == 128 * 128 and exact["vertices_exact"] == simple["vertices_exact"]
+    assert simple["vertices_simplified"] < exact["vertices_simplified"]
+
+
+def test_rack_warehouse_has_four_grown_vertices_per_rack():
+    world = bench_planners.rack_warehouse(30, queries=3)
+    assert len(world.obstacles) == 30 and len(world.robots) == 3
+    assert bench_planners.peer_case(world, name="w")["vertices"] == 4 * 30

@@ -1,0 +1,152 @@
+"""Physics runs: shipped worlds pass, the checks catch contacts and missing waits, runs are deterministic."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import pytest
+
+from planner import load_world
+from planner.fleet.schedule import ScheduleSettings, timed_path
+from planner.fleet.scheduler import plan_fleet
+from planner.plan import FleetPlan, RobotPlan
+from planner.world import world_from_dict
+from sim.config import SimConfig
+from sim.robot import Robot
+from sim.simulation import simulate
+
+WORLDS = sorted(Path(__file__).resolve().parents[2].glob("worlds/*.json"))
+assert len(WORLDS) >= 10, "the shipped worlds were not found: tests over them would silently vanish"
+TOLERANCE = SimConfig().physics.arrival_tolerance_s
+
+
+def small_world(obstacles=(), robots=None, **extra):
+    data = {"name": "small", "bounds": [0, 0, 10, 10], "obstacles": list(obstacles),
+            "robots": robots or [{"id": "r", "start": [1, 5], "goal": [9, 5]}]}
+    data.update(extra)
+    return world_from_dict(data)
+
+
+def timed_plan(world, paths, *, algorithm="test"):
+    """Plans built by hand from paths with the planner's own timing (no conflict resolution)."""
+    robots = []
+    for task, path in zip(world.robots, paths):
+        s = timed_path(path, world.robot, ScheduleSettings(), start_heading=task.start_heading)
+        length = sum(math.dist(a, b) for a, b in zip(path, path[1:]))
+        robots.append(RobotPlan(task.id, s.points, s.times, length, task.start_heading))
+    return FleetPlan(world.name, algorithm, tuple(robots))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("path", WORLDS, ids=[p.stem for p in WORLDS])
+def test_every_shipped_world_runs_clean(path):
+    world = load_world(path)
+    plan = plan_fleet(world)
+    result = simulate(world, plan)
+    assert result.robot_obstacle_contacts == 0, result.contact_events
+    assert result.robot_robot_contacts == 0, result.contact_events
+    for r in result.robots:
+        assert r.reached, r.id
+        assert r.max_arrival_deviation_s <= TOLERANCE, r.id
+        assert r.min_obstacle_clearance_m >= -0.001, r.id  # at most solver-level (< 1 mm) penetration
+    assert result.passed, result.failures
+
+
+@pytest.mark.slow
+def test_single_robot_straight_line_measured_in_physics(monkeypatch):
+    world = small_world()
+    plan = timed_plan(world, [[(1.0, 5.0), (9.0, 5.0)]])
+    wheel = []
+    drive = Robot.drive
+
+    def recording(self, left, right):
+        wheel.extend(abs(w) for w in self.wheel_speeds())  # measured, not commanded
+        drive(self, left, right)
+
+    monkeypatch.setattr(Robot, "drive", recording)
+    result = simulate(world, plan)
+    r = result.robots[0]
+    assert result.passed, result.failures
+    assert plan.robots[0].arrival_time == pytest.approx(9.0)  # 1 s up, 7 s at 1 m/s, 1 s down
+    assert r.arrival_time_s == pytest.approx(9.0, abs=0.2)
+    assert r.distance_travelled_m == pytest.approx(8.0, abs=0.03)
+    assert r.min_obstacle_clearance_m == pytest.approx(1.0 - 0.3, abs=0.01)  # start and goal 1 m from a wall
+    assert r.min_robot_clearance_m is None
+    assert max(wheel) <= world.robot.max_wheel_speed * 1.01
+
+
+@pytest.mark.slow
+def test_l_turn_and_curve_in_physics():
+    world = small_world(robots=[{"id": "l", "start": [1, 1], "goal": [8, 8], "start_heading": 0.0},
+                                {"id": "c", "start": [5, 2], "goal": [5, 8], "start_heading": 0.0}])
+    curve = [(5.0 + 3.0 * math.sin(a), 5.0 - 3.0 * math.cos(a)) for a in [k * math.pi / 30 for k in range(31)]]
+    plan = timed_plan(world, [[(1.0, 1.0), (8.0, 1.0), (8.0, 8.0)], curve])
+    result = simulate(world, plan)
+    assert result.robot_robot_contacts == 0 and result.robot_obstacle_contacts == 0
+    for r in result.robots:
+        assert r.reached and r.max_arrival_deviation_s <= TOLERANCE, (r.id, r.max_arrival_deviation_s)
+    assert result.robots[0].distance_travelled_m == pytest.approx(14.0, abs=0.05)
+    assert result.robots[1].distance_travelled_m == pytest.approx(30 * 2 * 3.0 * math.sin(math.pi / 60), abs=0.05)
+
+
+@pytest.mark.slow
+def test_driving_into_an_obstacle_is_caught():
+    world = small_world(obstacles=[{"id": "crate", "box": {"center": [5, 5], "size": [1, 1]}}],
+                        robots=[{"id": "r", "start": [1, 5], "goal": [9, 5.0]}])
+    # a plan straight through the crate: the robot is stopped by it and never arrives
+    plan = timed_plan(world, [[(1.0, 5.0), (9.0, 5.0)]])
+    result = simulate(world, plan, time_limit_s=15.0)
+    assert result.robot_obstacle_contacts >= 1
+    event = result.contact_events[0]
+    assert (event["kind"], event["a"], event["b"]) == ("robot_obstacle", "r", "crate")
+    assert event["position"][0] == pytest.approx(4.5, abs=0.02)  # the crate's west face
+    assert not result.robots[0].reached
+    assert result.robots[0].min_obstacle_clearance_m <= 0.0
+    assert not result.passed and any("robot-obstacle" in f for f in result.failures)
+
+
+@pytest.mark.slow
+def test_removing_the_waits_lets_robots_collide():
+    world = small_world(robots=[{"id": "a", "start": [1, 5], "goal": [9, 5]}, {"id": "b", "start": [5, 1], "goal": [5, 9]}])
+    resolved = plan_fleet(world)
+    lone = plan_fleet(world, resolve=False)  # the same paths and timing without the fleet's waits
+    assert any(r.arrival_time > l.arrival_time + 0.5 for r, l in zip(resolved.robots, lone.robots))
+    good = simulate(world, resolved)
+    assert good.passed, good.failures
+    assert good.robot_robot_contacts == 0 and min(r.min_robot_clearance_m for r in good.robots) > 0.0
+    bad = simulate(world, lone)
+    assert bad.robot_robot_contacts >= 1
+    assert {bad.contact_events[0]["a"], bad.contact_events[0]["b"]} == {"a", "b"}
+    assert not bad.passed
+
+
+@pytest.mark.slow
+def test_same_world_and_seed_give_the_same_metrics():
+    world = small_world(robots=[{"id": "a", "start": [1, 5], "goal": [9, 5]}, {"id": "b", "start": [5, 1], "goal": [5, 9]}],
+                        sim={"start_position_noise": 0.02})
+    plan = plan_fleet(world)
+
+    def metrics(seed):
+        m = simulate(world, plan, seed=seed).to_metrics()
+        m.pop("wall_time_s"), m.pop("real_time_factor")
+        return m
+
+    first = metrics(7)
+    assert metrics(7) == first
+    assert metrics(8) != first  # the seed does reach the run (start offsets)
+
+
+@pytest.mark.slow
+def test_a_start_touching_an_obstacle_is_exempt_only_until_the_robot_leaves():
+    world = small_world(obstacles=[{"id": "wall_block", "box": {"center": [2.0, 5.0], "size": [1.0, 2.0]}}],
+                        robots=[{"id": "r", "start": [2.8, 5.0], "goal": [5.0, 5.0]}])  # starts touching (0.3 m)
+    away = timed_plan(world, [[(2.8, 5.0), (5.0, 5.0)]])
+    result = simulate(world, away)
+    assert result.passed, result.failures
+    assert result.robots[0].min_obstacle_clearance_m == pytest.approx(0.0, abs=1e-3)
+    # away and back into the block: that touch is counted
+    back = timed_plan(world, [[(2.8, 5.0), (4.0, 5.0), (2.2, 5.0)]])
+    result = simulate(world, back, time_limit_s=12.0)
+    assert result.robot_obstacle_contacts >= 1
+    assert result.contact_events[0]["time_s"] > 2.0 and result.contact_events[0]["b"] == "wall_block"
