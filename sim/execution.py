@@ -1,0 +1,307 @@
+"""The execution layer: an action dependency graph built from the conflict-free fleet plan, and the gate that
+holds a robot before a motion whose predecessors are not done.
+
+After Hönig et al., "Persistent and Robust Execution of MAPF Schedules in Warehouses" (RA-L 2019), in
+continuous space and time, with the sparse (dominance-reduced) edge set of arXiv 2412.01277:
+
+* Each robot's timed path is cut into pieces: a straight drive or a stay (a turn in place or a wait) between
+  two consecutive plan vertices, over its planned time interval [t0, t1].
+* Two pieces of two robots whose swept footprints come within ``2 radius + margin`` (centre distance of the
+  swept segments below that, the fleet's conflict distance; shapely's STRtree ``dwithin`` then exact
+  distances) are *ordered*: if one ends, in the plan, before the other starts, an edge says the later robot
+  may not pass its plan point at the later piece's start until the earlier robot has reached its plan point
+  at the earlier piece's end (finished it, and so left the shared region). Pieces whose planned intervals
+  overlap (a robot following another, a crossing grazed at the allowed distance) are split at their time
+  midpoint, the longer first, until every close pair is ordered; past MAX_SPLIT_DEPTH halvings the pair is
+  ordered start-to-start (the earlier starter first), counted in ``fallback_pairs``.
+* Every edge goes from a plan time to a plan time no earlier, and a robot may always reach the plan point
+  it is held at, so the graph is acyclic by construction and execution cannot deadlock
+  (``DependencyGraph.check_acyclic`` verifies it).
+* Between two robots an edge implied by a stronger one (it asks the first robot to have come less far, for a
+  point of the second robot no earlier) is dropped.
+
+At run time (``ExecutionGate``), each robot follows its own schedule clock. A robot's clock runs with
+simulated time but never beyond the first plan time whose predecessors are not done; the controller gets a
+hold point (the plan position at that time) it must not drive past. While held, the clock stands still, so the
+robot's schedule is shifted by the delay it inherited and schedule keeping does not make it race to catch up.
+A predecessor is done when its robot's measured progress along its path reaches the plan position at that
+time (and, inside a stay, its own clock has reached the time too). ``open`` mode is the baseline without
+coordination: every clock is the simulated time.
+"""
+
+from __future__ import annotations
+
+import bisect
+import graphlib
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+import shapely
+
+from planner.plan import RobotPlan
+
+#: Execution modes: "adg" (dependency graph, the default) or "open" (every robot on its own clock).
+EXECUTION_MODES = ("adg", "open")
+#: Halvings of an overlapping close pair before it is ordered start-to-start.
+MAX_SPLIT_DEPTH = 40
+#: While ordering an overlapping close pair by halving it, a sub-pair that keeps the distance less this
+#: [m] whatever the timing needs no edge: under delays the robots keep at least 2 radius + margin - this.
+GRAZE_TOLERANCE = 0.01
+#: Progress slack [m]: a robot within this of a plan point along its path has reached it.
+PROGRESS_TOLERANCE = 0.01
+#: Time slack [s] comparing planned times.
+TIME_EPS = 1e-9
+
+
+class Dependency(NamedTuple):
+    """Robot ``then`` may not pass its plan point at ``then_time`` [s] before robot ``first`` has reached its
+    plan point at ``first_time`` [s]."""
+
+    first: int
+    first_time: float
+    then: int
+    then_time: float
+
+
+@dataclass(frozen=True)
+class DependencyGraph:
+    """The ordering of a fleet plan: dependencies between robots' plan times, and how they were found."""
+
+    robots: tuple[str, ...]
+    edges: tuple[Dependency, ...]
+    pieces: int
+    """Pieces (drives and stays) the plans were cut into."""
+    close_pairs: int
+    """Pairs of pieces of two robots whose swept footprints come within the distance (before splitting)."""
+    splits: int
+    """Piece halvings done to order overlapping close pairs."""
+    fallback_pairs: int
+    """Close pairs still overlapping after MAX_SPLIT_DEPTH halvings, ordered start-to-start."""
+    build_time_s: float
+
+    def incoming(self, robot: int) -> list[Dependency]:
+        """The dependencies robot waits on, by its plan time."""
+        return sorted((e for e in self.edges if e.then == robot), key=lambda e: (e.then_time, e.first))
+
+    def check_acyclic(self) -> None:
+        """Raise RuntimeError if execution could deadlock: a cycle among the events "robot reached plan time"
+        and "robot passed it", linked by each robot's own time order and by the dependencies (first reached
+        -> then passed). There is none by construction: every link goes forward in plan time."""
+        events: dict[int, set[float]] = {}
+        for e in self.edges:
+            events.setdefault(e.first, set()).add(e.first_time)
+            events.setdefault(e.then, set()).add(e.then_time)
+        sorter: graphlib.TopologicalSorter = graphlib.TopologicalSorter()
+        for robot, times in events.items():
+            ordered = sorted(times)
+            for k, t in enumerate(ordered):
+                sorter.add((robot, t, "passed"), (robot, t, "reached"))
+                if k:
+                    sorter.add((robot, t, "reached"), (robot, ordered[k - 1], "passed"))
+        for e in self.edges:
+            sorter.add((e.then, e.then_time, "passed"), (e.first, e.first_time, "reached"))
+        try:
+            sorter.prepare()
+        except graphlib.CycleError as exc:
+            raise RuntimeError(f"the execution graph has a cycle: {exc.args[1]}") from None
+
+    def to_dict(self) -> dict:
+        """The figures metrics.json reports."""
+        return {"dependencies": len(self.edges), "pieces": self.pieces, "close_pairs": self.close_pairs,
+                "splits": self.splits, "fallback_pairs": self.fallback_pairs,
+                "build_time_s": round(self.build_time_s, 4)}
+
+
+def _segments(p0: np.ndarray, p1: np.ndarray) -> np.ndarray:
+    """Shapely segments from rows of start and end points (a stay is a zero-length segment)."""
+    return shapely.linestrings(np.stack([p0, p1], axis=1))
+
+
+def build_dependency_graph(plans: Sequence[RobotPlan], distance: float, *,
+                           graze: float = GRAZE_TOLERANCE) -> DependencyGraph:
+    """The dependency graph of a conflict-free fleet plan for the centre distance [m] (2 radius + margin).
+
+    Pairs of pieces whose swept segments come closer than ``distance`` are ordered; while ordering an
+    overlapping pair by halving it, a sub-pair that keeps ``distance - graze`` [m] whatever the timing needs no
+    edge, so under any delays the robots keep at least distance - graze apart where their plans come close.
+    """
+    started = time.perf_counter()
+    robot, t0, t1, p0, p1 = [], [], [], [], []
+    for i, plan in enumerate(plans):
+        pts = np.asarray(plan.path, dtype=float).reshape(-1, 2)
+        ts = np.asarray(plan.times, dtype=float)
+        k = np.flatnonzero(np.diff(ts) > TIME_EPS)
+        robot.append(np.full(len(k), i))
+        t0.append(ts[k])
+        t1.append(ts[k + 1])
+        p0.append(pts[k])
+        p1.append(pts[k + 1])
+    robot, t0, t1 = np.concatenate(robot), np.concatenate(t0), np.concatenate(t1)
+    p0, p1 = np.concatenate(p0).reshape(-1, 2), np.concatenate(p1).reshape(-1, 2)
+    firsts: list[np.ndarray] = []
+    splits = fallbacks = close = 0
+    if len(robot):
+        geoms = _segments(p0, p1)
+        # candidates: bounding boxes grown by the distance overlap (cheap), then exact distances
+        lo, hi = np.minimum(p0, p1) - distance, np.maximum(p0, p1) + distance
+        boxes = shapely.box(lo[:, 0], lo[:, 1], hi[:, 0], hi[:, 1])
+        left, right = shapely.STRtree(boxes).query(boxes)
+        keep = (left < right) & (robot[left] != robot[right])
+        left, right = left[keep], right[keep]
+        near = shapely.distance(geoms[left], geoms[right]) < distance
+        left, right = left[near], right[near]
+        close = int(len(left))
+        # Pair state: robot, interval and end points of both sides (a: the left piece, b: the right one).
+        a = [robot[left], t0[left], t1[left], p0[left], p1[left]]
+        b = [robot[right], t0[right], t1[right], p0[right], p1[right]]
+        depth = 0
+        while len(a[0]):
+            before = a[2] <= b[1] + TIME_EPS
+            after = (b[2] <= a[1] + TIME_EPS) & ~before
+            # columns: first robot, first time, then robot, then time (never before the first time)
+            firsts.append(np.column_stack([a[0][before], a[2][before], b[0][before],
+                                           np.maximum(b[1][before], a[2][before])]))
+            firsts.append(np.column_stack([b[0][after], b[2][after], a[0][after],
+                                           np.maximum(a[1][after], b[2][after])]))
+            rest = ~before & ~after
+            a = [col[rest] for col in a]
+            b = [col[rest] for col in b]
+            if not len(a[0]):
+                break
+            if depth >= MAX_SPLIT_DEPTH:  # never seen with graze > 0 on a conflict-free plan; kept monotone
+                fallbacks = int(len(a[0]))
+                a_first = (a[1] < b[1]) | ((a[1] == b[1]) & (a[0] < b[0]))
+                firsts.append(np.column_stack([np.where(a_first, a[0], b[0]), np.minimum(a[1], b[1]),
+                                               np.where(a_first, b[0], a[0]), np.maximum(a[1], b[1])]))
+                break
+            splits += int(len(a[0]))
+            a, b = _halve(a, b)
+            keep = shapely.distance(_segments(a[3], a[4]), _segments(b[3], b[4])) < distance - graze
+            a = [col[keep] for col in a]
+            b = [col[keep] for col in b]
+            depth += 1
+    table = sparse_table(np.concatenate(firsts) if firsts else np.zeros((0, 4)))
+    edges = [Dependency(int(f), ft, int(th), tt) for f, ft, th, tt in table.tolist()]
+    return DependencyGraph(robots=tuple(p.id for p in plans), edges=tuple(edges), pieces=len(robot),
+                           close_pairs=close, splits=splits, fallback_pairs=fallbacks,
+                           build_time_s=time.perf_counter() - started)
+
+
+def _halve(a: list[np.ndarray], b: list[np.ndarray]) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """Each pair becomes two: the side with the longer planned interval is cut at its time midpoint."""
+    split_a = (a[2] - a[1]) >= (b[2] - b[1])
+
+    def cut(side: list[np.ndarray], rows: np.ndarray) -> tuple[list[np.ndarray], list[np.ndarray]]:
+        r, s0, s1, q0, q1 = (col[rows] for col in side)
+        mid = 0.5 * (s0 + s1)
+        qm = 0.5 * (q0 + q1)  # linear motion: the time midpoint is the point midway
+        return [r, s0, mid, q0, qm], [r, mid, s1, qm, q1]
+
+    def take(side: list[np.ndarray], rows: np.ndarray) -> list[np.ndarray]:
+        return [col[rows] for col in side]
+
+    a_lo, a_hi = cut(a, split_a)
+    b_lo, b_hi = cut(b, ~split_a)
+    new_a = [np.concatenate(cols) for cols in zip(a_lo, a_hi, take(a, ~split_a), take(a, ~split_a), strict=True)]
+    new_b = [np.concatenate(cols) for cols in zip(take(b, split_a), take(b, split_a), b_lo, b_hi, strict=True)]
+    return new_a, new_b
+
+
+def sparse_table(table: np.ndarray) -> np.ndarray:
+    """Drop every dependency implied by another between the same two robots: rows (first, first_time, then,
+    then_time); (first_time, then_time) is implied by (f', t') when f' >= first_time and t' <= then_time (the
+    other asks the first robot to have come farther, for an earlier point of the second). Sorted by then,
+    then_time.
+
+    >>> sparse_table(np.array([[0, 1.0, 1, 5.0], [0, 2.0, 1, 4.0], [0, 3.0, 1, 6.0], [2, 1.0, 1, 5.0]])).tolist()
+    [[0.0, 2.0, 1.0, 4.0], [2.0, 1.0, 1.0, 5.0], [0.0, 3.0, 1.0, 6.0]]
+    """
+    if not len(table):
+        return table.reshape(0, 4)
+    first, ftime, then, ttime = table.T
+    order = np.lexsort((-ftime, ttime, first, then))
+    first, ftime, then, ttime = first[order], ftime[order], then[order], ttime[order]
+    group = np.concatenate([[0], np.cumsum((np.diff(first) != 0) | (np.diff(then) != 0))])
+    # running maximum of first_time within each (then, first) group: offset the groups so one accumulate serves
+    span = float(np.max(np.abs(ftime))) * 2 + 1.0
+    running = np.maximum.accumulate(ftime + group * span) - group * span
+    previous = np.concatenate([[-np.inf], running[:-1]])
+    previous[np.concatenate([[True], group[1:] != group[:-1]])] = -np.inf
+    keep = ftime > previous + TIME_EPS
+    out = np.column_stack([first, ftime, then, ttime])[keep]
+    return out[np.lexsort((out[:, 1], out[:, 0], out[:, 3], out[:, 2]))]
+
+
+class _Schedule:
+    """One robot's planned progress: arc length [m] at plan time, and where its stays are."""
+
+    def __init__(self, plan: RobotPlan):
+        pts = np.asarray(plan.path, dtype=float).reshape(-1, 2)
+        steps = np.hypot(*np.diff(pts, axis=0).T) if len(pts) > 1 else np.zeros(0)
+        self.times = [float(t) for t in plan.times]
+        self.arcs = [float(s) for s in np.concatenate([[0.0], np.cumsum(steps)])]
+
+    def arc(self, t: float) -> float:
+        """Planned arc length [m] at plan time t [s]."""
+        k = bisect.bisect_right(self.times, t)
+        if k == 0:
+            return self.arcs[0]
+        if k == len(self.times):
+            return self.arcs[-1]
+        t0, t1 = self.times[k - 1], self.times[k]
+        return self.arcs[k - 1] + (self.arcs[k] - self.arcs[k - 1]) * (t - t0) / (t1 - t0)
+
+    def stays_at(self, t: float) -> bool:
+        """Whether the plan stands still just before plan time t (inside or at the end of a stay)."""
+        return t > self.times[0] + TIME_EPS and abs(self.arc(t) - self.arc(t - 1e-6)) < 1e-12
+
+
+class ExecutionGate:
+    """Per-robot schedule clocks and hold points from a dependency graph (``open`` mode: no holds)."""
+
+    def __init__(self, plans: Sequence[RobotPlan], graph: DependencyGraph | None):
+        self.schedules = [_Schedule(p) for p in plans]
+        self.clock = [0.0] * len(plans)
+        """Each robot's schedule clock [s] (plan time): simulated time minus the delay it inherited."""
+        self.held_s = [0.0] * len(plans)
+        """Seconds [s] each robot's clock stood still waiting for a predecessor (dependency_wait_s)."""
+        self.progress = [0.0] * len(plans)
+        self._pending = [graph.incoming(i) if graph is not None else [] for i in range(len(plans))]
+        self._next = [0] * len(plans)
+        self.holding = [False] * len(plans)
+        """Whether each robot's clock is held now."""
+
+    def reached(self, robot: int, plan_time: float) -> bool:
+        """Whether robot has physically reached its plan point at plan_time (and waited there long enough)."""
+        sched = self.schedules[robot]
+        if self.progress[robot] + PROGRESS_TOLERANCE < sched.arc(plan_time):
+            return False
+        return not sched.stays_at(plan_time) or self.clock[robot] + TIME_EPS >= plan_time
+
+    def hold_time(self, robot: int) -> float:
+        """The first plan time of robot whose predecessors are not all done (inf: none)."""
+        pending, k = self._pending[robot], self._next[robot]
+        while k < len(pending) and self.reached(pending[k].first, pending[k].first_time):
+            k += 1
+        self._next[robot] = k
+        return pending[k].then_time if k < len(pending) else math.inf
+
+    def advance(self, dt: float, progress: Sequence[float]) -> list[float | None]:
+        """Move every clock on by dt [s] as far as its dependencies allow, given each robot's measured progress
+        along its path [m]; returns each robot's hold point as arc length [m] (None: free to go)."""
+        for i, s in enumerate(progress):
+            self.progress[i] = max(self.progress[i], float(s))
+        limits = [self.hold_time(i) for i in range(len(self.clock))]
+        holds: list[float | None] = []
+        for i, limit in enumerate(limits):
+            old = self.clock[i]
+            new = max(old, min(old + dt, limit))
+            self.held_s[i] += dt - (new - old)
+            self.clock[i] = new
+            self.holding[i] = new < old + dt - TIME_EPS
+            holds.append(None if math.isinf(limit) else self.schedules[i].arc(limit))
+        return holds

@@ -1,0 +1,169 @@
+"""The execution layer without physics: the dependency graph orders every close pair, is acyclic, and the gate
+holds robots so that a stalled robot is never run into (checked by an independent sampler), while open
+execution lets the same stall bring robots together (the negative control)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from planner import load_world, plan_fleet
+from planner.plan import RobotPlan
+from planner.scenarios import warehouse
+from sim.execution import GRAZE_TOLERANCE, Dependency, DependencyGraph, ExecutionGate, build_dependency_graph
+from sim.faults import Fault, random_stalls
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def positions(plan: RobotPlan, t: np.ndarray) -> np.ndarray:
+    """The plan's position at each time (linear between vertices; at the start before, at the goal after)."""
+    ts = np.asarray(plan.times, dtype=float)
+    pts = np.asarray(plan.path, dtype=float)
+    return np.column_stack([np.interp(t, ts, pts[:, 0]), np.interp(t, ts, pts[:, 1])])
+
+
+@pytest.fixture(scope="module")
+def fleets():
+    out = {}
+    for name, world in (("warehouse", load_world(ROOT / "worlds" / "warehouse.json")),
+                        ("random-20", warehouse(20, seed=3, algorithm="oca"))):
+        plan = plan_fleet(world)
+        distance = 2 * world.robot.radius + plan.schedule.margin
+        out[name] = (plan, distance, build_dependency_graph(plan.robots, distance))
+    return out
+
+
+@pytest.mark.parametrize("name", ["warehouse", "random-20"])
+def test_the_graph_is_acyclic(fleets, name):
+    plan, _, graph = fleets[name]
+    graph.check_acyclic()
+    assert graph.fallback_pairs == 0 and len(graph.edges) > 0
+    assert all(e.first_time <= e.then_time + 1e-9 for e in graph.edges)  # edges follow planned time
+
+
+def test_the_acyclic_check_can_fail():
+    """Negative control: a hand-made pair of dependencies that wait on each other is a deadlock."""
+    graph = DependencyGraph(("a", "b"), (Dependency(0, 5.0, 1, 1.0), Dependency(1, 5.0, 0, 1.0)), 0, 0, 0, 0, 0.0)
+    with pytest.raises(RuntimeError, match="cycle"):
+        graph.check_acyclic()
+
+
+@pytest.mark.parametrize("name", ["warehouse", "random-20"])
+def test_every_pair_of_robots_whose_plans_come_close_is_ordered(fleets, name):
+    """Independent sampler: whenever robot i is at a point at time ti and robot j comes within
+    2 radius + margin - graze of that point later, at tj > ti, some dependency makes j wait there until i has
+    come that far: (i, f) -> (j, t) with f >= ti and t <= tj."""
+    plan, distance, graph = fleets[name]
+    horizon = max(r.arrival_time for r in plan.robots)
+    t = np.arange(0.0, horizon + 0.1, 0.1)
+    pos = [positions(r, t) for r in plan.robots]
+    edges: dict[tuple[int, int], np.ndarray] = {}
+    for e in graph.edges:
+        edges.setdefault((e.first, e.then), []).append((e.first_time, e.then_time))
+    checked = 0
+    for i in range(len(plan.robots)):
+        for j in range(len(plan.robots)):
+            if i == j:
+                continue
+            d = np.hypot(pos[i][:, None, 0] - pos[j][None, :, 0], pos[i][:, None, 1] - pos[j][None, :, 1])
+            ki, kj = np.nonzero((d < distance - GRAZE_TOLERANCE) & (t[:, None] < t[None, :]))
+            # moments after a robot parked for ever at its goal need nothing: it never moves again
+            moving = t[ki] < plan.robots[i].arrival_time
+            ki, kj = ki[moving], kj[moving]
+            if not len(ki):
+                continue
+            pairs = np.asarray(edges.get((i, j), []), dtype=float).reshape(-1, 2)
+            assert len(pairs), (plan.robots[i].id, plan.robots[j].id)
+            ok = ((pairs[None, :, 0] >= t[ki, None] - 1e-9) & (pairs[None, :, 1] <= t[kj, None] + 1e-9)).any(axis=1)
+            assert ok.all(), (plan.robots[i].id, plan.robots[j].id, t[ki[~ok][:3]], t[kj[~ok][:3]])
+            checked += len(ki)
+    assert checked > 100  # the fleets do share space
+
+
+def kinematic_run(plan, graph, faults, *, dt=0.05):
+    """Robots that track their schedule clock perfectly, except that a stalled robot stops and afterwards
+    catches up at twice the plan's pace; the gate (graph) or no gate (None) sets the clocks. Returns the
+    positions over time and the gate."""
+    n = len(plan.robots)
+    gate = ExecutionGate(plan.robots, graph)
+    phys = [0.0] * n  # the plan time each robot has physically reached
+    horizon = max(r.arrival_time for r in plan.robots) + sum(f.duration_s for f in faults) + 30.0
+    index = {r.id: k for k, r in enumerate(plan.robots)}
+    trace = []
+    t = 0.0
+    while t < horizon:
+        progress = [gate.schedules[k].arc(phys[k]) for k in range(n)]
+        if graph is None:
+            gate.clock = [t] * n
+        else:
+            gate.advance(dt, progress)
+        for k in range(n):
+            if any(f.active(t) and index[f.robot] == k for f in faults):
+                continue
+            phys[k] = min(gate.clock[k], phys[k] + (2 * dt if phys[k] < gate.clock[k] - dt else dt))
+        trace.append([positions(plan.robots[k], np.array([phys[k]]))[0] for k in range(n)])
+        if graph is not None:  # the invariant: no robot beyond a plan point whose predecessors are not done
+            for e in graph.edges:
+                if gate.schedules[e.then].arc(phys[e.then]) > gate.schedules[e.then].arc(e.then_time) + 1e-6:
+                    assert gate.reached(e.first, e.first_time), e
+        t += dt
+    return np.asarray(trace), gate
+
+
+def min_gap(trace: np.ndarray) -> float:
+    n = trace.shape[1]
+    best = math.inf
+    for i in range(n):
+        for j in range(i + 1, n):
+            best = min(best, float(np.min(np.hypot(*(trace[:, i] - trace[:, j]).T))))
+    return best
+
+
+def test_a_stall_is_waited_for_under_adg_and_run_into_under_open(fleets):
+    plan, distance, graph = fleets["warehouse"]
+    # dock2 stopped for 6 s at t = 8 s: under open execution a robot that passes its place later drives into it
+    found = None
+    for robot in plan.robots:
+        for start in (4.0, 8.0, 12.0):
+            stall = [Fault(robot.id, "stall", start, 6.0)]
+            open_trace, _ = kinematic_run(plan, None, stall)
+            if min_gap(open_trace) < 2 * 0.3:
+                found = stall
+                break
+        if found:
+            break
+    assert found is not None, "no single stall makes open execution collide: the negative control is missing"
+    adg_trace, gate = kinematic_run(plan, graph, found)
+    assert min_gap(adg_trace) >= distance - GRAZE_TOLERANCE - 0.05  # sampled every 0.05 s at <= 1 m/s
+    assert max(gate.held_s) > 0.5  # somebody did wait for the stalled robot
+
+
+def test_seeded_random_stalls_never_bring_robots_together_under_adg(fleets):
+    plan, distance, graph = fleets["random-20"]
+    makespan = max(r.arrival_time for r in plan.robots)
+    for seed in range(3):
+        faults = random_stalls(3, [r.id for r in plan.robots], makespan, seed=seed)
+        trace, _ = kinematic_run(plan, graph, faults)
+        assert min_gap(trace) >= distance - GRAZE_TOLERANCE - 0.05, (seed, faults)
+
+
+def test_without_faults_adg_holds_nobody_long(fleets):
+    """On the nominal plan the dependencies are met in time: clocks stay within a control step of real time."""
+    plan, _, graph = fleets["random-20"]
+    _, gate = kinematic_run(plan, graph, [])
+    assert max(gate.held_s) <= 0.1
+
+
+def test_a_stay_is_satisfied_only_when_its_time_has_come():
+    """A robot waiting at a vertex has reached a plan time inside the wait only once its own clock has."""
+    plan = RobotPlan("a", ((0.0, 0.0), (1.0, 0.0), (1.0, 0.0), (2.0, 0.0)), (0.0, 1.0, 3.0, 4.0), 2.0)
+    gate = ExecutionGate([plan], None)
+    gate.progress = [1.0]
+    gate.clock = [1.5]
+    assert gate.reached(0, 1.0) and not gate.reached(0, 2.5)
+    gate.clock = [2.5]
+    assert gate.reached(0, 2.5) and not gate.reached(0, 3.5)
