@@ -361,3 +361,12 @@ def wall_clearance(path: Sequence[Point2], bounds: Sequence[float]) -> float:
     pts = np.asarray(path, dtype=float)
     xmin, ymin, xmax, ymax = bounds
     return float(np.min(np.concatenate([pts[:, 0] - xmin, xmax - pts[:, 0], pts[:, 1] - ymin, ymax - pts[:, 1]])))
+
+
+def wrap_angle(angle: float) -> float:
+    """The angle [rad] wrapped to [-pi, pi) (the one angle wrap of the planner's timing and the simulator).
+
+    >>> wrap_angle(3 * math.pi / 2) == -math.pi / 2, wrap_angle(math.pi) == -math.pi, wrap_angle(-0.5)
+    (True, True, -0.5)
+    """
+    return float((angle + math.pi) % (2.0 * math.pi) - math.pi)

@@ -1,6 +1,8 @@
-"""Differential-drive kinematics: body velocities to wheel speeds and back, saturation, and exact unicycle motion.
+"""Differential-drive kinematics: body velocities to wheel speeds and back, saturation, exact unicycle motion, and
+the yaw of a measured orientation.
 
-Pure math (no pybullet), so the controller can be tested with plain numbers.
+Pure math (no pybullet), so the controller can be tested with plain numbers; angles wrap with
+``planner.geometry.wrap_angle``.
 
 >>> body_to_wheels(1.0, 0.0, wheel_radius=0.05, track_width=0.4)
 (20.0, 20.0)
@@ -13,18 +15,22 @@ Pure math (no pybullet), so the controller can be tested with plain numbers.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
+
+from planner.geometry import wrap_angle
 
 Pose = tuple[float, float, float]
 """(x [m], y [m], yaw [rad])"""
 
 
-def wrap_angle(angle: float) -> float:
-    """The angle [rad] wrapped to [-pi, pi).
+def yaw_of(quaternion: Sequence[float]) -> float:
+    """Yaw [rad] of an (x, y, z, w) quaternion, as PyBullet reports a body's orientation.
 
-    >>> wrap_angle(3 * math.pi / 2) == -math.pi / 2
-    True
+    >>> round(yaw_of((0.0, 0.0, math.sin(0.5), math.cos(0.5))), 9)
+    1.0
     """
-    return float((angle + math.pi) % (2 * math.pi) - math.pi)
+    x, y, z, w = quaternion
+    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
 
 
 def body_to_wheels(v: float, omega: float, *, wheel_radius: float, track_width: float) -> tuple[float, float]:

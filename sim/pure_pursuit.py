@@ -29,11 +29,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from planner.geometry import wrap_angle
 from sim.config import ControllerConfig
-from sim.kinematics import Pose, body_to_wheels, rate_limit, saturate_wheels, wheels_to_body, wrap_angle
+from sim.kinematics import Pose, body_to_wheels, rate_limit, saturate_wheels, wheels_to_body
 
-#: Two path vertices closer than this [m] are one place (a wait is a repeated vertex).
-SAME_PLACE = 1e-9
 #: Heading error [rad] a robot waiting at a vertex turns away before it leaves.
 ALIGN_ANGLE = 0.02
 #: A stop point (corner, wait, goal) counts as reached this close [m] (or when overshot within goal_tolerance).

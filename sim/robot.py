@@ -45,19 +45,9 @@ def robot_rgba(index: int) -> tuple[float, float, float, float]:
     return (r + 0.1, g + 0.1, b + 0.1, 1.0)
 
 
-def yaw_of(quaternion) -> float:
-    """Yaw [rad] of an (x, y, z, w) quaternion.
-
-    >>> round(yaw_of((0.0, 0.0, math.sin(0.5), math.cos(0.5))), 9)
-    1.0
-    """
-    x, y, z, w = quaternion
-    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-
-
 @dataclass
 class Robot:
-    """One robot body in one client: spawn, read its pose, command its wheels."""
+    """One robot body in one client: spawn, command its wheels, read their speeds (the loop reads all poses at once)."""
 
     id: str
     body: int
@@ -112,11 +102,6 @@ class Robot:
         robot = cls(robot_id, body, client, float(model.max_wheel_torque))
         robot.drive(0.0, 0.0)
         return robot
-
-    def pose(self) -> Pose:
-        """Measured (x [m], y [m], yaw [rad]) of the chassis."""
-        pos, orn = p.getBasePositionAndOrientation(self.body, physicsClientId=self.client)
-        return (float(pos[0]), float(pos[1]), yaw_of(orn))
 
     def drive(self, left: float, right: float) -> None:
         """Velocity targets [rad/s] for the left and right wheels, each limited to max_wheel_torque [N m]."""

@@ -11,7 +11,7 @@ import logging
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +19,7 @@ import pybullet as p
 
 from planner.plan import FleetPlan, RobotPlan
 from sim.config import SimConfig, sim_config
+from sim.kinematics import yaw_of
 from sim.monitor import Monitor
 from sim.pure_pursuit import DriveLimits, PurePursuit
 from sim.robot import Robot
@@ -75,7 +76,6 @@ class SimResult:
     time_limit_s: float
     frames: int = 0
     video: str | None = None
-    extras: dict = field(default_factory=dict, compare=False)
 
     @property
     def passed(self) -> bool:
@@ -177,9 +177,7 @@ def simulate(world, plan: FleetPlan, *, config: SimConfig | None = None, seed: i
             t = step * dt
             if step % steps_per_control == 0:
                 for robot, ctrl, (pos, orn) in zip(robots, controllers, states):
-                    qx, qy, qz, qw = orn
-                    yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
-                    cmd = ctrl.update((pos[0], pos[1], yaw), t, control_dt)
+                    cmd = ctrl.update((pos[0], pos[1], yaw_of(orn)), t, control_dt)
                     robot.drive(cmd.left, cmd.right)
             if renderer is not None and t >= next_frame - dt / 2:
                 renderer.frame(t, poses)

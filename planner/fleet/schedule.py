@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from planner.errors import WorldError
-from planner.geometry import Point2
+from planner.geometry import Point2, wrap_angle
 from planner.world import RobotModel, World
 
 PRIORITY_RULES = ("longest_first", "shortest_first", "world_order")
@@ -197,15 +197,6 @@ def linearisation_error(distance: float, top: float, accel: float, pieces: int) 
         return float(mean * mean / (2.0 * accel))
     h = ramp_time / pieces
     return float(accel * h * h / 8.0)
-
-
-def wrap_angle(angle: float) -> float:
-    """The angle [rad] in [-pi, pi).
-
-    >>> wrap_angle(3 * math.pi / 2) == -math.pi / 2
-    True
-    """
-    return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
 
 def turn_duration(angle: float, model: RobotModel) -> float:

@@ -9,9 +9,10 @@ import pytest
 from shapely.geometry import LineString, Point
 
 from planner.fleet.schedule import ScheduleSettings, timed_path
+from planner.geometry import wrap_angle
 from planner.world import RobotModel
 from sim.config import ControllerConfig
-from sim.kinematics import body_to_wheels, integrate_unicycle, rate_limit, saturate_wheels, wheels_to_body, wrap_angle
+from sim.kinematics import body_to_wheels, integrate_unicycle, rate_limit, saturate_wheels, wheels_to_body
 from sim.pure_pursuit import (
     DriveLimits,
     PurePursuit,
