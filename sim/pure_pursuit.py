@@ -30,6 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from planner.geometry import wrap_angle
+from sim.arrivals import vertex_groups
 from sim.config import ControllerConfig
 from sim.kinematics import Pose, body_to_wheels, rate_limit, saturate_wheels, wheels_to_body
 
@@ -170,11 +171,9 @@ class PurePursuit:
         # Distinct places ("groups"), each with arrival and departure times.
         # Vertices within STOP_PRECISION of a place's first vertex are that place (a repeated vertex is a wait;
         # a hop of a few millimetres cannot be driven more precisely than the stop precision anyway).
-        keep = [0]
-        for k in range(1, len(pts)):
-            if math.dist(pts[k], pts[keep[-1]]) > STOP_PRECISION:
-                keep.append(k)
-        last = [keep[i + 1] - 1 for i in range(len(keep) - 1)] + [len(pts) - 1]
+        groups = vertex_groups(pts, STOP_PRECISION)
+        keep = [members[0] for members in groups]
+        last = [members[-1] for members in groups]
         # Plain floats from here on: this runs for every robot at the control rate.
         self.points = [(float(x), float(y)) for x, y in pts[keep]]
         self.points[-1] = (float(pts[-1][0]), float(pts[-1][1]))  # the goal itself, not a vertex millimetres off

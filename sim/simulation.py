@@ -189,7 +189,7 @@ def simulate(world, plan: FleetPlan, *, config: SimConfig | None = None, seed: i
             monitor.step(t, poses)
             if progress is not None and step % progress_every == 0:
                 progress(t)
-            if all(c.done for c in controllers) and monitor.all_reached_goal():
+            if all(c.done for c in controllers) and monitor.arrivals.all_reached_goal():
                 break
         if renderer is not None:
             renderer.frame(t, poses)  # the final state
@@ -202,30 +202,29 @@ def simulate(world, plan: FleetPlan, *, config: SimConfig | None = None, seed: i
     wall = time.perf_counter() - started
     log.debug("simulated %.2f s of %s in %.2f s wall (%d contact reads)", sim_time, world.name, wall,
               monitor.contact_reads)
-    return _result(world, plan, monitor, controllers, poses, sim_time, wall, limit, phys.arrival_tolerance_s,
+    return _result(world, plan, monitor, poses, sim_time, wall, limit, phys.arrival_tolerance_s,
                    frames, None if video is None else str(video))
 
 
-def _result(world, plan: FleetPlan, monitor: Monitor, controllers, poses: np.ndarray, sim_time: float,
+def _result(world, plan: FleetPlan, monitor: Monitor, poses: np.ndarray, sim_time: float,
             wall: float, limit: float, tolerance: float, frames: int, video: str | None) -> SimResult:
     robots: list[RobotResult] = []
     failures: list[str] = []
     goal_tol = monitor.config.vertex_tolerance
-    monitor.finish()
-    for i, rplan in enumerate(plan.robots):
-        tracker = monitor.trackers[i]
+    arrivals = monitor.arrivals.finish()
+    for i, (rplan, arrival) in enumerate(zip(plan.robots, arrivals)):
         gx, gy = rplan.path[-1]
         parked = math.hypot(poses[i, 0] - gx, poses[i, 1] - gy) <= goal_tol
-        reached = tracker.reached_goal and parked
-        deviation = tracker.max_deviation()
+        reached = arrival.reached_goal and parked
+        deviation = arrival.max_deviation_s
         robot_gap = float(monitor.min_robot_gap[i]) if len(plan.robots) > 1 else None
         obstacle_gap = float(monitor.min_obstacle_gap[i])
         robots.append(RobotResult(
-            id=rplan.id, reached=reached, arrival_time_s=tracker.arrive[-1] if reached else None,
+            id=rplan.id, reached=reached, arrival_time_s=arrival.arrival_time_s if reached else None,
             planned_arrival_time_s=float(rplan.arrival_time), max_arrival_deviation_s=deviation,
             min_clearance_m=min(obstacle_gap, robot_gap if robot_gap is not None else math.inf),
             min_obstacle_clearance_m=obstacle_gap, min_robot_clearance_m=robot_gap,
-            distance_travelled_m=float(monitor.distance[i]), vertex_times_s=tuple(tracker.vertex_times())))
+            distance_travelled_m=float(monitor.distance[i]), vertex_times_s=arrival.vertex_times_s))
         if not reached:
             where = f"{math.hypot(poses[i, 0] - gx, poses[i, 1] - gy):.2f} m from it"
             failures.append(f"robot {rplan.id} did not reach its goal within {limit:.1f} s ({where})")

@@ -1,8 +1,9 @@
-"""Monitors and scene pieces with hand-checkable numbers: arrival tracking, convex parts, config validation."""
+"""Scene pieces and settings with hand-checkable numbers: convex parts, exact surfaces, config validation.
+
+(Arrival tracking is tested in test_arrivals.py.)
+"""
 
 from __future__ import annotations
-
-import math
 
 import pybullet as p
 import pytest
@@ -11,76 +12,7 @@ from shapely.geometry import Polygon
 from planner.errors import WorldError
 from planner.world import world_from_dict
 from sim.config import PhysicsConfig, RenderConfig, SimConfig, sim_config, sim_config_from_dict
-from sim.monitor import ArrivalTracker, vertex_groups, vertex_times
 from sim.scene import build_scene, convex_parts, is_convex, prism_mesh
-
-DT = 1.0 / 240.0
-
-
-def feed(tracker, samples):
-    """samples: (t, x, y) with speeds from the differences."""
-    last = None
-    for t, x, y in samples:
-        speed = 0.0 if last is None else math.dist((x, y), last[1:]) / (t - last[0])
-        tracker.update(t, x, y, speed)
-        last = (t, x, y)
-    tracker.finish()
-
-
-def straight_motion(t0, t1, x0, x1, y=0.0):
-    n = int(round((t1 - t0) / DT))
-    return [(t0 + k * DT, x0 + (x1 - x0) * k / n, y) for k in range(1, n + 1)]
-
-
-def rest(t0, t1, x, y=0.0):
-    n = int(round((t1 - t0) / DT))
-    return [(t0 + k * DT, x, y) for k in range(1, n + 1)]
-
-
-def test_groups_and_vertex_times():
-    assert vertex_groups([(0, 0), (0, 0), (1, 0), (2, 0), (2, 0), (2, 0)]) == [[0, 1], [2], [3, 4, 5]]
-    # start left at 0.5 (planned 1.0), pass-through at 2.0, goal arrival 3.1 (planned 3.0)
-    assert vertex_times([0.0, 1.0, 2.0, 3.0, 3.5], [[0, 1], [2], [3, 4]], [0.0, 2.0, 3.1], [0.5, 2.0, None]) == \
-        [0.0, 0.5, 2.0, 3.1, 3.5]
-
-
-def test_arrivals_at_constant_speed_are_exact():
-    # 1 m/s along x: pass (1, 0) at t = 1 s, rest at (2, 0) from t = 2 s
-    tracker = ArrivalTracker([(0, 0), (1, 0), (2, 0)], [0.0, 1.0, 2.0], tolerance=0.1, radius=0.3)
-    feed(tracker, [(0.0, 0.0, 0.0)] + straight_motion(0.0, 2.0, 0.0, 2.0) + rest(2.0, 3.0, 2.0))
-    times = tracker.vertex_times()
-    assert times[0] == pytest.approx(0.0)            # left the start at once
-    assert times[1] == pytest.approx(1.0, abs=DT)    # closest approach to (1, 0)
-    assert times[2] == pytest.approx(2.0 + DT, abs=DT)  # first sample at rest
-    assert tracker.reached_goal
-    assert tracker.max_deviation() == pytest.approx(0.0, abs=2 * DT)
-
-
-def test_a_wait_is_measured_at_arrival_and_departure():
-    # plan: at (1, 0) from 1 s to 4 s; robot: arrives at 1.5 s, leaves at 3.0 s (early: deviation 1.0 s)
-    tracker = ArrivalTracker([(0, 0), (1, 0), (1, 0), (2, 0)], [0.0, 1.0, 4.0, 5.0], tolerance=0.1, radius=0.3)
-    samples = [(0.0, 0.0, 0.0)] + rest(0.0, 0.5, 0.0) + straight_motion(0.5, 1.5, 0.0, 1.0) + rest(1.5, 3.0, 1.0) \
-        + straight_motion(3.0, 4.0, 1.0, 2.0) + rest(4.0, 5.0, 2.0)
-    feed(tracker, samples)
-    times = tracker.vertex_times()
-    assert times[0] == pytest.approx(0.5, abs=DT)
-    assert times[1] == pytest.approx(1.5, abs=2 * DT)
-    assert times[2] == pytest.approx(3.0, abs=2 * DT)
-    assert tracker.max_deviation() == pytest.approx(1.0, abs=2 * DT)
-
-
-def test_never_reaching_the_goal_is_reported():
-    tracker = ArrivalTracker([(0, 0), (5, 0)], [0.0, 5.0], tolerance=0.1, radius=0.3)
-    feed(tracker, [(0.0, 0.0, 0.0)] + straight_motion(0.0, 2.0, 0.0, 2.0))
-    assert not tracker.reached_goal
-    assert tracker.vertex_times()[1] is None
-
-
-def test_driving_over_the_goal_without_stopping_is_not_arriving():
-    tracker = ArrivalTracker([(0, 0), (1, 0)], [0.0, 1.0], tolerance=0.1, radius=0.3)
-    feed(tracker, [(0.0, 0.0, 0.0)] + straight_motion(0.0, 3.0, 0.0, 3.0))
-    assert not tracker.reached_goal
-
 
 # -- scene -------------------------------------------------------------------------------------------------
 
@@ -138,19 +70,3 @@ def test_world_sim_section_is_read():
                              "robots": [{"id": "r", "start": [1, 1], "goal": [4, 1]}]})
     assert sim_config(world).render.fps == 12
     assert RenderConfig().fps == 20
-
-
-def test_a_stop_place_is_not_left_for_a_next_place_lying_back_along_a_sharp_turn():
-    # wait at (1, 0) from 1 s to 3 s, then turn back toward (0.93, 0.03), 7.6 cm away (inside the 0.1 m disc)
-    path = [(0, 0), (1, 0), (1, 0), (0.93, 0.03), (0.0, 0.5)]
-    tracker = ArrivalTracker(path, [0.0, 1.0, 3.0, 3.1, 4.1], tolerance=0.1, radius=0.3)
-    samples = [(0.0, 0.0, 0.0)] + straight_motion(0.0, 1.0, 0.0, 1.0) + rest(1.0, 3.0, 1.0)
-    n = 24  # 0.1 s back to (0.93, 0.03)
-    samples += [(3.0 + k * DT, 1.0 - 0.07 * k / n, 0.03 * k / n) for k in range(1, n + 1)]
-    samples += [(3.1 + k * DT, 0.93 - 0.93 * k / 240, 0.03 + 0.47 * k / 240) for k in range(1, 241)]
-    samples += rest(4.1, 5.0, 0.0, 0.5)
-    feed(tracker, samples)
-    times = tracker.vertex_times()
-    assert times[1] == pytest.approx(1.0, abs=2 * DT)  # arrived at rest
-    assert times[2] == pytest.approx(3.0, abs=2 * DT)  # left when it started off again
-    assert tracker.reached_goal and tracker.max_deviation() < 0.05

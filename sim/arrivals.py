@@ -1,0 +1,264 @@
+"""Arrival tracking: the actual time at every path vertex, measured every physics step, against the plan's times.
+
+Fed only measured positions and speeds, independently of the controller (it never asks the controller where
+it thinks it is).
+
+* A path's vertices are grouped into places: consecutive vertices within ``MERGE_DISTANCE`` of the group's
+  first are one place (a repeated vertex is a wait; a few millimetres apart cannot be told apart in physics).
+  The start, the goal and every place with more than one vertex (turns in place, waits) are stop places.
+* A place is visited when the robot's centre comes within ``tolerance`` of it, or crosses the perpendicular
+  through it while within one footprint ``radius``; the visit ends when the robot leaves that disc or
+  reaches the next place.
+* A place driven through is passed at the closest approach; at a stop place the robot arrives when it comes
+  to rest there (speed below ``rest_speed``) and leaves when it last rested there, and the first and last
+  copies' planned times are compared with those. Both are what the plan's times mean, so nothing is biased
+  by the disc.
+
+One implementation for the fleet, vectorised over it: during a visit the closest approach and the times at
+rest are kept in arrays (one rule, :meth:`Arrivals._observe`, for one robot or all at once), and the
+per-robot rules of entering, handing over and leaving a place run in Python only on the steps where
+something can happen (leaving the visited place's disc, or coming within reach of the next place).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+#: Path vertices closer than this [m] are measured as one place (twice the controller's 1 cm stop precision).
+MERGE_DISTANCE = 0.02
+#: Below this speed [m/s] a robot counts as at rest (arrived, or not yet left).
+REST_SPEED = 0.02
+#: ``visiting`` of a robot between two places.
+NO_VISIT = -1
+
+
+def vertex_groups(path: Sequence[Sequence[float]], merge: float) -> list[list[int]]:
+    """Indices of the path's vertices grouped by place: consecutive vertices within merge [m] of the group's first
+    vertex are one place.
+
+    >>> vertex_groups([(0, 0), (1, 0), (1, 0), (2, 0)], merge=0.0)
+    [[0], [1, 2], [3]]
+    >>> vertex_groups([(0, 0), (1, 0), (1, 0.003), (2, 0)], merge=0.02)
+    [[0], [1, 2], [3]]
+    """
+    groups: list[list[int]] = [[0]]
+    for k in range(1, len(path)):
+        if math.dist(path[k], path[groups[-1][0]]) <= merge:
+            groups[-1].append(k)
+        else:
+            groups.append([k])
+    return groups
+
+
+def vertex_times(times: Sequence[float], groups: list[list[int]], arrive: Sequence[float | None],
+                 depart: Sequence[float | None]) -> list[float | None]:
+    """Actual time of each path vertex: a place's first copy at arrival, its last copy at departure, middle
+    copies at their planned time clipped into [arrival, departure]; the start's only copy at departure.
+
+    >>> vertex_times([0.0, 1.0, 3.0, 4.0], [[0], [1, 2], [3]], [0.0, 1.2, 4.5], [0.1, 3.1, None])
+    [0.1, 1.2, 3.1, 4.5]
+    """
+    out: list[float | None] = [None] * len(times)
+    last = len(groups) - 1
+    for g, members in enumerate(groups):
+        a, d = arrive[g], depart[g]
+        for j, k in enumerate(members):
+            if j == len(members) - 1 and g != last and (j > 0 or g == 0):
+                out[k] = d  # leaving the place (None: never left)
+            elif j == 0:
+                out[k] = a
+            elif a is not None:
+                out[k] = min(max(times[k], a), d if d is not None and g != last else math.inf)
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class Places:
+    """One robot's timed path seen as places (groups of vertices within MERGE_DISTANCE)."""
+
+    times: tuple[float, ...]
+    """Planned time [s] of each path vertex."""
+    groups: list[list[int]]
+    """The path's vertex indices of each place."""
+    xy: np.ndarray
+    """(places, 2) position [m] of each place (its first vertex)."""
+    stops: tuple[bool, ...]
+    """Whether the plan stops at each place: the start, the goal, turns in place and waits."""
+
+    @classmethod
+    def of(cls, path: Sequence[Sequence[float]], times: Sequence[float]) -> Places:
+        groups = vertex_groups(path, MERGE_DISTANCE)
+        last = len(groups) - 1
+        return cls(times=tuple(float(t) for t in times), groups=groups,
+                   xy=np.asarray([path[g[0]] for g in groups], dtype=float),
+                   stops=tuple(g == 0 or g == last or len(members) > 1 for g, members in enumerate(groups)))
+
+    @property
+    def goal(self) -> int:
+        """Index of the last place."""
+        return len(self.stops) - 1
+
+
+@dataclass(frozen=True)
+class Arrival:
+    """What one robot's arrival tracking measured over a whole run."""
+
+    arrival_time_s: float | None
+    """When the robot came to rest at its goal [s] (None: it did not)."""
+    vertex_times_s: tuple[float | None, ...]
+    """Actual time [s] at each plan vertex (None: not reached)."""
+    max_deviation_s: float | None
+    """Largest |actual - planned| [s] over the vertices reached (None if none)."""
+
+    @property
+    def reached_goal(self) -> bool:
+        return self.arrival_time_s is not None
+
+
+class Arrivals:
+    """Arrival tracking of a fleet: feed :meth:`step` every physics step, then :meth:`finish` once."""
+
+    def __init__(self, plans: Sequence, *, tolerance: float, radius: float, rest_speed: float = REST_SPEED):
+        """plans: one object per robot with ``path`` and ``times`` (a planner.plan.RobotPlan)."""
+        self.places = [Places.of(plan.path, plan.times) for plan in plans]
+        self.tolerance = tolerance
+        self.radius = radius
+        self.rest_speed = rest_speed
+        n = len(self.places)
+        self.arrive: list[list[float | None]] = [[None] * len(pl.stops) for pl in self.places]
+        self.depart: list[list[float | None]] = [[None] * len(pl.stops) for pl in self.places]
+        # Per robot: the place being visited (NO_VISIT between places) and the next place not yet reached.
+        self._visiting = np.zeros(n, dtype=int)
+        self._next = np.ones(n, dtype=int)
+        self._goal = np.array([pl.goal for pl in self.places], dtype=int)
+        # The visit so far: closest approach (distance [m], time [s]), first and last time at rest (NaN: none).
+        self._best_d = np.full(n, np.inf)
+        self._best_t = np.zeros(n)
+        self._rest0 = np.full(n, np.nan)
+        self._rest1 = np.full(n, np.nan)
+        # Where the per-robot rules must run: beyond tolerance of _visit_xy, or within _next_reach of _next_xy.
+        self._visit_xy = np.zeros((n, 2))
+        self._next_xy = np.zeros((n, 2))
+        self._next_reach = np.full(n, -1.0)
+        self._arrived = np.zeros(n, dtype=bool)
+        for i in range(n):
+            self._refresh(i)
+
+    def step(self, t: float, positions: np.ndarray, speeds: np.ndarray) -> None:
+        """Feed the measured centres (n, 2) [m] and speeds (n,) [m/s] at time t [s]."""
+        dv = np.hypot(positions[:, 0] - self._visit_xy[:, 0], positions[:, 1] - self._visit_xy[:, 1])
+        dn = np.hypot(positions[:, 0] - self._next_xy[:, 0], positions[:, 1] - self._next_xy[:, 1])
+        visiting = self._visiting != NO_VISIT
+        event = (visiting & (dv > self.tolerance)) | (dn <= self._next_reach)
+        # Parked at the goal (came to rest there): only a push off it matters, no more observing.
+        observe = np.flatnonzero(visiting & ~event & ~(self._at_goal() & ~np.isnan(self._rest0)))
+        self._observe(observe, t, dv[observe], speeds[observe])
+        for i in np.flatnonzero(event):
+            self._event(int(i), t, float(positions[i, 0]), float(positions[i, 1]), float(speeds[i]))
+            self._refresh(int(i))
+
+    def all_reached_goal(self) -> bool:
+        """Every robot has come to rest at its goal (the visit may still be open)."""
+        return bool(np.all(self._arrived | (self._at_goal() & ~np.isnan(self._rest0))))
+
+    def finish(self) -> tuple[Arrival, ...]:
+        """Close the visits still open at the end of the run (the goal, or a robot stuck at a place); per robot,
+        what was measured."""
+        for i, pl in enumerate(self.places):
+            g = int(self._visiting[i])
+            if g != NO_VISIT:
+                self._close(i)
+                if g < pl.goal:
+                    self.depart[i][g] = None  # never left
+        out = []
+        for i, pl in enumerate(self.places):
+            times = vertex_times(pl.times, pl.groups, self.arrive[i], self.depart[i])
+            devs = [abs(a - p) for a, p in zip(times, pl.times) if a is not None]
+            out.append(Arrival(self.arrive[i][-1], tuple(times), max(devs) if devs else None))
+        return tuple(out)
+
+    # -- the rules ---------------------------------------------------------------------------------------------
+
+    def _at_goal(self) -> np.ndarray:
+        return self._visiting == self._goal
+
+    def _observe(self, rows: np.ndarray, t: float, dist: np.ndarray, speed: np.ndarray) -> None:
+        """During a visit: keep the closest approach and the first and last time at rest (rows index robots;
+        dist [m] to the visited place and speed [m/s] are aligned with rows)."""
+        better = dist < self._best_d[rows]
+        self._best_d[rows[better]] = dist[better]
+        self._best_t[rows[better]] = t
+        resting = rows[speed < self.rest_speed]
+        self._rest0[resting[np.isnan(self._rest0[resting])]] = t
+        self._rest1[resting] = t
+
+    def _event(self, i: int, t: float, x: float, y: float, speed: float) -> None:
+        """Robot i left its place's disc or came within reach of its next place: close, hand over or pass."""
+        pl = self.places[i]
+        here = math.inf
+        if self._visiting[i] != NO_VISIT:
+            px, py = pl.xy[self._visiting[i]]
+            here = math.hypot(x - px, y - py)
+            if here > self.tolerance:
+                self._close(i)
+                here = math.inf
+            else:
+                self._observe(np.array([i]), t, np.array([here]), np.array([speed]))
+        g = int(self._next[i])
+        if g > pl.goal:
+            return
+        visiting = int(self._visiting[i])
+        at_stop = visiting != NO_VISIT and pl.stops[visiting]
+        px, py = pl.xy[g]
+        dist = math.hypot(x - px, y - py)
+        # Places closer than tolerance: hand over midway, or to a stop place where the robot comes to rest.
+        resting_short = speed < self.rest_speed and pl.stops[g] and not at_stop  # stopped short of a stop place
+        # A stop place is handed over only once the robot has rested there and moves again (before that,
+        # a next place lying back along a sharp turn must not steal the visit).
+        passing = not at_stop or (not np.isnan(self._rest0[i]) and speed >= self.rest_speed)
+        handover = (dist < here and passing) or resting_short
+        if dist <= self.tolerance and handover:
+            self._close(i)
+            self._visiting[i], self._next[i] = g, g + 1
+            self._observe(np.array([i]), t, np.array([dist]), np.array([speed]))
+        else:
+            qx, qy = pl.xy[g - 1]
+            if passing and dist <= self.radius and (x - px) * (px - qx) + (y - py) * (py - qy) >= 0.0:
+                self._close(i)  # passed it off to the side: the crossing is the closest approach
+                self.arrive[i][g] = self.depart[i][g] = t
+                self._next[i] = g + 1
+
+    def _close(self, i: int) -> None:
+        """End robot i's current visit and record its times."""
+        g = int(self._visiting[i])
+        if g == NO_VISIT:
+            return
+        pl = self.places[i]
+        rested = not np.isnan(self._rest0[i])
+        if pl.stops[g] and rested:
+            self.arrive[i][g], self.depart[i][g] = float(self._rest0[i]), float(self._rest1[i])
+        else:
+            self.arrive[i][g] = self.depart[i][g] = float(self._best_t[i])
+        if g == pl.goal and not rested:
+            self.arrive[i][g] = None  # drove over the goal without stopping: not reached (yet)
+        self._visiting[i] = NO_VISIT
+        self._best_d[i], self._best_t[i] = math.inf, 0.0
+        self._rest0[i] = self._rest1[i] = math.nan
+
+    def _refresh(self, i: int) -> None:
+        """Where robot i's rules must next run (after they ran)."""
+        pl = self.places[i]
+        visiting, g = int(self._visiting[i]), int(self._next[i])
+        self._arrived[i] = self.arrive[i][-1] is not None
+        if visiting != NO_VISIT:
+            self._visit_xy[i] = pl.xy[visiting]
+        if g <= pl.goal:
+            self._next_xy[i] = pl.xy[g]
+            at_stop = visiting != NO_VISIT and pl.stops[visiting]  # no crossing handover from a stop place
+            self._next_reach[i] = self.tolerance if at_stop else max(self.tolerance, self.radius)
+        else:
+            self._next_reach[i] = -1.0

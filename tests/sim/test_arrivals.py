@@ -1,0 +1,122 @@
+"""Arrival tracking with hand-checkable numbers: places, vertex times, waits, goals not reached, sharp turns.
+
+The samples go through Arrivals.step, the same fleet path the simulator feeds every physics step.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from planner.plan import RobotPlan
+from sim.arrivals import Arrivals, vertex_groups, vertex_times
+
+DT = 1.0 / 240.0
+
+
+def track(path, times, samples):
+    """One robot's Arrival from samples (t, x, y), with speeds from the differences (vertex tolerance 0.1 m,
+    radius 0.3 m)."""
+    arrivals = Arrivals([RobotPlan("r", tuple(path), tuple(times), 0.0)], tolerance=0.1, radius=0.3)
+    last = None
+    for t, x, y in samples:
+        speed = 0.0 if last is None else math.dist((x, y), last[1:]) / (t - last[0])
+        arrivals.step(t, np.array([[x, y]], dtype=float), np.array([speed]))
+        last = (t, x, y)
+    (arrival,) = arrivals.finish()
+    return arrival
+
+
+def straight_motion(t0, t1, x0, x1, y=0.0):
+    n = int(round((t1 - t0) / DT))
+    return [(t0 + k * DT, x0 + (x1 - x0) * k / n, y) for k in range(1, n + 1)]
+
+
+def rest(t0, t1, x, y=0.0):
+    n = int(round((t1 - t0) / DT))
+    return [(t0 + k * DT, x, y) for k in range(1, n + 1)]
+
+
+def test_groups_and_vertex_times():
+    assert vertex_groups([(0, 0), (0, 0), (1, 0), (2, 0), (2, 0), (2, 0)], merge=0.02) == [[0, 1], [2], [3, 4, 5]]
+    # start left at 0.5 (planned 1.0), pass-through at 2.0, goal arrival 3.1 (planned 3.0)
+    assert vertex_times([0.0, 1.0, 2.0, 3.0, 3.5], [[0, 1], [2], [3, 4]], [0.0, 2.0, 3.1], [0.5, 2.0, None]) == \
+        [0.0, 0.5, 2.0, 3.1, 3.5]
+
+
+def test_arrivals_at_constant_speed_are_exact():
+    # 1 m/s along x: pass (1, 0) at t = 1 s, rest at (2, 0) from t = 2 s
+    arrival = track([(0, 0), (1, 0), (2, 0)], [0.0, 1.0, 2.0],
+                    [(0.0, 0.0, 0.0)] + straight_motion(0.0, 2.0, 0.0, 2.0) + rest(2.0, 3.0, 2.0))
+    times = arrival.vertex_times_s
+    assert times[0] == pytest.approx(0.0)            # left the start at once
+    assert times[1] == pytest.approx(1.0, abs=DT)    # closest approach to (1, 0)
+    assert times[2] == pytest.approx(2.0 + DT, abs=DT)  # first sample at rest
+    assert arrival.reached_goal and arrival.arrival_time_s == times[2]
+    assert arrival.max_deviation_s == pytest.approx(0.0, abs=2 * DT)
+
+
+def test_a_wait_is_measured_at_arrival_and_departure():
+    # plan: at (1, 0) from 1 s to 4 s; robot: arrives at 1.5 s, leaves at 3.0 s (early: deviation 1.0 s)
+    samples = [(0.0, 0.0, 0.0)] + rest(0.0, 0.5, 0.0) + straight_motion(0.5, 1.5, 0.0, 1.0) + rest(1.5, 3.0, 1.0) \
+        + straight_motion(3.0, 4.0, 1.0, 2.0) + rest(4.0, 5.0, 2.0)
+    arrival = track([(0, 0), (1, 0), (1, 0), (2, 0)], [0.0, 1.0, 4.0, 5.0], samples)
+    times = arrival.vertex_times_s
+    assert times[0] == pytest.approx(0.5, abs=DT)
+    assert times[1] == pytest.approx(1.5, abs=2 * DT)
+    assert times[2] == pytest.approx(3.0, abs=2 * DT)
+    assert arrival.max_deviation_s == pytest.approx(1.0, abs=2 * DT)
+
+
+def test_never_reaching_the_goal_is_reported():
+    arrival = track([(0, 0), (5, 0)], [0.0, 5.0], [(0.0, 0.0, 0.0)] + straight_motion(0.0, 2.0, 0.0, 2.0))
+    assert not arrival.reached_goal
+    assert arrival.vertex_times_s[1] is None
+
+
+def test_driving_over_the_goal_without_stopping_is_not_arriving():
+    arrival = track([(0, 0), (1, 0)], [0.0, 1.0], [(0.0, 0.0, 0.0)] + straight_motion(0.0, 3.0, 0.0, 3.0))
+    assert not arrival.reached_goal
+
+
+def test_a_stop_place_is_not_left_for_a_next_place_lying_back_along_a_sharp_turn():
+    # wait at (1, 0) from 1 s to 3 s, then turn back toward (0.93, 0.03), 7.6 cm away (inside the 0.1 m disc)
+    path = [(0, 0), (1, 0), (1, 0), (0.93, 0.03), (0.0, 0.5)]
+    samples = [(0.0, 0.0, 0.0)] + straight_motion(0.0, 1.0, 0.0, 1.0) + rest(1.0, 3.0, 1.0)
+    n = 24  # 0.1 s back to (0.93, 0.03)
+    samples += [(3.0 + k * DT, 1.0 - 0.07 * k / n, 0.03 * k / n) for k in range(1, n + 1)]
+    samples += [(3.1 + k * DT, 0.93 - 0.93 * k / 240, 0.03 + 0.47 * k / 240) for k in range(1, 241)]
+    samples += rest(4.1, 5.0, 0.0, 0.5)
+    arrival = track(path, [0.0, 1.0, 3.0, 3.1, 4.1], samples)
+    times = arrival.vertex_times_s
+    assert times[1] == pytest.approx(1.0, abs=2 * DT)  # arrived at rest
+    assert times[2] == pytest.approx(3.0, abs=2 * DT)  # left when it started off again
+    assert arrival.reached_goal and arrival.max_deviation_s < 0.05
+
+
+def test_a_fleet_is_tracked_robot_by_robot():
+    """Two robots fed together measure exactly what each measures alone; the fleet has arrived once both rest."""
+    a = ([(0, 0), (1, 0), (2, 0)], [0.0, 1.0, 2.0],
+         [(0.0, 0.0, 0.0)] + straight_motion(0.0, 2.0, 0.0, 2.0) + rest(2.0, 3.5, 2.0))
+    b_moves = [(0.0, 0.0, 1.0)] + straight_motion(0.0, 1.0, 0.0, 1.0, 1.0) + rest(1.0, 2.0, 1.0, 1.0) \
+        + straight_motion(2.0, 3.0, 1.0, 2.0, 1.0) + rest(3.0, 3.5, 2.0, 1.0)
+    b = ([(0, 1), (1, 1), (1, 1), (2, 1)], [0.0, 1.0, 2.0, 3.0],
+         [(ta, x, y) for (ta, _, _), (_, x, y) in zip(a[2], b_moves)])  # the fleet shares one clock
+    plans = [RobotPlan(rid, tuple(path), tuple(times), 0.0) for rid, (path, times, _) in zip("ab", (a, b))]
+    fleet = Arrivals(plans, tolerance=0.1, radius=0.3)
+    last = None
+    first_all = None
+    for sa, sb in zip(a[2], b[2]):
+        t = sa[0]
+        before = last or (sa, sb)
+        speeds = [0.0 if last is None else math.dist(now[1:], then[1:]) / (t - then[0])
+                  for now, then in zip((sa, sb), before)]
+        fleet.step(t, np.array([sa[1:], sb[1:]], dtype=float), np.array(speeds))
+        if first_all is None and fleet.all_reached_goal():
+            first_all = t
+        last = (sa, sb)
+    alone = (track(*a), track(*b))
+    assert fleet.finish() == alone
+    assert alone[0].arrival_time_s < alone[1].arrival_time_s == first_all  # all arrived when the later one did
