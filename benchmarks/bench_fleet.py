@@ -7,6 +7,8 @@ from collections.abc import Sequence
 from dataclasses import replace
 from typing import Any
 
+from text_tables import format_table
+
 from planner.fleet import plan_fleet
 from planner.fleet.schedule import ScheduleSettings
 from planner.scenarios import warehouse
@@ -50,17 +52,6 @@ def fleet_benchmark(rows: list[dict[str, Any]] | None = None, *, sizes: Sequence
     return out
 
 
-def format_rows(rows: Sequence[dict[str, Any]]) -> str:
-    """The rows as an aligned text table."""
-    if not rows:
-        return ""
-    keys = list(rows[0])
-    widths = {k: max(len(k), *(len(str(r.get(k, ""))) for r in rows)) for k in keys}
-    lines = ["  ".join(k.rjust(widths[k]) for k in keys)]
-    lines += ["  ".join(str(r.get(k, "")).rjust(widths[k]) for k in keys) for r in rows]
-    return "\n".join(lines)
-
-
 if __name__ == "__main__":  # pragma: no cover  (CLI entry point: prints)
     import argparse
 
@@ -72,5 +63,5 @@ if __name__ == "__main__":  # pragma: no cover  (CLI entry point: prints)
                         help="local-search iterations (schedule.improve_iterations; default: "
                              f"{ScheduleSettings().improve_iterations}); 0: the prioritised pass only")
     args = parser.parse_args()
-    print(format_rows(fleet_benchmark(sizes=args.sizes, seeds=args.seeds, algorithm=args.algorithm,
-                                      improve_iterations=args.improve_iterations)))
+    print(format_table(fleet_benchmark(sizes=args.sizes, seeds=args.seeds, algorithm=args.algorithm,
+                                       improve_iterations=args.improve_iterations)), end="")

@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from text_tables import format_table
 
 from planner.maps.convert import ImportSettings, MapPolygons, convert_grid, convert_map, polygonize_grid
 from planner.maps.readers import OccupancyGrid, read_grid
@@ -77,10 +78,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--no-worst-case", action="store_true", help="skip the salt-noise grid")
     args = parser.parse_args(argv)
     rows = import_benchmark(grid_size=args.grid_size, repeat=args.repeat, worst_case=not args.no_worst_case)
-    keys = list(rows[0])
-    print("  ".join(keys))
-    for row in rows:
-        print("  ".join(str(row.get(k, "")) for k in keys))
+    print(format_table(rows), end="")
     return 0
 
 

@@ -42,6 +42,7 @@ from typing import Any
 import peers
 from bench_fleet import fleet_benchmark
 from bench_maps import import_benchmark
+from text_tables import format_table
 
 from planner import load_world
 from planner.errors import NoPathError, TestbedError
@@ -245,32 +246,7 @@ def vg_figures(world, *, repeat: int) -> dict[str, Any]:
 
 
 # ----------------------------------------------------------------------------------------------------------------
-# Output
-
-
-def format_table(rows: Sequence[dict[str, Any]], title: str = "") -> str:
-    """An aligned text table of dict rows (floats with 4 significant digits, NaN as '-').
-
-    >>> print(format_table([{"a": 1, "b": 0.123456}, {"a": 22, "b": float("nan")}]), end="")
-     a       b
-     1  0.1235
-    22       -
-    """
-    if not rows:
-        return f"{title}\n  (none)\n" if title else ""
-    keys = list(dict.fromkeys(k for r in rows for k in r))
-
-    def cell(v: Any) -> str:
-        if isinstance(v, float):
-            return "-" if math.isnan(v) else f"{v:.4g}" if abs(v) < 1e5 else f"{v:.0f}"
-        return str(v)
-
-    cells = [[cell(r.get(k, "")) for k in keys] for r in rows]
-    widths = [max(len(k), *(len(c[i]) for c in cells)) for i, k in enumerate(keys)]
-    lines = [title] if title else []
-    lines.append("  ".join(k.rjust(w) for k, w in zip(keys, widths)))
-    lines += ["  ".join(c.rjust(w) for c, w in zip(row, widths)) for row in cells]
-    return "\n".join(lines) + "\n"
+# Targets
 
 
 def targets(world_rows: list[dict[str, Any]], synthetic_rows: list[dict[str, Any]], peer_table: list[dict[str, Any]],

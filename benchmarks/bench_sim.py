@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 import pybullet as p
+from text_tables import format_table
 
 from planner.fleet import plan_fleet
 from planner.scenarios import warehouse
@@ -40,10 +41,12 @@ def fleet_row(n: int, *, seed: int, algorithm: str) -> dict:
     cpu = time.process_time()
     result = simulate(world, plan)
     cpu = time.process_time() - cpu
+    verdict = "pass" if result.passed else "FAIL: " + "; ".join(result.failures[:2])
     return {"robots": n, "plan_s": planned, "sim_s": result.sim_time_s, "wall_s": result.wall_time_s,
-            "cpu_s": cpu, "rtf": result.real_time_factor, "cpu_rtf": result.sim_time_s / cpu if cpu > 0 else float("inf"),
-            "passed": result.passed, "contacts": result.robot_obstacle_contacts + result.robot_robot_contacts,
-            "max_dev": max((r.max_arrival_deviation_s or 0.0) for r in result.robots), "failures": result.failures}
+            "cpu_s": cpu, "rtf": result.real_time_factor,
+            "cpu_rtf": result.sim_time_s / cpu if cpu > 0 else float("inf"),
+            "max_dev_s": max((r.max_arrival_deviation_s or 0.0) for r in result.robots),
+            "contacts": result.robot_obstacle_contacts + result.robot_robot_contacts, "verdict": verdict}
 
 
 def render_cost(n: int, *, seed: int, algorithm: str, frames: int, config: RenderConfig) -> dict:
@@ -85,13 +88,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    print(f"{'robots':>6} {'plan s':>7} {'sim s':>7} {'wall s':>7} {'cpu s':>7} {'RTF':>7} {'CPU RTF':>8} "
-          f"{'max dev':>8} {'contacts':>8}  verdict")
+    rows = []
     for n in args.sizes:
-        r = fleet_row(n, seed=args.seed, algorithm=args.algorithm)
-        verdict = "pass" if r["passed"] else "FAIL: " + "; ".join(r["failures"][:2])
-        print(f"{r['robots']:>6} {r['plan_s']:>7.1f} {r['sim_s']:>7.1f} {r['wall_s']:>7.1f} {r['cpu_s']:>7.1f} "
-              f"{r['rtf']:>6.1f}x {r['cpu_rtf']:>7.1f}x {r['max_dev']:>7.2f}s {r['contacts']:>8}  {verdict}", flush=True)
+        rows.append(fleet_row(n, seed=args.seed, algorithm=args.algorithm))
+        print(f"simulated {n} robots", file=sys.stderr, flush=True)
+    print(format_table(rows, "Real-time factor without video (rtf: simulated s per wall s; cpu_rtf: per CPU s)"))
     c = render_cost(20, seed=args.seed, algorithm=args.algorithm, frames=args.frames, config=render)
     print(f"render: {c['ms_per_frame']:.1f} ms per frame at {c['size']} with {c['robots']} robots; "
           f"at {c['fps']} fps that is {c['wall_per_sim_s']:.2f} wall s per simulated s")
