@@ -27,9 +27,11 @@ def fleet_row(world: World, *, algorithm: str | None = None, improve_iterations:
     m = plan.metrics
     return {
         "world": world.name, "algorithm": plan.algorithm, "robots": m["robots"],
-        "time_s": round(elapsed, 3), "paths_s": round(m["planning_time_s"], 3), "schedule_s": round(m["scheduling_time_s"], 3),
+        "time_s": round(elapsed, 3), "paths_s": round(m["planning_time_s"], 3),
+        "schedule_s": round(m["scheduling_time_s"], 3),
         "sum_ratio": round(m["sum_ratio"], 4),
-        "sum_vs_paths": round(m["sum_of_travel_times_s"] / m["planner_path_sum_s"], 4) if m["planner_path_sum_s"] > 0 else 1.0,
+        "sum_vs_paths": (round(m["sum_of_travel_times_s"] / m["planner_path_sum_s"], 4)
+                         if m["planner_path_sum_s"] > 0 else 1.0),
         "makespan_ratio": round(m["makespan_ratio"], 4),
         "conflicts_found": m["conflicts_found"], "conflicts_resolved": m["conflicts_resolved"],
         "waiting_s": round(m["total_waiting_s"], 2), "corrections": m["corrections"],

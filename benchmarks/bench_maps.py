@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 from collections.abc import Sequence
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -37,19 +38,22 @@ def import_benchmark(*, mapf_dir: str | Path | None = None, grid_size: int = 102
     grid = read_grid(warehouse)
     rows.append(_bench_row("mapf warehouse-10-20-10-2-1 polygons", _best(lambda: polygonize_grid(grid), repeat)))
     conversion = convert_map(warehouse, ImportSettings(scen=str(scen), agents=10))
-    rows.append(_bench_row("mapf warehouse-10-20-10-2-1 world (10 agents, validated)", conversion.polygons, total_s=conversion.seconds))
+    rows.append(_bench_row("mapf warehouse-10-20-10-2-1 world (10 agents, validated)", conversion.polygons,
+                           total_s=conversion.seconds))
     blobs = synthetic_grid(grid_size, seed=seed)
     for tol in (0.0, 1.0):
         rows.append(_bench_row(f"synthetic {grid_size}x{grid_size} blobs polygons (tolerance {tol:g} cell)",
-                               _best(lambda: polygonize_grid(blobs, tolerance=tol), repeat)))
+                               _best(partial(polygonize_grid, blobs, tolerance=tol), repeat)))
     conversion = convert_grid(blobs, ImportSettings(simplify=1.0, robots=4, seed=seed))
-    rows.append(_bench_row(f"synthetic {grid_size}x{grid_size} blobs world (tolerance 1 cell, 4 random robots, validated)",
-                           conversion.polygons, total_s=conversion.seconds))
+    rows.append(_bench_row(
+        f"synthetic {grid_size}x{grid_size} blobs world (tolerance 1 cell, 4 random robots, validated)",
+        conversion.polygons, total_s=conversion.seconds))
     if worst_case:
         rng = np.random.default_rng(seed)
         occupied = rng.random((grid_size, grid_size)) < 0.2
         noise = OccupancyGrid(occupied, np.zeros_like(occupied), 1.0, (0.0, 0.0), f"<salt noise {grid_size}>", "image")
-        rows.append(_bench_row(f"synthetic {grid_size}x{grid_size} salt noise 20 % polygons (worst case)", polygonize_grid(noise)))
+        rows.append(_bench_row(f"synthetic {grid_size}x{grid_size} salt noise 20 % polygons (worst case)",
+                               polygonize_grid(noise)))
     return rows
 
 
@@ -73,7 +77,8 @@ def _bench_row(case: str, polys: MapPolygons, *, total_s: float | None = None) -
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python benchmarks/bench_maps.py", description=__doc__.splitlines()[0])
-    parser.add_argument("--grid-size", type=int, default=1024, help="side of the synthetic grids in cells (default 1024)")
+    parser.add_argument("--grid-size", type=int, default=1024,
+                        help="side of the synthetic grids in cells (default 1024)")
     parser.add_argument("--repeat", type=int, default=3, help="polygonize runs per case; the best is kept (default 3)")
     parser.add_argument("--no-worst-case", action="store_true", help="skip the salt-noise grid")
     args = parser.parse_args(argv)

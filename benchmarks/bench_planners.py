@@ -78,7 +78,8 @@ def rack_warehouse(racks: int = 200, *, seed: int = 0, queries: int = 10):
     >>> w.bounds, len(w.obstacles), len(w.robots)
     ((0.0, 0.0, 57.5, 8.0), 20, 2)
     >>> from planner.geometry import ConfigurationSpace
-    >>> sum(len(p.exterior.coords) - 1 for p in ConfigurationSpace.build(w.bounds, w.obstacle_polygons(), 0.3).obstacles)
+    >>> grown = ConfigurationSpace.build(w.bounds, w.obstacle_polygons(), 0.3).obstacles
+    >>> sum(len(p.exterior.coords) - 1 for p in grown)
     80
     """
     rows = math.ceil(racks / RACKS_PER_ROW)
@@ -213,7 +214,8 @@ def compare_with_peers(ours: dict[str, dict[str, Any]], peer_rows: list[dict[str
         lengths = p["lengths"]
         agree = sum(1 for a, b in zip(mine["lengths"], lengths)
                     if a is not None and b is not None and abs(a - b) <= AGREE_REL * max(1.0, a))
-        worse = [f"{k}:{b if b is None else round(b, 4)}!={round(a, 4)}" for k, (a, b) in enumerate(zip(mine["lengths"], lengths))
+        worse = [f"{k}:{b if b is None else round(b, 4)}!={round(a, 4)}"
+                 for k, (a, b) in enumerate(zip(mine["lengths"], lengths))
                  if b is None or abs(a - b) > AGREE_REL * max(1.0, a)]
         build = p["build_s"]
         query = _median(p["query_s"]) if p["query_s"] else None
@@ -259,12 +261,15 @@ def targets(world_rows: list[dict[str, Any]], synthetic_rows: list[dict[str, Any
         fastest_query = min(peers, key=lambda p: p["query_ms"])
         speed_b = fastest_build["build_ms"] / fastest_build["ours_build_ms"]
         speed_q = fastest_query["query_ms"] / fastest_query["ours_query_ms"]
-        out.append({"target": f"{synthetic_name}: VG build >= 50x faster than the fastest peer ({fastest_build['peer']})",
+        out.append({"target": f"{synthetic_name}: VG build >= 50x faster than the fastest peer "
+                              f"({fastest_build['peer']})",
                     "reached": f"{speed_b:.1f}x", "met": "yes" if speed_b >= 50 else "no"})
-        out.append({"target": f"{synthetic_name}: VG query >= 20x faster than the fastest peer ({fastest_query['peer']})",
+        out.append({"target": f"{synthetic_name}: VG query >= 20x faster than the fastest peer "
+                              f"({fastest_query['peer']})",
                     "reached": f"{speed_q:.1f}x", "met": "yes" if speed_q >= 20 else "no"})
     else:
-        out.append({"target": "VG >= 50x (build) / 20x (query) faster than the fastest peer", "reached": "peers not run", "met": "-"})
+        out.append({"target": "VG >= 50x (build) / 20x (query) faster than the fastest peer",
+                    "reached": "peers not run", "met": "-"})
     for rows in (world_rows, synthetic_rows):
         for r in rows:
             if r["algorithm"] == "ca" and r["world"] in ("warehouse", synthetic_name):
@@ -282,14 +287,21 @@ def targets(world_rows: list[dict[str, Any]], synthetic_rows: list[dict[str, Any
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python benchmarks/bench_planners.py", description=__doc__.splitlines()[0])
-    parser.add_argument("--repeat", type=int, default=5, help="runs per world and algorithm; medians are reported (default 5)")
-    parser.add_argument("--quick", action="store_true", help="1 run, 50 racks, 3 queries, small fleet figures: a smoke run")
-    parser.add_argument("--racks", type=int, default=200, help="racks in the synthetic warehouse (4 vertices each; default 200)")
-    parser.add_argument("--queries", type=int, default=10, help="random queries on the synthetic warehouse (default 10)")
+    parser.add_argument("--repeat", type=int, default=5,
+                        help="runs per world and algorithm; medians are reported (default 5)")
+    parser.add_argument("--quick", action="store_true",
+                        help="1 run, 50 racks, 3 queries, small fleet figures: a smoke run")
+    parser.add_argument("--racks", type=int, default=200,
+                        help="racks in the synthetic warehouse (4 vertices each; default 200)")
+    parser.add_argument("--queries", type=int, default=10,
+                        help="random queries on the synthetic warehouse (default 10)")
     parser.add_argument("--worlds", nargs="*", default=None, help="world files (default: worlds/*.json)")
-    parser.add_argument("--peers", default="auto", help=f"auto (in-process or {DEFAULT_PEER_VENV.name}/bin/python), off, or a Python interpreter path")
+    parser.add_argument("--peers", default="auto",
+                        help=f"auto (in-process or {DEFAULT_PEER_VENV.name}/bin/python), off, or a Python "
+                             "interpreter path")
     parser.add_argument("--peer-max-vertices", type=int, default=300,
-                        help="also run the peers on shipped worlds whose grown obstacles have at most this many vertices (default 300)")
+                        help="also run the peers on shipped worlds whose grown obstacles have at most this many "
+                             "vertices (default 300)")
     args = parser.parse_args(argv)
 
 
@@ -314,11 +326,13 @@ def main(argv: Sequence[str] | None = None) -> int:
             if case["merges"]:  # also hand the peers the unmerged grown obstacles (overlaps, shared edges)
                 peer_cases.append(peer_case(world, name=f"{world.name}/unmerged", merged=False))
                 ours[f"{world.name}/unmerged"] = ours[world.name]
-    print(format_table(world_rows, "Shipped worlds (times are medians; vs_vg_opt = length / VG optimum at the same clearance)"), flush=True)
+    print(format_table(world_rows, "Shipped worlds (times are medians; vs_vg_opt = length / VG optimum at the same "
+                                   "clearance)"), flush=True)
 
     synthetic = rack_warehouse(racks, queries=nq)
     synthetic_rows = bench_world(synthetic, repeat=repeat)
-    print(format_table(synthetic_rows, f"Synthetic warehouse: {racks} racks, {4 * racks} vertices, {nq} random queries"), flush=True)
+    print(format_table(synthetic_rows, f"Synthetic warehouse: {racks} racks, {4 * racks} vertices, "
+                                       f"{nq} random queries"), flush=True)
     peer_cases.append(peer_case(synthetic, name=synthetic.name))
     ours[synthetic.name] = vg_figures(synthetic, repeat=repeat)
 

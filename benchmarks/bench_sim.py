@@ -80,7 +80,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=1, help="seed of the generated fleets (default 1)")
     ap.add_argument("--algorithm", default="oca", help="planner variant (default oca)")
     ap.add_argument("--frames", type=int, default=40, help="frames timed for the render cost (default 40)")
-    ap.add_argument("--size", default=f"{defaults.width}x{defaults.height}", help="frame size WxH (default the video's)")
+    ap.add_argument("--size", default=f"{defaults.width}x{defaults.height}",
+                    help="frame size WxH (default the video's)")
     args = ap.parse_args(argv)
     try:
         width, height = parse_size(args.size)

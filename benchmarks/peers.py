@@ -18,7 +18,8 @@ def run_peers_here(cases: list[dict[str, Any]], peers: Sequence[str]) -> list[di
     out = []
     for case in cases:
         for peer in peers:
-            entry: dict[str, Any] = {"case": case["name"], "peer": peer, "build_s": None, "query_s": [], "lengths": [], "error": ""}
+            entry: dict[str, Any] = {"case": case["name"], "peer": peer, "build_s": None, "query_s": [],
+                                     "lengths": [], "error": ""}
             try:
                 if peer == "pyvisgraph":
                     if not case["pyvisgraph_ok"]:
@@ -47,7 +48,8 @@ def _pyvisgraph(case: dict[str, Any], entry: dict[str, Any]) -> None:
         except Exception:
             path = None
         entry["query_s"].append(time.perf_counter() - t)
-        entry["lengths"].append(None if not path else sum(math.hypot(b.x - a.x, b.y - a.y) for a, b in zip(path, path[1:])))
+        length = None if not path else sum(math.hypot(b.x - a.x, b.y - a.y) for a, b in zip(path, path[1:]))
+        entry["lengths"].append(length)
 
 
 def _extremitypathfinder(case: dict[str, Any], entry: dict[str, Any]) -> None:

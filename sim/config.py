@@ -1,4 +1,5 @@
-"""Simulator settings: frozen parameter dataclasses for physics, controller and video, read from a world's "sim" section.
+"""Simulator settings: frozen parameter dataclasses for physics, controller and video, read from a world's "sim"
+section.
 
 The world file's optional ``"sim"`` object is flat: each key is a field of exactly one of
 :class:`PhysicsConfig`, :class:`ControllerConfig` or :class:`RenderConfig` (the names are unique across
@@ -104,7 +105,8 @@ class PhysicsConfig:
                 or not math.isfinite(self.contact_distance):
             raise _ConfigError("contact_distance", f"must be a finite number, got {self.contact_distance!r}")
         if self.physics_hz % self.control_hz:
-            raise _ConfigError("control_hz", f"physics_hz {self.physics_hz} must be a multiple of control_hz {self.control_hz}")
+            raise _ConfigError("control_hz",
+                               f"physics_hz {self.physics_hz} must be a multiple of control_hz {self.control_hz}")
 
     @property
     def dt(self) -> float:

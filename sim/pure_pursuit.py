@@ -155,9 +155,10 @@ class PurePursuit:
     """State of one robot's controller along its timed path."""
 
     def __init__(self, path: Sequence[Sequence[float]], times: Sequence[float], *, limits: DriveLimits,
-                 config: ControllerConfig = ControllerConfig()):
+                 config: ControllerConfig | None = None):
         if len(path) != len(times) or not len(path):
             raise ValueError("path and times must be non-empty and of equal length")
+        config = config if config is not None else ControllerConfig()
         self.limits = limits
         self.config = config
         self.speed = config.desired_linear_velocity or limits.max_speed
@@ -307,7 +308,8 @@ class PurePursuit:
         return self._command(v, v * kappa, dt, "drive" if v > 0 else "wait")
 
     def _hold(self, pose: Pose, place: tuple[float, float]) -> float:
-        """Station keeping [m/s]: a slow push along the heading back onto place (wheel motors hold speed, not position)."""
+        """Station keeping [m/s]: a slow push along the heading back onto place (wheel motors hold speed, not
+        position)."""
         ex, ey = place[0] - pose[0], place[1] - pose[1]
         along = ex * math.cos(pose[2]) + ey * math.sin(pose[2])
         return max(-self.config.min_speed, min(self.config.min_speed, HOLD_GAIN * along))

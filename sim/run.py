@@ -77,9 +77,10 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--size", default=None, help=f"video frame size WxH (default {render.width}x{render.height})")
     ap.add_argument("--seed", type=int, default=0,
                     help="seed of the random start offsets (sim.start_position_noise; default 0)")
+    time_limit_default = (": sim.time_limit_s, else 1.5 x latest planned arrival + 10 s" if physics.time_limit_s is None
+                          else f" {physics.time_limit_s}")
     ap.add_argument("--time-limit", type=float, default=None,
-                    help="simulated time limit [s] (default: sim.time_limit_s, else 1.5 x latest planned arrival + 10 s)"
-                    if physics.time_limit_s is None else f"simulated time limit [s] (default {physics.time_limit_s})")
+                    help=f"simulated time limit [s] (default{time_limit_default})")
     return ap
 
 
@@ -89,8 +90,8 @@ def summary(result, *, seed: int, metrics_path: Path, render=None) -> str:
     lines = [f"{result.world} · {result.algorithm} · seed {seed}: {verdict}   "
              f"(simulated {result.sim_time_s:.2f} s in {result.wall_time_s:.2f} s wall, "
              f"{result.real_time_factor:.1f}x real time)"]
-    header = f"{'robot':<12} {'reached':>7} {'arrival':>9} {'planned':>9} {'max dev':>8} {'gap obst':>9} {'gap robot':>9} {'travelled':>9}"
-    lines.append(header)
+    lines.append(f"{'robot':<12} {'reached':>7} {'arrival':>9} {'planned':>9} {'max dev':>8} {'gap obst':>9} "
+                 f"{'gap robot':>9} {'travelled':>9}")
 
     def order(r):
         return (r.reached, -(r.max_arrival_deviation_s or 0.0))

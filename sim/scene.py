@@ -32,7 +32,8 @@ OBSTACLE_RGBA = (0.55, 0.42, 0.30, 1.0)
 def is_convex(polygon: Polygon) -> bool:
     """True when the polygon equals its convex hull (up to float noise).
 
-    >>> is_convex(Polygon([(0, 0), (2, 0), (2, 2), (0, 2)])), is_convex(Polygon([(0, 0), (2, 0), (2, 2), (1, 1), (0, 2)]))
+    >>> square, notched = [(0, 0), (2, 0), (2, 2), (0, 2)], [(0, 0), (2, 0), (2, 2), (1, 1), (0, 2)]
+    >>> is_convex(Polygon(square)), is_convex(Polygon(notched))
     (True, False)
     """
     hull = polygon.convex_hull.area
@@ -72,7 +73,8 @@ def convex_parts(polygon: Polygon) -> list[Polygon]:
 
 
 def prism_mesh(polygon: Polygon, height: float) -> tuple[list[tuple[float, float, float]], list[int]]:
-    """Vertices and triangle indices (counter-clockwise seen from outside) of a convex polygon extruded to height [m]."""
+    """Vertices and triangle indices (counter-clockwise seen from outside) of a convex polygon extruded to
+    height [m]."""
     ring = list(orient(polygon, 1.0).exterior.coords)[:-1]
     n = len(ring)
     vertices = [(float(x), float(y), 0.0) for x, y in ring] + [(float(x), float(y), float(height)) for x, y in ring]
@@ -124,7 +126,8 @@ def build_scene(world, config: PhysicsConfig, *, client: int) -> Scene:
     }
     for name, (cx, cy, hx, hy) in specs.items():
         shape = p.createCollisionShape(p.GEOM_BOX, halfExtents=[hx, hy, h / 2], physicsClientId=client)
-        visual = p.createVisualShape(p.GEOM_BOX, halfExtents=[hx, hy, h / 2], rgbaColor=WALL_RGBA, physicsClientId=client)
+        visual = p.createVisualShape(p.GEOM_BOX, halfExtents=[hx, hy, h / 2], rgbaColor=WALL_RGBA,
+                                     physicsClientId=client)
         body = p.createMultiBody(0, shape, visual, basePosition=[cx, cy, h / 2], physicsClientId=client)
         walls[body] = name
 

@@ -9,9 +9,9 @@ ROOT = Path(__file__).resolve().parents[2]
 MAPF = ROOT / "worlds" / "maps" / "mapf"
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
-import bench_fleet  # noqa: E402
-import bench_maps  # noqa: E402
-import bench_planners  # noqa: E402
+import bench_fleet
+import bench_maps
+import bench_planners
 
 
 def test_fleet_benchmark_rows():
@@ -26,7 +26,8 @@ def test_import_benchmark_rows():
     by_case = {r["case"]: r for r in rows}
     assert len(by_case) == 6
     warehouse = by_case["mapf warehouse-10-20-10-2-1 polygons"]
-    assert (warehouse["cells"], warehouse["vertices_exact"], warehouse["vertices_world"], warehouse["obstacles"]) == (10143, 808, 816, 202)
+    figures = ("cells", "vertices_exact", "vertices_world", "obstacles")
+    assert tuple(warehouse[k] for k in figures) == (10143, 808, 816, 202)
     exact = by_case["synthetic 128x128 blobs polygons (tolerance 0 cell)"]
     simple = by_case["synthetic 128x128 blobs polygons (tolerance 1 cell)"]
     assert exact["cells"] == 128 * 128 and exact["vertices_exact"] == simple["vertices_exact"]

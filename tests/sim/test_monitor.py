@@ -33,7 +33,8 @@ def test_prism_mesh_counts():
 
 def test_scene_surfaces_are_exact():
     """A probe sphere reports the true gap to a concave obstacle's faces (the hull margin is compensated)."""
-    world = world_from_dict({"name": "l", "bounds": [0, 0, 10, 10], "robots": [{"id": "r", "start": [1, 1], "goal": [9, 1]}],
+    world = world_from_dict({"name": "l", "bounds": [0, 0, 10, 10],
+                             "robots": [{"id": "r", "start": [1, 1], "goal": [9, 1]}],
                              "obstacles": [{"id": "L", "polygon": [[4, 4], [7, 4], [7, 5], [5, 5], [5, 7], [4, 7]]}]})
     client = p.connect(p.DIRECT)
     try:
@@ -42,9 +43,11 @@ def test_scene_surfaces_are_exact():
         sphere = p.createCollisionShape(p.GEOM_SPHERE, radius=0.1, physicsClientId=client)
         for xy, expected in (((3.5, 4.5), 0.4), ((6.0, 6.0), 0.9), ((7.3, 4.5), 0.2)):
             probe = p.createMultiBody(0, sphere, basePosition=[*xy, 0.25], physicsClientId=client)
-            gaps = [c[8] for body in scene.obstacles for c in p.getClosestPoints(probe, body, 2.0, physicsClientId=client)]
+            gaps = [c[8] for body in scene.obstacles
+                    for c in p.getClosestPoints(probe, body, 2.0, physicsClientId=client)]
             assert min(gaps) == pytest.approx(expected, abs=1e-4)
-        probe = p.createMultiBody(0, sphere, basePosition=[0.05, 5.0, 0.25], physicsClientId=client)  # 0.05 from west wall
+        # 0.05 m from the west wall
+        probe = p.createMultiBody(0, sphere, basePosition=[0.05, 5.0, 0.25], physicsClientId=client)
         gaps = [c[8] for body in scene.walls for c in p.getClosestPoints(probe, body, 2.0, physicsClientId=client)]
         assert min(gaps) == pytest.approx(-0.05, abs=1e-4)
     finally:

@@ -28,7 +28,7 @@ LIMITS = DriveLimits.from_robot(MODEL)
 DT = 1.0 / 60.0
 
 
-def drive(path, times, *, heading=None, config=ControllerConfig(), t_max=60.0):
+def drive(path, times, *, heading=None, config=None, t_max=60.0):
     """Integrate the exact unicycle under the controller; returns the trace."""
     c = PurePursuit(path, times, limits=LIMITS, config=config)
     if heading is None:

@@ -19,7 +19,8 @@ from sim.render import Camera, video_to_gif
 
 ROOT = Path(__file__).resolve().parents[2]
 
-WORLD = {"name": "tiny", "bounds": [0, 0, 6, 4], "obstacles": [{"id": "box", "box": {"center": [3, 2], "size": [1, 1]}}],
+WORLD = {"name": "tiny", "bounds": [0, 0, 6, 4],
+         "obstacles": [{"id": "box", "box": {"center": [3, 2], "size": [1, 1]}}],
          "robots": [{"id": "r1", "start": [1, 1], "goal": [5, 3]}, {"id": "r2", "start": [5, 1], "goal": [1, 3]}]}
 
 TOP_FIELDS = {"world", "algorithm", "sim_time_s", "wall_time_s", "real_time_factor", "contacts", "robots"}

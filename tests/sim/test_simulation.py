@@ -19,6 +19,8 @@ from sim.simulation import simulate
 WORLDS = sorted(Path(__file__).resolve().parents[2].glob("worlds/*.json"))
 assert len(WORLDS) >= 10, "the shipped worlds were not found: tests over them would silently vanish"
 TOLERANCE = SimConfig().physics.arrival_tolerance_s
+#: Two robots whose straight paths cross at (5, 5).
+CROSSING = [{"id": "a", "start": [1, 5], "goal": [9, 5]}, {"id": "b", "start": [5, 1], "goal": [5, 9]}]
 
 
 def small_world(obstacles=(), robots=None, **extra):
@@ -108,10 +110,10 @@ def test_driving_into_an_obstacle_is_caught():
 
 @pytest.mark.slow
 def test_removing_the_waits_lets_robots_collide():
-    world = small_world(robots=[{"id": "a", "start": [1, 5], "goal": [9, 5]}, {"id": "b", "start": [5, 1], "goal": [5, 9]}])
+    world = small_world(robots=CROSSING)
     resolved = plan_fleet(world)
     lone = plan_fleet(world, resolve=False)  # the same paths and timing without the fleet's waits
-    assert any(r.arrival_time > l.arrival_time + 0.5 for r, l in zip(resolved.robots, lone.robots))
+    assert any(r.arrival_time > alone.arrival_time + 0.5 for r, alone in zip(resolved.robots, lone.robots))
     good = simulate(world, resolved)
     assert good.passed, good.failures
     assert good.robot_robot_contacts == 0 and min(r.min_robot_clearance_m for r in good.robots) > 0.0
@@ -123,8 +125,7 @@ def test_removing_the_waits_lets_robots_collide():
 
 @pytest.mark.slow
 def test_same_world_and_seed_give_the_same_metrics():
-    world = small_world(robots=[{"id": "a", "start": [1, 5], "goal": [9, 5]}, {"id": "b", "start": [5, 1], "goal": [5, 9]}],
-                        sim={"start_position_noise": 0.02})
+    world = small_world(robots=CROSSING, sim={"start_position_noise": 0.02})
     plan = plan_fleet(world)
 
     def metrics(seed):
