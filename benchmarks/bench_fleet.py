@@ -7,6 +7,8 @@ from collections.abc import Sequence
 from dataclasses import replace
 from typing import Any
 
+from text_tables import format_table
+
 from planner.fleet import plan_fleet
 from planner.fleet.schedule import ScheduleSettings
 from planner.scenarios import warehouse
@@ -25,9 +27,11 @@ def fleet_row(world: World, *, algorithm: str | None = None, improve_iterations:
     m = plan.metrics
     return {
         "world": world.name, "algorithm": plan.algorithm, "robots": m["robots"],
-        "time_s": round(elapsed, 3), "paths_s": round(m["planning_time_s"], 3), "schedule_s": round(m["scheduling_time_s"], 3),
+        "time_s": round(elapsed, 3), "paths_s": round(m["planning_time_s"], 3),
+        "schedule_s": round(m["scheduling_time_s"], 3),
         "sum_ratio": round(m["sum_ratio"], 4),
-        "sum_vs_paths": round(m["sum_of_travel_times_s"] / m["planner_path_sum_s"], 4) if m["planner_path_sum_s"] > 0 else 1.0,
+        "sum_vs_paths": (round(m["sum_of_travel_times_s"] / m["planner_path_sum_s"], 4)
+                         if m["planner_path_sum_s"] > 0 else 1.0),
         "makespan_ratio": round(m["makespan_ratio"], 4),
         "conflicts_found": m["conflicts_found"], "conflicts_resolved": m["conflicts_resolved"],
         "waiting_s": round(m["total_waiting_s"], 2), "corrections": m["corrections"],
@@ -50,17 +54,6 @@ def fleet_benchmark(rows: list[dict[str, Any]] | None = None, *, sizes: Sequence
     return out
 
 
-def format_rows(rows: Sequence[dict[str, Any]]) -> str:
-    """The rows as an aligned text table."""
-    if not rows:
-        return ""
-    keys = list(rows[0])
-    widths = {k: max(len(k), *(len(str(r.get(k, ""))) for r in rows)) for k in keys}
-    lines = ["  ".join(k.rjust(widths[k]) for k in keys)]
-    lines += ["  ".join(str(r.get(k, "")).rjust(widths[k]) for k in keys) for r in rows]
-    return "\n".join(lines)
-
-
 if __name__ == "__main__":  # pragma: no cover  (CLI entry point: prints)
     import argparse
 
@@ -72,5 +65,5 @@ if __name__ == "__main__":  # pragma: no cover  (CLI entry point: prints)
                         help="local-search iterations (schedule.improve_iterations; default: "
                              f"{ScheduleSettings().improve_iterations}); 0: the prioritised pass only")
     args = parser.parse_args()
-    print(format_rows(fleet_benchmark(sizes=args.sizes, seeds=args.seeds, algorithm=args.algorithm,
-                                      improve_iterations=args.improve_iterations)))
+    print(format_table(fleet_benchmark(sizes=args.sizes, seeds=args.seeds, algorithm=args.algorithm,
+                                       improve_iterations=args.improve_iterations)), end="")

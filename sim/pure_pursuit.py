@@ -29,11 +29,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from planner.geometry import wrap_angle
+from sim.arrivals import vertex_groups
 from sim.config import ControllerConfig
-from sim.kinematics import Pose, body_to_wheels, rate_limit, saturate_wheels, wheels_to_body, wrap_angle
+from sim.kinematics import Pose, body_to_wheels, rate_limit, saturate_wheels, wheels_to_body
 
-#: Two path vertices closer than this [m] are one place (a wait is a repeated vertex).
-SAME_PLACE = 1e-9
 #: Heading error [rad] a robot waiting at a vertex turns away before it leaves.
 ALIGN_ANGLE = 0.02
 #: A stop point (corner, wait, goal) counts as reached this close [m] (or when overshot within goal_tolerance).
@@ -155,9 +155,10 @@ class PurePursuit:
     """State of one robot's controller along its timed path."""
 
     def __init__(self, path: Sequence[Sequence[float]], times: Sequence[float], *, limits: DriveLimits,
-                 config: ControllerConfig = ControllerConfig()):
+                 config: ControllerConfig | None = None):
         if len(path) != len(times) or not len(path):
             raise ValueError("path and times must be non-empty and of equal length")
+        config = config if config is not None else ControllerConfig()
         self.limits = limits
         self.config = config
         self.speed = config.desired_linear_velocity or limits.max_speed
@@ -171,11 +172,9 @@ class PurePursuit:
         # Distinct places ("groups"), each with arrival and departure times.
         # Vertices within STOP_PRECISION of a place's first vertex are that place (a repeated vertex is a wait;
         # a hop of a few millimetres cannot be driven more precisely than the stop precision anyway).
-        keep = [0]
-        for k in range(1, len(pts)):
-            if math.dist(pts[k], pts[keep[-1]]) > STOP_PRECISION:
-                keep.append(k)
-        last = [keep[i + 1] - 1 for i in range(len(keep) - 1)] + [len(pts) - 1]
+        groups = vertex_groups(pts, STOP_PRECISION)
+        keep = [members[0] for members in groups]
+        last = [members[-1] for members in groups]
         # Plain floats from here on: this runs for every robot at the control rate.
         self.points = [(float(x), float(y)) for x, y in pts[keep]]
         self.points[-1] = (float(pts[-1][0]), float(pts[-1][1]))  # the goal itself, not a vertex millimetres off
@@ -309,7 +308,8 @@ class PurePursuit:
         return self._command(v, v * kappa, dt, "drive" if v > 0 else "wait")
 
     def _hold(self, pose: Pose, place: tuple[float, float]) -> float:
-        """Station keeping [m/s]: a slow push along the heading back onto place (wheel motors hold speed, not position)."""
+        """Station keeping [m/s]: a slow push along the heading back onto place (wheel motors hold speed, not
+        position)."""
         ex, ey = place[0] - pose[0], place[1] - pose[1]
         along = ex * math.cos(pose[2]) + ey * math.sin(pose[2])
         return max(-self.config.min_speed, min(self.config.min_speed, HOLD_GAIN * along))
