@@ -21,6 +21,27 @@ class WorldError(TestbedError, ValueError):
         super().__init__(f"{source}: {where}: {problem}" if where else f"{source}: {problem}")
 
 
+class FieldError(TestbedError, ValueError):
+    """One field of a settings block is unusable: names the field and the problem, not the file.
+
+    Settings dataclasses raise it (they do not know where their values came from); whoever read the file turns it
+    into a WorldError with ``in_file``.
+
+    >>> err = FieldError("margin", "must be >= 0, got -1")
+    >>> str(err), str(err.in_file("w.json", "schedule"))
+    ('margin: must be >= 0, got -1', 'w.json: schedule.margin: must be >= 0, got -1')
+    """
+
+    def __init__(self, where: str, problem: str):
+        self.where = where
+        self.problem = problem
+        super().__init__(f"{where}: {problem}")
+
+    def in_file(self, source: str, section: str = "") -> WorldError:
+        """The same problem as a WorldError of file source, the field under section (e.g. "robot")."""
+        return WorldError(source, f"{section}.{self.where}" if section else self.where, self.problem)
+
+
 class PlanningError(TestbedError):
     """A planner could not produce a path (or a fleet plan) for a reason the user must see."""
 

@@ -72,7 +72,8 @@ def test_layers_point_one_way():
     """fleet -> paths -> geometry -> world; plan.py (the planner/sim contract) imports nothing above it."""
     graph = import_graph()
     below = {
-        "planner.world": {"planner.errors", "planner.geometry"},
+        "planner.world": {"planner.errors", "planner.geometry", "planner.validation"},
+        "planner.validation": {"planner.errors"},
         "planner.geometry": set(),
         "planner.plan": {"planner.geometry", "planner.world"},
     }
