@@ -13,15 +13,18 @@ import shapely
 from shapely.geometry import Point, Polygon
 from shapely.validation import explain_validity
 
-from planner.errors import WorldError
+from planner.errors import FieldError, WorldError
 from planner.geometry import ConfigurationSpace
+from planner.validation import check_number
 
 Point2 = tuple[float, float]
 
 ALGORITHMS = ("vg", "ca", "oca")
 
 #: Top-level keys a world file may hold. Everything else is a typo and is rejected.
-WORLD_KEYS = ("name", "description", "source", "bounds", "obstacles", "robots", "robot", "planner", "schedule", "sim")
+WORLD_KEYS = (
+    "name", "description", "source", "bounds", "obstacles", "robots", "robot", "planner", "schedule", "sim",
+)
 OBSTACLE_KEYS = ("id", "polygon", "box")
 ROBOT_TASK_KEYS = ("id", "start", "goal", "start_heading")
 BOX_KEYS = ("center", "size", "yaw")
@@ -57,13 +60,12 @@ class RobotModel:
 
     def __post_init__(self) -> None:
         for f in fields(self):
-            value = getattr(self, f.name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-                raise ValueError(f"{f.name}: must be a positive number, got {value!r}")
+            check_number(getattr(self, f.name), where=f.name, minimum=0, exclusive_minimum=True)
         if self.track_width >= 2 * self.radius:
-            raise ValueError(f"track_width: {self.track_width} m must be less than the footprint diameter {2 * self.radius} m")
+            raise FieldError("track_width", f"{self.track_width} m must be less than the footprint diameter "
+                                            f"{2 * self.radius} m")
         if self.wheel_radius >= self.height:
-            raise ValueError(f"wheel_radius: {self.wheel_radius} m must be less than the height {self.height} m")
+            raise FieldError("wheel_radius", f"{self.wheel_radius} m must be less than the height {self.height} m")
 
     @property
     def max_wheel_speed(self) -> float:
@@ -86,13 +88,12 @@ class PlannerSettings:
 
     def __post_init__(self) -> None:
         if self.algorithm not in ALGORITHMS:
-            raise ValueError(f"algorithm: must be one of {', '.join(ALGORITHMS)}, got {self.algorithm!r}")
+            raise FieldError("algorithm", f"must be one of {', '.join(ALGORITHMS)}, got {self.algorithm!r}")
         for name in ("delta", "safety_distance"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
-                raise ValueError(f"{name}: must be a number >= 0, got {value!r}")
+            check_number(getattr(self, name), where=name, minimum=0)
         if not isinstance(self.adaptive_safety_distance, bool):
-            raise ValueError(f"adaptive_safety_distance: must be true or false, got {self.adaptive_safety_distance!r}")
+            raise FieldError("adaptive_safety_distance",
+                             f"must be true or false, got {self.adaptive_safety_distance!r}")
 
 
 @dataclass(frozen=True)
@@ -129,7 +130,7 @@ class World:
     robot: RobotModel = field(default_factory=RobotModel)
     planner: PlannerSettings = field(default_factory=PlannerSettings)
     schedule: Mapping[str, Any] = field(default_factory=dict)
-    """Raw settings of the fleet scheduler, validated by planner.schedule."""
+    """Raw settings of the fleet scheduler, validated by planner.fleet.schedule."""
     sim: Mapping[str, Any] = field(default_factory=dict)
     """Raw settings of the simulator, validated by sim.config (planner/ never reads them)."""
     source: str = "<memory>"
@@ -244,7 +245,8 @@ def validate_geometry(world: World) -> None:
             if wall < 0:
                 raise WorldError(source, where, f"[{x:g}, {y:g}] is outside the bounds {list(world.bounds)}")
             if wall < radius - VALIDATION_TOLERANCE:
-                raise WorldError(source, where, f"[{x:g}, {y:g}] is {wall:.3f} m from the wall, closer than the robot radius {radius:g} m")
+                raise WorldError(source, where, f"[{x:g}, {y:g}] is {wall:.3f} m from the wall, "
+                                                f"closer than the robot radius {radius:g} m")
             point = Point(x, y)
             near = tree.query(point, predicate="dwithin", distance=radius - VALIDATION_TOLERANCE)
             for k in near:
@@ -252,7 +254,8 @@ def validate_geometry(world: World) -> None:
                 gap = point.distance(polygons[int(k)])
                 if polygons[int(k)].covers(point):
                     raise WorldError(source, where, f"[{x:g}, {y:g}] is inside obstacle '{obstacle.id}'")
-                raise WorldError(source, where, f"[{x:g}, {y:g}] is {gap:.3f} m from obstacle '{obstacle.id}', closer than the robot radius {radius:g} m")
+                raise WorldError(source, where, f"[{x:g}, {y:g}] is {gap:.3f} m from obstacle '{obstacle.id}', "
+                                                f"closer than the robot radius {radius:g} m")
     for key in ("start", "goal"):
         for i, a in enumerate(world.robots):
             for b in world.robots[i + 1:]:
@@ -260,12 +263,14 @@ def validate_geometry(world: World) -> None:
                 if gap < 2 * radius - VALIDATION_TOLERANCE:
                     verb = "start" if key == "start" else "end"
                     raise WorldError(source, f"robots (ids '{a.id}' and '{b.id}').{key}",
-                                     f"the two robots {verb} {gap:.3f} m apart, closer than a body (2 x radius = {2 * radius:g} m): they overlap")
+                                     f"the two robots {verb} {gap:.3f} m apart, closer than a body "
+                                     f"(2 x radius = {2 * radius:g} m): they overlap")
     cspace = ConfigurationSpace.build(world.bounds, polygons, radius)
     for i, task in enumerate(world.robots):
         if not cspace.connected(task.start, task.goal):
             raise WorldError(source, f"robots[{i}] (id '{task.id}').goal",
-                             f"{list(task.goal)} cannot be reached from the start {list(task.start)}: no gap wide enough for a robot of radius {radius:g} m")
+                             f"{list(task.goal)} cannot be reached from the start {list(task.start)}: "
+                             f"no gap wide enough for a robot of radius {radius:g} m")
 
 
 def _require(source: str, where: str, data: dict, key: str) -> Any:
@@ -277,25 +282,21 @@ def _require(source: str, where: str, data: dict, key: str) -> Any:
 def _reject_unknown(source: str, where: str, data: dict, allowed: Sequence[str]) -> None:
     unknown = sorted(set(data) - set(allowed))
     if unknown:
-        raise WorldError(source, where or "(top level)", f"unknown field {unknown[0]!r} (allowed: {', '.join(allowed)})")
-
-
-def _number(source: str, where: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise WorldError(source, where, f"must be a finite number, got {json.dumps(value)}")
-    return float(value)
+        raise WorldError(source, where or "(top level)",
+                         f"unknown field {unknown[0]!r} (allowed: {', '.join(allowed)})")
 
 
 def _point(source: str, where: str, value: Any) -> Point2:
     if not isinstance(value, list) or len(value) != 2:
         raise WorldError(source, where, f"must be [x, y], got {json.dumps(value)}")
-    return (_number(source, f"{where}[0]", value[0]), _number(source, f"{where}[1]", value[1]))
+    x, y = (check_number(v, where=f"{where}[{i}]", source=source) for i, v in enumerate(value))
+    return (x, y)
 
 
 def _parse_bounds(source: str, value: Any) -> tuple[float, float, float, float]:
     if not isinstance(value, list) or len(value) != 4:
         raise WorldError(source, "bounds", f"must be [xmin, ymin, xmax, ymax], got {json.dumps(value)}")
-    xmin, ymin, xmax, ymax = (_number(source, f"bounds[{i}]", v) for i, v in enumerate(value))
+    xmin, ymin, xmax, ymax = (check_number(v, where=f"bounds[{i}]", source=source) for i, v in enumerate(value))
     if xmax <= xmin or ymax <= ymin:
         raise WorldError(source, "bounds", f"needs xmin < xmax and ymin < ymax, got {json.dumps(value)}")
     return (xmin, ymin, xmax, ymax)
@@ -308,20 +309,26 @@ def _parse_settings(source: str, section: str, value: Any, cls: type) -> Any:
     _reject_unknown(source, section, value, names)
     try:
         return cls(**value)
-    except (ValueError, TypeError) as exc:
-        raise WorldError(source, section, str(exc)) from None
+    except FieldError as exc:
+        raise exc.in_file(source, section) from None
+
+
+def _entry(source: str, where: str, value: Any, keys: Sequence[str]) -> tuple[str, str]:
+    """Check one entry of the obstacles or robots list: an object of known keys with an id.
+
+    Returns the id and the entry's path with it ("robots[1] (id 'r2')"), which every later message uses.
+    """
+    if not isinstance(value, dict):
+        raise WorldError(source, where, "must be an object")
+    _reject_unknown(source, where, value, keys)
+    ident = value.get("id")
+    if not isinstance(ident, (str, int)) or isinstance(ident, bool) or ident == "":
+        raise WorldError(source, f"{where}.id", "missing" if ident is None else "must be a non-empty string")
+    return str(ident), f"{where} (id '{ident}')"
 
 
 def _parse_obstacle(source: str, index: int, value: Any) -> Obstacle:
-    where = f"obstacles[{index}]"
-    if not isinstance(value, dict):
-        raise WorldError(source, where, "must be an object")
-    _reject_unknown(source, where, value, OBSTACLE_KEYS)
-    oid = value.get("id")
-    if not isinstance(oid, (str, int)) or isinstance(oid, bool) or oid == "":
-        raise WorldError(source, f"{where}.id", "missing" if oid is None else "must be a non-empty string")
-    oid = str(oid)
-    where = f"obstacles[{index}] (id '{oid}')"
+    oid, where = _entry(source, f"obstacles[{index}]", value, OBSTACLE_KEYS)
     if ("polygon" in value) == ("box" in value):
         raise WorldError(source, where, "needs exactly one of 'polygon' or 'box'")
     if "box" in value:
@@ -347,30 +354,22 @@ def _box_vertices(source: str, where: str, value: Any) -> list[Point2]:
         raise WorldError(source, where, "must be an object with center, size and optional yaw")
     _reject_unknown(source, where, value, BOX_KEYS)
     cx, cy = _point(source, f"{where}.center", _require(source, where, value, "center"))
-    w, h = _point(source, f"{where}.size", _require(source, where, value, "size"))
-    if w <= 0 or h <= 0:
-        raise WorldError(source, f"{where}.size", f"must be positive, got [{w:g}, {h:g}]")
-    yaw = _number(source, f"{where}.yaw", value.get("yaw", 0.0))
+    size = _require(source, where, value, "size")
+    w, h = _point(source, f"{where}.size", size)
+    for i, side in enumerate(size):  # checked as written, so the message shows the file's number
+        check_number(side, where=f"{where}.size[{i}]", source=source, minimum=0, exclusive_minimum=True)
+    yaw = check_number(value.get("yaw", 0.0), where=f"{where}.yaw", source=source)
     c, s = math.cos(yaw), math.sin(yaw)
     corners = [(-w / 2, -h / 2), (w / 2, -h / 2), (w / 2, h / 2), (-w / 2, h / 2)]
     return [(cx + c * dx - s * dy, cy + s * dx + c * dy) for dx, dy in corners]
 
 
 def _parse_robot(source: str, index: int, value: Any) -> RobotTask:
-    where = f"robots[{index}]"
-    if not isinstance(value, dict):
-        raise WorldError(source, where, "must be an object")
-    _reject_unknown(source, where, value, ROBOT_TASK_KEYS)
-    rid = value.get("id")
-    if not isinstance(rid, (str, int)) or isinstance(rid, bool) or rid == "":
-        raise WorldError(source, f"{where}.id", "missing" if rid is None else "must be a non-empty string")
-    rid = str(rid)
-    where = f"robots[{index}] (id '{rid}')"
+    rid, where = _entry(source, f"robots[{index}]", value, ROBOT_TASK_KEYS)
     start = _point(source, f"{where}.start", _require(source, where, value, "start"))
     goal = _point(source, f"{where}.goal", _require(source, where, value, "goal"))
-    heading = value.get("start_heading")
-    if heading is not None:
-        heading = _number(source, f"{where}.start_heading", heading)
+    heading = check_number(value.get("start_heading"), where=f"{where}.start_heading", source=source,
+                           allow_none=True)
     return RobotTask(id=rid, start=start, goal=goal, start_heading=heading)
 
 

@@ -1,4 +1,5 @@
-"""World files: every kind of bad input gets one exact message naming the file, the robot or obstacle and the problem."""
+"""World files: every kind of bad input gets one exact message naming the file, the robot or obstacle and the
+problem."""
 
 from __future__ import annotations
 
@@ -62,7 +63,8 @@ def test_not_json(tmp_path):
     path = write(tmp_path, '{"bounds": [0, 0, 10, 10],\n  robots: []}')
     with pytest.raises(WorldError) as info:
         load_world(path)
-    assert str(info.value) == f"{path}: not valid JSON: line 2 column 3: Expecting property name enclosed in double quotes"
+    assert str(info.value) == (f"{path}: not valid JSON: line 2 column 3: "
+                               "Expecting property name enclosed in double quotes")
 
 
 def test_file_not_found(tmp_path):
@@ -144,12 +146,29 @@ def test_bounds_inverted(tmp_path):
 
 def test_negative_radius(tmp_path):
     message, path = error_of(tmp_path, lambda d: d.update(robot={"radius": -0.3}))
-    assert message == f"{path}: robot: radius: must be a positive number, got -0.3"
+    assert message == f"{path}: robot.radius: must be > 0, got -0.3"
+
+
+def test_settings_name_the_section_and_the_field(tmp_path):
+    message, path = error_of(tmp_path, lambda d: d.update(robot={"max_speed": True}))
+    assert message == f"{path}: robot.max_speed: must be a finite number, got true"
+    message, path = error_of(tmp_path, lambda d: d.update(robot={"track_width": 0.7}))
+    assert message == f"{path}: robot.track_width: 0.7 m must be less than the footprint diameter 0.6 m"
+    message, path = error_of(tmp_path, lambda d: d.update(planner={"delta": -0.1}))
+    assert message == f"{path}: planner.delta: must be >= 0, got -0.1"
+
+
+def test_box_size_and_heading_are_checked(tmp_path):
+    message, path = error_of(tmp_path, lambda d: d["obstacles"].append(
+        {"id": "crate", "box": {"center": [8, 5], "size": [1, 0]}}))
+    assert message == f"{path}: obstacles[1] (id 'crate').box.size[1]: must be > 0, got 0"
+    message, path = error_of(tmp_path, lambda d: d["robots"][1].update(start_heading="east"))
+    assert message == f'{path}: robots[1] (id \'r2\').start_heading: must be a finite number or null, got "east"'
 
 
 def test_unknown_algorithm(tmp_path):
     message, path = error_of(tmp_path, lambda d: d.update(planner={"algorithm": "rrt"}))
-    assert message == f"{path}: planner: algorithm: must be one of vg, ca, oca, got 'rrt'"
+    assert message == f"{path}: planner.algorithm: must be one of vg, ca, oca, got 'rrt'"
 
 
 # -- polygons ----------------------------------------------------------------------------------------------------
