@@ -14,16 +14,15 @@ Errors are ``WorldError(file, where, problem)`` naming the file and the problem;
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import cv2
 import numpy as np
 import yaml
 
 from planner.errors import WorldError
+from planner.validation import check_number, parse_number
 
 #: Suffixes read as a ROS map_server description.
 ROS_SUFFIXES = (".yaml", ".yml")
@@ -37,6 +36,9 @@ MAP_SUFFIXES = ROS_SUFFIXES + MAPF_SUFFIXES + IMAGE_SUFFIXES
 #: MAPF terrain characters: passable and blocked (movingai format; S swamp counts as passable, W water as blocked).
 MAPF_FREE = frozenset(".GS")
 MAPF_BLOCKED = frozenset("@OTW")
+
+#: The integer columns of a .scen line after the bucket and the map name, as messages name them.
+SCEN_INTEGER_COLUMNS = ("map width", "map height", "start x", "start y", "goal x", "goal y")
 
 #: Plain images: a grey value [0, 255] below this is occupied.
 IMAGE_THRESHOLD = 128
@@ -110,11 +112,12 @@ def read_grid(path: str | Path, *, resolution: float | None = None) -> Occupancy
     """
     source = str(path)
     suffix = Path(path).suffix.lower()
-    if resolution is not None and not (isinstance(resolution, (int, float)) and math.isfinite(resolution) and resolution > 0):
-        raise WorldError(source, "resolution", f"must be a positive number of metres per cell, got {resolution!r}")
+    resolution = check_number(resolution, where="resolution", source=source, minimum=0, exclusive_minimum=True,
+                              allow_none=True)
     if suffix in ROS_SUFFIXES:
         if resolution is not None:
-            raise WorldError(source, "resolution", "a ROS map sets its own resolution in the YAML file; do not pass one")
+            raise WorldError(source, "resolution",
+                             "a ROS map sets its own resolution in the YAML file; do not pass one")
         return read_ros_map(path)
     if suffix in MAPF_SUFFIXES:
         return read_mapf_map(path, resolution=1.0 if resolution is None else resolution)
@@ -146,9 +149,14 @@ def read_mapf_map(path: str | Path, *, resolution: float = 1.0) -> OccupancyGrid
         if i > 10:
             break
     if body_start is None:
-        raise WorldError(source, "header", "no 'map' line: not a MAPF benchmark .map file (type/height/width/map header)")
-    height = _header_int(source, header, "height")
-    width = _header_int(source, header, "width")
+        raise WorldError(source, "header",
+                         "no 'map' line: not a MAPF benchmark .map file (type/height/width/map header)")
+    size: list[int] = []
+    for key in ("height", "width"):
+        if key not in header:
+            raise WorldError(source, f"header {key}", "missing")
+        size.append(parse_number(header[key], where=f"header {key}", source=source, integer=True, minimum=1))
+    height, width = size
     rows = [line.rstrip("\r\n") for line in lines[body_start:]]
     while rows and not rows[-1].strip():
         rows.pop()
@@ -156,12 +164,14 @@ def read_mapf_map(path: str | Path, *, resolution: float = 1.0) -> OccupancyGrid
         raise WorldError(source, "map", f"the header says height {height} but {len(rows)} rows follow")
     occupied = np.zeros((height, width), dtype=bool)
     for r, row in enumerate(rows):
+        where = f"line {body_start + r + 1}"
         if len(row) != width:
-            raise WorldError(source, f"line {body_start + r + 1}", f"row {r} has {len(row)} cells, the header says width {width}")
+            raise WorldError(source, where, f"row {r} has {len(row)} cells, the header says width {width}")
         chars = np.frombuffer(row.encode("latin-1", errors="replace"), dtype=np.uint8)
         bad = set(row) - MAPF_FREE - MAPF_BLOCKED
         if bad:
-            raise WorldError(source, f"line {body_start + r + 1}", f"unknown terrain character {sorted(bad)[0]!r} (free: . G S; blocked: @ O T W)")
+            raise WorldError(source, where, f"unknown terrain character {sorted(bad)[0]!r} "
+                                            "(free: . G S; blocked: @ O T W)")
         occupied[r] = np.isin(chars, np.frombuffer("".join(sorted(MAPF_BLOCKED)).encode(), dtype=np.uint8))
     return OccupancyGrid(occupied, np.zeros_like(occupied), float(resolution), (0.0, 0.0), source, "mapf")
 
@@ -188,15 +198,14 @@ def read_scenario(path: str | Path, grid: OccupancyGrid, *, agents: int | None =
         parts = text.split("\t") if "\t" in text else text.split()
         where = f"line {number}"
         if len(parts) != 9:
-            raise WorldError(source, where, f"expected 9 tab-separated fields (bucket, map, width, height, sx, sy, gx, gy, length), got {len(parts)}")
+            raise WorldError(source, where, "expected 9 tab-separated fields (bucket, map, width, height, "
+                                            f"sx, sy, gx, gy, length), got {len(parts)}")
         named = Path(parts[1].replace("\\", "/")).name
         if named != map_name:
             raise WorldError(source, where, f"the scenario is for map '{named}', not '{map_name}'")
-        try:
-            w, h, sx, sy, gx, gy = (int(p) for p in parts[2:8])
-            optimal = float(parts[8])
-        except ValueError:
-            raise WorldError(source, where, "width, height and coordinates must be integers and the length a number") from None
+        w, h, sx, sy, gx, gy = (parse_number(text, where=f"{where} {column}", source=source, integer=True)
+                                for column, text in zip(SCEN_INTEGER_COLUMNS, parts[2:8]))
+        optimal = parse_number(parts[8], where=f"{where} optimal length", source=source)
         if (w, h) != (cols, rows):
             raise WorldError(source, where, f"the scenario's map is {w} x {h} cells, the map is {cols} x {rows}")
         for key, (x, y) in (("start", (sx, sy)), ("goal", (gx, gy))):
@@ -235,26 +244,28 @@ def read_ros_map(path: str | Path) -> OccupancyGrid:
     except yaml.YAMLError as exc:
         raise WorldError(source, "", f"not valid YAML: {exc}".splitlines()[0]) from None
     if not isinstance(data, dict):
-        raise WorldError(source, "", "a ROS map YAML must be a mapping with image, resolution, origin, occupied_thresh, free_thresh, negate")
+        raise WorldError(source, "", "a ROS map YAML must be a mapping with image, resolution, origin, "
+                                     "occupied_thresh, free_thresh, negate")
     for key in ("image", "resolution", "origin", "occupied_thresh", "free_thresh"):
         if key not in data:
             raise WorldError(source, key, "missing")
     image_name = data["image"]
     if not isinstance(image_name, str) or not image_name:
         raise WorldError(source, "image", "must be a file name")
-    resolution = _yaml_number(source, data, "resolution")
-    if resolution <= 0:
-        raise WorldError(source, "resolution", f"must be positive, got {resolution:g}")
+    resolution = check_number(data["resolution"], where="resolution", source=source, minimum=0,
+                              exclusive_minimum=True)
     origin = data["origin"]
     if not isinstance(origin, list) or len(origin) not in (2, 3):
         raise WorldError(source, "origin", f"must be [x, y, yaw], got {origin!r}")
-    ox, oy, *rest = (_as_number(source, f"origin[{i}]", v) for i, v in enumerate(origin))
+    ox, oy, *rest = (check_number(v, where=f"origin[{i}]", source=source) for i, v in enumerate(origin))
     if rest and abs(rest[0]) > 1e-12:
-        raise WorldError(source, "origin[2]", f"yaw {rest[0]:g} rad is not supported: rotate the image so the map is axis-aligned")
-    occupied_thresh = _yaml_number(source, data, "occupied_thresh")
-    free_thresh = _yaml_number(source, data, "free_thresh")
-    if not (0 <= free_thresh <= occupied_thresh <= 1):
-        raise WorldError(source, "free_thresh", f"needs 0 <= free_thresh ({free_thresh:g}) <= occupied_thresh ({occupied_thresh:g}) <= 1")
+        raise WorldError(source, "origin[2]",
+                         f"yaw {rest[0]:g} rad is not supported: rotate the image so the map is axis-aligned")
+    occupied_thresh, free_thresh = (check_number(data[key], where=key, source=source, minimum=0, maximum=1)
+                                    for key in ("occupied_thresh", "free_thresh"))
+    if free_thresh > occupied_thresh:
+        raise WorldError(source, "free_thresh",
+                         f"must be <= occupied_thresh ({occupied_thresh:g}), got {free_thresh:g}")
     negate = data.get("negate", 0)
     if negate not in (0, 1, True, False):
         raise WorldError(source, "negate", f"must be 0 or 1, got {negate!r}")
@@ -320,24 +331,3 @@ def _read_grey(source: str, image_path: Path, *, where: str) -> np.ndarray:
         image = np.rint(channels.astype(np.float64).mean(axis=2)).astype(np.uint8)
     return image
 
-
-def _header_int(source: str, header: dict[str, str], key: str) -> int:
-    if key not in header:
-        raise WorldError(source, f"header {key}", "missing")
-    try:
-        value = int(header[key])
-    except ValueError:
-        raise WorldError(source, f"header {key}", f"must be an integer, got {header[key]!r}") from None
-    if value <= 0:
-        raise WorldError(source, f"header {key}", f"must be positive, got {value}")
-    return value
-
-
-def _as_number(source: str, where: str, value: Any) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise WorldError(source, where, f"must be a finite number, got {value!r}")
-    return float(value)
-
-
-def _yaml_number(source: str, data: dict, key: str) -> float:
-    return _as_number(source, key, data[key])

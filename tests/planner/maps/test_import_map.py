@@ -312,6 +312,38 @@ def test_ros_errors_name_the_file_and_problem(tmp_path):
         read_grid(write_ros(tmp_path, ros_image()), resolution=0.1)
 
 
+def test_map_numbers_are_checked_like_world_numbers(tmp_path):
+    """Every number a map file holds gets planner.validation's message, naming the file and the field."""
+    cases = [
+        ({"resolution": 0}, "resolution: must be > 0, got 0"),
+        ({"resolution": "fine"}, 'resolution: must be a finite number, got "fine"'),
+        ({"origin": (0, True)}, "origin[1]: must be a finite number, got true"),
+        ({"occupied_thresh": 1.5}, "occupied_thresh: must be from 0 to 1, got 1.5"),
+        ({"free_thresh": 0.7}, "free_thresh: must be <= occupied_thresh (0.65), got 0.7"),
+    ]
+    for fields, problem in cases:
+        path = write_ros(tmp_path, ros_image(), **fields)
+        with pytest.raises(WorldError) as info:
+            read_grid(path)
+        assert str(info.value) == f"{path}: {problem}"
+    bad = tmp_path / "bad.map"
+    for header, problem in (("height 2.5", 'header height: must be an integer >= 1, got "2.5"'),
+                            ("height 0", "header height: must be an integer >= 1, got 0")):
+        bad.write_text(f"type octile\n{header}\nwidth 3\nmap\n...\n...\n")
+        with pytest.raises(WorldError) as info:
+            read_grid(bad)
+        assert str(info.value) == f"{bad}: {problem}"
+    with pytest.raises(WorldError) as info:
+        read_grid(write_map(tmp_path / "m.map", ["...."]), resolution=-1)
+    assert str(info.value) == f"{tmp_path / 'm.map'}: resolution: must be > 0, got -1"
+    grid = read_grid(tmp_path / "m.map")
+    scen = tmp_path / "m.scen"
+    scen.write_text("version 1\n0\tm.map\t4\t1\t0\tx\t3\t0\t3.0\n")
+    with pytest.raises(WorldError) as info:
+        read_scenario(scen, grid)
+    assert str(info.value) == f'{scen}: line 2 start y: must be an integer, got "x"'
+
+
 def test_ros_map_becomes_a_world_with_unknown_space_blocked(tmp_path):
     image = np.full((40, 60), 205, np.uint8)      # unknown everywhere...
     image[5:35, 5:55] = 254                       # ...but a 25 m x 15 m explored room
