@@ -15,7 +15,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from planner.atomic import write_json_atomically
-from planner.errors import WorldError
+from planner.errors import FieldError, WorldError
 from planner.maps.convert import UNKNOWN_CHOICES, ImportSettings, MapConversion, convert_map, counted
 from planner.world import PlannerSettings
 
@@ -70,8 +70,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             scen=args.scen, agents=args.agents, radius=args.radius, unknown=args.unknown,
             safety_distance=args.safety_distance, name=args.name or output.stem,
         )
-    except ValueError as exc:
-        print(f"error: {exc}", file=sys.stderr)
+    except FieldError as exc:  # a bad option: named as typed, for the map it was given with
+        print(f"error: {WorldError(args.map, '--' + exc.where.replace('_', '-'), exc.problem)}", file=sys.stderr)
         return 2
     command = "python -m planner.maps " + " ".join(shlex.quote(a) for a in args_list)
     try:

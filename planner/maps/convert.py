@@ -10,7 +10,6 @@ and the result is validated by planner.world like any world file. The CLI is pla
 from __future__ import annotations
 
 import logging
-import math
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -21,10 +20,11 @@ import numpy as np
 import shapely
 from shapely.geometry import Polygon
 
-from planner.errors import WorldError
+from planner.errors import FieldError, WorldError
 from planner.maps.polygonize import grid_polygons, simplify_outward, split_holes, vertex_count
 from planner.maps.readers import OccupancyGrid, ScenarioAgent, cell_centre, read_grid, read_scenario
 from planner.scenarios import random_tasks
+from planner.validation import check_number
 from planner.world import PlannerSettings, RobotModel, RobotTask, World, settings_dict, world_from_dict
 
 log = logging.getLogger(__name__)
@@ -64,23 +64,22 @@ class ImportSettings:
     """World name (None: 'map-' + the map file's stem)."""
 
     def __post_init__(self) -> None:
-        for name in ("resolution", "simplify", "safety_distance"):
-            value = getattr(self, name)
-            if value is not None and (isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value)
-                                      or value < 0 or (name == "resolution" and value == 0)):
-                raise ValueError(f"{name}: must be a {'positive' if name == 'resolution' else 'non-negative'} number, got {value!r}")
-        if not (isinstance(self.radius, (int, float)) and math.isfinite(self.radius) and self.radius > 0):
-            raise ValueError(f"radius: must be a positive number, got {self.radius!r}")
-        if isinstance(self.robots, bool) or not isinstance(self.robots, int) or self.robots < 1:
-            raise ValueError(f"robots: must be a positive integer, got {self.robots!r}")
-        if self.scen is not None and (self.agents is None or self.agents < 1):
-            raise ValueError("agents: a scenario needs the number of agents to take (a positive integer)")
+        """Raises FieldError naming the field (the CLI turns it into a message naming the map and the option)."""
+        check_number(self.resolution, where="resolution", minimum=0, exclusive_minimum=True, allow_none=True)
+        for name in ("simplify", "safety_distance"):
+            check_number(getattr(self, name), where=name, minimum=0, allow_none=True)
+        check_number(self.radius, where="radius", minimum=0, exclusive_minimum=True)
+        check_number(self.robots, where="robots", integer=True, minimum=1)
+        check_number(self.seed, where="seed", integer=True, minimum=0)  # numpy's default_rng takes no negative seed
+        if self.scen is not None:
+            if self.agents is None:
+                raise FieldError("agents", "a scenario needs the number of agents to take (a positive integer)")
+            check_number(self.agents, where="agents", integer=True, minimum=1)
         if self.scen is None and self.agents is not None:
-            raise ValueError("agents: only meaningful with a scenario (scen)")
+            raise FieldError("agents", "only meaningful with a scenario (scen)")
         if self.unknown not in UNKNOWN_CHOICES:
-            raise ValueError(f"unknown: must be one of {', '.join(UNKNOWN_CHOICES)}, got {self.unknown!r}")
-        if self.random_margin < 0:
-            raise ValueError(f"random_margin: must be >= 0, got {self.random_margin!r}")
+            raise FieldError("unknown", f"must be one of {', '.join(UNKNOWN_CHOICES)}, got {self.unknown!r}")
+        check_number(self.random_margin, where="random_margin", minimum=0)
 
 
 @dataclass(frozen=True)

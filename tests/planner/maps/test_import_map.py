@@ -451,6 +451,16 @@ def test_cli_bad_input_exits_2_with_one_message_and_writes_nothing(tmp_path):
     assert not out.exists() and not list(tmp_path.glob(".w.json*"))
 
 
+def test_cli_bad_option_names_the_map_and_the_option(tmp_path):
+    out = tmp_path / "w.json"
+    write_map(tmp_path / "m.map", ["....", "...."])
+    for option, problem in ((["--radius", "-1"], "--radius: must be > 0, got -1.0"),
+                            (["--seed", "-1"], "--seed: must be an integer >= 0, got -1")):
+        proc = run_cli(str(tmp_path / "m.map"), *option, "-o", str(out))
+        assert (proc.returncode, proc.stdout, proc.stderr) == (2, "", f"error: {tmp_path / 'm.map'}: {problem}\n")
+    assert not out.exists()
+
+
 def test_cli_writes_the_world_and_reports_the_figures(tmp_path):
     path = write_map(tmp_path / "hall.map", ["..........", "...TT.....", "...TT...T.", ".........."])
     out = tmp_path / "worlds" / "hall.json"
