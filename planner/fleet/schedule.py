@@ -16,12 +16,12 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, fields
-from typing import Any
 
 import numpy as np
 
 from planner.errors import WorldError
 from planner.geometry import Point2
+from planner.validation import check_number
 from planner.world import RobotModel, World
 
 PRIORITY_RULES = ("longest_first", "shortest_first", "world_order")
@@ -58,21 +58,20 @@ class ScheduleSettings:
     iteration count, not a wall-clock budget, so the same input gives the same plan (0: off)."""
 
     def __post_init__(self) -> None:
-        _check_number("margin", self.margin, minimum=0.0)
+        check_number(self.margin, where="margin", minimum=0.0)
         if isinstance(self.ramp_pieces, bool) or not isinstance(self.ramp_pieces, int) or not 0 <= self.ramp_pieces <= 16:
             raise ValueError(f"ramp_pieces: must be an integer from 0 to 16, got {self.ramp_pieces!r}")
         for name in ("turn_in_place", "corrections"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name}: must be true or false, got {getattr(self, name)!r}")
-        _check_number("turn_tolerance", self.turn_tolerance, minimum=0.0, maximum=math.pi)
-        if self.vertex_window is not None:
-            _check_number("vertex_window", self.vertex_window, minimum=0.0)
+        check_number(self.turn_tolerance, where="turn_tolerance", minimum=0.0, maximum=math.pi)
+        check_number(self.vertex_window, where="vertex_window", minimum=0.0, allow_none=True)
         if self.priority not in PRIORITY_RULES:
             raise ValueError(f"priority: must be one of {', '.join(PRIORITY_RULES)}, got {self.priority!r}")
-        _check_number("max_wait", self.max_wait, minimum=0.0)
+        check_number(self.max_wait, where="max_wait", minimum=0.0)
         if isinstance(self.max_orders, bool) or not isinstance(self.max_orders, int) or self.max_orders < 1:
             raise ValueError(f"max_orders: must be an integer >= 1, got {self.max_orders!r}")
-        _check_number("wait_tolerance", self.wait_tolerance, minimum=1e-6, maximum=1.0)
+        check_number(self.wait_tolerance, where="wait_tolerance", minimum=1e-6, maximum=1.0)
         if isinstance(self.improve_iterations, bool) or not isinstance(self.improve_iterations, int) \
                 or not 0 <= self.improve_iterations <= 10000:
             raise ValueError(f"improve_iterations: must be an integer from 0 to 10000, got {self.improve_iterations!r}")
@@ -86,14 +85,6 @@ class ScheduleSettings:
         if self.vertex_window is not None:
             return float(self.vertex_window)
         return self.allowed_distance(model.radius) / model.max_speed
-
-
-def _check_number(name: str, value: Any, *, minimum: float, maximum: float = math.inf) -> None:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise ValueError(f"{name}: must be a finite number, got {value!r}")
-    if not minimum <= value <= maximum:
-        bound = f">= {minimum:g}" if maximum == math.inf else f"from {minimum:g} to {maximum:g}"
-        raise ValueError(f"{name}: must be {bound}, got {value!r}")
 
 
 def schedule_settings(world: World) -> ScheduleSettings:
