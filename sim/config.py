@@ -22,16 +22,8 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field, fields, replace
 from typing import Any
 
-from planner.errors import WorldError
-
-
-def _positive(name: str, value: Any, *, integer: bool = False, allow_zero: bool = False) -> None:
-    kinds = (int,) if integer else (int, float)
-    ok = isinstance(value, kinds) and not isinstance(value, bool) and math.isfinite(value)
-    ok = ok and (value >= 0 if allow_zero else value > 0)
-    if not ok:
-        what = "an integer" if integer else "a number"
-        raise ValueError(f"must be {what} {'>= 0' if allow_zero else '> 0'}, got {value!r}")
+from planner.errors import FieldError, WorldError
+from planner.validation import check_number
 
 
 class _ConfigError(ValueError):
@@ -43,11 +35,12 @@ class _ConfigError(ValueError):
         super().__init__(f"{name}: {problem}")
 
 
-def _check(name: str, value: Any, **kwargs: Any) -> None:
+def _check(name: str, value: Any, *, integer: bool = False, allow_zero: bool = False) -> None:
+    """value must be a positive number (an integer with integer=True; zero allowed with allow_zero=True)."""
     try:
-        _positive(name, value, **kwargs)
-    except ValueError as exc:
-        raise _ConfigError(name, str(exc)) from None
+        check_number(value, where=name, minimum=0, exclusive_minimum=not allow_zero, integer=integer)
+    except FieldError as exc:
+        raise _ConfigError(name, exc.problem) from None
 
 
 @dataclass(frozen=True)
