@@ -1,4 +1,5 @@
-"""The one interface every planner variant implements, its result type, and the registry that picks one by name."""
+"""The one interface every planner variant implements and its result type (PLANNERS and make_planner, which
+pick a variant by name, are in planner/paths/__init__.py)."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from typing import ClassVar
 
+from planner.errors import NoPathError
 from planner.geometry import ConfigurationSpace, Point2
 from planner.world import World
 
@@ -35,6 +37,14 @@ class PathResult:
     """The D_s [m] actually used (OCA may lower it with adaptive_safety_distance)."""
     note: str = ""
     """Human-readable remark (why it fell back, why D_s was lowered)."""
+
+
+def check_ends(cspace: ConfigurationSpace, robot_id: str, start: Point2, goal: Point2, clearance: float) -> None:
+    """Raise NoPathError when the start or the goal is not free in cspace (closer than clearance [m] to an
+    obstacle or wall): no planner can leave from or arrive at it."""
+    for label, p in (("start", start), ("goal", goal)):
+        if not cspace.point_free(p):
+            raise NoPathError(robot_id, f"{label} {list(p)} is closer than {clearance:g} m to an obstacle or wall")
 
 
 class Planner(ABC):

@@ -31,7 +31,7 @@ from shapely.geometry import LineString
 
 from planner.errors import NoPathError
 from planner.geometry import ConfigurationSpace, Point2, parts, path_length
-from planner.paths.base import PathResult, Planner
+from planner.paths.base import PathResult, Planner, check_ends
 from planner.paths.vg import VGPlanner
 from planner.paths.visibility import drop_short_hops
 
@@ -265,9 +265,7 @@ class CAPlanner(Planner):
     def plan(self, robot_id: str, start: Point2, goal: Point2) -> PathResult:
         started = time.perf_counter()
         cs = self._cspace
-        for label, p in (("start", start), ("goal", goal)):
-            if not cs.point_free(p):
-                raise NoPathError(robot_id, f"{label} {list(p)} is closer than {self._clearance:g} m to an obstacle or wall")
+        check_ends(cs, robot_id, start, goal, self._clearance)
         roadmap = central_roadmap(cs, start, goal, self.world.planner.delta)
         common = dict(robot_id=robot_id, algorithm=self.name, clearance_m=self._clearance,
                       safety_distance_m=self._clearance - self.world.robot.radius)

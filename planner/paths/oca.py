@@ -22,7 +22,7 @@ from shapely.ops import nearest_points
 
 from planner.errors import NoPathError
 from planner.geometry import ConfigurationSpace, Point2, path_clearance, path_length, wall_clearance
-from planner.paths.base import PathResult, Planner
+from planner.paths.base import PathResult, Planner, check_ends
 from planner.paths.ca import central_roadmap
 from planner.paths.visibility import VisibilityGraph, shortest_subsequence, shortest_via
 
@@ -110,8 +110,7 @@ class OCAPlanner(Planner):
     def plan(self, robot_id: str, start: Point2, goal: Point2) -> PathResult:
         started = time.perf_counter()
         radius = self.world.robot.radius
-        if not self._base.point_free(start) or not self._base.point_free(goal):
-            raise NoPathError(robot_id, f"start or goal is closer than the radius {radius:g} m to an obstacle or wall")
+        check_ends(self._base, robot_id, start, goal, radius)
         safety, note = self.world.planner.safety_distance, ""
         ends = self._ends(safety, start, goal)
         if ends is None:

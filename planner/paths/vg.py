@@ -11,7 +11,7 @@ import time
 
 from planner.errors import NoPathError
 from planner.geometry import ConfigurationSpace, Point2
-from planner.paths.base import PathResult, Planner
+from planner.paths.base import PathResult, Planner, check_ends
 from planner.paths.visibility import VisibilityGraph
 
 
@@ -34,9 +34,7 @@ class VGPlanner(Planner):
 
     def plan(self, robot_id: str, start: Point2, goal: Point2) -> PathResult:
         started = time.perf_counter()
-        for label, p in (("start", start), ("goal", goal)):
-            if not self._cspace.point_free(p):
-                raise NoPathError(robot_id, f"{label} {list(p)} is closer than {self._clearance:g} m to an obstacle or wall")
+        check_ends(self._cspace, robot_id, start, goal, self._clearance)
         route = self.graph.query(start, goal)
         if route is None:
             raise NoPathError(robot_id, f"no path keeps {self._clearance:g} m from every obstacle")
