@@ -20,7 +20,8 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(
         prog="python -m planner",
         description="Plan collision-free paths for every robot of a world with VG, CA or OCA.",
-        epilog="Exit codes: 0 planned, 1 no path / fleet cannot be separated, 2 bad input (file, field, problem on stderr).",
+        epilog="Exit codes: 0 planned, 1 no path / fleet cannot be separated, "
+               "2 bad input (file, field, problem on stderr).",
     )
     parser.add_argument("world", help="world JSON file (or an occupancy-grid map: .map, .yaml, .png, .pgm)")
     parser.add_argument("--algorithm", choices=[*ALGORITHMS, "all"], default=None,
@@ -28,7 +29,8 @@ def parse_args(argv: Sequence[str] | None) -> argparse.Namespace:
     parser.add_argument("--json", action="store_true",
                         help="print the fleet plan (timed, conflict-free paths) as JSON on stdout")
     parser.add_argument("--show-conflicts", action="store_true",
-                        help="print the plan JSON scheduled without resolving, with its conflicts listed (implies --json)")
+                        help="print the plan JSON scheduled without resolving, with its conflicts listed "
+                             "(implies --json)")
     parser.add_argument("--plot", metavar="FILE.png", help="draw the world and the paths to a PNG")
     return parser.parse_args(argv)
 

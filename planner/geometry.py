@@ -45,7 +45,8 @@ def grow(polygons: Iterable[Polygon], distance: float) -> list[Polygon]:
     """
     if distance <= 0:
         return [Polygon(p.exterior) for p in polygons]
-    return list(shapely.buffer(np.asarray(polygons, dtype=object), distance, join_style="mitre", mitre_limit=MITRE_LIMIT))
+    return list(shapely.buffer(np.asarray(polygons, dtype=object), distance, join_style="mitre",
+                               mitre_limit=MITRE_LIMIT))
 
 
 def parts(geometry, kind: str) -> list:
@@ -108,7 +109,8 @@ class ConfigurationSpace:
             free = MultiPolygon()
         blockers: list[Polygon] = []
         owners: list[int] = []
-        shrunk = shapely.buffer(np.asarray(merged, dtype=object), -GEOMETRY_TOLERANCE, join_style="mitre") if merged else []
+        shrunk = (shapely.buffer(np.asarray(merged, dtype=object), -GEOMETRY_TOLERANCE, join_style="mitre")
+                  if merged else [])
         for j, p in enumerate(shrunk):
             for q in polygon_parts(p):
                 blockers.append(q)
@@ -278,7 +280,8 @@ class InteriorRaster:
         for eroded in shapely.buffer(np.asarray(polygons, dtype=object), -2 * cell, join_style="mitre"):
             for part in polygon_parts(eroded):
                 rings = [part.exterior, *part.interiors]
-                pts = [np.round((np.asarray(r.coords) - (xmin, ymin)) / cell * (1 << shift) - 0.5 * (1 << shift)).astype(np.int32)
+                pts = [np.round((np.asarray(r.coords) - (xmin, ymin)) / cell * (1 << shift)
+                                - 0.5 * (1 << shift)).astype(np.int32)
                        for r in rings]
                 cv2.fillPoly(image, [pts[0]], 1, lineType=cv2.LINE_8, shift=shift)
                 if len(pts) > 1:

@@ -103,9 +103,9 @@ class FleetPlan:
 
 #: Per-robot extras copied into the plan JSON (in this order, when present).
 ROBOT_JSON_EXTRAS = (
-    "travel_time_s", "lower_bound_s", "planner_path_time_s", "waiting_s", "turning_s", "waits", "waypoints", "corrected", "correction",
-    "priority", "planning_time_s", "obstacles_considered", "graph_nodes", "graph_edges", "fell_back", "clearance_m",
-    "safety_distance_m", "note",
+    "travel_time_s", "lower_bound_s", "planner_path_time_s", "waiting_s", "turning_s", "waits", "waypoints",
+    "corrected", "correction", "priority", "planning_time_s", "obstacles_considered", "graph_nodes", "graph_edges",
+    "fell_back", "clearance_m", "safety_distance_m", "note",
 )
 
 

@@ -1,4 +1,5 @@
-"""Figure of a world and its planned paths (OpenCV, PNG): obstacles, grown and inflated shapes, baselines, waypoints, legend."""
+"""Figure of a world and its planned paths (OpenCV, PNG): obstacles, grown and inflated shapes, baselines,
+waypoints, legend."""
 
 from __future__ import annotations
 
@@ -62,7 +63,8 @@ class Canvas:
 
     def dot(self, point, colour, radius_px: int, *, filled: bool = True) -> None:
         c = self.px(point)[0]
-        cv2.circle(self.image, (int(c[0]), int(c[1])), radius_px * 16, colour, -1 if filled else 1, cv2.LINE_AA, shift=4)
+        cv2.circle(self.image, (int(c[0]), int(c[1])), radius_px * 16, colour, -1 if filled else 1, cv2.LINE_AA,
+                   shift=4)
 
     def text(self, point, label: str, colour=TEXT, *, scale: float = 0.45, offset=(6, -6)) -> None:
         c = self.px(point)[0] // 16
@@ -104,7 +106,8 @@ def draw_world(world: World, results: Mapping[str, Sequence[PathResult]], *, wid
 
 def _legend(canvas: Canvas, world: World, algorithms: list[str]) -> None:
     img = canvas.image
-    title = f"{world.name}: {len(world.obstacles)} obstacles, {len(world.robots)} robots, radius {world.robot.radius:g} m"
+    title = (f"{world.name}: {len(world.obstacles)} obstacles, {len(world.robots)} robots, "
+             f"radius {world.robot.radius:g} m")
     if "oca" in algorithms:
         title += f", D_s {world.planner.safety_distance:g} m"
     cv2.putText(img, title, (canvas.margin, 28), cv2.FONT_HERSHEY_SIMPLEX, 0.6, TEXT, 1, cv2.LINE_AA)
@@ -112,7 +115,8 @@ def _legend(canvas: Canvas, world: World, algorithms: list[str]) -> None:
     entries += [("obstacle", OBSTACLE, "box"), ("grown by radius", GROWN, "box")]
     if "oca" in algorithms:
         entries.append(("inflated by radius + D_s", INFLATED, "box"))
-    entries += [("baseline start-goal", BASELINE, "dash"), ("start", (40, 40, 40), "dot"), ("goal", (40, 40, 200), "ring")]
+    entries += [("baseline start-goal", BASELINE, "dash"), ("start", (40, 40, 40), "dot"),
+                ("goal", (40, 40, 200), "ring")]
     x0 = canvas.map_right + 40
     y0 = 70
     cv2.rectangle(img, (x0 - 10, y0 - 5), (x0 + 225, y0 + 20 * len(entries) + 5), (255, 255, 255), -1)

@@ -44,9 +44,11 @@ def poly(oid: str, vertices: list[tuple[float, float]]) -> dict[str, Any]:
     return {"id": oid, "polygon": [[float(x), float(y)] for x, y in vertices]}
 
 
-def robot(rid: str, start: tuple[float, float], goal: tuple[float, float], heading: float | None = None) -> dict[str, Any]:
+def robot(rid: str, start: tuple[float, float], goal: tuple[float, float],
+          heading: float | None = None) -> dict[str, Any]:
     """A robot task in the world format (start_heading [rad] only when given)."""
-    entry: dict[str, Any] = {"id": rid, "start": [float(start[0]), float(start[1])], "goal": [float(goal[0]), float(goal[1])]}
+    entry: dict[str, Any] = {"id": rid, "start": [float(start[0]), float(start[1])],
+                             "goal": [float(goal[0]), float(goal[1])]}
     if heading is not None:
         entry["start_heading"] = heading
     return entry
@@ -116,7 +118,8 @@ def warehouse(n_robots: int, *, seed: int, algorithm: str = "vg", rows: int = 6,
     >>> w = warehouse(10, seed=1)
     >>> len(w.robots), len(w.obstacles), w.bounds
     (10, 24, (0.0, 0.0, 32.0, 20.0))
-    >>> w = warehouse(2, seed=0, racks=20, rows=2, columns=10, rack_size=(4.0, 1.0), aisle=2.0, cross_aisle=1.5, border=2.0)
+    >>> w = warehouse(2, seed=0, racks=20, rows=2, columns=10, rack_size=(4.0, 1.0), aisle=2.0, cross_aisle=1.5,
+    ...               border=2.0)
     >>> w.bounds, len(w.obstacles), len(w.robots)
     ((0.0, 0.0, 57.5, 8.0), 20, 2)
     """
@@ -209,4 +212,5 @@ def synthetic_grid(size: int = 1024, *, seed: int = 0, blocked_fraction: float =
     noise = cv2.GaussianBlur(rng.random((size, size)).astype(np.float32), (0, 0), sigmaX=size / 128)
     occupied = noise > np.quantile(noise, 1 - blocked_fraction)
     occupied[0, :] = occupied[-1, :] = occupied[:, 0] = occupied[:, -1] = True
-    return OccupancyGrid(occupied, np.zeros_like(occupied), 1.0, (0.0, 0.0), f"<synthetic {size}x{size} seed {seed}>", "image")
+    name = f"<synthetic {size}x{size} seed {seed}>"
+    return OccupancyGrid(occupied, np.zeros_like(occupied), 1.0, (0.0, 0.0), name, "image")

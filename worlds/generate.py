@@ -278,7 +278,8 @@ def write_all(directory: Path = HERE, names: list[str] | None = None) -> list[Pa
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("names", nargs="*", metavar="NAME", help=f"worlds to write (default: all of {', '.join(WORLDS)})")
+    parser.add_argument("names", nargs="*", metavar="NAME",
+                        help=f"worlds to write (default: all of {', '.join(WORLDS)})")
     args = parser.parse_args(argv)
     unknown = [n for n in args.names if n not in WORLDS]
     if unknown:

@@ -24,26 +24,32 @@ def _parser() -> argparse.ArgumentParser:
     d = ImportSettings()
     p = argparse.ArgumentParser(
         prog="python -m planner.maps",
-        description="Convert an occupancy-grid map (ROS map_server .yaml, MAPF .map, or a black-and-white image) into a world file.",
+        description="Convert an occupancy-grid map (ROS map_server .yaml, MAPF .map, or a black-and-white image) "
+                    "into a world file.",
     )
-    p.add_argument("map", help="map file: .yaml/.yml (ROS map_server), .map (MAPF benchmark), or an image (.png .pgm .bmp .jpg .tif)")
+    p.add_argument("map", help="map file: .yaml/.yml (ROS map_server), .map (MAPF benchmark), "
+                               "or an image (.png .pgm .bmp .jpg .tif)")
     p.add_argument("-o", "--output", required=True, help="world JSON to write (atomically), e.g. worlds/NAME.json")
     p.add_argument("--resolution", type=float, default=d.resolution, metavar="M_PER_CELL",
                    help="cell side [m] for .map files and images (default 1; ROS maps use their YAML's)")
     group = p.add_mutually_exclusive_group()
-    group.add_argument("--robots", type=int, default=None, metavar="N", help=f"random robots to draw (default {d.robots})")
-    group.add_argument("--scen", default=d.scen, metavar="FILE.scen", help="MAPF scenario: robots at its agents' cell centres")
+    group.add_argument("--robots", type=int, default=None, metavar="N",
+                       help=f"random robots to draw (default {d.robots})")
+    group.add_argument("--scen", default=d.scen, metavar="FILE.scen",
+                       help="MAPF scenario: robots at its agents' cell centres")
     p.add_argument("--seed", type=int, default=None, help=f"seed of the random robots (default {d.seed})")
-    p.add_argument("--agents", type=int, default=d.agents, metavar="N", help="scenario agents to take: the first N (required with --scen)")
+    p.add_argument("--agents", type=int, default=d.agents, metavar="N",
+                   help="scenario agents to take: the first N (required with --scen)")
     p.add_argument("--simplify", type=float, default=d.simplify, metavar="TOL",
-                   help="outward simplification tolerance [m]: obstacles still cover every occupied cell and grow by at most TOL "
-                        "(default: one cell for ROS maps, 0 for .map and images)")
+                   help="outward simplification tolerance [m]: obstacles still cover every occupied cell and grow "
+                        "by at most TOL (default: one cell for ROS maps, 0 for .map and images)")
     p.add_argument("--radius", type=float, default=d.radius, help=f"robot radius [m] (default {d.radius:g})")
     p.add_argument("--unknown", choices=UNKNOWN_CHOICES, default=d.unknown,
                    help=f"ROS maps: what unknown cells are (default {d.unknown})")
     p.add_argument("--safety-distance", type=float, default=d.safety_distance, metavar="DS",
-                   help="OCA safety distance [m] written to the world (default: (resolution/2 - radius)/2 for .map grids, "
-                        f"capped at {PlannerSettings.safety_distance:g}; {PlannerSettings.safety_distance:g} otherwise)")
+                   help="OCA safety distance [m] written to the world (default: (resolution/2 - radius)/2 for "
+                        f".map grids, capped at {PlannerSettings.safety_distance:g}; "
+                        f"{PlannerSettings.safety_distance:g} otherwise)")
     p.add_argument("--name", default=d.name, help="world name (default: map-<map file stem>)")
     return p
 
@@ -80,7 +86,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     data = conversion.world.to_dict()
-    data = {"name": data["name"], "description": conversion.data["description"], **{k: v for k, v in data.items() if k != "name"}}
+    data = {"name": data["name"], "description": conversion.data["description"],
+            **{k: v for k, v in data.items() if k != "name"}}
     try:
         write_json_atomically(output, data, indent=1)
     except OSError as exc:
@@ -97,9 +104,11 @@ def summary(conversion: MapConversion, output: Path) -> str:
     unknown = f", {p.unknown_cells} unknown" if p.unknown_cells else ""
     free = p.rows * p.cols - p.blocked_cells
     return "\n".join([
-        f"map       {conversion.world.source}: {p.cols} x {p.rows} cells, {p.blocked_cells} blocked{unknown}, {free} free",
+        f"map       {conversion.world.source}: {p.cols} x {p.rows} cells, {p.blocked_cells} blocked{unknown}, "
+        f"{free} free",
         f"bounds    {list(w.bounds)} m",
-        f"contours  {p.outer_contours} outer, {counted(p.hole_contours, 'hole')} ({p.contour_points} traced lattice points)",
+        f"contours  {p.outer_contours} outer, {counted(p.hole_contours, 'hole')} "
+        f"({p.contour_points} traced lattice points)",
         f"vertices  {p.vertices_exact} exact -> {p.vertices_simplified} simplified (tolerance {p.tolerance:g} m) "
         f"-> {p.vertices_world} in {len(w.obstacles)} hole-free obstacles",
         f"robots    {conversion.robots_from}, radius {w.robot.radius:g} m",

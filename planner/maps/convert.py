@@ -42,7 +42,8 @@ class ImportSettings:
     resolution: float | None = None
     """Cell side [m] for .map files and plain images (None: 1 m); a ROS YAML always uses its own."""
     simplify: float | None = None
-    """Outward simplification tolerance [m]: obstacles grow by at most this (None: one cell for ROS maps, 0 otherwise)."""
+    """Outward simplification tolerance [m]: obstacles grow by at most this (None: one cell for ROS maps,
+    0 otherwise)."""
     robots: int = 4
     """Random robots to draw when no scenario is given."""
     seed: int = 0
@@ -146,7 +147,8 @@ def polygonize_grid(grid: OccupancyGrid, *, tolerance: float = 0.0, unknown_is_o
         out[:, 1] = oy + (rows - coords[:, 1]) * res
         return np.round(out, COORD_DECIMALS)
 
-    obstacles = tuple(shapely.orient_polygons(shapely.transform(np.asarray(pieces, dtype=object), to_metres))) if pieces else ()
+    obstacles = (tuple(shapely.orient_polygons(shapely.transform(np.asarray(pieces, dtype=object), to_metres)))
+                 if pieces else ())
     return MapPolygons(
         obstacles=obstacles, rows=rows, cols=cols, blocked_cells=int(blocked.sum()),
         unknown_cells=int(grid.unknown.sum()), outer_contours=found.outer, hole_contours=found.holes,
@@ -175,7 +177,8 @@ def scenario_robots(grid: OccupancyGrid, agents: Sequence[ScenarioAgent]) -> lis
     return tasks
 
 
-def convert_map(path: str | Path, settings: ImportSettings = ImportSettings(), *, command: str | None = None) -> MapConversion:
+def convert_map(path: str | Path, settings: ImportSettings = ImportSettings(), *,
+                command: str | None = None) -> MapConversion:
     """Read, polygonise, populate and validate: the world of a map file. Raises WorldError for a bad map.
 
     command, when given, is recorded in the world's description (the CLI passes the command line).
@@ -194,16 +197,17 @@ def convert_grid(grid: OccupancyGrid, settings: ImportSettings = ImportSettings(
     unknown_is_occupied = settings.unknown == "occupied"
     blocked = grid.blocked(unknown_is_occupied=unknown_is_occupied)
     if blocked.all():
-        raise WorldError(source, "", f"no free space: all {rows * cols} cells are blocked"
-                                     + (" (unknown cells count as blocked; try --unknown free)" if grid.unknown.any() else ""))
+        hint = " (unknown cells count as blocked; try --unknown free)" if grid.unknown.any() else ""
+        raise WorldError(source, "", f"no free space: all {rows * cols} cells are blocked{hint}")
     tolerance = default_tolerance(grid) if settings.simplify is None else float(settings.simplify)
     polys = polygonize_grid(grid, tolerance=tolerance, unknown_is_occupied=unknown_is_occupied)
     bounds = grid.bounds
 
     if settings.scen is not None:
         if settings.radius >= grid.resolution / 2:
-            raise WorldError(settings.scen, "", f"a robot of radius {settings.radius:g} m does not fit in a {grid.resolution:g} m cell "
-                                                f"between blocked neighbours; pass --radius below {grid.resolution / 2:g}")
+            raise WorldError(settings.scen, "", f"a robot of radius {settings.radius:g} m does not fit in a "
+                                                f"{grid.resolution:g} m cell between blocked neighbours; "
+                                                f"pass --radius below {grid.resolution / 2:g}")
         agents = read_scenario(settings.scen, grid, agents=settings.agents)
         tasks = scenario_robots(grid, agents)
         lines = f"lines {agents[0].line}-{agents[-1].line}" if len(agents) > 1 else f"line {agents[0].line}"
@@ -233,7 +237,8 @@ def convert_grid(grid: OccupancyGrid, settings: ImportSettings = ImportSettings(
         "planner": settings_dict(planner_settings),
     }
     world = world_from_dict(data, source=source, default_name=name)
-    log.info("%s: %d cells, %d blocked; %d outer and %d hole contours; vertices %d exact, %d simplified, %d in %d obstacles",
+    log.info("%s: %d cells, %d blocked; %d outer and %d hole contours; "
+             "vertices %d exact, %d simplified, %d in %d obstacles",
              source, rows * cols, polys.blocked_cells, polys.outer_contours, polys.hole_contours, polys.vertices_exact,
              polys.vertices_simplified, polys.vertices_world, len(polys.obstacles))
     return MapConversion(world=world, data=data, polygons=polys, robots_from=robots_from,
@@ -250,9 +255,10 @@ def describe(grid: OccupancyGrid, polys: MapPolygons, robots_from: str, radius: 
     """One paragraph for the world's description: origin, cells, contours, vertices, robots, the command."""
     unknown = f", {polys.unknown_cells} unknown" if polys.unknown_cells else ""
     text = (
-        f"Converted from {Path(grid.source).name} ({grid.kind}): {polys.cols} x {polys.rows} cells of {grid.resolution:g} m, "
-        f"{polys.blocked_cells} blocked{unknown}; map row 0 is the top (y up in the world), bottom-left corner at "
-        f"({grid.origin[0]:g}, {grid.origin[1]:g}) m. OpenCV contours: {polys.outer_contours} outer, {counted(polys.hole_contours, 'hole')}; "
+        f"Converted from {Path(grid.source).name} ({grid.kind}): {polys.cols} x {polys.rows} cells of "
+        f"{grid.resolution:g} m, {polys.blocked_cells} blocked{unknown}; map row 0 is the top (y up in the world), "
+        f"bottom-left corner at ({grid.origin[0]:g}, {grid.origin[1]:g}) m. "
+        f"OpenCV contours: {polys.outer_contours} outer, {counted(polys.hole_contours, 'hole')}; "
         f"vertices {polys.vertices_exact} exact, {polys.vertices_simplified} after outward simplification "
         f"(tolerance {polys.tolerance:g} m), {polys.vertices_world} in {len(polys.obstacles)} hole-free obstacles. "
         f"Robots: {robots_from}, radius {radius:g} m; OCA safety distance {safety:g} m (adaptive)."

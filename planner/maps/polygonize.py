@@ -1,4 +1,5 @@
-"""Occupancy raster to obstacle polygons: exact cell outlines by OpenCV contours, outward simplification, hole-free pieces.
+"""Occupancy raster to obstacle polygons: exact cell outlines by OpenCV contours, outward simplification,
+hole-free pieces.
 
 All functions here work in CELL units with (x, y) = (column, row), row 0 at the top, cell (c, r) covering
 [c, c + 1] x [r, r + 1]; planner.maps.convert maps them to metres. Three steps:
@@ -195,8 +196,9 @@ def split_holes(polygon: Polygon) -> list[Polygon]:
     """Hole-free polygons whose union is exactly ``polygon`` (they share the cut edges).
 
     A vertical line through a hole (at a hole vertex's x strictly inside the hole's span, nearest its middle,
-    so the cut adds few vertices; else at a cell edge) splits the region into a left and a right part; each part is split again
-    until no holes remain. The cut is made at the median hole, so the recursion depth grows with log(holes).
+    so the cut adds few vertices; else at a cell edge) splits the region into a left and a right part; each part
+    is split again until no holes remain. The cut is made at the median hole, so the recursion depth grows with
+    log(holes).
 
     >>> ring = Polygon([(0, 0), (6, 0), (6, 4), (0, 4)], [[(1, 1), (5, 1), (5, 3), (1, 3)]])
     >>> parts = split_holes(ring); len(parts), sum(p.area for p in parts), all(not p.interiors for p in parts)
@@ -212,7 +214,9 @@ def split_holes(polygon: Polygon) -> list[Polygon]:
         x = _cut_x(current)
         xmin, ymin, xmax, ymax = current.bounds
         margin = 1.0 + (xmax - xmin) + (ymax - ymin)
-        for half in (box(xmin - margin, ymin - margin, x, ymax + margin), box(x, ymin - margin, xmax + margin, ymax + margin)):
+        left = box(xmin - margin, ymin - margin, x, ymax + margin)
+        right = box(x, ymin - margin, xmax + margin, ymax + margin)
+        for half in (left, right):
             for part in polygon_parts(current.intersection(half)):
                 part = shapely.simplify(part, 0.0)  # drop collinear vertices the cut leaves
                 if part.area > EPS:

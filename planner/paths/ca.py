@@ -57,7 +57,8 @@ class CentralRoadmap:
     """Indices of merged obstacles whose waypoints were placed."""
 
 
-def offset_waypoints(cs: ConfigurationSpace, p: np.ndarray, q: np.ndarray, k: int, delta: float) -> list[tuple[np.ndarray, np.ndarray]]:
+def offset_waypoints(cs: ConfigurationSpace, p: np.ndarray, q: np.ndarray, k: int,
+                     delta: float) -> list[tuple[np.ndarray, np.ndarray]]:
     """Eq. (1) for obstacle k crossed by baseline p -> q: [(in, out)] pairs of waypoints, one per usable side.
 
     u = entry/exit point on the baseline, u' = u +/- (m + delta) n, with n the baseline's unit normal and
@@ -87,8 +88,10 @@ def offset_waypoints(cs: ConfigurationSpace, p: np.ndarray, q: np.ndarray, k: in
     return [(ends[i], ends[i + 1]) for i in (0, 2) if ends[i] is not None and ends[i + 1] is not None]
 
 
-def nearest_free_on_ray(cs: ConfigurationSpace, origin: np.ndarray, direction: np.ndarray, target: float, margin: float) -> np.ndarray | None:
-    """The free point on the ray origin + t * direction (t > 0) nearest to t = target, kept margin inside its free stretch.
+def nearest_free_on_ray(cs: ConfigurationSpace, origin: np.ndarray, direction: np.ndarray, target: float,
+                        margin: float) -> np.ndarray | None:
+    """The free point on the ray origin + t * direction (t > 0) nearest to t = target, kept margin inside its
+    free stretch.
 
     The ray is cut at the shrunk bounds; the obstacles it meets (from the spatial index) cut out the
     stretches that are blocked.
@@ -130,10 +133,11 @@ def central_roadmap(cs: ConfigurationSpace, start: Point2, goal: Point2, delta: 
 
     The baseline start -> goal is refined first: the paper's CA. Links follow the paper's succession
     (start -> entry waypoints, entry -> exit on the same side, exit -> next obstacle's entry waypoints,
-    last exit -> goal). Links are checked lazily, best first: Dijkstra runs on the links not known to be
-    blocked, unchecked or still refinable ones counted at their straight length (a lower bound of any
-    detour; A* with the straight-line bound, which finds what Dijkstra would); the unchecked links on that path are checked, and each blocked one is refined by the same
-    construction with the link as its baseline. It stops when the shortest path uses free links only.
+    last exit -> goal). Links are checked lazily, best first: a shortest path (A* with the straight-line
+    bound, so Dijkstra's path) runs over the links not known to be blocked, unchecked or still refinable ones
+    counted at their straight length (a lower bound of any detour); the unchecked links on that path are
+    checked, and each blocked one is refined by the same construction with the link as its baseline. It stops
+    when the shortest path uses free links only.
     """
     if math.dist(start, goal) == 0.0:  # already there (a robot parked from the start)
         return CentralRoadmap(path=(tuple(start), tuple(goal)), length=0.0, nodes=1, edges=0, considered=frozenset())

@@ -1,4 +1,5 @@
-"""OCA (Optimisation Central Algorithm): CA on obstacles inflated by a safety distance, then redundant waypoints removed.
+"""OCA (Optimisation Central Algorithm): CA on obstacles inflated by a safety distance, then redundant waypoints
+removed.
 
 How it differs from VG: obstacles are grown by radius + D_s (overlapping inflated obstacles merge), CA's
 waypoints are built on them, and the path is shortened to the shortest subsequence of its waypoints whose
@@ -62,7 +63,8 @@ class OCAPlanner(Planner):
         return self._spaces[safety]
 
     def _entry(self, cs: ConfigurationSpace, point: Point2) -> Point2 | None:
-        """Where a robot at point joins the inflated free region: itself, or the nearest free point by a leg free at the radius."""
+        """Where a robot at point joins the inflated free region: itself, or the nearest free point by a leg free
+        at the radius."""
         if cs.point_free(point):
             return tuple(point)
         if cs.free.is_empty:
@@ -82,7 +84,8 @@ class OCAPlanner(Planner):
         """Smallest distance [m] of a segment to the original obstacles and the walls."""
         return min(path_clearance(segment, self._polygons), wall_clearance(segment, self.world.bounds))
 
-    def _join_ends(self, core: list[Point2], start: Point2, goal: Point2, full: float) -> tuple[list[Point2], float, int]:
+    def _join_ends(self, core: list[Point2], start: Point2, goal: Point2,
+                   full: float) -> tuple[list[Point2], float, int]:
         """Join a start/goal that lies inside the inflation to the core path: (path, clearance kept [m], legs used).
 
         The straight leg to the nearest inflated-free point is the default; where the neighbouring link can run
@@ -116,8 +119,9 @@ class OCAPlanner(Planner):
         if ends is None:
             if not self.world.planner.adaptive_safety_distance:
                 raise NoPathError(robot_id, (
-                    f"no path keeps the safety distance D_s = {safety:g} m (clearance {radius + safety:g} m): a passage "
-                    "on every route is narrower; set planner.adaptive_safety_distance to true to use the largest D_s that fits"))
+                    f"no path keeps the safety distance D_s = {safety:g} m (clearance {radius + safety:g} m): "
+                    "a passage on every route is narrower; set planner.adaptive_safety_distance to true to use "
+                    "the largest D_s that fits"))
             if self._ends(0.0, start, goal) is None:
                 raise NoPathError(robot_id, f"no path keeps even the radius {radius:g} m from every obstacle")
             lo, hi = 0.0, safety
@@ -138,7 +142,8 @@ class OCAPlanner(Planner):
                 self._graphs[safety] = VisibilityGraph(cs)
             route = self._graphs[safety].query(s_in, g_in)
             if route is None:  # connected() said yes; the free-region test and the graph must agree
-                raise NoPathError(robot_id, "inconsistent free space: connected, but the visibility graph found no path")
+                raise NoPathError(robot_id,
+                                  "inconsistent free space: connected, but the visibility graph found no path")
             core, nodes, edges, considered = route.path, route.graph_nodes, route.graph_edges, len(self.world.obstacles)
             note = "; ".join(x for x in (note, "CA waypoints gave no path; VG answered") if x)
         else:

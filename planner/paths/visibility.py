@@ -76,7 +76,8 @@ class VisibilityGraph:
                 along |= np.abs(c[bi, j]) <= tol
             keep = np.ones(len(i), dtype=bool)
             keep[along] = ~self._passes_through_corner(i[along], j[along])
-            self.graph.add_weighted_edges_from(zip(i[keep].tolist(), j[keep].tolist(), length[bi[keep], j[keep]].tolist()))
+            self.graph.add_weighted_edges_from(
+                zip(i[keep].tolist(), j[keep].tolist(), length[bi[keep], j[keep]].tolist()))
 
     def _passes_through_corner(self, i: np.ndarray, j: np.ndarray) -> np.ndarray:
         """Edges i-j that pass through a third corner: redundant, the two shorter edges via it are kept.
@@ -156,8 +157,10 @@ class VisibilityGraph:
 MIN_HOP = 0.01
 
 
-def drop_short_hops(cspace: ConfigurationSpace, path: Sequence[Point2], *, min_hop: float = MIN_HOP) -> tuple[Point2, ...]:
-    """The path without inner waypoints that sit closer than min_hop [m] to the previous one (where the link skipping them is free).
+def drop_short_hops(cspace: ConfigurationSpace, path: Sequence[Point2], *,
+                    min_hop: float = MIN_HOP) -> tuple[Point2, ...]:
+    """The path without inner waypoints that sit closer than min_hop [m] to the previous one (where the link
+    skipping them is free).
 
     >>> from shapely.geometry import box
     >>> cs = ConfigurationSpace.build((0, 0, 10, 10), [box(4, 4, 6, 6)], 0.5)

@@ -1,4 +1,5 @@
-"""Map import: exact polygons from drawn grids, outward simplification, holes and rooms, the three formats, robots, CLI."""
+"""Map import: exact polygons from drawn grids, outward simplification, holes and rooms, the three formats,
+robots, CLI."""
 
 from __future__ import annotations
 
@@ -52,7 +53,8 @@ def write_map(path: Path, rows: list[str]) -> Path:
 
 
 def write_scen(path: Path, map_name: str, size: tuple[int, int], agents: list[tuple[int, int, int, int]]) -> Path:
-    lines = ["version 1"] + [f"0\t{map_name}\t{size[0]}\t{size[1]}\t{sx}\t{sy}\t{gx}\t{gy}\t1.0" for sx, sy, gx, gy in agents]
+    lines = ["version 1"] + [f"0\t{map_name}\t{size[0]}\t{size[1]}\t{sx}\t{sy}\t{gx}\t{gy}\t1.0"
+                             for sx, sy, gx, gy in agents]
     path.write_text("\n".join(lines) + "\n")
     return path
 
@@ -209,7 +211,8 @@ def test_scen_cell_centres_use_the_same_axes(tmp_path):
     path = write_map(tmp_path / "tiny.map", ["T.....", "......", "......", "......"])
     scen = write_scen(tmp_path / "tiny.scen", "tiny.map", (6, 4), [(1, 0, 5, 3), (0, 3, 4, 0)])
     world = convert_map(path, ImportSettings(scen=str(scen), agents=2)).world
-    assert [(r.id, r.start, r.goal) for r in world.robots] == [("a0", (1.5, 3.5), (5.5, 0.5)), ("a1", (0.5, 0.5), (4.5, 3.5))]
+    assert [(r.id, r.start, r.goal) for r in world.robots] == [("a0", (1.5, 3.5), (5.5, 0.5)),
+                                                               ("a1", (0.5, 0.5), (4.5, 3.5))]
     blocked_cell = world.obstacles[0].polygon
     assert blocked_cell.bounds == (0.0, 3.0, 1.0, 4.0)
     assert Point(world.robots[0].start).distance(blocked_cell) == pytest.approx(0.5)
@@ -240,7 +243,8 @@ def test_real_warehouse_map_and_scenario():
     polys = polygonize_grid(grid)
     # 200 shelves of 10 x 2 cells and the border ring (one hole: the whole floor), cut into two U pieces
     assert (polys.outer_contours, polys.hole_contours) == (201, 1)
-    assert (polys.vertices_exact, polys.vertices_simplified, polys.vertices_world, len(polys.obstacles)) == (808, 808, 816, 202)
+    vertices = (polys.vertices_exact, polys.vertices_simplified, polys.vertices_world, len(polys.obstacles))
+    assert vertices == (808, 808, 816, 202)
     shelves = [p for p in polys.obstacles if p.area == 20.0]
     assert len(shelves) == 200 and all(len(p.exterior.coords) == 5 for p in shelves)
     agents = read_scenario(WAREHOUSE_SCEN, grid, agents=20)
@@ -260,7 +264,8 @@ def ros_image() -> np.ndarray:
     return image
 
 
-def write_ros(tmp_path: Path, image: np.ndarray, *, negate: int = 0, origin=(-2.0, 3.0, 0.0), name="m.pgm", **extra) -> Path:
+def write_ros(tmp_path: Path, image: np.ndarray, *, negate: int = 0, origin=(-2.0, 3.0, 0.0), name="m.pgm",
+              **extra) -> Path:
     cv2.imwrite(str(tmp_path / name), image)
     fields = {"image": name, "resolution": 0.5, "origin": list(origin), "negate": negate,
               "occupied_thresh": 0.65, "free_thresh": 0.196, **extra}
@@ -277,7 +282,8 @@ def test_ros_origin_resolution_and_row_zero_at_the_top(tmp_path):
     assert np.argwhere(grid.unknown).tolist() == [[2, 3]]
     polys = polygonize_grid(grid, tolerance=0.0)
     # pixel (row 0, col 0) is the top-left corner of the map: x -2..-1.5, y 5.5..6
-    assert sorted(p.bounds for p in polys.obstacles) == [(-2.0, 5.5, -1.5, 6.0), (-0.5, 4.5, 0.0, 5.0), (0.5, 3.5, 1.5, 4.0)]
+    assert sorted(p.bounds for p in polys.obstacles) == [(-2.0, 5.5, -1.5, 6.0), (-0.5, 4.5, 0.0, 5.0),
+                                                         (0.5, 3.5, 1.5, 4.0)]
     free = polygonize_grid(grid, tolerance=0.0, unknown_is_occupied=False)
     assert len(free.obstacles) == 2
 
@@ -467,7 +473,8 @@ def test_cli_writes_the_world_and_reports_the_figures(tmp_path):
     assert main([str(path), "--robots", "2", "--seed", "4", "-o", str(out)]) == 0
     data = json.loads(out.read_text())
     assert data["name"] == "hall" and len(data["robots"]) == 2 and len(data["obstacles"]) == 2
-    assert "vertices 8 exact, 8 after outward simplification (tolerance 0 m), 8 in 2 hole-free obstacles" in data["description"]
+    assert ("vertices 8 exact, 8 after outward simplification (tolerance 0 m), 8 in 2 hole-free obstacles"
+            in data["description"])
     assert data["description"].endswith(f"Made by: python -m planner.maps {path} --robots 2 --seed 4 -o {out}")
     assert load_world(out).robots == world_from_map(path, ImportSettings(robots=2, seed=4, name="hall")).robots
 
@@ -487,7 +494,8 @@ def test_shipped_warehouse_worlds_are_reproduced_by_their_command(name, tmp_path
     monkeypatch.chdir(ROOT)
     assert main(args[:-1] + [str(tmp_path / f"{name}.json")]) == 0
     again = json.loads((tmp_path / f"{name}.json").read_text())
-    assert {k: v for k, v in again.items() if k != "description"} == {k: v for k, v in shipped.items() if k != "description"}
+    del again["description"], shipped["description"]  # it records the command, whose -o differs here
+    assert again == shipped
     world = load_world(ROOT / "worlds" / f"{name}.json")
     assert len(world.robots) == SHIPPED[name] and world.robot.radius == 0.3 and world.planner.safety_distance == 0.1
 

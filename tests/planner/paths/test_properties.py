@@ -218,7 +218,8 @@ def test_vg_length_equals_brute_force(seed):
     world = random_case(seed)
     vg = planner_for(f"#{seed}", "vg")
     for task in world.robots:
-        expected = brute_force_shortest(world.bounds, world.obstacle_polygons(), world.robot.radius, task.start, task.goal)
+        expected = brute_force_shortest(world.bounds, world.obstacle_polygons(), world.robot.radius, task.start,
+                                        task.goal)
         assert expected is not None  # the world validated reachability
         got = vg.plan(task.id, task.start, task.goal)
         assert got.length == pytest.approx(expected, rel=1e-9, abs=1e-9), f"seed {seed} robot {task.id}"
@@ -247,24 +248,27 @@ def check_path(world: World, result) -> None:
     """Starts at start, ends at goal, length is the polyline's, clearance from ORIGINAL polygons and walls."""
     task = next(r for r in world.robots if r.id == result.robot_id)
     path = np.asarray(result.path, dtype=float)
-    assert tuple(path[0]) == pytest.approx(task.start, abs=1e-9) and tuple(path[-1]) == pytest.approx(task.goal, abs=1e-9)
+    assert tuple(path[0]) == pytest.approx(task.start, abs=1e-9)
+    assert tuple(path[-1]) == pytest.approx(task.goal, abs=1e-9)
     assert result.length == pytest.approx(float(np.linalg.norm(np.diff(path, axis=0), axis=1).sum()), rel=1e-9)
     radius = world.robot.radius
     required = radius
     if result.algorithm == "oca":
         required = radius + result.safety_distance_m
-        ends_room = min(Point(task.start).distance(p) for p in world.obstacle_polygons()) if world.obstacles else math.inf
-        ends_room = min(ends_room, min(Point(task.goal).distance(p) for p in world.obstacle_polygons()) if world.obstacles else math.inf)
+        ends_room = min((Point(end).distance(p) for end in (task.start, task.goal) for p in world.obstacle_polygons()),
+                        default=math.inf)
         if ends_room < required:
             required = radius  # the start or goal itself is closer than radius + D_s: only the radius can hold
         assert result.clearance_m >= radius - TOL
     line = LineString(path) if len(path) > 1 else Point(path[0])
     for obstacle in world.obstacles:
         gap = line.distance(obstacle.polygon)
-        assert gap >= required - TOL, f"{result.algorithm} {result.robot_id}: {gap:.6f} m from '{obstacle.id}' < {required:.6f} m"
-        assert gap >= result.clearance_m - TOL, f"{result.algorithm} {result.robot_id}: reported clearance {result.clearance_m} not kept"
+        who = f"{result.algorithm} {result.robot_id}"
+        assert gap >= required - TOL, f"{who}: {gap:.6f} m from '{obstacle.id}' < {required:.6f} m"
+        assert gap >= result.clearance_m - TOL, f"{who}: reported clearance {result.clearance_m} not kept"
     xmin, ymin, xmax, ymax = world.bounds
-    wall = min((path[:, 0] - xmin).min(), (xmax - path[:, 0]).min(), (path[:, 1] - ymin).min(), (ymax - path[:, 1]).min())
+    wall = min((path[:, 0] - xmin).min(), (xmax - path[:, 0]).min(),
+               (path[:, 1] - ymin).min(), (ymax - path[:, 1]).min())
     assert wall >= radius - TOL, f"{result.algorithm} {result.robot_id}: {wall:.6f} m from the wall"
 
 
@@ -294,7 +298,8 @@ def test_vg_never_longer_than_ca_or_oca_on_the_same_grown_obstacles(path, algori
     for task in world.robots:
         result = plan_of(path, algorithm, task.id)
         optimum = plan_of(path, "vg", task.id).length
-        assert optimum <= result.length + 1e-9 * max(1.0, optimum), f"{task.id}: VG {optimum} > {algorithm} {result.length}"
+        assert optimum <= result.length + 1e-9 * max(1.0, optimum), (
+            f"{task.id}: VG {optimum} > {algorithm} {result.length}")
         if algorithm == "oca" and result.clearance_m >= world.robot.radius + result.safety_distance_m - TOL:
             # OCA's obstacles are grown by radius + D_s: VG at that clearance is its optimum
             at_clearance = vg_at(path, world.robot.radius + result.safety_distance_m)
