@@ -33,9 +33,14 @@ BOX_KEYS = ("center", "size", "yaw")
 VALIDATION_TOLERANCE = 1e-7
 
 
+#: The radius [m] the default robot sizes are given for; other sizes scale with radius / REFERENCE_RADIUS.
+REFERENCE_RADIUS = 0.3
+
+
 @dataclass(frozen=True)
 class RobotModel:
-    """The differential-drive robot shared by the fleet; the planner uses radius and speed limits."""
+    """The differential-drive robot shared by the fleet; the planner uses radius, speed limits and the tracking
+    margin. Sizes not given follow the radius (a 0.3 m robot gets the defaults below)."""
 
     radius: float = 0.3
     """Footprint radius [m]: obstacles are grown by it (configuration space)."""
@@ -47,20 +52,37 @@ class RobotModel:
     """Top yaw rate when turning in place [rad/s]."""
     max_angular_acceleration: float = 4.0
     """Yaw acceleration limit [rad/s^2]."""
-    wheel_radius: float = 0.06
-    """Radius of each driven wheel [m]."""
-    track_width: float = 0.4
-    """Distance between the two driven wheels' contact points [m]."""
-    mass: float = 12.0
-    """Total mass of the robot [kg]."""
-    height: float = 0.25
-    """Chassis top height above the ground [m]."""
-    max_wheel_torque: float = 4.0
-    """Torque limit of each wheel motor [N m]."""
+    wheel_radius: float | None = None
+    """Radius of each driven wheel [m]; None: 0.06 m x radius / 0.3 m."""
+    track_width: float | None = None
+    """Distance between the two driven wheels' contact points [m]; None: 0.4 m x radius / 0.3 m."""
+    mass: float | None = None
+    """Total mass of the robot [kg]; None: 12 kg x (radius / 0.3 m)^2 (the footprint's area)."""
+    height: float | None = None
+    """Chassis top height above the ground [m]; None: 0.25 m, or 2.5 wheel radii for a larger wheel."""
+    max_wheel_torque: float | None = None
+    """Torque limit of each wheel motor [N m]; None: 4 N m x (radius / 0.3 m)^3 (mass times wheel radius)."""
+    tracking_margin: float = 0.05
+    """Clearance [m] beyond the radius that plans handed to the simulator keep from obstacles and walls (OCA and
+    every fleet correction): pure pursuit tracks a path to within 0.037 m in physics (the largest cross-track
+    error measured on the shipped worlds), so a path at the bare radius grazes obstacles. VG and CA asked for
+    explicitly still plan at the bare radius, as the paper does."""
 
     def __post_init__(self) -> None:
+        check_number(self.radius, where="radius", minimum=0, exclusive_minimum=True)
+        scale = self.radius / REFERENCE_RADIUS
+        derived = {"wheel_radius": 0.06 * scale, "track_width": 0.4 * scale, "mass": 12.0 * scale ** 2,
+                   "max_wheel_torque": 4.0 * scale ** 3}
+        for name, value in derived.items():
+            if getattr(self, name) is None:
+                object.__setattr__(self, name, value)
+        if self.height is None:
+            wheel = check_number(self.wheel_radius, where="wheel_radius", minimum=0, exclusive_minimum=True)
+            object.__setattr__(self, "height", max(0.25, 2.5 * wheel))
         for f in fields(self):
-            check_number(getattr(self, f.name), where=f.name, minimum=0, exclusive_minimum=True)
+            if f.name != "tracking_margin":
+                check_number(getattr(self, f.name), where=f.name, minimum=0, exclusive_minimum=True)
+        check_number(self.tracking_margin, where="tracking_margin", minimum=0)
         if self.track_width >= 2 * self.radius:
             raise FieldError("track_width", f"{self.track_width} m must be less than the footprint diameter "
                                             f"{2 * self.radius} m")

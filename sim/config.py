@@ -2,8 +2,8 @@
 section.
 
 The world file's optional ``"sim"`` object is flat: each key is a field of exactly one of
-:class:`PhysicsConfig`, :class:`ControllerConfig` or :class:`RenderConfig` (the names are unique across
-them). Unknown keys and bad values raise ``WorldError(world.source, "sim.<field>", problem)``.
+:class:`PhysicsConfig`, :class:`ControllerConfig`, :class:`RenderConfig` or :class:`ExecutionConfig` (the
+names are unique across them). Unknown keys and bad values raise ``WorldError(world.source, "sim.<field>", problem)``.
 
 >>> cfg = sim_config_from_dict({"lookahead_distance": 0.5, "fps": 24})
 >>> cfg.controller.lookahead_distance, cfg.render.fps, cfg.physics.physics_hz
@@ -25,6 +25,10 @@ from typing import Any
 
 from planner.errors import FieldError, WorldError
 from planner.validation import check_number
+from sim.faults import Fault, check_robots, fault_from_data
+
+#: Execution modes: "adg" (the dependency graph holds robots, the default) or "open" (each on its own clock).
+EXECUTION_MODES = ("adg", "open")
 
 
 class _ConfigError(ValueError):
@@ -177,16 +181,41 @@ class RenderConfig:
 
 
 @dataclass(frozen=True)
+class ExecutionConfig:
+    """How the fleet executes its plan, and the faults injected into the run."""
+
+    execution: str = "adg"
+    """"adg": robots wait for the robots their plan comes after (sim.execution); "open": every robot follows its
+    own clock (the baseline without coordination)."""
+    faults: tuple[Fault, ...] = ()
+    """Faults injected (sim.faults): fault strings ROBOT:KIND:START_S:DURATION_S[:VALUE] or objects."""
+
+    def __post_init__(self) -> None:
+        if self.execution not in EXECUTION_MODES:
+            raise _ConfigError("execution", f"must be one of {', '.join(EXECUTION_MODES)}, got {self.execution!r}")
+        if not isinstance(self.faults, (list, tuple)):
+            raise _ConfigError("faults", f"must be a list of faults, got {type(self.faults).__name__}")
+        parsed = []
+        for k, entry in enumerate(self.faults):
+            try:
+                parsed.append(entry if isinstance(entry, Fault) else fault_from_data(entry))
+            except ValueError as exc:
+                raise _ConfigError(f"faults[{k}]", str(exc)) from None
+        object.__setattr__(self, "faults", tuple(parsed))
+
+
+@dataclass(frozen=True)
 class SimConfig:
     """Everything the simulator reads from a world's "sim" section."""
 
     physics: PhysicsConfig = field(default_factory=PhysicsConfig)
     controller: ControllerConfig = field(default_factory=ControllerConfig)
     render: RenderConfig = field(default_factory=RenderConfig)
+    execution: ExecutionConfig = field(default_factory=ExecutionConfig)
 
     def with_changes(self, **changes: Any) -> SimConfig:
         """A copy with flat field overrides (e.g. from the CLI); raises ValueError for bad values."""
-        grouped: dict[str, dict[str, Any]] = {"physics": {}, "controller": {}, "render": {}}
+        grouped: dict[str, dict[str, Any]] = {name: {} for name in _SECTIONS}
         for key, value in changes.items():
             owner = _OWNER.get(key)
             if owner is None:
@@ -197,7 +226,8 @@ class SimConfig:
         return SimConfig(**parts)
 
 
-_SECTIONS = {"physics": PhysicsConfig, "controller": ControllerConfig, "render": RenderConfig}
+_SECTIONS = {"physics": PhysicsConfig, "controller": ControllerConfig, "render": RenderConfig,
+             "execution": ExecutionConfig}
 _OWNER = {f.name: section for section, cls in _SECTIONS.items() for f in fields(cls)}
 
 
@@ -214,5 +244,7 @@ def sim_config_from_dict(data: Mapping[str, Any], *, source: str = "<memory>") -
 
 
 def sim_config(world: Any) -> SimConfig:
-    """The validated simulator settings of a planner.world.World."""
-    return sim_config_from_dict(world.sim, source=world.source)
+    """The validated simulator settings of a planner.world.World (faults checked against its robots)."""
+    config = sim_config_from_dict(world.sim, source=world.source)
+    check_robots(config.execution.faults, [r.id for r in world.robots], source=world.source, where="sim.faults")
+    return config

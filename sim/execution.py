@@ -44,8 +44,6 @@ import shapely
 
 from planner.plan import RobotPlan
 
-#: Execution modes: "adg" (dependency graph, the default) or "open" (every robot on its own clock).
-EXECUTION_MODES = ("adg", "open")
 #: Halvings of an overlapping close pair before it is ordered start-to-start.
 MAX_SPLIT_DEPTH = 40
 #: While ordering an overlapping close pair by halving it, a sub-pair that keeps the distance less this
@@ -110,10 +108,9 @@ class DependencyGraph:
             raise RuntimeError(f"the execution graph has a cycle: {exc.args[1]}") from None
 
     def to_dict(self) -> dict:
-        """The figures metrics.json reports."""
+        """The figures metrics.json reports (counts only: the same plan gives the same figures)."""
         return {"dependencies": len(self.edges), "pieces": self.pieces, "close_pairs": self.close_pairs,
-                "splits": self.splits, "fallback_pairs": self.fallback_pairs,
-                "build_time_s": round(self.build_time_s, 4)}
+                "splits": self.splits, "fallback_pairs": self.fallback_pairs}
 
 
 def _segments(p0: np.ndarray, p1: np.ndarray) -> np.ndarray:

@@ -85,7 +85,7 @@ class Command:
     right: float
     """Right wheel speed [rad/s]."""
     mode: str
-    """"wait", "drive", "rotate" or "done"."""
+    """"wait", "drive", "rotate", "held" (at the execution layer's hold point) or "done"."""
 
 
 def turn_angle(a: Sequence[float], b: Sequence[float], c: Sequence[float]) -> float:
@@ -263,8 +263,12 @@ class PurePursuit:
 
     # -- control ---------------------------------------------------------------------------------------
 
-    def update(self, pose: Pose, t: float, dt: float) -> Command:
-        """Wheel speeds for the next dt [s] given the measured pose (x [m], y [m], yaw [rad]) at time t [s]."""
+    def update(self, pose: Pose, t: float, dt: float, *, hold_s: float | None = None) -> Command:
+        """Wheel speeds for the next dt [s] given the measured pose (x [m], y [m], yaw [rad]) at schedule time t [s].
+
+        hold_s: an arc length [m] along the path the robot must not pass (the execution layer's hold point);
+        the robot brakes to it and keeps station there, as at a stop point, until it is lifted.
+        """
         lim, cfg = self.limits, self.config
         xy = (float(pose[0]), float(pose[1]))
         if not self.done:
@@ -276,7 +280,10 @@ class PurePursuit:
         stop = self._next_stop()
         s = self.progress(xy)
         holding = self.reached_at[g] is not None  # at a wait vertex before its departure time
-        look = self._point_at(min(s + cfg.lookahead_distance, self.arc[stop]))
+        limit_s = self.arc[stop] if hold_s is None else min(self.arc[stop], hold_s)
+        if hold_s is not None and not holding and hold_s - s <= STOP_PRECISION:
+            return self._command(self._hold(pose, self._point_at(hold_s)), 0.0, dt, "held")
+        look = self._point_at(min(s + cfg.lookahead_distance, max(limit_s, s)))
         if holding:
             # Face the way out while waiting.
             look = self._point_at(min(self.arc[g] + cfg.lookahead_distance, self.arc[-1]))
@@ -286,7 +293,7 @@ class PurePursuit:
         v = min(max(tracking_speed(self.reference(t + cfg.schedule_horizon), s, cfg.schedule_horizon), 0.0), self.speed)
         if self.t_arrive[g] > t + TIME_EPS and self.reached_at[g] is None:
             v = min(v, max(self.arc[g] - s, 0.0) / (self.t_arrive[g] - t))
-        d_stop = self.arc[stop] - s
+        d_stop = limit_s - s
         brake = braking_speed(d_stop, lim.max_acceleration)
         if d_stop > 0.5 * STOP_PRECISION:
             brake = max(brake, cfg.min_speed)

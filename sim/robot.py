@@ -109,6 +109,11 @@ class Robot:
             self.body, [LEFT, RIGHT], p.VELOCITY_CONTROL, targetVelocities=[left, right],
             forces=[self.max_wheel_torque, self.max_wheel_torque], physicsClientId=self.client)
 
+    def set_wheel_friction(self, friction: float) -> None:
+        """Change the driven wheels' friction coefficient on the ground (a slip fault, and its end)."""
+        for joint in (LEFT, RIGHT):
+            p.changeDynamics(self.body, joint, lateralFriction=friction, physicsClientId=self.client)
+
     def wheel_speeds(self) -> tuple[float, float]:
         """Measured left and right wheel angular speeds [rad/s]."""
         states = p.getJointStates(self.body, [LEFT, RIGHT], physicsClientId=self.client)

@@ -2,24 +2,28 @@
 
     python -m sim.run WORLD [--algorithm vg|ca|oca] [--out DIR] [--no-video] [--video FILE]
                             [--fps N] [--size WxH] [--seed N] [--time-limit S]
+                            [--execution adg|open] [--fault ROBOT:KIND:START_S:DURATION_S[:VALUE] ...]
+                            [--random-faults N]
 
-Exit codes: 0 the run passed every check, 1 a check failed (the summary says which), 2 bad input
-(unreadable or invalid world, bad option, no plan).
+Exit codes: 0 the run passed every check, 1 a check failed (the summary says which) or no plan keeps the
+required clearance, 2 bad input (unreadable or invalid world, bad option, bad fault).
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
 import sys
 from collections.abc import Sequence
 from pathlib import Path
 
 from planner import load_world, plan_fleet
 from planner.atomic import write_json_atomically
-from planner.errors import TestbedError
+from planner.errors import PlanningError, TestbedError
 from planner.plan import FleetPlan
 from planner.world import ALGORITHMS
-from sim.config import PhysicsConfig, RenderConfig, sim_config
+from sim.config import EXECUTION_MODES, ExecutionConfig, PhysicsConfig, RenderConfig, sim_config
+from sim.faults import RANDOM_STALL_S, Fault, check_robots, parse_fault, random_stalls
 
 #: Where generated output goes unless --out / --video say otherwise.
 VIDEO_DIR = Path("videos")
@@ -36,15 +40,23 @@ def plan_world(world, algorithm: str) -> FleetPlan:
     return plan_fleet(world, algorithm=algorithm)
 
 
-def output_stem(world_name: str, algorithm: str, seed: int) -> str:
-    """Output name from world, algorithm and seed; the defaults (OCA, seed 0) give just the world's name.
+def output_stem(world_name: str, algorithm: str, seed: int, execution: str = "adg",
+                faults: Sequence[Fault] = ()) -> str:
+    """Output name from world, algorithm, seed, execution and faults; the defaults (OCA, seed 0, adg, no
+    faults) give just the world's name. Faults add a stable hash of their specifications.
 
     >>> output_stem("warehouse", "oca", 0), output_stem("warehouse", "vg", 3)
     ('warehouse', 'warehouse-vg-seed3')
+    >>> output_stem("warehouse", "oca", 0, "open", [Fault("dock1", "stall", 4.0, 5.0)])
+    'warehouse-oca-seed0-open-faults-cc2df4c2'
     """
-    if algorithm == "oca" and seed == 0:
-        return world_name
-    return f"{world_name}-{algorithm}-seed{seed}"
+    stem = world_name if algorithm == "oca" and seed == 0 else f"{world_name}-{algorithm}-seed{seed}"
+    if execution != "adg" or faults:
+        stem = f"{world_name}-{algorithm}-seed{seed}" + ("" if execution == "adg" else f"-{execution}")
+    if faults:
+        digest = hashlib.sha1(";".join(f.spec() for f in faults).encode()).hexdigest()[:8]
+        stem += f"-faults-{digest}"
+    return stem
 
 
 def parse_size(text: str) -> tuple[int, int]:
@@ -58,6 +70,13 @@ def parse_size(text: str) -> tuple[int, int]:
     except ValueError:
         raise UsageError(f"--size: expected WIDTHxHEIGHT such as 640x480, got {text!r}") from None
     return (w, h)
+
+
+def _cli_fault(text: str) -> Fault:
+    try:
+        return parse_fault(text)
+    except ValueError as exc:
+        raise UsageError(f"--fault: {exc}") from None
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -80,7 +99,17 @@ def build_parser() -> argparse.ArgumentParser:
     time_limit_default = (": sim.time_limit_s, else 1.5 x latest planned arrival + 10 s" if physics.time_limit_s is None
                           else f" {physics.time_limit_s}")
     ap.add_argument("--time-limit", type=float, default=None,
-                    help=f"simulated time limit [s] (default{time_limit_default})")
+                    help=f"simulated time limit [s] (default{time_limit_default}, plus the faults' durations)")
+    ap.add_argument("--execution", choices=EXECUTION_MODES, default=None,
+                    help=f"adg: robots wait for the robots their plan comes after; open: each follows its own clock "
+                         f"(default: the world's sim.execution, else {ExecutionConfig().execution})")
+    ap.add_argument("--fault", action="append", default=[], metavar="ROBOT:KIND:START_S:DURATION_S[:VALUE]",
+                    help="inject a fault (repeatable; added to the world's sim.faults): stall (wheels held at zero), "
+                         "slow (speed limit x VALUE, 0 < VALUE <= 1), slip (wheel friction VALUE, 0..10)")
+    lo, hi = RANDOM_STALL_S
+    ap.add_argument("--random-faults", type=int, default=0, metavar="N",
+                    help=f"add N stalls drawn from --seed: robot uniform over the fleet, start uniform over the "
+                         f"planned makespan, duration uniform over {lo:g}-{hi:g} s")
     return ap
 
 
@@ -135,20 +164,38 @@ def main(argv: Sequence[str] | None = None) -> int:
             changes["width"], changes["height"] = parse_size(args.size)
         if args.time_limit is not None:
             changes["time_limit_s"] = args.time_limit
+        if args.execution is not None:
+            changes["execution"] = args.execution
         try:
             config = sim_config(world).with_changes(**changes)
         except ValueError as exc:
             raise UsageError(f"bad option: {exc}") from None
-        stem = output_stem(world.name, algorithm, args.seed)
-        out = args.out if args.out is not None else VIDEO_DIR / stem
-        video = None
-        if not args.no_video:
-            video = args.video if args.video is not None else (
-                out / f"{stem}.mp4" if args.out is not None else VIDEO_DIR / f"{stem}.mp4")
-        plan = plan_world(world, algorithm)
+        faults = list(config.execution.faults) + [_cli_fault(text) for text in args.fault]
+        check_robots(faults[len(config.execution.faults):], [r.id for r in world.robots], source="--fault",
+                     where="--fault")
+        if args.random_faults < 0:
+            raise UsageError(f"--random-faults: must be >= 0, got {args.random_faults}")
     except TestbedError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    try:
+        plan = plan_world(world, algorithm)
+    except PlanningError as exc:
+        print(f"error: {world.source}: {exc}", file=sys.stderr)
+        return 1
+    except TestbedError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    if args.random_faults:
+        makespan = max((r.arrival_time for r in plan.robots), default=0.0)
+        faults += random_stalls(args.random_faults, [r.id for r in plan.robots], makespan, seed=args.seed)
+    config = config.with_changes(faults=tuple(faults))
+    stem = output_stem(world.name, algorithm, args.seed, config.execution.execution, config.execution.faults)
+    out = args.out if args.out is not None else VIDEO_DIR / stem
+    video = None
+    if not args.no_video:
+        video = args.video if args.video is not None else (
+            out / f"{stem}.mp4" if args.out is not None else VIDEO_DIR / f"{stem}.mp4")
 
     from tqdm import tqdm
 

@@ -3,6 +3,11 @@
 ``simulate(world, plan)`` builds the scene and the robots, follows the plan's timed paths with one
 pure-pursuit controller per robot, monitors every physics step, optionally renders a video, and returns a
 :class:`SimResult`. It never plans: the paths and times come from ``planner`` as a FleetPlan.
+
+Execution (``sim.execution``): under ``adg`` (the default) each controller follows its robot's schedule clock,
+which the dependency graph holds while the robots its plan comes after have not got far enough; under
+``open`` every clock is the simulated time. Faults (``sim.faults``) act at the control rate: a stall commands
+the wheels to zero, a slow-down scales the controller's speed limit, a slip changes the wheels' friction.
 """
 
 from __future__ import annotations
@@ -19,6 +24,8 @@ import pybullet as p
 
 from planner.plan import FleetPlan, RobotPlan
 from sim.config import SimConfig, sim_config
+from sim.execution import DependencyGraph, ExecutionGate, build_dependency_graph
+from sim.faults import Fault, fault_allowance
 from sim.kinematics import yaw_of
 from sim.monitor import Monitor
 from sim.pure_pursuit import DriveLimits, PurePursuit
@@ -47,13 +54,21 @@ class RobotResult:
     distance_travelled_m: float
     vertex_times_s: tuple[float | None, ...]
     """Actual time at each plan vertex (None: not reached)."""
+    dependency_wait_s: float = 0.0
+    """Time [s] the execution layer held the robot's schedule clock (waiting for robots its plan comes after)."""
+
+    @property
+    def delay_s(self) -> float | None:
+        """Actual minus planned arrival [s] (None when it did not arrive)."""
+        return None if self.arrival_time_s is None else self.arrival_time_s - self.planned_arrival_time_s
 
     def to_metrics(self) -> dict:
         """The per-robot fields of metrics.json."""
         def r(v, nd=4):
             return None if v is None else round(float(v), nd)
         return {"id": self.id, "reached": self.reached, "arrival_time_s": r(self.arrival_time_s),
-                "planned_arrival_time_s": r(self.planned_arrival_time_s),
+                "planned_arrival_time_s": r(self.planned_arrival_time_s), "delay_s": r(self.delay_s),
+                "dependency_wait_s": r(self.dependency_wait_s),
                 "max_arrival_deviation_s": r(self.max_arrival_deviation_s),
                 "min_clearance_m": r(self.min_clearance_m), "distance_travelled_m": r(self.distance_travelled_m)}
 
@@ -76,6 +91,11 @@ class SimResult:
     time_limit_s: float
     frames: int = 0
     video: str | None = None
+    execution: str = "adg"
+    faults: tuple[Fault, ...] = ()
+    """The faults applied, as injected."""
+    graph: DependencyGraph | None = None
+    """The execution layer's dependency graph (None under open execution)."""
 
     @property
     def passed(self) -> bool:
@@ -92,6 +112,8 @@ class SimResult:
             "world": self.world, "algorithm": self.algorithm,
             "sim_time_s": round(self.sim_time_s, 4), "wall_time_s": round(self.wall_time_s, 3),
             "real_time_factor": round(self.real_time_factor, 2),
+            "execution": self.execution, "execution_graph": None if self.graph is None else self.graph.to_dict(),
+            "faults": [f.to_dict() for f in self.faults],
             "contacts": {"robot_obstacle": self.robot_obstacle_contacts, "robot_robot": self.robot_robot_contacts,
                          "events": list(self.contact_events)},
             "robots": [r.to_metrics() for r in self.robots],
@@ -113,10 +135,17 @@ def start_pose(plan: RobotPlan) -> tuple[float, float, float]:
     return (float(x), float(y), 0.0)
 
 
-def default_time_limit(plan: FleetPlan) -> float:
-    """1.5 x the latest planned arrival + 10 s [s]."""
+def default_time_limit(plan: FleetPlan, faults: tuple[Fault, ...] = ()) -> float:
+    """1.5 x the latest planned arrival + 10 s [s], plus the faults' allowance."""
     latest = max((r.arrival_time for r in plan.robots), default=0.0)
-    return TIME_LIMIT_FACTOR * latest + TIME_LIMIT_MARGIN_S
+    return TIME_LIMIT_FACTOR * latest + TIME_LIMIT_MARGIN_S + fault_allowance(faults)
+
+
+def separation(world, plan: FleetPlan) -> float:
+    """The centre distance [m] the plan keeps between robots (2 radius + the schedule margin), which the
+    execution layer's dependency graph preserves; a hand-made plan without one: the bodies' 2 radius."""
+    allowed = plan.metrics.get("allowed_distance_m")
+    return float(allowed) if allowed is not None else 2.0 * world.robot.radius
 
 
 def simulate(world, plan: FleetPlan, *, config: SimConfig | None = None, seed: int = 0,
@@ -128,7 +157,12 @@ def simulate(world, plan: FleetPlan, *, config: SimConfig | None = None, seed: i
     """
     cfg = config or sim_config(world)
     phys = cfg.physics
-    limit = time_limit_s or phys.time_limit_s or default_time_limit(plan)
+    faults = cfg.execution.faults
+    limit = time_limit_s or phys.time_limit_s or default_time_limit(plan, faults)
+    graph = None
+    if cfg.execution.execution == "adg":
+        graph = build_dependency_graph(plan.robots, separation(world, plan))
+        graph.check_acyclic()
     dt = phys.dt
     steps_per_control = phys.steps_per_control
     control_dt = dt * steps_per_control
@@ -170,15 +204,41 @@ def simulate(world, plan: FleetPlan, *, config: SimConfig | None = None, seed: i
             states = [get_pose(body, physicsClientId=client) for body in bodies]
             return states, np.array([s[0][:2] for s in states], dtype=float).reshape(-1, 2)
 
+        gate = ExecutionGate(plan.robots, graph)
+        index = {r.id: k for k, r in enumerate(plan.robots)}
+        by_robot: list[list[Fault]] = [[] for _ in plan.robots]
+        for fault in faults:
+            by_robot[index[fault.robot]].append(fault)
+        speed = [c.speed for c in controllers]
+        slipping = [False] * len(robots)
+
         states, poses = read_states()
         step = 0
         t = 0.0
         while step < max_steps:
             t = step * dt
             if step % steps_per_control == 0:
-                for robot, ctrl, (pos, orn) in zip(robots, controllers, states):
-                    cmd = ctrl.update((pos[0], pos[1], yaw_of(orn)), t, control_dt)
-                    robot.drive(cmd.left, cmd.right)
+                xy_yaw = [(pos[0], pos[1], yaw_of(orn)) for pos, orn in states]
+                if graph is None:
+                    gate.clock = [t] * len(robots)
+                    holds: list[float | None] = [None] * len(robots)
+                else:
+                    holds = gate.advance(control_dt if step else 0.0,
+                                         [c.progress(q[:2]) for c, q in zip(controllers, xy_yaw)])
+                for i, (robot, ctrl) in enumerate(zip(robots, controllers)):
+                    active = [f for f in by_robot[i] if f.active(t)]
+                    slow = [f.value for f in active if f.kind == "slow"]
+                    ctrl.speed = speed[i] * min(slow, default=1.0)
+                    slip = [f.value for f in active if f.kind == "slip"]
+                    if bool(slip) != slipping[i]:
+                        robot.set_wheel_friction(slip[0] if slip else phys.wheel_friction)
+                        slipping[i] = bool(slip)
+                    cmd = ctrl.update(xy_yaw[i], gate.clock[i], control_dt, hold_s=holds[i])
+                    if any(f.kind == "stall" for f in active):
+                        ctrl.v = ctrl.omega = 0.0  # the wheels are held at zero: the robot stands
+                        robot.drive(0.0, 0.0)
+                    else:
+                        robot.drive(cmd.left, cmd.right)
             if renderer is not None and t >= next_frame - dt / 2:
                 renderer.frame(t, poses)
                 next_frame += frame_period
@@ -203,14 +263,17 @@ def simulate(world, plan: FleetPlan, *, config: SimConfig | None = None, seed: i
     log.debug("simulated %.2f s of %s in %.2f s wall (%d contact reads)", sim_time, world.name, wall,
               monitor.contact_reads)
     return _result(world, plan, monitor, poses, sim_time, wall, limit, phys.arrival_tolerance_s,
-                   frames, None if video is None else str(video))
+                   frames, None if video is None else str(video), cfg, graph, gate.held_s)
 
 
 def _result(world, plan: FleetPlan, monitor: Monitor, poses: np.ndarray, sim_time: float,
-            wall: float, limit: float, tolerance: float, frames: int, video: str | None) -> SimResult:
+            wall: float, limit: float, tolerance: float, frames: int, video: str | None, cfg: SimConfig,
+            graph: DependencyGraph | None, held_s: list[float]) -> SimResult:
     robots: list[RobotResult] = []
     failures: list[str] = []
     goal_tol = monitor.config.vertex_tolerance
+    faults = cfg.execution.faults
+    allowance = fault_allowance(faults)
     arrivals = monitor.arrivals.finish()
     for i, (rplan, arrival) in enumerate(zip(plan.robots, arrivals)):
         gx, gy = rplan.path[-1]
@@ -224,10 +287,16 @@ def _result(world, plan: FleetPlan, monitor: Monitor, poses: np.ndarray, sim_tim
             planned_arrival_time_s=float(rplan.arrival_time), max_arrival_deviation_s=deviation,
             min_clearance_m=min(obstacle_gap, robot_gap if robot_gap is not None else math.inf),
             min_obstacle_clearance_m=obstacle_gap, min_robot_clearance_m=robot_gap,
-            distance_travelled_m=float(monitor.distance[i]), vertex_times_s=arrival.vertex_times_s))
+            distance_travelled_m=float(monitor.distance[i]), vertex_times_s=arrival.vertex_times_s,
+            dependency_wait_s=float(held_s[i])))
         if not reached:
             where = f"{math.hypot(poses[i, 0] - gx, poses[i, 1] - gy):.2f} m from it"
             failures.append(f"robot {rplan.id} did not reach its goal within {limit:.1f} s ({where})")
+        elif faults:  # the plan's times cannot hold: each arrival may be late by the faults' time, no more
+            latest = rplan.arrival_time + allowance + tolerance
+            if arrival.arrival_time_s > latest + 1e-9:
+                failures.append(f"robot {rplan.id} arrived at {arrival.arrival_time_s:.2f} s, later than planned "
+                                f"{rplan.arrival_time:.2f} s + faults {allowance:.2f} s + tolerance {tolerance:g} s")
         elif deviation is not None and deviation > tolerance:
             failures.append(f"robot {rplan.id}: arrival deviation {deviation:.2f} s exceeds {tolerance:g} s")
     for kind, label in (("robot_obstacle", "robot-obstacle"), ("robot_robot", "robot-robot")):
@@ -237,4 +306,5 @@ def _result(world, plan: FleetPlan, monitor: Monitor, poses: np.ndarray, sim_tim
         world=world.name, algorithm=plan.algorithm, sim_time_s=sim_time, wall_time_s=wall, robots=tuple(robots),
         robot_obstacle_contacts=monitor.counts["robot_obstacle"], robot_robot_contacts=monitor.counts["robot_robot"],
         contact_events=tuple(e.to_dict() for e in monitor.events), failures=tuple(failures),
-        arrival_tolerance_s=tolerance, time_limit_s=limit, frames=frames, video=video)
+        arrival_tolerance_s=tolerance, time_limit_s=limit, frames=frames, video=video,
+        execution=cfg.execution.execution, faults=faults, graph=graph)

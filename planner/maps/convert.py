@@ -158,15 +158,6 @@ def polygonize_grid(grid: OccupancyGrid, *, tolerance: float = 0.0, unknown_is_o
     )
 
 
-def robot_model(radius: float) -> RobotModel:
-    """The default robot with the given radius [m]; track and wheels shrink with a smaller body so it stays valid."""
-    default = RobotModel()
-    if radius >= default.radius:
-        return RobotModel(radius=radius)
-    scale = radius / default.radius
-    return RobotModel(radius=radius, track_width=default.track_width * scale, wheel_radius=default.wheel_radius * scale)
-
-
 def scenario_robots(grid: OccupancyGrid, agents: Sequence[ScenarioAgent]) -> list[RobotTask]:
     """Robots at the centres of the agents' start and goal cells, ids a0, a1, ... in file order."""
     tasks = []
@@ -233,7 +224,7 @@ def convert_grid(grid: OccupancyGrid, settings: ImportSettings = ImportSettings(
         "obstacles": [{"id": f"m{k}", "polygon": [[float(x), float(y)] for x, y in np.asarray(p.exterior.coords)[:-1]]}
                       for k, p in enumerate(polys.obstacles)],
         "robots": [{"id": t.id, "start": list(t.start), "goal": list(t.goal)} for t in tasks],
-        "robot": settings_dict(robot_model(settings.radius)),
+        "robot": settings_dict(RobotModel(radius=settings.radius)),
         "planner": settings_dict(planner_settings),
     }
     world = world_from_dict(data, source=source, default_name=name)

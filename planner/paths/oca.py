@@ -6,16 +6,21 @@ waypoints are built on them, and the path is shortened to the shortest subsequen
 straight links are free (the paper's OCA path has fewer waypoints than CA's).
 
 Where it goes beyond the paper:
+- A physical margin, always: D_s is at least the robot's ``tracking_margin`` (a smaller D_s is raised to it,
+  and the note says so), because a path at the bare radius grazes obstacles in physics.
 - A start or goal closer than D_s to an obstacle (allowed: the world only requires the radius) is first
-  joined to the nearest point of the inflated free region by a straight leg checked at the radius; the
-  reported clearance then is the smallest along those legs.
+  joined to the nearest point of the inflated free region by a straight leg checked at radius + tracking
+  margin (at the radius only where the start or goal itself is closer than that); the reported clearance
+  then is the smallest along those legs. A leg shorter than SHORT_LEG is dropped where the neighbouring link
+  can run straight to the end and keeps the margin: no centimetre leg with a turn in place at the end.
 - Where no path keeps the full D_s (a gap narrower than the inflated robot), OCA says so, or, with
-  ``planner.adaptive_safety_distance``, bisects for the largest D_s that still admits a path, uses it for
-  that robot and reports the clearance it kept.
+  ``planner.adaptive_safety_distance``, bisects for the largest D_s that still admits a path (never below the
+  tracking margin), uses it for that robot and reports the clearance it kept.
 """
 
 from __future__ import annotations
 
+import math
 import time
 
 from shapely.geometry import Point
@@ -29,6 +34,9 @@ from planner.paths.visibility import VisibilityGraph, shortest_subsequence, shor
 
 #: Bisection steps for the adaptive safety distance (D_s / 2^12 resolution).
 ADAPT_STEPS = 12
+#: A leg joining a start or goal that is shorter than this [m] is dropped where the neighbouring link can take
+#: its place (the simulator's vertex tolerance is 0.1 m: a shorter leg after a turn is needless motion).
+SHORT_LEG = 0.1
 
 
 def tighten(cs: ConfigurationSpace, path: tuple[Point2, ...], considered: frozenset[int]) -> tuple[Point2, ...]:
@@ -49,8 +57,10 @@ class OCAPlanner(Planner):
         self._polygons = self.world.obstacle_polygons()
         self._spaces: dict[float, ConfigurationSpace] = {}
         self._graphs: dict[float, VisibilityGraph] = {}
+        self._margin = self.world.robot.tracking_margin
         self._base = self._space(0.0)
-        self._main = self._space(self.world.planner.safety_distance)
+        self._tracked = self._space(self._margin)
+        self._main = self._space(max(self.world.planner.safety_distance, self._margin))
 
     @property
     def cspace(self) -> ConfigurationSpace:
@@ -62,16 +72,21 @@ class OCAPlanner(Planner):
                 self.world.bounds, self._polygons, self.world.robot.radius + safety)
         return self._spaces[safety]
 
+    def _leg_space(self, end: Point2) -> ConfigurationSpace:
+        """Where a leg from a start or goal must be free: at radius + tracking margin, or at the radius when the
+        end itself lies closer than that to an obstacle (the world only requires the radius)."""
+        return self._tracked if self._tracked.point_free(end) else self._base
+
     def _entry(self, cs: ConfigurationSpace, point: Point2) -> Point2 | None:
         """Where a robot at point joins the inflated free region: itself, or the nearest free point by a leg free
-        at the radius."""
+        at radius + tracking margin (the radius for an end closer than that)."""
         if cs.point_free(point):
             return tuple(point)
         if cs.free.is_empty:
             return None
         near = nearest_points(cs.free, Point(point))[0]
         entry = (float(near.x), float(near.y))
-        return entry if self._base.segment_free(point, entry) else None
+        return entry if self._leg_space(point).segment_free(point, entry) else None
 
     def _ends(self, safety: float, start: Point2, goal: Point2) -> tuple[Point2, Point2] | None:
         cs = self._space(safety)
@@ -88,11 +103,13 @@ class OCAPlanner(Planner):
                    full: float) -> tuple[list[Point2], float, int]:
         """Join a start/goal that lies inside the inflation to the core path: (path, clearance kept [m], legs used).
 
-        The straight leg to the nearest inflated-free point is the default; where the neighbouring link can run
-        straight to the start or goal instead (free at the radius, and no closer to any obstacle than that leg),
-        the entry point is dropped: no millimetre hop with a turn in place on it.
+        The straight leg to the nearest inflated-free point is the default. The entry point is dropped where the
+        neighbouring link can run straight to the start or goal instead (free where the leg must be, and no
+        closer to any obstacle than that leg; for a leg shorter than SHORT_LEG, no closer than the tracking
+        margin): no centimetre hop with a turn in place on it.
         """
         path, clearance, legs = list(core), full, 0
+        tracked = self.world.robot.radius + self._margin
         for at_start, end in ((True, start), (False, goal)):
             entry = path[0] if at_start else path[-1]
             if entry == end:
@@ -102,9 +119,13 @@ class OCAPlanner(Planner):
             if len(path) >= 2:
                 neighbour = path[1] if at_start else path[-2]
                 direct = (end, neighbour)
-                if self._base.segment_free(*direct) and self._clearance_of(direct) >= leg_clearance - 1e-12:
+                needed = leg_clearance
+                if math.dist(end, entry) < SHORT_LEG:
+                    needed = min(leg_clearance, tracked)
+                direct_clearance = self._clearance_of(direct)
+                if self._leg_space(end).segment_free(*direct) and direct_clearance >= needed - 1e-12:
                     path[0 if at_start else -1] = end
-                    clearance = min(clearance, leg_clearance)
+                    clearance = min(clearance, leg_clearance, direct_clearance)
                     continue
             path.insert(0, end) if at_start else path.append(end)
             clearance = min(clearance, leg_clearance)
@@ -115,6 +136,10 @@ class OCAPlanner(Planner):
         radius = self.world.robot.radius
         check_ends(self._base, robot_id, start, goal, radius)
         safety, note = self.world.planner.safety_distance, ""
+        if safety < self._margin:
+            note = (f"D_s raised from {safety:g} m to the tracking margin {self._margin:g} m: a plan for physics "
+                    "keeps at least radius + tracking margin")
+            safety = self._margin
         ends = self._ends(safety, start, goal)
         if ends is None:
             if not self.world.planner.adaptive_safety_distance:
@@ -122,9 +147,11 @@ class OCAPlanner(Planner):
                     f"no path keeps the safety distance D_s = {safety:g} m (clearance {radius + safety:g} m): "
                     "a passage on every route is narrower; set planner.adaptive_safety_distance to true to use "
                     "the largest D_s that fits"))
-            if self._ends(0.0, start, goal) is None:
-                raise NoPathError(robot_id, f"no path keeps even the radius {radius:g} m from every obstacle")
-            lo, hi = 0.0, safety
+            if self._ends(self._margin, start, goal) is None:
+                raise NoPathError(robot_id, (
+                    f"no path keeps radius + tracking margin = {radius + self._margin:g} m from every obstacle "
+                    f"(robot.tracking_margin {self._margin:g} m): a passage on every route is narrower"))
+            lo, hi = self._margin, safety
             for _ in range(ADAPT_STEPS):
                 mid = 0.5 * (lo + hi)
                 lo, hi = (mid, hi) if self._ends(mid, start, goal) is not None else (lo, mid)

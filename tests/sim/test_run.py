@@ -23,9 +23,10 @@ WORLD = {"name": "tiny", "bounds": [0, 0, 6, 4],
          "obstacles": [{"id": "box", "box": {"center": [3, 2], "size": [1, 1]}}],
          "robots": [{"id": "r1", "start": [1, 1], "goal": [5, 3]}, {"id": "r2", "start": [5, 1], "goal": [1, 3]}]}
 
-TOP_FIELDS = {"world", "algorithm", "sim_time_s", "wall_time_s", "real_time_factor", "contacts", "robots"}
-ROBOT_FIELDS = {"id", "reached", "arrival_time_s", "planned_arrival_time_s", "max_arrival_deviation_s",
-                "min_clearance_m", "distance_travelled_m"}
+TOP_FIELDS = {"world", "algorithm", "sim_time_s", "wall_time_s", "real_time_factor", "execution", "execution_graph",
+              "faults", "contacts", "robots"}
+ROBOT_FIELDS = {"id", "reached", "arrival_time_s", "planned_arrival_time_s", "delay_s", "dependency_wait_s",
+                "max_arrival_deviation_s", "min_clearance_m", "distance_travelled_m"}
 
 
 def write_world(tmp_path, data=WORLD, name="tiny.json"):
