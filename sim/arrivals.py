@@ -13,6 +13,9 @@ it thinks it is).
   to rest there (speed below ``rest_speed``) and leaves when it last rested there, and the first and last
   copies' planned times are compared with those. Both are what the plan's times mean, so nothing is biased
   by the disc.
+* A robot at rest within ``tolerance`` of its goal has arrived, whatever the place sequence made of the
+  vertices before it (a leg shorter than the tolerance, a vertex never come near): its arrival is when it
+  came to rest there and stayed in the goal's disc.
 
 One implementation for the fleet, vectorised over it: during a visit the closest approach and the times at
 rest are kept in arrays (one rule, :meth:`Arrivals._observe`, for one robot or all at once), and the
@@ -145,11 +148,18 @@ class Arrivals:
         self._next_xy = np.zeros((n, 2))
         self._next_reach = np.full(n, -1.0)
         self._arrived = np.zeros(n, dtype=bool)
+        # The goal watch: the goal itself (the path's last vertex) and since when the robot rests in its disc.
+        self._goal_xy = np.asarray([plan.path[-1] for plan in plans], dtype=float).reshape(n, 2)
+        self._goal_rest = np.full(n, np.nan)
         for i in range(n):
             self._refresh(i)
 
     def step(self, t: float, positions: np.ndarray, speeds: np.ndarray) -> None:
         """Feed the measured centres (n, 2) [m] and speeds (n,) [m/s] at time t [s]."""
+        dg = np.hypot(positions[:, 0] - self._goal_xy[:, 0], positions[:, 1] - self._goal_xy[:, 1])
+        inside = dg <= self.tolerance
+        self._goal_rest[~inside] = np.nan
+        self._goal_rest[inside & (speeds < self.rest_speed) & np.isnan(self._goal_rest)] = t
         dv = np.hypot(positions[:, 0] - self._visit_xy[:, 0], positions[:, 1] - self._visit_xy[:, 1])
         dn = np.hypot(positions[:, 0] - self._next_xy[:, 0], positions[:, 1] - self._next_xy[:, 1])
         visiting = self._visiting != NO_VISIT
@@ -163,7 +173,7 @@ class Arrivals:
 
     def all_reached_goal(self) -> bool:
         """Every robot has come to rest at its goal (the visit may still be open)."""
-        return bool(np.all(self._arrived | (self._at_goal() & ~np.isnan(self._rest0))))
+        return bool(np.all(self._arrived | (self._at_goal() & ~np.isnan(self._rest0)) | ~np.isnan(self._goal_rest)))
 
     def finish(self) -> tuple[Arrival, ...]:
         """Close the visits still open at the end of the run (the goal, or a robot stuck at a place); per robot,
@@ -176,6 +186,8 @@ class Arrivals:
                     self.depart[i][g] = None  # never left
         out = []
         for i, pl in enumerate(self.places):
+            if self.arrive[i][-1] is None and not np.isnan(self._goal_rest[i]):
+                self.arrive[i][-1] = float(self._goal_rest[i])  # resting on its goal: arrived
             times = vertex_times(pl.times, pl.groups, self.arrive[i], self.depart[i])
             devs = [abs(a - p) for a, p in zip(times, pl.times) if a is not None]
             out.append(Arrival(self.arrive[i][-1], tuple(times), max(devs) if devs else None))

@@ -120,3 +120,28 @@ def test_a_fleet_is_tracked_robot_by_robot():
     alone = (track(*a), track(*b))
     assert fleet.finish() == alone
     assert alone[0].arrival_time_s < alone[1].arrival_time_s == first_all  # all arrived when the later one did
+
+
+def test_a_robot_resting_on_its_goal_has_arrived_whatever_happened_before():
+    """The path's middle vertex (5, 3) is never come near (the robot drives straight to the goal): the place
+    sequence is stuck there, but the robot rests on its goal from t = 10 s, so it has arrived then."""
+    path, times = [(0.0, 0.0), (5.0, 3.0), (10.0, 0.0)], [0.0, 5.0, 10.0]
+    samples = straight_motion(0.0, 10.0, 0.0, 10.0) + rest(10.0, 12.0, 10.0)
+    arrival = track(path, times, samples)
+    assert arrival.reached_goal and arrival.arrival_time_s == pytest.approx(10.0 + DT)
+    assert arrival.vertex_times_s[1] is None  # the vertex itself stays unreached: nothing is invented
+    # negative control: stopping 0.2 m short of the goal (outside its 0.1 m disc) is not arriving
+    short = straight_motion(0.0, 10.0, 0.0, 9.8) + rest(10.0, 12.0, 9.8)
+    assert not track(path, times, short).reached_goal
+
+
+def test_a_plan_ending_in_a_4_cm_leg_after_a_turn_is_reached():
+    """Turn in place at (5, 0), then 4 cm north to the goal: the robot rests at the corner, then on the goal."""
+    path = [(0.0, 0.0), (5.0, 0.0), (5.0, 0.0), (5.0, 0.04)]
+    times = [0.0, 5.0, 5.8, 6.2]
+    samples = straight_motion(0.0, 5.0, 0.0, 5.0) + rest(5.0, 5.8, 5.0)
+    samples += [(5.8 + k * DT, 5.0, 0.04 * k / 96) for k in range(1, 97)] + rest(6.2, 8.0, 5.0, 0.04)
+    arrival = track(path, times, samples)
+    assert arrival.reached_goal
+    assert arrival.arrival_time_s == pytest.approx(6.2 + DT, abs=0.02)
+    assert arrival.max_deviation_s < 0.05
