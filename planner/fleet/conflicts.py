@@ -8,7 +8,8 @@ window where it is below the allowed distance squared are solved in closed form,
 numpy. Pairs are prefiltered in space by one STRtree ``dwithin`` query on the pieces' swept segments and then in
 time by interval overlap, so a fleet of 50 costs milliseconds, not a sampling loop.
 
-The paper's rule (compare arrival times at shared vertices) is reported as one more kind, ``vertex``.
+The paper's rule (compare arrival times at shared vertices) is reported as one more kind, ``vertex``. The index
+of committed trajectories one more robot is checked against is planner.fleet.traffic.Traffic.
 """
 
 from __future__ import annotations
@@ -16,21 +17,40 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from enum import IntEnum
 
 import numpy as np
 import shapely
 
+from planner.fleet.windows import merge_windows, quadratic_roots
 from planner.geometry import Point2
 from planner.plan import Conflict, RobotPlan
 
-MOVING, WAITING, START, GOAL = 0, 1, 2, 3
-STATE_NAMES = ("moving", "waiting", "start", "goal")
+
+class PieceState(IntEnum):
+    """What a robot does during a piece of its trajectory (the values stored in Pieces.state)."""
+
+    MOVING = 0
+    WAITING = 1
+    """Standing mid-path (turning in place or waiting)."""
+    START = 2
+    """Standing at its start, not yet departed (from -inf)."""
+    GOAL = 3
+    """Parked at its goal (to +inf)."""
+
+    @property
+    def label(self) -> str:
+        """The conflict kind named after this state: "waiting", "start" or "goal" (and "moving")."""
+        return self.name.lower()
+
 
 #: Conflict kinds: how the two robots met at their closest approach.
 KINDS = ("crossing", "following", "head-on", "waiting", "start", "goal", "vertex")
 
 #: Distances [m] short of the allowed one by less than this count as touching, not as a conflict.
 DISTANCE_TOLERANCE = 1e-9
+#: Too-close windows [s] of one robot pair at most this far apart merge into one conflict.
+MERGE_TOLERANCE = 1e-9
 #: Angle cosine beyond which two moving robots count as following (same way) or head-on (opposite ways).
 PARALLEL_COS = 0.5
 
@@ -53,7 +73,7 @@ class Pieces:
     v: np.ndarray
     """(n, 2) velocity [m/s]; zero for standing pieces."""
     state: np.ndarray
-    """MOVING, WAITING, START or GOAL."""
+    """A PieceState per piece."""
 
     def __len__(self) -> int:
         return len(self.robot)
@@ -72,9 +92,6 @@ class Pieces:
         return cls(*(np.concatenate([getattr(p, name) for p in parts]) for name in
                      ("robot", "t0", "t1", "p0", "p1", "v", "state")))
 
-    def take(self, mask: np.ndarray) -> Pieces:
-        return Pieces(self.robot[mask], self.t0[mask], self.t1[mask], self.p0[mask], self.p1[mask], self.v[mask], self.state[mask])
-
     def geometries(self) -> np.ndarray:
         """Swept segment of each piece (a point when standing: GEOS mis-indexes zero-length lines)."""
         out = np.empty(len(self), dtype=object)
@@ -86,7 +103,7 @@ class Pieces:
         return out
 
 
-def piece_arrays(path: Sequence[Point2], times: Sequence[float], robot: int, *, parked_ends: bool = True) -> Pieces:
+def piece_arrays(path: Sequence[Point2], times: Sequence[float], robot: int) -> Pieces:
     """The linear pieces of one schedule, plus the stay at the start from -inf and at the goal to +inf."""
     pts = np.asarray(path, dtype=float).reshape(-1, 2)
     ts = np.asarray(times, dtype=float)
@@ -98,17 +115,16 @@ def piece_arrays(path: Sequence[Point2], times: Sequence[float], robot: int, *, 
     v = (b - a) / dt
     moving = np.any(a != b, axis=1)
     v[~moving] = 0.0
-    state = np.where(moving, MOVING, WAITING)
+    state = np.where(moving, PieceState.MOVING, PieceState.WAITING)
     # a stand before the first move happens at the start: the robot has not departed yet
     first_move = int(np.argmax(moving)) if moving.any() else len(moving)
-    state[:first_move] = START
-    if parked_ends:
-        t0 = np.concatenate([[-math.inf], t0, [ts[-1]]])
-        t1 = np.concatenate([[ts[0]], t1, [math.inf]])
-        a = np.concatenate([pts[:1], a, pts[-1:]])
-        b = np.concatenate([pts[:1], b, pts[-1:]])
-        v = np.concatenate([np.zeros((1, 2)), v, np.zeros((1, 2))])
-        state = np.concatenate([[START], state, [GOAL]])
+    state[:first_move] = PieceState.START
+    t0 = np.concatenate([[-math.inf], t0, [ts[-1]]])
+    t1 = np.concatenate([[ts[0]], t1, [math.inf]])
+    a = np.concatenate([pts[:1], a, pts[-1:]])
+    b = np.concatenate([pts[:1], b, pts[-1:]])
+    v = np.concatenate([np.zeros((1, 2)), v, np.zeros((1, 2))])
+    state = np.concatenate([[PieceState.START], state, [PieceState.GOAL]])
     return Pieces(np.full(len(t0), robot, dtype=int), t0, t1, a, b, v, state.astype(int))
 
 
@@ -142,8 +158,8 @@ def closest_approach(a: Pieces, b: Pieces, i: np.ndarray, j: np.ndarray, allowed
     ref = np.where(np.isfinite(lo), lo, np.where(np.isfinite(hi), hi, 0.0))
     va, vb = a.v[i], b.v[j]
     with np.errstate(invalid="ignore"):
-        oa = np.where(a.state[i] == MOVING, ref - a.t0[i], 0.0)[:, None]
-        ob = np.where(b.state[j] == MOVING, ref - b.t0[j], 0.0)[:, None]
+        oa = np.where(a.state[i] == PieceState.MOVING, ref - a.t0[i], 0.0)[:, None]
+        ob = np.where(b.state[j] == PieceState.MOVING, ref - b.t0[j], 0.0)[:, None]
         r0 = (a.p0[i] + va * oa) - (b.p0[j] + vb * ob)
     dv = va - vb
     qa = np.einsum("ij,ij->i", dv, dv)
@@ -158,12 +174,9 @@ def closest_approach(a: Pieces, b: Pieces, i: np.ndarray, j: np.ndarray, allowed
     rel = r0 + dv * s_star[:, None]
     dist = np.sqrt(np.einsum("ij,ij->i", rel, rel))
     hit = dist < allowed - DISTANCE_TOLERANCE
-    c = qc - allowed * allowed
-    disc = np.maximum(qb * qb - 4.0 * qa * c, 0.0)
-    root = np.sqrt(disc)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        s1 = np.where(moving, (-qb - root) / (2.0 * np.where(moving, qa, 1.0)), slo)
-        s2 = np.where(moving, (-qb + root) / (2.0 * np.where(moving, qa, 1.0)), shi)
+    with np.errstate(invalid="ignore"):
+        s1, s2, _ = quadratic_roots(np.where(moving, qa, 1.0), qb, qc - allowed * allowed)
+    s1, s2 = np.where(moving, s1, slo), np.where(moving, s2, shi)
     w0 = np.maximum(s1, slo) + ref
     w1 = np.minimum(s2, shi) + ref
     return Approach(i=i, j=j, time=s_star + ref, distance=dist, w0=w0, w1=w1, hit=hit)
@@ -188,12 +201,12 @@ def candidate_pairs(a: Pieces, b: Pieces, allowed: float, *, tree: shapely.STRtr
 
 def _kind(a: Pieces, b: Pieces, i: int, j: int, names: tuple[str, str]) -> tuple[str, str | None]:
     sa, sb = int(a.state[i]), int(b.state[j])
-    if sa != MOVING or sb != MOVING:
-        for state in (GOAL, START, WAITING):
+    if sa != PieceState.MOVING or sb != PieceState.MOVING:
+        for state in (PieceState.GOAL, PieceState.START, PieceState.WAITING):
             if sa == state:
-                return STATE_NAMES[state], names[0]
+                return state.label, names[0]
             if sb == state:
-                return STATE_NAMES[state], names[1]
+                return state.label, names[1]
     va, vb = a.v[i], b.v[j]
     cos = float(np.dot(va, vb) / (np.linalg.norm(va) * np.linalg.norm(vb)))
     if cos > PARALLEL_COS:
@@ -201,6 +214,21 @@ def _kind(a: Pieces, b: Pieces, i: int, j: int, names: tuple[str, str]) -> tuple
     if cos < -PARALLEL_COS:
         return "head-on", None
     return "crossing", None
+
+
+def _conflict(a: Pieces, b: Pieces, pi: int, pj: int, ids: Sequence[str], allowed: float, *, t: float,
+              distance: float, t_start: float, t_end: float) -> Conflict:
+    """The Conflict of pieces a[pi] and b[pj]: closest (distance [m]) at t [s], too close from t_start to t_end [s]."""
+    swap = a.robot[pi] > b.robot[pj]
+    pa = a.p0[pi] + (a.v[pi] * (t - a.t0[pi]) if a.state[pi] == PieceState.MOVING else 0.0)
+    pb = b.p0[pj] + (b.v[pj] * (t - b.t0[pj]) if b.state[pj] == PieceState.MOVING else 0.0)
+    names = (ids[int(a.robot[pi])], ids[int(b.robot[pj])])
+    kind, parked = _kind(a, b, pi, pj, names)
+    first, second = (names[1], names[0]) if swap else names
+    place = (pa + pb) / 2.0
+    return Conflict(robot_a=first, robot_b=second, kind=kind, t_start=t_start, t_end=t_end, time=max(t, 0.0),
+                    place=(float(place[0]), float(place[1])), min_distance=distance, allowed=float(allowed),
+                    parked=parked)
 
 
 def conflicts_from(a: Pieces, b: Pieces, approach: Approach, ids: Sequence[str], allowed: float) -> list[Conflict]:
@@ -214,34 +242,19 @@ def conflicts_from(a: Pieces, b: Pieces, approach: Approach, ids: Sequence[str],
     w0, w1 = approach.w0[hit], approach.w1[hit]
     dist, tmin = approach.distance[hit], approach.time[hit]
     order = np.lexsort((w0, hi_r, lo_r))
+    new_pair = np.nonzero((np.diff(lo_r[order]) != 0) | (np.diff(hi_r[order]) != 0))[0] + 1
     out: list[Conflict] = []
-    k = 0
-    while k < len(order):
-        group = [order[k]]
-        end = w1[order[k]]
-        m = k + 1
-        while m < len(order) and lo_r[order[m]] == lo_r[order[k]] and hi_r[order[m]] == hi_r[order[k]] \
-                and w0[order[m]] <= end + 1e-9:
-            group.append(order[m])
-            end = max(end, w1[order[m]])
-            m += 1
-        g = np.asarray(group)
-        low = g[dist[g] <= dist[g].min() + 1e-9]
-        both_moving = (a.state[i[low]] == MOVING) & (b.state[j[low]] == MOVING)
-        best = int(low[np.argmax(both_moving)])  # on a tie, name the kind from a moment both move
-        pi, pj = int(i[best]), int(j[best])
-        swap = a.robot[pi] > b.robot[pj]
-        t = float(tmin[best])
-        pa = a.p0[pi] + (a.v[pi] * (t - a.t0[pi]) if a.state[pi] == MOVING else 0.0)
-        pb = b.p0[pj] + (b.v[pj] * (t - b.t0[pj]) if b.state[pj] == MOVING else 0.0)
-        names = (ids[int(a.robot[pi])], ids[int(b.robot[pj])])
-        kind, parked = _kind(a, b, pi, pj, names)
-        first, second = (names[1], names[0]) if swap else names
-        place = (pa + pb) / 2.0
-        out.append(Conflict(robot_a=first, robot_b=second, kind=kind, t_start=max(float(w0[g].min()), 0.0),
-                            t_end=float(end), time=max(t, 0.0), place=(float(place[0]), float(place[1])), min_distance=float(dist[best]),
-                            allowed=float(allowed), parked=parked))
-        k = m
+    for pair in np.split(order, new_pair):  # one robot pair, by window start
+        merged = merge_windows(w0[pair], w1[pair], tolerance=MERGE_TOLERANCE)
+        ends = [*merged.first[1:].tolist(), len(pair)]
+        for r, (start, stop) in enumerate(zip(merged.first.tolist(), ends)):
+            g = pair[merged.order[start:stop]]
+            low = g[dist[g] <= dist[g].min() + 1e-9]
+            both_moving = (a.state[i[low]] == PieceState.MOVING) & (b.state[j[low]] == PieceState.MOVING)
+            best = int(low[np.argmax(both_moving)])  # on a tie, name the kind from a moment both move
+            out.append(_conflict(a, b, int(i[best]), int(j[best]), ids, allowed, t=float(tmin[best]),
+                                 distance=float(dist[best]), t_start=max(float(w0[g].min()), 0.0),
+                                 t_end=float(merged.hi[r])))
     out.sort(key=lambda c: (c.t_start, c.robot_a, c.robot_b))
     return out
 
@@ -323,128 +336,3 @@ def vertex_conflicts(robots: Sequence[RobotPlan], window: float) -> list[Conflic
                                         allowed=float(window)))
     out.sort(key=lambda c: (c.t_start, c.robot_a, c.robot_b))
     return out
-
-
-class Traffic:
-    """Committed robots' trajectories, indexed once, for checking one more robot against all of them."""
-
-    def __init__(self, allowed: float):
-        self.allowed = float(allowed)
-        self.ids: list[str] = []
-        self._parts: list[Pieces] = []
-        self._pieces: Pieces | None = None
-        self._tree: shapely.STRtree | None = None
-        self.hidden: set[int] = set()
-        """Indices (into ids) of committed trajectories taken out again (the local search re-plans them): their
-        pieces stay indexed, so windows cached against them stay valid, but no check counts them."""
-        self._dead = np.zeros(0, dtype=bool)
-
-    def add(self, plan: RobotPlan) -> int:
-        """Commit one more trajectory; its index (into ids)."""
-        self._parts.append(piece_arrays(plan.path, plan.times, len(self.ids)))
-        self.ids.append(plan.id)
-        self._dead = np.append(self._dead, False)
-        self._pieces = None
-        self._tree = None
-        return len(self.ids) - 1
-
-    def hide(self, indices) -> None:
-        """Take committed trajectories (indices into ids) out of every check; show() puts them back."""
-        self.hidden.update(int(k) for k in indices)
-        self._dead[list(self.hidden)] = True
-
-    def show(self, indices) -> None:
-        self.hidden.difference_update(int(k) for k in indices)
-        self._dead[:] = False
-        self._dead[list(self.hidden)] = True
-
-    def live(self, robot: np.ndarray) -> np.ndarray:
-        """Mask of robot indices (per piece or window) that still count (not hidden)."""
-        if not self.hidden:
-            return np.ones(len(robot), dtype=bool)
-        return ~self._dead[robot]
-
-    @property
-    def pieces(self) -> Pieces:
-        if self._pieces is None:
-            self._pieces = Pieces.concat(self._parts)
-            self._tree = shapely.STRtree(self._pieces.geometries()) if len(self._pieces) else None
-        return self._pieces
-
-    @property
-    def tree(self) -> shapely.STRtree | None:
-        """STRtree over the committed pieces' swept segments (indices into pieces); None while empty."""
-        self.pieces
-        return self._tree
-
-    def conflicts(self, plan: RobotPlan, *, only: str | None = None) -> list[Conflict]:
-        """Conflicts of plan with the committed robots (or with robot only), sorted by start time."""
-        return self._check(piece_arrays(plan.path, plan.times, -1), plan.id, only=only)
-
-    def _check(self, mine: Pieces, my_id: str, *, only: str | None = None) -> list[Conflict]:
-        theirs = self.pieces
-        if not len(theirs):
-            return []
-        i, j = candidate_pairs(mine, theirs, self.allowed, tree=self._tree)
-        keep = self.live(theirs.robot[j])
-        if only is not None:
-            keep &= np.asarray([self.ids[r] == only for r in theirs.robot[j].tolist()], dtype=bool)
-        i, j = i[keep], j[keep]
-        ids = [*self.ids, my_id]  # the new robot has index -1, i.e. the last name
-        return conflicts_from(mine, theirs, closest_approach(mine, theirs, i, j, self.allowed), ids, self.allowed)
-
-    def near(self, path: Sequence[Point2]) -> np.ndarray:
-        """Indices of committed pieces whose swept segment comes within the allowed distance of the polyline."""
-        theirs = self.pieces
-        if not len(theirs):
-            return np.zeros(0, dtype=int)
-        line = shapely.linestrings(path) if len(set(map(tuple, path))) > 1 else shapely.points(path[0])
-        return np.unique(self._tree.query(line, predicate="dwithin", distance=self.allowed))
-
-    def motion_free(self, path: Sequence[Point2], times: Sequence[float], *, near: np.ndarray | None = None) -> bool:
-        """Whether a stretch of motion (no parked ends) keeps clear of every committed robot.
-
-        near: the pieces to test (from near(path)), to skip the spatial query when one stretch is tried at
-        many departure times.
-        """
-        theirs = self.pieces
-        if not len(theirs):
-            return True
-        mine = piece_arrays(path, times, -1, parked_ends=False)
-        if not len(mine):
-            return True
-        if near is None:
-            i, j = candidate_pairs(mine, theirs, self.allowed, tree=self._tree)
-        else:
-            if not len(near):
-                return True
-            i = np.repeat(np.arange(len(mine)), len(near))
-            j = np.tile(near, len(mine))
-            overlap = np.maximum(mine.t0[i], theirs.t0[j]) < np.minimum(mine.t1[i], theirs.t1[j])
-            i, j = i[overlap], j[overlap]
-        keep = self.live(theirs.robot[j])
-        i, j = i[keep], j[keep]
-        if not len(i):
-            return True
-        return not bool(closest_approach(mine, theirs, i, j, self.allowed).hit.any())
-
-    def unsafe_windows(self, point: Point2) -> list[tuple[float, float]]:
-        """Merged time windows [s] when a robot standing at point would be too close to a committed robot."""
-        theirs = self.pieces
-        if not len(theirs):
-            return []
-        hits = self._tree.query(shapely.points([point]), predicate="dwithin", distance=self.allowed)[1]
-        hits = hits[self.live(theirs.robot[hits])]
-        if not len(hits):
-            return []
-        me = Pieces(np.array([-1]), np.array([-math.inf]), np.array([math.inf]), np.asarray([point], dtype=float),
-                    np.asarray([point], dtype=float), np.zeros((1, 2)), np.array([WAITING]))
-        ap = closest_approach(me, theirs, np.zeros(len(hits), dtype=int), hits, self.allowed)
-        windows = sorted(zip(ap.w0[ap.hit].tolist(), ap.w1[ap.hit].tolist()))
-        merged: list[tuple[float, float]] = []
-        for w0, w1 in windows:
-            if merged and w0 <= merged[-1][1] + 1e-9:
-                merged[-1] = (merged[-1][0], max(merged[-1][1], w1))
-            else:
-                merged.append((w0, w1))
-        return merged

@@ -34,12 +34,13 @@ import numpy as np
 import shapely
 
 from planner.errors import PlanningError
-from planner.fleet.conflicts import GOAL, Conflict, Traffic, find_conflicts
+from planner.fleet.conflicts import PieceState, find_conflicts
 from planner.fleet.schedule import Schedule, ScheduleSettings, schedule_settings, timed_path
 from planner.fleet.sipp import MAX_EXPANSIONS, Roadmap, Route, SafeIntervalPlanner, detour_nodes
+from planner.fleet.traffic import Traffic
 from planner.geometry import ConfigurationSpace, Point2, path_length
 from planner.paths import make_planner
-from planner.plan import FleetPlan, RobotPlan
+from planner.plan import Conflict, FleetPlan, RobotPlan
 from planner.world import RobotTask, World
 
 log = logging.getLogger(__name__)
@@ -598,7 +599,7 @@ class FleetScheduler:
             self.expansions += planner.expansions
         else:
             pieces = traffic.pieces
-            goals = pieces.p0[(pieces.state == GOAL) & traffic.live(pieces.robot)]
+            goals = pieces.p0[(pieces.state == PieceState.GOAL) & traffic.live(pieces.robot)]
             if len(goals):
                 line = shapely.linestrings(motion.path) if len(motion.path) > 1 else shapely.points(motion.path[0])
                 goals = goals[shapely.distance(line, shapely.points(goals)) <= DETOUR_REACH + self.allowed]

@@ -1,6 +1,6 @@
 """Safe-interval path planning (SIPP, Phillips and Likhachev 2011) on a visibility roadmap, in continuous time.
 
-One robot is planned around the committed robots' timed trajectories (planner.conflicts.Traffic). A search
+One robot is planned around the committed robots' timed trajectories (planner.fleet.traffic.Traffic). A search
 state is a roadmap node, one of its *safe intervals* (when a robot standing there is clear of every committed
 robot) and the node it came from (the heading decides the time to turn in place before the next move). A
 move is a rest-to-rest straight drive to a node it sees, timed exactly like planner.fleet.schedule times a run
@@ -9,12 +9,9 @@ safe interval. The search is A* on arrival time with a consistent heuristic (fas
 so the first goal state popped in the goal's last (endless) safe interval is the earliest arrival over the
 roadmap given the committed robots.
 
-Both the node safe intervals and the unsafe *departure windows* of a move are solved in closed form, with
-numpy, against the committed linear pieces near the node or edge (STRtree prefilter): a standing robot is too
-close while a quadratic in time is negative; a move departing at d runs into a piece for d in one open
-interval, found as the extent of ``t - s`` over the convex set {(s, t): the two centres are closer than
-allowed} within the rectangle of both pieces' time spans (extremes on the rectangle's sides or at the
-ellipse's two extreme points). Both are cached per node and per directed edge and updated with only the
+Both the node safe intervals and the unsafe *departure windows* of a move are solved in closed form
+(planner.fleet.windows), with numpy, against the committed linear pieces near the node or edge (STRtree
+prefilter). Both are cached per node and per directed edge and updated with only the
 pieces committed since, so a fleet is planned without any forward scanning in time. The departure windows of
 all out-edges of an expanded node are solved in one vectorised pass, after an STRtree envelope query per edge
 and an envelope test per pair of pieces. Each cached window records the committed robot it comes from, so a
@@ -35,199 +32,17 @@ import networkx as nx
 import numpy as np
 import shapely
 
-from planner.fleet.conflicts import MOVING, Traffic
+from planner.fleet.conflicts import PieceState
 from planner.fleet.schedule import ScheduleSettings, move_duration, ramp_breakpoints, turn_duration, wrap_angle
+from planner.fleet.traffic import Traffic
+from planner.fleet.windows import departure_windows, earliest_outside, safe_intervals, standing_windows
 from planner.geometry import ConfigurationSpace, Point2, polygon_parts
 from planner.paths.visibility import VisibilityGraph
 
 #: Extra distance [m] the search keeps beyond the allowed one, so its plans pass the exact check with room.
 SAFETY_SLACK = 1e-6
-#: Departure windows closer than this [s] merge into one.
-MERGE_TOLERANCE = 1e-9
 #: States expanded before the search gives up.
 MAX_EXPANSIONS = 20000
-
-
-# ----------------------------------------------------------------------------------------------------------------
-# Closed-form windows (pure math on arrays)
-
-
-def merge_windows(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Sorted, disjoint union of the open windows (lo[k], hi[k]); windows that touch merge.
-
-    >>> merge_windows(np.array([3.0, 0.0, 1.0, 8.0]), np.array([4.0, 2.0, 2.5, 9.0]))
-    (array([0., 3., 8.]), array([2.5, 4. , 9. ]))
-    """
-    keep = lo < hi
-    lo, hi = lo[keep], hi[keep]
-    if len(lo) < 2:
-        return lo.astype(float), hi.astype(float)
-    order = np.argsort(lo, kind="stable")
-    lo, hi = lo[order], hi[order]
-    run = np.maximum.accumulate(hi)
-    new = np.concatenate([[True], lo[1:] > run[:-1] + MERGE_TOLERANCE])
-    starts = np.nonzero(new)[0]
-    return lo[starts], np.maximum.reduceat(hi, starts)
-
-
-def earliest_outside(lo: np.ndarray, hi: np.ndarray, t: float, latest: float) -> float | None:
-    """The earliest time >= t and <= latest outside every open window (lo[k], hi[k]) (any order, may overlap), or None.
-
-    >>> lo, hi = np.array([5.0, 1.0, 1.5]), np.array([7.0, 2.0, 3.0])
-    >>> earliest_outside(lo, hi, 0.5, 9.0), earliest_outside(lo, hi, 1.2, 9.0), earliest_outside(lo, hi, 5.5, 6.0)
-    (0.5, 3.0, None)
-    """
-    if not len(lo):
-        return t if t <= latest else None
-    while True:
-        inside = (lo < t) & (hi > t)
-        if not inside.any():
-            return t if t <= latest else None
-        t = float(hi[inside].max())
-        if t > latest:
-            return None
-
-
-def standing_windows(point: np.ndarray, q: np.ndarray, v: np.ndarray, t0: np.ndarray, t1: np.ndarray,
-                     moving: np.ndarray, allowed: float) -> tuple[np.ndarray, np.ndarray]:
-    """Open windows [s] when a robot standing at point (one, or one per piece) is closer than allowed to each piece.
-
-    A piece is at q + v (t - t0) over [t0, t1] (standing: at q, ends may be infinite).
-
-    >>> lo, hi = standing_windows(np.array([5.0, 0.0]), np.array([[0.0, 0.0]]), np.array([[1.0, 0.0]]),
-    ...                           np.array([0.0]), np.array([10.0]), np.array([True]), 0.65)
-    >>> [round(float(x), 6) for x in (lo[0], hi[0])]
-    [4.35, 5.65]
-    """
-    f = q - point
-    a = np.einsum("ij,ij->i", v, v)
-    b = 2.0 * np.einsum("ij,ij->i", f, v)
-    c = np.einsum("ij,ij->i", f, f) - allowed * allowed
-    lo = np.full(len(q), np.inf)
-    hi = np.full(len(q), -np.inf)
-    still = ~moving
-    inside = still & (c < 0)
-    lo[inside], hi[inside] = t0[inside], t1[inside]
-    m = moving & (a > 0)
-    if m.any():
-        disc = b[m] * b[m] - 4.0 * a[m] * c[m]
-        ok = disc > 0
-        root = np.sqrt(np.maximum(disc, 0.0))
-        y1 = np.maximum((-b[m] - root) / (2.0 * a[m]), 0.0)
-        y2 = np.minimum((-b[m] + root) / (2.0 * a[m]), t1[m] - t0[m])
-        ok &= y1 < y2
-        lo_m, hi_m = np.where(ok, t0[m] + y1, np.inf), np.where(ok, t0[m] + y2, -np.inf)
-        lo[m], hi[m] = lo_m, hi_m
-    return lo, hi
-
-
-def _interval_1d(a: np.ndarray, b: np.ndarray, c: np.ndarray, top: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Where a x^2 + b x + c < 0 within [0, top] (a > 0): (x1, x2, nonempty)."""
-    disc = b * b - 4.0 * a * c
-    ok = (disc > 0) & (a > 0)
-    safe_a = np.where(a > 0, a, 1.0)
-    root = np.sqrt(np.maximum(disc, 0.0))
-    x1 = np.maximum((-b - root) / (2.0 * safe_a), 0.0)
-    x2 = np.minimum((-b + root) / (2.0 * safe_a), top)
-    return x1, x2, ok & (x1 < x2)
-
-
-def departure_windows(a: np.ndarray, w: np.ndarray, s0: np.ndarray, h: np.ndarray, q: np.ndarray, v: np.ndarray,
-                      t0: np.ndarray, t1: np.ndarray, moving: np.ndarray, allowed: float) -> tuple[np.ndarray, np.ndarray]:
-    """Departure times d [s] for which my piece k runs closer than allowed to their piece j (pairs k[i], j[i]).
-
-    My piece (after departing at d) is at a + w x for x = s - s0 in [0, h], s the time since departure; theirs
-    at q + v y for y = t - t0 in [0, t1 - t0] (standing: v = 0, ends may be infinite). They are too close for
-    d in one open window (lo, hi): d = t0 - s0 + (y - x) over the convex set {|a - q + w x - v y| < allowed}
-    of the (x, y) rectangle; its extremes lie on the rectangle's four sides or at the ellipse's extreme points.
-    Arrays are per pair; an empty window has lo >= hi.
-
-    >>> # crossing at (5, 5) at 1 m/s: my 10 m piece from (0, 5) vs theirs from (5, 0) at t = 0 -> too close
-    >>> # for |d| < 0.65 sqrt(2)
-    >>> lo, hi = departure_windows(np.array([[0.0, 5.0]]), np.array([[1.0, 0.0]]), np.array([0.0]), np.array([10.0]),
-    ...                            np.array([[5.0, 0.0]]), np.array([[0.0, 1.0]]), np.array([0.0]), np.array([10.0]),
-    ...                            np.array([True]), 0.65)
-    >>> round(float(lo[0]), 6), round(float(hi[0]), 6), round(0.65 * math.sqrt(2), 6)
-    (-0.919239, 0.919239, 0.919239)
-    """
-    n = len(a)
-    lo = np.full(n, np.inf)
-    hi = np.full(n, -np.inf)
-    r2 = allowed * allowed
-    e = a - q
-    ww = np.einsum("ij,ij->i", w, w)
-    still = ~moving
-    if still.any():
-        es, ws = e[still], w[still]
-        x1, x2, ok = _interval_1d(ww[still], 2.0 * np.einsum("ij,ij->i", ws, es), np.einsum("ij,ij->i", es, es) - r2, h[still])
-        lo_s = np.where(ok, t0[still] - s0[still] - x2, np.inf)
-        hi_s = np.where(ok, t1[still] - s0[still] - x1, -np.inf)
-        lo[still], hi[still] = lo_s, hi_s
-    if moving.any():
-        m = moving
-        em, wm, vm, hm = e[m], w[m], v[m], h[m]
-        p = len(em)
-        length = t1[m] - t0[m]
-        zero = np.zeros(p)
-        # the four sides, stacked: x = 0, x = h (a quadratic in y); y = 0, y = t1 - t0 (a quadratic in x)
-        fixed = np.concatenate([zero, hm, zero, length])
-        on_x = np.arange(4 * p) < 2 * p
-        ev, wv, vv4, top = np.tile(em, (4, 1)), np.tile(wm, (4, 1)), np.tile(vm, (4, 1)), np.concatenate([length, length, hm, hm])
-        off = np.where(on_x[:, None], ev + wv * fixed[:, None], ev - vv4 * fixed[:, None])
-        dirv = np.where(on_x[:, None], -vv4, wv)
-        qa = dirv[:, 0] * dirv[:, 0] + dirv[:, 1] * dirv[:, 1]
-        qb = 2.0 * (off[:, 0] * dirv[:, 0] + off[:, 1] * dirv[:, 1])
-        qc = off[:, 0] * off[:, 0] + off[:, 1] * off[:, 1] - r2
-        r1, r2_, ok = _interval_1d(qa, qb, qc, top)
-        # objective y - x at both roots: sides x = c: root - c; sides y = c: c - root
-        sign = np.where(on_x, 1.0, -1.0)
-        base = np.where(on_x, -fixed, fixed)
-        v1, v2 = base + sign * r1, base + sign * r2_
-        cand_lo = np.where(ok, np.minimum(v1, v2), np.inf).reshape(4, p).min(axis=0)
-        cand_hi = np.where(ok, np.maximum(v1, v2), -np.inf).reshape(4, p).max(axis=0)
-        # interior: the ellipse |e + M z| = allowed, M = [w, -v], at its two extremes of y - x
-        det = vm[:, 0] * wm[:, 1] - wm[:, 0] * vm[:, 1]
-        n0, n1 = vm[:, 1] - wm[:, 1], wm[:, 0] - vm[:, 0]
-        norm = np.hypot(n0, n1)
-        good = (np.abs(det) > 1e-15) & (norm > 0)
-        if good.any():
-            with np.errstate(divide="ignore", invalid="ignore"):
-                safe_det = np.where(good, det, 1.0)
-                n0, n1 = n0 / np.where(good, norm, 1.0), n1 / np.where(good, norm, 1.0)
-                for sgn in (1.0, -1.0):
-                    a0 = sgn * allowed * n0 - em[:, 0]
-                    a1 = sgn * allowed * n1 - em[:, 1]
-                    x = (-vm[:, 1] * a0 + vm[:, 0] * a1) / safe_det
-                    y = (-wm[:, 1] * a0 + wm[:, 0] * a1) / safe_det
-                    inside = good & (x >= 0) & (x <= hm) & (y >= 0) & (y <= length)
-                    val = np.where(inside, y - x, 0.0)
-                    cand_lo = np.where(inside, np.minimum(cand_lo, val), cand_lo)
-                    cand_hi = np.where(inside, np.maximum(cand_hi, val), cand_hi)
-        shift = t0[m] - s0[m]
-        ok = cand_lo < cand_hi
-        lo[m] = np.where(ok, shift + cand_lo, np.inf)
-        hi[m] = np.where(ok, shift + cand_hi, -np.inf)
-    return lo, hi
-
-
-def safe_intervals(lo: np.ndarray, hi: np.ndarray) -> list[tuple[float, float]]:
-    """The complement over [0, inf) of open windows (any order, may overlap): the safe intervals [s] of a node.
-
-    >>> safe_intervals(np.array([4.0, -np.inf, 4.5]), np.array([5.0, 1.0, 6.0]))
-    [(1.0, 4.0), (6.0, inf)]
-    """
-    out, t = [], 0.0
-    order = np.argsort(lo, kind="stable")
-    for w0, w1 in zip(lo[order].tolist(), hi[order].tolist()):
-        if w1 <= t:
-            continue
-        if w0 > t:
-            out.append((t, w0))
-        t = max(t, w1)
-        if not math.isfinite(t):
-            return out
-    out.append((t, math.inf))
-    return out
 
 
 # ----------------------------------------------------------------------------------------------------------------
@@ -420,7 +235,7 @@ class SafeIntervalPlanner:
         keep = pj >= seen[ni]
         ni, pj = ni[keep], pj[keep]
         lo, hi = standing_windows(rm.points[np.asarray(todo)[ni]], pieces.p0[pj], pieces.v[pj], pieces.t0[pj], pieces.t1[pj],
-                                  pieces.state[pj] == MOVING, self.allowed)
+                                  pieces.state[pj] == PieceState.MOVING, self.allowed)
         self._store(self._nodes, todo, ni, lo, hi, pieces.robot[pj], n)
 
     def _store(self, cache: dict, keys: list, owner: np.ndarray, lo: np.ndarray, hi: np.ndarray, who: np.ndarray,
@@ -528,7 +343,7 @@ class SafeIntervalPlanner:
             near = np.all((my_lo[mine] <= their_hi[theirs]) & (their_lo[theirs] <= my_hi[mine]), axis=1)
             mine, theirs, owner = mine[near], theirs[near], owner[near]
         lo, hi = departure_windows(a[mine], w[mine], s0[mine], h[mine], pieces.p0[theirs], pieces.v[theirs],
-                                   pieces.t0[theirs], pieces.t1[theirs], pieces.state[theirs] == MOVING, self.allowed)
+                                   pieces.t0[theirs], pieces.t1[theirs], pieces.state[theirs] == PieceState.MOVING, self.allowed)
         self._store(self._edges, keys, owner, lo, hi, pieces.robot[theirs], n)
 
     def edge_windows(self, rm: Roadmap, u: int, v: int) -> tuple[np.ndarray, np.ndarray]:

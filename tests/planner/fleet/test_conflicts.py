@@ -8,12 +8,23 @@ import math
 import numpy as np
 import pytest
 
-from planner.fleet.conflicts import Traffic, find_conflicts, vertex_conflicts
+from planner.fleet.conflicts import PieceState, find_conflicts, vertex_conflicts
+from planner.fleet.schedule import ScheduleSettings
+from planner.fleet.sipp import Roadmap, SafeIntervalPlanner
+from planner.fleet.traffic import Traffic
+from planner.fleet.windows import departure_windows, merge_windows, safe_intervals, standing_windows
+from planner.geometry import ConfigurationSpace
 from planner.plan import RobotPlan, conflict_to_dict
+from planner.world import RobotModel
 
 
 def plan(rid, path, times):
     return RobotPlan(rid, tuple(map(tuple, path)), tuple(times), 0.0)
+
+
+def standing(rid, point):
+    """A robot standing at point for all time (its start and its goal)."""
+    return plan(rid, [point], [0.0])
 
 
 R, MARGIN = 0.3, 0.05  # allowed 0.65 m
@@ -27,7 +38,8 @@ def test_perpendicular_crossing_window_is_exact():
     half = 0.65 / math.sqrt(2)
     assert (c.robot_a, c.robot_b, c.kind) == ("a", "b", "crossing")
     assert c.t_start == pytest.approx(5 - half) and c.t_end == pytest.approx(5 + half)
-    assert c.time == pytest.approx(5.0) and c.place == pytest.approx((5.0, 0.0)) and c.min_distance == pytest.approx(0.0)
+    assert c.time == pytest.approx(5.0) and c.place == pytest.approx((5.0, 0.0))
+    assert c.min_distance == pytest.approx(0.0)
 
 
 def test_offset_crossing_that_just_clears_and_just_conflicts():
@@ -122,9 +134,11 @@ def sampled_min_distance(a: RobotPlan, b: RobotPlan, dt: float = 0.002) -> float
     """Brute force: positions by linear interpolation on a fine grid (parked before and after)."""
     end = max(a.times[-1], b.times[-1]) + 1.0
     t = np.arange(0.0, end, dt)
-    pa = np.stack([np.interp(t, a.times, [p[0] for p in a.path]), np.interp(t, a.times, [p[1] for p in a.path])], axis=1)
-    pb = np.stack([np.interp(t, b.times, [p[0] for p in b.path]), np.interp(t, b.times, [p[1] for p in b.path])], axis=1)
-    return float(np.min(np.linalg.norm(pa - pb, axis=1)))
+
+    def at(r: RobotPlan) -> np.ndarray:
+        return np.stack([np.interp(t, r.times, [p[k] for p in r.path]) for k in (0, 1)], axis=1)
+
+    return float(np.min(np.linalg.norm(at(a) - at(b), axis=1)))
 
 
 def random_plan(rng, rid):
@@ -165,13 +179,14 @@ def test_traffic_checks_one_robot_against_the_committed_ones():
     found = traffic.conflicts(new)
     assert sorted((c.robot_a, c.robot_b) for c in found) == [("c", "a"), ("c", "b")]
     assert [c.kind for c in traffic.conflicts(new, only="b")] == ["crossing"]
-    # standing at (5, 0): unsafe while a passes, |t - 5| < 0.65; and from t = 10 - ... never again
-    ((w0, w1),) = traffic.unsafe_windows((5.0, 0.0))
-    assert (w0, w1) == pytest.approx((4.35, 5.65))
-    ((w0, w1),) = traffic.unsafe_windows((10.0, -0.3))  # 0.3 m from where a parks at t = 10: unsafe for ever
-    assert w0 == pytest.approx(10 - math.sqrt(0.65 ** 2 - 0.09)) and w1 == math.inf
-    assert traffic.motion_free([(5, -5), (5, 5)], [20, 30])
-    assert not traffic.motion_free([(5, -5), (5, 5)], [0, 10])
+    # standing at (5, 0): unsafe while a passes, |t - 5| < 0.65
+    (c,) = traffic.conflicts(standing("s", (5.0, 0.0)))
+    assert (c.robot_b, c.t_start, c.t_end) == ("a", pytest.approx(4.35), pytest.approx(5.65))
+    # 0.3 m from where a parks at t = 10: unsafe from t = 10 - ... for ever
+    (c,) = traffic.conflicts(standing("s", (10.0, -0.3)))
+    assert c.t_start == pytest.approx(10 - math.sqrt(0.65 ** 2 - 0.09)) and c.t_end == math.inf
+    # the same crossing after both have passed is clear
+    assert traffic.conflicts(plan("c", [(5, -5), (5, 5)], [20, 30])) == []
 
 
 def test_traffic_hides_a_committed_robot_and_shows_it_again():
@@ -181,8 +196,8 @@ def test_traffic_hides_a_committed_robot_and_shows_it_again():
     new = plan("c", [(5, -5), (5, 5)], [0, 10])
     traffic.hide([0])
     assert [(c.robot_a, c.robot_b) for c in traffic.conflicts(new)] == [("c", "b")]
-    assert traffic.unsafe_windows((5.0, 0.0)) == []  # only a came by there
-    assert traffic.motion_free([(5, -5), (5, 1)], [0, 6])
+    assert traffic.conflicts(standing("s", (5.0, 0.0))) == []  # only a came by there
+    assert traffic.conflicts(plan("c", [(5, -5), (5, 1)], [0, 6])) == []
     assert traffic.add(plan("a", [(0, 0.5), (10, 0.5)], [0, 10])) == 2  # a again, 0.5 m further up
     assert sorted((c.robot_a, c.robot_b) for c in traffic.conflicts(new)) == [("c", "a"), ("c", "b")]
     # closest at t = 5.25 s: a at (5.25, 0.5), c at (5, 0.25): the new a only, not the hidden one at (5, 0)
@@ -190,23 +205,19 @@ def test_traffic_hides_a_committed_robot_and_shows_it_again():
     traffic.hide([1, 2])
     traffic.show([0])
     assert [(c.robot_a, c.robot_b, c.place[1]) for c in traffic.conflicts(new)] == [("c", "a", pytest.approx(0.0))]
-    ((w0, w1),) = traffic.unsafe_windows((5.0, 0.0))
-    assert (w0, w1) == pytest.approx((4.35, 5.65))
+    (c,) = traffic.conflicts(standing("s", (5.0, 0.0)))
+    assert (c.robot_b, c.t_start, c.t_end) == ("a", pytest.approx(4.35), pytest.approx(5.65))
 
 
 def test_sipp_cached_windows_skip_hidden_robots_and_return_when_shown():
-    from planner.fleet.schedule import ScheduleSettings
-    from planner.fleet.sipp import Roadmap, SafeIntervalPlanner, safe_intervals
-    from planner.geometry import ConfigurationSpace
-    from planner.world import RobotModel
-
     cs = ConfigurationSpace.build((-1.0, -6.0, 11.0, 6.0), [], 0.3)
     traffic = Traffic(0.65)
     traffic.add(plan("a", [(0, 0), (10, 0)], [0, 10]))
     sipp = SafeIntervalPlanner(Roadmap(cs, np.asarray([[5.0, 0.0], [5.0, 4.0]]), [{1: 4.0}, {0: 4.0}]), traffic,
                                RobotModel(), ScheduleSettings())
     rm = sipp.roadmap
-    assert safe_intervals(*sipp.node_windows(rm, 0)) == [(0.0, pytest.approx(4.35 - 1e-6)), (pytest.approx(5.65 + 1e-6), math.inf)]
+    passing_a = [(0.0, pytest.approx(4.35 - 1e-6)), (pytest.approx(5.65 + 1e-6), math.inf)]  # SAFETY_SLACK 1e-6
+    assert safe_intervals(*sipp.node_windows(rm, 0)) == passing_a
     before = [w.tolist() for w in sipp.edge_windows(rm, 1, 0)]
     assert before[0]  # driving down onto a's line runs into a for some departures
     traffic.hide([0])
@@ -215,7 +226,7 @@ def test_sipp_cached_windows_skip_hidden_robots_and_return_when_shown():
     traffic.add(plan("b", [(0, 5), (0, 5)], [0, 0]))  # far from both nodes and the edge
     assert safe_intervals(*sipp.node_windows(rm, 1)) == [(0.0, math.inf)]
     traffic.show([0])
-    assert safe_intervals(*sipp.node_windows(rm, 0)) == [(0.0, pytest.approx(4.35 - 1e-6)), (pytest.approx(5.65 + 1e-6), math.inf)]
+    assert safe_intervals(*sipp.node_windows(rm, 0)) == passing_a
     assert [w.tolist() for w in sipp.edge_windows(rm, 1, 0)] == before
 
 
@@ -231,8 +242,6 @@ def test_conflict_json():
 def test_sipp_departure_windows_match_brute_force_sampling():
     """Closed-form departure windows of one moving piece against one other piece (moving or standing), checked
     by sampling the distance over the common time span for each trial departure."""
-    from planner.fleet.sipp import departure_windows
-
     rng = np.random.default_rng(5)
     checked = 0
     for _ in range(300):
@@ -262,14 +271,34 @@ def test_sipp_departure_windows_match_brute_force_sampling():
     assert checked > 200
 
 
-def test_sipp_standing_windows_are_the_traffic_ones():
-    from planner.fleet.conflicts import MOVING
-    from planner.fleet.sipp import merge_windows, standing_windows
-
+def test_sipp_standing_windows_are_the_exact_checks_ones():
+    """Two closed forms agree: the search's standing windows at a point (merged over every committed robot)
+    and the exact check's conflicts of a robot standing there for all time (merged over the robots)."""
     traffic = Traffic(0.65)
     traffic.add(plan("a", [(0, 0), (10, 0)], [0, 10]))
     traffic.add(plan("b", [(5, -3), (5, 3)], [2, 8]))
     p = traffic.pieces
+    expected = {(5.0, 0.0): [(4.35, 5.65)], (10.0, -0.3): [(10 - math.sqrt(0.65 ** 2 - 0.09), math.inf)]}
     for point in [(5.0, 0.0), (10.0, -0.3), (5.2, 0.4)]:
-        lo, hi = merge_windows(*standing_windows(np.asarray(point), p.p0, p.v, p.t0, p.t1, p.state == MOVING, 0.65))
-        assert list(zip(lo.tolist(), hi.tolist())) == [pytest.approx(w) for w in traffic.unsafe_windows(point)]
+        lo, hi = standing_windows(np.asarray(point), p.p0, p.v, p.t0, p.t1, p.state == PieceState.MOVING, 0.65)
+        keep = (lo < hi) & (hi > 0)
+        windows = merge_windows(np.maximum(lo[keep], 0.0), hi[keep], tolerance=1e-9)
+        found = traffic.conflicts(standing("s", point))
+        exact = merge_windows(np.asarray([c.t_start for c in found]), np.asarray([c.t_end for c in found]),
+                              tolerance=1e-9)
+        assert len(windows.lo) == len(exact.lo) >= 1
+        assert windows.lo.tolist() == pytest.approx(exact.lo.tolist())
+        assert windows.hi.tolist() == pytest.approx(exact.hi.tolist())
+        if point in expected:
+            assert list(zip(windows.lo.tolist(), windows.hi.tolist())) == [pytest.approx(w) for w in expected[point]]
+
+
+def test_window_union_and_safe_intervals():
+    lo, hi = np.array([6.0, 1.0, 2.0, 2.5 + 5e-10]), np.array([7.0, 2.0, 2.5, 3.0])
+    merged = merge_windows(lo, hi)  # (1, 2) and (2, 2.5) touch; 2.5 + 5e-10 is a gap without a tolerance
+    assert (merged.lo.tolist(), merged.hi.tolist()) == ([1.0, 2.5 + 5e-10, 6.0], [2.5, 3.0, 7.0])
+    assert [merged.order[a:b].tolist() for a, b in zip(merged.first, [*merged.first[1:], 4])] == [[1, 2], [3], [0]]
+    assert merge_windows(lo, hi, tolerance=1e-9).hi.tolist() == [3.0, 7.0]
+    assert safe_intervals(lo, hi) == [(0.0, 1.0), (2.5, 2.5 + 5e-10), (3.0, 6.0), (7.0, math.inf)]
+    assert safe_intervals(np.array([-1.0]), np.array([math.inf])) == []
+    assert safe_intervals(np.zeros(0), np.zeros(0)) == [(0.0, math.inf)]
