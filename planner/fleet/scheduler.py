@@ -36,7 +36,8 @@ import shapely
 from planner.errors import PlanningError
 from planner.fleet.conflicts import PieceState, find_conflicts
 from planner.fleet.schedule import Schedule, ScheduleSettings, schedule_settings, timed_path
-from planner.fleet.sipp import MAX_EXPANSIONS, Roadmap, Route, SafeIntervalPlanner, detour_nodes
+from planner.fleet.roadmap import Roadmap, detour_nodes
+from planner.fleet.sipp import MAX_EXPANSIONS, SafeIntervalPlanner, TimedRoute
 from planner.fleet.traffic import Traffic
 from planner.geometry import ConfigurationSpace, Point2, path_length
 from planner.paths import make_planner
@@ -276,7 +277,6 @@ class FleetScheduler:
         self._traffic = Traffic(self.allowed)
         self._planners: dict[int, SafeIntervalPlanner] = {}
         self.stuck: list[_Stuck] = []
-        self.expansions = 0
         self.fastest: dict[str, Motion] = {}
         """Each robot's fastest lone motion on the roadmap (filled by lower_bounds; seeds the local search)."""
         self.improvements = 0
@@ -596,7 +596,6 @@ class FleetScheduler:
             planner = SafeIntervalPlanner(chain, traffic, self.model, self.settings)
             route = planner.plan(task.start, task.goal, start_heading=task.start_heading, legs=self._legs(chain, motion),
                                  max_wait=self.settings.max_wait, max_arrival=max_arrival, max_expansions=max_expansions)
-            self.expansions += planner.expansions
         else:
             pieces = traffic.pieces
             goals = pieces.p0[(pieces.state == PieceState.GOAL) & traffic.live(pieces.robot)]
@@ -614,8 +613,6 @@ class FleetScheduler:
                 route = planner.plan(task.start, task.goal, start_heading=task.start_heading, extra=extra,
                                      legs=self._legs(roadmap, motion), max_wait=self.settings.max_wait,
                                      max_arrival=max_arrival, max_expansions=max_expansions)
-                self.expansions += planner.expansions
-                planner.expansions = 0
                 if route is not None:
                     break
         if route is None:
@@ -623,14 +620,14 @@ class FleetScheduler:
         return motion_of_route(route, motion)
 
 
-def motion_of_route(route: Route, base: Motion) -> Motion:
+def motion_of_route(route: TimedRoute, base: Motion) -> Motion:
     """The route as a Motion: on the planner's waypoints (correction "") when it drives exactly the planner's
     path (skipping only collinear waypoints), else on its own stop points (correction "sipp").
 
     Every route point is a stop (the search times rest-to-rest drives); skipped collinear waypoints are driven
     through, exactly as the route's straight run.
 
-    >>> r = Route(path=((0.0, 0.0), (4.0, 0.0)), waits=(1.5, 0.0), arrival=6.5, expansions=2)
+    >>> r = TimedRoute(path=((0.0, 0.0), (4.0, 0.0)), waits=(1.5, 0.0), arrival=6.5)
     >>> m = motion_of_route(r, Motion.straight([(0, 0), (2, 0), (4, 0)]))
     >>> m.path, m.waits, m.stops, m.correction
     (((0.0, 0.0), (2.0, 0.0), (4.0, 0.0)), (1.5, 0.0, 0.0), (True, False, True), '')

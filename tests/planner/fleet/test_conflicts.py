@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 
 from planner.fleet.conflicts import PieceState, find_conflicts, vertex_conflicts
+from planner.fleet.roadmap import Roadmap
 from planner.fleet.schedule import ScheduleSettings
-from planner.fleet.sipp import Roadmap, SafeIntervalPlanner
+from planner.fleet.sipp import SafeIntervalPlanner
 from planner.fleet.traffic import Traffic
 from planner.fleet.windows import departure_windows, merge_windows, safe_intervals, standing_windows
 from planner.geometry import ConfigurationSpace
@@ -209,6 +210,12 @@ def test_traffic_hides_a_committed_robot_and_shows_it_again():
     assert (c.robot_b, c.t_start, c.t_end) == ("a", pytest.approx(4.35), pytest.approx(5.65))
 
 
+def departures(cache, rm, u, v):
+    """The cached departure windows of the drive u -> v, brought up to date as the search does."""
+    cache.prepare_edges(rm, u, [v])
+    return cache.departures(u, v)
+
+
 def test_sipp_cached_windows_skip_hidden_robots_and_return_when_shown():
     cs = ConfigurationSpace.build((-1.0, -6.0, 11.0, 6.0), [], 0.3)
     traffic = Traffic(0.65)
@@ -217,17 +224,17 @@ def test_sipp_cached_windows_skip_hidden_robots_and_return_when_shown():
                                RobotModel(), ScheduleSettings())
     rm = sipp.roadmap
     passing_a = [(0.0, pytest.approx(4.35 - 1e-6)), (pytest.approx(5.65 + 1e-6), math.inf)]  # SAFETY_SLACK 1e-6
-    assert safe_intervals(*sipp.node_windows(rm, 0)) == passing_a
-    before = [w.tolist() for w in sipp.edge_windows(rm, 1, 0)]
+    assert safe_intervals(*sipp.windows.node_windows(rm, 0)) == passing_a
+    before = [w.tolist() for w in departures(sipp.windows, rm, 1, 0)]
     assert before[0]  # driving down onto a's line runs into a for some departures
     traffic.hide([0])
-    assert safe_intervals(*sipp.node_windows(rm, 0)) == [(0.0, math.inf)]
-    assert len(sipp.edge_windows(rm, 1, 0)[0]) == 0
+    assert safe_intervals(*sipp.windows.node_windows(rm, 0)) == [(0.0, math.inf)]
+    assert len(departures(sipp.windows, rm, 1, 0)[0]) == 0
     traffic.add(plan("b", [(0, 5), (0, 5)], [0, 0]))  # far from both nodes and the edge
-    assert safe_intervals(*sipp.node_windows(rm, 1)) == [(0.0, math.inf)]
+    assert safe_intervals(*sipp.windows.node_windows(rm, 1)) == [(0.0, math.inf)]
     traffic.show([0])
-    assert safe_intervals(*sipp.node_windows(rm, 0)) == passing_a
-    assert [w.tolist() for w in sipp.edge_windows(rm, 1, 0)] == before
+    assert safe_intervals(*sipp.windows.node_windows(rm, 0)) == passing_a
+    assert [w.tolist() for w in departures(sipp.windows, rm, 1, 0)] == before
 
 
 def test_conflict_json():

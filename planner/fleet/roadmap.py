@@ -1,0 +1,147 @@
+"""The visibility roadmap the safe-interval search runs on, and the extra nodes it gets per robot.
+
+The roadmap of a configuration space is its reduced visibility graph (planner.paths.visibility), plus every
+vertex of the free region (waiting spots such as the back of a side pocket) linked to every node it sees,
+plus straight runs along collinear edge chains (so a row of corners is driven through in one run, as a
+schedule would). Without corrections a robot searches only the chain of its own planner path. Per robot the
+search adds its planner path and detour nodes around committed robots' goals (detour_nodes).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from planner.geometry import ConfigurationSpace, Point2, polygon_parts
+from planner.paths.visibility import VisibilityGraph
+
+
+class Roadmap:
+    """The visibility roadmap searched in time: the reduced visibility graph, every free-region vertex (waiting
+    spots such as the back of a side pocket) linked to every node it sees, and straight runs along collinear
+    edge chains (so a row of corners is driven through in one run, as a schedule would)."""
+
+    def __init__(self, cspace: ConfigurationSpace, points: np.ndarray, adjacency: list[dict[int, float]]):
+        self.cspace = cspace
+        self.points = points
+        self.adjacency = adjacency
+
+    @classmethod
+    def build(cls, cspace: ConfigurationSpace, graph: Any = None) -> Roadmap:
+        """From a planner.visibility.VisibilityGraph of cspace (built here when not given or for another cspace)."""
+        if graph is None or getattr(graph, "cspace", None) is not cspace:
+            graph = VisibilityGraph(cspace)
+        g = graph.graph
+        corner_ids = [n for n in g.nodes if isinstance(n, (int, np.integer))]
+        index = {n: k for k, n in enumerate(corner_ids)}
+        points = np.asarray([g.nodes[n]["pos"] for n in corner_ids], dtype=float).reshape(-1, 2)
+        adjacency: list[dict[int, float]] = [{} for _ in corner_ids]
+        for u, v, w in g.edges(data="weight"):
+            if u in index and v in index and u != v:
+                adjacency[index[u]][index[v]] = float(w)
+                adjacency[index[v]][index[u]] = float(w)
+        roadmap = cls(cspace, points, adjacency)
+        roadmap.add_points(free_region_vertices(cspace))
+        roadmap.add_straight_runs()
+        return roadmap
+
+    @classmethod
+    def chain(cls, cspace: ConfigurationSpace, path: Sequence[Point2]) -> Roadmap:
+        """Only the given path: consecutive points linked (and collinear runs straight), for waits-only timing."""
+        pts = np.asarray(path, dtype=float).reshape(-1, 2)
+        roadmap = cls(cspace, np.zeros((0, 2)), [])
+        ids = roadmap.add_points(pts, link=False)
+        for a, b in zip(ids, ids[1:]):
+            if a != b:
+                w = float(np.linalg.norm(roadmap.points[a] - roadmap.points[b]))
+                roadmap.adjacency[a][b] = roadmap.adjacency[b][a] = w
+        roadmap.add_straight_runs()
+        return roadmap
+
+    def __len__(self) -> int:
+        return len(self.points)
+
+    def add_points(self, new: np.ndarray, *, link: bool = True) -> list[int]:
+        """Add points (deduplicated; free ones only when linking), linked to every node they see; their ids."""
+        new = np.asarray(new, dtype=float).reshape(-1, 2)
+        if not len(new):
+            return []
+        if link:
+            new = new[self.cspace.points_free(new)]
+        existing = {(round(x, 9), round(y, 9)): k for k, (x, y) in enumerate(self.points.tolist())}
+        ids: list[int] = []
+        fresh: list[list[float]] = []
+        for p in new.tolist():
+            key = (round(p[0], 9), round(p[1], 9))
+            if key not in existing:
+                existing[key] = len(self.points) + len(fresh)
+                fresh.append(p)
+            ids.append(existing[key])
+        if not fresh:
+            return ids
+        start = len(self.points)
+        self.points = np.concatenate([self.points, np.asarray(fresh, dtype=float)])
+        self.adjacency.extend({} for _ in fresh)
+        if not link:
+            return ids
+        n = len(self.points)
+        a_idx, b_idx = np.meshgrid(np.arange(start, n), np.arange(n), indexing="ij")
+        a_idx, b_idx = a_idx.ravel(), b_idx.ravel()
+        keep = (b_idx < start) | (b_idx > a_idx)
+        a_idx, b_idx = a_idx[keep], b_idx[keep]
+        free = self.cspace.segments_free(self.points[a_idx], self.points[b_idx])
+        a_idx, b_idx = a_idx[free], b_idx[free]
+        lengths = np.linalg.norm(self.points[a_idx] - self.points[b_idx], axis=1)
+        for a, b, w in zip(a_idx.tolist(), b_idx.tolist(), lengths.tolist()):
+            if w > 0:
+                self.adjacency[a][b] = w
+                self.adjacency[b][a] = w
+        return ids
+
+    def add_straight_runs(self) -> None:
+        """Link the two ends of every chain of collinear edges directly (the straight run is free: it is the chain)."""
+        changed = True
+        while changed:
+            changed = False
+            for v in range(len(self.points)):
+                nbrs = list(self.adjacency[v])
+                if len(nbrs) < 2:
+                    continue
+                d = self.points[nbrs] - self.points[v]
+                u = d / np.linalg.norm(d, axis=1)[:, None]
+                cross = u[:, None, 0] * u[None, :, 1] - u[:, None, 1] * u[None, :, 0]
+                dot = u @ u.T
+                i, j = np.nonzero((np.abs(cross) < 1e-9) & (dot < -1 + 1e-9))
+                for a, b in zip(i.tolist(), j.tolist()):
+                    x, y = nbrs[a], nbrs[b]
+                    if x < y and y not in self.adjacency[x]:
+                        w = float(np.linalg.norm(self.points[x] - self.points[y]))
+                        self.adjacency[x][y] = self.adjacency[y][x] = w
+                        changed = True
+
+    def copy(self) -> Roadmap:
+        return Roadmap(self.cspace, self.points.copy(), [dict(a) for a in self.adjacency])
+
+
+def free_region_vertices(cspace: ConfigurationSpace) -> np.ndarray:
+    """Every vertex of the free region's rings (convex and concave): where a robot can step aside and wait."""
+    pts = []
+    for part in polygon_parts(cspace.free):
+        for ring in [part.exterior, *part.interiors]:
+            pts.append(np.asarray(ring.coords)[:-1])
+    return np.concatenate(pts) if pts else np.zeros((0, 2))
+
+
+def detour_nodes(centres: np.ndarray, allowed: float) -> np.ndarray:
+    """Octagon corners around each centre whose sides all keep allowed [m] from it (circumradius
+    allowed / cos(pi/8))."""
+    if not len(centres):
+        return np.zeros((0, 2))
+    radius = (allowed + 1e-3) / math.cos(math.pi / 8)
+    ang = np.arange(8) * math.pi / 4 + math.pi / 8
+    ring = np.stack([np.cos(ang), np.sin(ang)], axis=1) * radius
+    return (np.asarray(centres, dtype=float)[:, None, :] + ring[None, :, :]).reshape(-1, 2)
+
