@@ -85,7 +85,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 def _print_plan(world: World, args: argparse.Namespace) -> int:
-    from planner.fleet.scheduler import plan_fleet
+    from planner.fleet import plan_fleet
     from planner.plan import fleet_plan_to_dict
 
     algorithm = world.planner.algorithm if args.algorithm in (None, "all") else args.algorithm

@@ -9,7 +9,7 @@ import pytest
 
 from planner import load_world
 from planner.fleet.schedule import ScheduleSettings, timed_path
-from planner.fleet.scheduler import plan_fleet
+from planner.fleet import plan_fleet
 from planner.plan import FleetPlan, RobotPlan
 from planner.world import world_from_dict
 from sim.config import SimConfig

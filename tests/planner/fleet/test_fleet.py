@@ -13,9 +13,11 @@ import numpy as np
 import pytest
 
 from planner import load_world
+from planner.fleet import UnresolvableConflictError, plan_fleet
 from planner.fleet.conflicts import find_conflicts
+from planner.fleet.improve import improve
 from planner.fleet.schedule import ScheduleSettings, schedule_settings
-from planner.fleet.scheduler import FleetScheduler, Motion, UnresolvableConflictError, plan_fleet
+from planner.fleet.scheduler import FleetScheduler, Motion
 from planner.plan import fleet_plan_to_dict
 from planner.scenarios import warehouse
 from planner.world import world_from_dict
@@ -64,16 +66,20 @@ def open_world(robots, bounds=(0, 0, 10, 10), obstacles=(), schedule=None):
 # Hand-made cases
 
 
+CROSSING = [{"id": "a", "start": [0.5, 5], "goal": [9.5, 5]}, {"id": "b", "start": [5, 0.5], "goal": [5, 9.5]}]
+
+
 def test_crossing_at_a_shared_vertex_exactly_one_waits_by_the_expected_amount():
-    world = open_world([{"id": "a", "start": [0.5, 5], "goal": [9.5, 5]}, {"id": "b", "start": [5, 0.5], "goal": [5, 9.5]}])
+    world = open_world(CROSSING)
     scheduler = FleetScheduler(world, ScheduleSettings())
     base = {"a": Motion.straight([(0.5, 5), (5, 5), (9.5, 5)]), "b": Motion.straight([(5, 0.5), (5, 5), (5, 9.5)])}
     lone = [scheduler.robot_plan(r, m) for r, m in base.items()]
     assert lone[0].times[-1] == lone[1].times[-1] == 10.0  # 9 m: 1 s up, 8 s cruise, 1 s down
     kinds = sorted(c.kind for c in find_conflicts(lone, 0.3, 0.1))
     assert kinds == ["crossing", "vertex"]  # both at (5, 5) at t = 5 s: the paper's rule sees it too
-    motions, orders, order = scheduler.resolve(base, ["a", "b"])
-    assert orders == 1 and order == ["a", "b"]
+    resolved = scheduler.resolve(base, ["a", "b"])
+    assert resolved.orders_tried == 1 and resolved.order == ["a", "b"]
+    motions = resolved.motions
     assert motions["a"].waits == (0.0, 0.0, 0.0)
     # both cruise at 1 m/s through (5, 5): b, delayed by w, passes at w / sqrt(2) m: w = 0.7 sqrt(2) s
     # (0.7 m = 2 x radius 0.3 m + the default margin 0.1 m)
@@ -94,10 +100,12 @@ def pocket_corridor(pocket_x: float | None):
     if pocket_x is None:
         obstacles = [{"id": "wall", "box": {"center": [6, 1.6], "size": [12, 1.8]}}]
     else:
-        obstacles = [{"id": "left", "box": {"center": [(pocket_x - 0.7) / 2, 1.6], "size": [pocket_x - 0.7, 1.8]}},
-                     {"id": "right", "box": {"center": [(12 + pocket_x + 0.7) / 2, 1.6], "size": [12 - pocket_x - 0.7, 1.8]}}]
-    return open_world([{"id": "a", "start": [0.5, 0.35], "goal": [11.5, 0.35]},
-                       {"id": "b", "start": [11.5, 0.35], "goal": [0.5, 0.35]}], bounds=(0, 0, 12, 2.5), obstacles=obstacles)
+        left, right = pocket_x - 0.7, pocket_x + 0.7  # the pocket's walls
+        obstacles = [{"id": "left", "box": {"center": [left / 2, 1.6], "size": [left, 1.8]}},
+                     {"id": "right", "box": {"center": [(12 + right) / 2, 1.6], "size": [12 - right, 1.8]}}]
+    robots = [{"id": "a", "start": [0.5, 0.35], "goal": [11.5, 0.35]},
+              {"id": "b", "start": [11.5, 0.35], "goal": [0.5, 0.35]}]
+    return open_world(robots, bounds=(0, 0, 12, 2.5), obstacles=obstacles)
 
 
 def test_head_on_swap_in_a_corridor_one_uses_the_side_pocket():
@@ -118,7 +126,8 @@ def test_head_on_swap_without_a_pocket_cannot_be_separated():
     with pytest.raises(UnresolvableConflictError) as err:
         plan_fleet(world, algorithm="vg")
     assert err.value.robots in (("a", "b"), ("b", "a"))
-    assert str(err.value).startswith(f"robots '{err.value.robots[0]}' and '{err.value.robots[1]}' cannot be separated: ")
+    first, second = err.value.robots
+    assert str(err.value).startswith(f"robots '{first}' and '{second}' cannot be separated: ")
 
 
 def test_robots_that_start_too_close_get_the_clear_error():
@@ -152,7 +161,7 @@ def test_robot_parked_at_its_goal_first_makes_the_other_detour():
     world = open_world(PARKER, bounds=(0, 0, 10, 6))
     scheduler = FleetScheduler(world, ScheduleSettings())
     base = {"p": Motion.straight([(5, 5), (5, 1)]), "q": Motion.straight([(0.5, 1), (9.5, 1)])}
-    motions, _, _ = scheduler.resolve(base, ["p", "q"])  # p parks first (at t = 5 s)
+    motions = scheduler.resolve(base, ["p", "q"]).motions  # p parks first (at t = 5 s)
     assert motions["p"].waits == (0.0, 0.0)
     q = motions["q"]
     assert q.correction == "sipp"
@@ -170,12 +179,16 @@ def test_local_search_undoes_a_bad_order_and_keeps_only_a_lower_sum():
     scheduler = FleetScheduler(world, ScheduleSettings())
     base = {"p": Motion.straight([(5, 5), (5, 1)]), "q": Motion.straight([(0.5, 1), (9.5, 1)])}
     lone = {r: scheduler.schedule(r, m).duration for r, m in base.items()}
-    bounds = scheduler.lower_bounds(base, lone)
-    assert bounds == {"p": 5.0, "q": 10.0}  # 4 m and 9 m from rest to rest, no turns
-    detour, _, _ = scheduler.resolve(base, ["p", "q"])
-    detour_sum = sum(scheduler.schedule(r, m).duration for r, m in detour.items())
-    motions, orders, order = scheduler.resolve(base, ["p", "q"], bounds=bounds)
-    assert orders == 1 and order == ["q", "p"] and scheduler.improvements == 1
+    lower = scheduler.lower_bounds(base, lone)
+    assert lower.travel_time == {"p": 5.0, "q": 10.0}  # 4 m and 9 m from rest to rest, no turns
+    assert all(lower.fastest[r].path == base[r].path for r in base)  # alone, each drives its planner path
+    detour = scheduler.resolve(base, ["p", "q"])
+    detour_sum = sum(scheduler.schedule(r, m).duration for r, m in detour.motions.items())
+    improved = improve(scheduler, base, detour, lower)
+    assert detour.orders_tried == 1 and improved.order == ["q", "p"]
+    # kept: q's group (q first); then p, now waiting, is the most delayed: its group (p first) is tried and dropped
+    assert (improved.iterations, improved.improvements) == (2, 1)
+    motions = improved.motions
     q, p = scheduler.schedule("q", motions["q"]), scheduler.schedule("p", motions["p"])
     assert motions["q"].correction == "" and q.duration == 10.0 and q.waiting == 0.0
     assert p.waiting > 0 and p.duration + q.duration < detour_sum
@@ -184,10 +197,9 @@ def test_local_search_undoes_a_bad_order_and_keeps_only_a_lower_sum():
     assert not bad and smallest >= 0.65 - 1e-6
     # with the good order there is nothing to gain: the local search keeps the plan
     again = FleetScheduler(world, ScheduleSettings())
-    again.lower_bounds(base, lone)
-    kept, _, order = again.resolve(base, ["q", "p"], bounds=bounds)
-    assert again.improvements == 0 and order == ["q", "p"]
-    assert kept["q"].waits == (0.0, 0.0) and kept["p"] == motions["p"]
+    kept = improve(again, base, again.resolve(base, ["q", "p"]), again.lower_bounds(base, lone))
+    assert kept.improvements == 0 and kept.order == ["q", "p"]
+    assert kept.motions["q"].waits == (0.0, 0.0) and kept.motions["p"] == motions["p"]
 
 
 def test_local_search_is_deterministic_and_never_worse():
@@ -205,7 +217,7 @@ def test_local_search_is_deterministic_and_never_worse():
 
 
 def test_unresolved_plan_lists_the_conflicts_and_json_round_trips():
-    world = open_world([{"id": "a", "start": [0.5, 5], "goal": [9.5, 5]}, {"id": "b", "start": [5, 0.5], "goal": [5, 9.5]}])
+    world = open_world(CROSSING)
     raw = plan_fleet(world, algorithm="vg", resolve=False)
     data = json.loads(json.dumps(fleet_plan_to_dict(raw, world)))
     assert [c["kind"] for c in data["conflicts"]] == ["crossing"]
