@@ -40,7 +40,8 @@ class ScheduleSettings:
     turn_tolerance: float = 0.01
     """Heading change [rad] below which a vertex is driven through without stopping."""
     vertex_window: float | None = None
-    """Paper's vertex rule [s]: arrivals at a shared vertex closer than this conflict; None: (2 r + margin) / max_speed."""
+    """Paper's vertex rule [s]: arrivals at a shared vertex closer than this conflict; None: (2 r + margin) /
+    max_speed."""
     priority: str = "shortest_first"
     """Priority rule: shortest_first (shortest lone travel time plans first: short trips park early and the long
     ones route around them), longest_first, world_order; ties by world order."""
@@ -100,8 +101,8 @@ def schedule_settings(world: World) -> ScheduleSettings:
     """Validate the world's raw "schedule" section; raises WorldError naming schedule.<field>.
 
     >>> from planner.world import world_from_dict
-    >>> w = world_from_dict({"bounds": [0, 0, 4, 4], "obstacles": [], "robots": [{"id": "a", "start": [1, 1], "goal": [3, 3]}],
-    ...                      "schedule": {"margin": -1}})
+    >>> w = world_from_dict({"bounds": [0, 0, 4, 4], "obstacles": [],
+    ...                      "robots": [{"id": "a", "start": [1, 1], "goal": [3, 3]}], "schedule": {"margin": -1}})
     >>> schedule_settings(w)
     Traceback (most recent call last):
     ...
@@ -145,8 +146,8 @@ def profile_duration(distance: float, top: float, accel: float) -> float:
 def profile_time_at(s: float, distance: float, top: float, accel: float) -> float:
     """When [s] the rest-to-rest profile over distance has covered s (0 <= s <= distance).
 
-    >>> profile_time_at(0.5, 10.0, 1.0, 1.0), profile_time_at(5.0, 10.0, 1.0, 1.0), profile_time_at(10.0, 10.0, 1.0, 1.0)
-    (1.0, 5.5, 11.0)
+    >>> [profile_time_at(s, 10.0, 1.0, 1.0) for s in (0.5, 5.0, 10.0)]
+    [1.0, 5.5, 11.0]
     """
     total = profile_duration(distance, top, accel)
     ramp_time = min(top / accel, math.sqrt(distance / accel))
@@ -283,7 +284,8 @@ def timed_path(
     >>> s = timed_path([(0.0, 0.0), (10.0, 0.0)], RobotModel(), ScheduleSettings(ramp_pieces=0))
     >>> s.points, s.times
     (((0.0, 0.0), (10.0, 0.0)), (0.0, 11.0))
-    >>> s = timed_path([(0.0, 0.0), (1.0, 0.0), (1.0, 1.0)], RobotModel(), ScheduleSettings(ramp_pieces=0), waits=[0.5, 0, 0])
+    >>> s = timed_path([(0.0, 0.0), (1.0, 0.0), (1.0, 1.0)], RobotModel(), ScheduleSettings(ramp_pieces=0),
+    ...                waits=[0.5, 0, 0])
     >>> [round(t, 4) for t in s.times]     # wait 0.5 s, drive 2 s, turn pi/2 in 1.2854 s, drive 2 s
     [0.0, 0.5, 2.5, 3.7854, 5.7854]
     """
@@ -324,11 +326,13 @@ def timed_path(
         for i in range(k + 1, m):
             s_acc += seg[i - k - 1]
             marks.append((s_acc, profile_time_at(s_acc, run, model.max_speed, model.max_acceleration), i))
-        marks += [(s, t, -1) for s, t in ramp_breakpoints(run, model.max_speed, model.max_acceleration, settings.ramp_pieces)]
+        ramp = ramp_breakpoints(run, model.max_speed, model.max_acceleration, settings.ramp_pieces)
+        marks += [(s, t, -1) for s, t in ramp]
         marks.sort(key=lambda x: (x[1], x[0]))
         for s, t, vid in marks:
             points.append(_along(pts, k, m, seg, s)), times.append(t0 + t), vertex_of.append(vid)
-        points.append(pts[m]), times.append(t0 + profile_duration(run, model.max_speed, model.max_acceleration)), vertex_of.append(m)
+        arrival = t0 + profile_duration(run, model.max_speed, model.max_acceleration)
+        points.append(pts[m]), times.append(arrival), vertex_of.append(m)
         error = max(error, linearisation_error(run, model.max_speed, model.max_acceleration, settings.ramp_pieces))
         if m < n - 1:
             stay(m)

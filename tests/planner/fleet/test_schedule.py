@@ -117,14 +117,16 @@ def test_settings_defaults_and_values():
 
 @pytest.mark.parametrize("schedule, message", [
     ({"margin": -0.1}, "w.json: schedule.margin: must be >= 0, got -0.1"),
-    ({"priority": "random"}, "w.json: schedule.priority: must be one of longest_first, shortest_first, world_order, got 'random'"),
+    ({"priority": "random"},
+     "w.json: schedule.priority: must be one of longest_first, shortest_first, world_order, got 'random'"),
     ({"ramp_pieces": 2.5}, "w.json: schedule.ramp_pieces: must be an integer from 0 to 16, got 2.5"),
     ({"turn_in_place": 1}, "w.json: schedule.turn_in_place: must be true or false, got 1"),
     ({"max_orders": 0}, "w.json: schedule.max_orders: must be an integer >= 1, got 0"),
     ({"improve_iterations": -1}, "w.json: schedule.improve_iterations: must be an integer from 0 to 10000, got -1"),
     ({"improve_iterations": 2.0}, "w.json: schedule.improve_iterations: must be an integer from 0 to 10000, got 2.0"),
-    ({"speed": 1}, "w.json: schedule.speed: unknown field (allowed: margin, ramp_pieces, turn_in_place, turn_tolerance, "
-                   "vertex_window, priority, max_wait, max_orders, corrections, wait_tolerance, improve_iterations)"),
+    ({"speed": 1}, "w.json: schedule.speed: unknown field (allowed: margin, ramp_pieces, turn_in_place, "
+                   "turn_tolerance, vertex_window, priority, max_wait, max_orders, corrections, wait_tolerance, "
+                   "improve_iterations)"),
 ])
 def test_bad_settings_name_the_field(schedule, message):
     with pytest.raises(WorldError) as err:
