@@ -60,8 +60,7 @@ class ScheduleSettings:
 
     def __post_init__(self) -> None:
         check_number(self.margin, where="margin", minimum=0.0)
-        if isinstance(self.ramp_pieces, bool) or not isinstance(self.ramp_pieces, int) or not 0 <= self.ramp_pieces <= 16:
-            raise ValueError(f"ramp_pieces: must be an integer from 0 to 16, got {self.ramp_pieces!r}")
+        check_number(self.ramp_pieces, where="ramp_pieces", minimum=0, maximum=16, integer=True)
         for name in ("turn_in_place", "corrections"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name}: must be true or false, got {getattr(self, name)!r}")
@@ -70,12 +69,9 @@ class ScheduleSettings:
         if self.priority not in PRIORITY_RULES:
             raise ValueError(f"priority: must be one of {', '.join(PRIORITY_RULES)}, got {self.priority!r}")
         check_number(self.max_wait, where="max_wait", minimum=0.0)
-        if isinstance(self.max_orders, bool) or not isinstance(self.max_orders, int) or self.max_orders < 1:
-            raise ValueError(f"max_orders: must be an integer >= 1, got {self.max_orders!r}")
+        check_number(self.max_orders, where="max_orders", minimum=1, integer=True)
         check_number(self.wait_tolerance, where="wait_tolerance", minimum=1e-6, maximum=1.0)
-        if isinstance(self.improve_iterations, bool) or not isinstance(self.improve_iterations, int) \
-                or not 0 <= self.improve_iterations <= 10000:
-            raise ValueError(f"improve_iterations: must be an integer from 0 to 10000, got {self.improve_iterations!r}")
+        check_number(self.improve_iterations, where="improve_iterations", minimum=0, maximum=10000, integer=True)
 
     def allowed_distance(self, radius: float) -> float:
         """Smallest allowed distance [m] between two robot centres."""

@@ -8,8 +8,8 @@ from pathlib import Path
 import pytest
 
 from planner import load_world
-from planner.fleet.schedule import ScheduleSettings, timed_path
 from planner.fleet import plan_fleet
+from planner.fleet.schedule import ScheduleSettings, timed_path
 from planner.plan import FleetPlan, RobotPlan
 from planner.world import world_from_dict
 from sim.config import SimConfig
