@@ -248,16 +248,19 @@ class FleetScheduler:
 
     def _roadmaps_in_order(self) -> Iterator[Roadmap]:
         """Roadmaps to search, most clearance first: the planner's own (OCA: radius + D_s), then, where that is
-        more than the radius, one halfway to it and one a quarter of the way, then the plain radius one. Built
-        once, on first use.
+        more than radius + tracking margin, one halfway down to it and one a quarter of the way, then radius +
+        tracking margin itself. Built once, on first use.
 
         A fleet may need the extra room of a smaller clearance (passing a robot parked in an aisle), but a route
-        at the bare radius grazes obstacles in physics, so the halfway roadmap is tried before it."""
+        at the bare radius grazes obstacles in physics (pure pursuit tracks to a few centimetres), so no
+        correction goes below radius + robot.tracking_margin. A planner that plans at the bare radius (VG, CA
+        asked for explicitly, as in the paper) is searched on its own roadmap only."""
         if not self._roadmap_order:
-            radius = self.model.radius
+            radius, margin = self.model.radius, self.model.tracking_margin
             spaces = [self._cspace] if self._cspace is not None else []
-            top = self._cspace.clearance if self._cspace is not None else radius
-            for clearance in ((top + radius) / 2, (top + 3 * radius) / 4, radius):
+            top = self._cspace.clearance if self._cspace is not None else radius + margin
+            floor = radius + margin if top >= radius + margin - 1e-9 else top
+            for clearance in ((top + floor) / 2, (top + 3 * floor) / 4, floor):
                 if all(abs(cs.clearance - clearance) > 1e-9 for cs in spaces):
                     spaces.append(self._space(clearance))
             self._roadmap_spaces = spaces
@@ -287,7 +290,8 @@ class FleetScheduler:
         """The earliest-arriving motion over the roadmap (or, without corrections, along the planner path)."""
         task = self.tasks[rid]
         if not self.settings.corrections:
-            chain = Roadmap.chain(self._cspace or self._space(self.model.radius), motion.path)
+            chain = Roadmap.chain(self._cspace or self._space(self.model.radius + self.model.tracking_margin),
+                                   motion.path)
             planner = SafeIntervalPlanner(chain, traffic, self.model, self.settings)
             route = planner.plan(task.start, task.goal, start_heading=task.start_heading,
                                  legs=self._legs(chain, motion), max_wait=self.settings.max_wait,
@@ -302,7 +306,7 @@ class FleetScheduler:
                                     detour_nodes(goals, self.allowed)])
             route = None
             # most clearance first (OCA keeps D_s; an end inside the inflation joins by its planner leg, which is
-            # free at the radius); less clearance only where that finds nothing
+            # free at radius + tracking margin unless the end itself is closer); less only where that finds nothing
             for roadmap in self._roadmaps_in_order():
                 if id(roadmap) not in planners:
                     planners[id(roadmap)] = SafeIntervalPlanner(roadmap, traffic, self.model, self.settings)
