@@ -31,21 +31,9 @@ from sim.faults import Fault, check_robots, fault_from_data
 EXECUTION_MODES = ("adg", "open")
 
 
-class _ConfigError(ValueError):
-    """A bad field inside a config dataclass: carries the field name for the JSON path."""
-
-    def __init__(self, name: str, problem: str):
-        self.name = name
-        self.problem = problem
-        super().__init__(f"{name}: {problem}")
-
-
 def _check(name: str, value: Any, *, integer: bool = False, allow_zero: bool = False) -> None:
     """value must be a positive number (an integer with integer=True; zero allowed with allow_zero=True)."""
-    try:
-        check_number(value, where=name, minimum=0, exclusive_minimum=not allow_zero, integer=integer)
-    except FieldError as exc:
-        raise _ConfigError(name, exc.problem) from None
+    check_number(value, where=name, minimum=0, exclusive_minimum=not allow_zero, integer=integer)
 
 
 @dataclass(frozen=True)
@@ -95,14 +83,10 @@ class PhysicsConfig:
             _check(name, getattr(self, name), allow_zero=True)
         if self.time_limit_s is not None:
             _check("time_limit_s", self.time_limit_s)
-        if isinstance(self.contact_check_margin, bool) or not isinstance(self.contact_check_margin, (int, float)) \
-                or not math.isfinite(self.contact_check_margin):
-            raise _ConfigError("contact_check_margin", f"must be a finite number, got {self.contact_check_margin!r}")
-        if isinstance(self.contact_distance, bool) or not isinstance(self.contact_distance, (int, float)) \
-                or not math.isfinite(self.contact_distance):
-            raise _ConfigError("contact_distance", f"must be a finite number, got {self.contact_distance!r}")
+        check_number(self.contact_check_margin, where="contact_check_margin")
+        check_number(self.contact_distance, where="contact_distance")
         if self.physics_hz % self.control_hz:
-            raise _ConfigError("control_hz",
+            raise FieldError("control_hz",
                                f"physics_hz {self.physics_hz} must be a multiple of control_hz {self.control_hz}")
 
     @property
@@ -150,7 +134,7 @@ class ControllerConfig:
             if getattr(self, name) is not None:
                 _check(name, getattr(self, name))
         if self.rotate_in_place_angle >= math.pi:
-            raise _ConfigError("rotate_in_place_angle", f"must be below pi, got {self.rotate_in_place_angle!r}")
+            raise FieldError("rotate_in_place_angle", f"must be below pi, got {self.rotate_in_place_angle!r}")
 
 
 @dataclass(frozen=True)
@@ -172,12 +156,10 @@ class RenderConfig:
         for name in ("fps", "width", "height"):
             _check(name, getattr(self, name), integer=True)
         if self.width < 64 or self.height < 64 or self.width % 2 or self.height % 2:
-            raise _ConfigError("width" if self.width < 64 or self.width % 2 else "height",
+            raise FieldError("width" if self.width < 64 or self.width % 2 else "height",
                                f"frame size must be even and at least 64 x 64, got {self.width} x {self.height}")
-        if not (isinstance(self.camera_pitch_deg, (int, float)) and -90.0 <= self.camera_pitch_deg <= -10.0):
-            raise _ConfigError("camera_pitch_deg", f"must be between -90 and -10, got {self.camera_pitch_deg!r}")
-        if not (isinstance(self.camera_fov_deg, (int, float)) and 10.0 <= self.camera_fov_deg <= 120.0):
-            raise _ConfigError("camera_fov_deg", f"must be between 10 and 120, got {self.camera_fov_deg!r}")
+        check_number(self.camera_pitch_deg, where="camera_pitch_deg", minimum=-90.0, maximum=-10.0)
+        check_number(self.camera_fov_deg, where="camera_fov_deg", minimum=10.0, maximum=120.0)
 
 
 @dataclass(frozen=True)
@@ -192,15 +174,15 @@ class ExecutionConfig:
 
     def __post_init__(self) -> None:
         if self.execution not in EXECUTION_MODES:
-            raise _ConfigError("execution", f"must be one of {', '.join(EXECUTION_MODES)}, got {self.execution!r}")
+            raise FieldError("execution", f"must be one of {', '.join(EXECUTION_MODES)}, got {self.execution!r}")
         if not isinstance(self.faults, (list, tuple)):
-            raise _ConfigError("faults", f"must be a list of faults, got {type(self.faults).__name__}")
+            raise FieldError("faults", f"must be a list of faults, got {type(self.faults).__name__}")
         parsed = []
         for k, entry in enumerate(self.faults):
             try:
                 parsed.append(entry if isinstance(entry, Fault) else fault_from_data(entry))
             except ValueError as exc:
-                raise _ConfigError(f"faults[{k}]", str(exc)) from None
+                raise FieldError(f"faults[{k}]", str(exc)) from None
         object.__setattr__(self, "faults", tuple(parsed))
 
 
@@ -219,7 +201,7 @@ class SimConfig:
         for key, value in changes.items():
             owner = _OWNER.get(key)
             if owner is None:
-                raise _ConfigError(key, f"unknown field (allowed: {', '.join(sorted(_OWNER))})")
+                raise FieldError(key, f"unknown field (allowed: {', '.join(sorted(_OWNER))})")
             grouped[owner][key] = value
         # one replace per component, so cross-field checks see all of its new values together
         parts = {name: replace(getattr(self, name), **values) for name, values in grouped.items()}
@@ -237,8 +219,8 @@ def sim_config_from_dict(data: Mapping[str, Any], *, source: str = "<memory>") -
         raise WorldError(source, "sim", "must be an object")
     try:
         return SimConfig().with_changes(**dict(data))
-    except _ConfigError as exc:
-        raise WorldError(source, f"sim.{exc.name}", exc.problem) from None
+    except FieldError as exc:
+        raise exc.in_file(source, "sim") from None
     except TypeError as exc:  # pragma: no cover - replace() with an unexpected type
         raise WorldError(source, "sim", str(exc)) from None
 

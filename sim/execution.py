@@ -271,6 +271,9 @@ class ExecutionGate:
         self._next = [0] * len(plans)
         self.holding = [False] * len(plans)
         """Whether each robot's clock is held now."""
+        self.time = 0.0
+        """Simulated time [s] the clocks have been advanced to."""
+        self._history: list[list[tuple[float, float]]] = [[(0.0, 0.0)] for _ in plans]
 
     def reached(self, robot: int, plan_time: float) -> bool:
         """Whether robot has physically reached its plan point at plan_time (and waited there long enough)."""
@@ -294,11 +297,29 @@ class ExecutionGate:
             self.progress[i] = max(self.progress[i], float(s))
         limits = [self.hold_time(i) for i in range(len(self.clock))]
         holds: list[float | None] = []
+        self.time += dt
         for i, limit in enumerate(limits):
             old = self.clock[i]
             new = max(old, min(old + dt, limit))
-            self.held_s[i] += dt - (new - old)
+            held = dt - (new - old)
+            if held > TIME_EPS:
+                if self._history[i][-1][1] == self.held_s[i]:
+                    self._history[i].append((self.time - dt, self.held_s[i]))  # the hold starts here
+                self._history[i].append((self.time, self.held_s[i] + held))
+            self.held_s[i] += held
             self.clock[i] = new
-            self.holding[i] = new < old + dt - TIME_EPS
+            self.holding[i] = held > TIME_EPS
             holds.append(None if math.isinf(limit) else self.schedules[i].arc(limit))
         return holds
+
+    def delay_at(self, robot: int, t: float) -> float:
+        """The delay [s] robot had inherited by simulated time t (its clock then read t minus this).
+
+        >>> from planner.plan import RobotPlan
+        >>> gate = ExecutionGate([RobotPlan("a", ((0.0, 0.0), (1.0, 0.0)), (0.0, 1.0), 1.0)], None)
+        >>> gate._history[0] += [(2.0, 0.0), (3.0, 1.0)]
+        >>> gate.delay_at(0, 1.0), gate.delay_at(0, 2.5), gate.delay_at(0, 9.0)
+        (0.0, 0.5, 1.0)
+        """
+        times, held = zip(*self._history[robot], strict=True)
+        return float(np.interp(t, times, held))

@@ -263,12 +263,12 @@ def simulate(world, plan: FleetPlan, *, config: SimConfig | None = None, seed: i
     log.debug("simulated %.2f s of %s in %.2f s wall (%d contact reads)", sim_time, world.name, wall,
               monitor.contact_reads)
     return _result(world, plan, monitor, poses, sim_time, wall, limit, phys.arrival_tolerance_s,
-                   frames, None if video is None else str(video), cfg, graph, gate.held_s)
+                   frames, None if video is None else str(video), cfg, graph, gate)
 
 
 def _result(world, plan: FleetPlan, monitor: Monitor, poses: np.ndarray, sim_time: float,
             wall: float, limit: float, tolerance: float, frames: int, video: str | None, cfg: SimConfig,
-            graph: DependencyGraph | None, held_s: list[float]) -> SimResult:
+            graph: DependencyGraph | None, gate: ExecutionGate) -> SimResult:
     robots: list[RobotResult] = []
     failures: list[str] = []
     goal_tol = monitor.config.vertex_tolerance
@@ -280,6 +280,10 @@ def _result(world, plan: FleetPlan, monitor: Monitor, poses: np.ndarray, sim_tim
         parked = math.hypot(poses[i, 0] - gx, poses[i, 1] - gy) <= goal_tol
         reached = arrival.reached_goal and parked
         deviation = arrival.max_deviation_s
+        if graph is not None and gate.held_s[i] > 0:  # against the robot's schedule clock: plan + inherited delay
+            devs = [abs(a - gate.delay_at(i, a) - p) for a, p in zip(arrival.vertex_times_s, rplan.times)
+                    if a is not None]
+            deviation = max(devs) if devs else None
         robot_gap = float(monitor.min_robot_gap[i]) if len(plan.robots) > 1 else None
         obstacle_gap = float(monitor.min_obstacle_gap[i])
         robots.append(RobotResult(
@@ -288,7 +292,7 @@ def _result(world, plan: FleetPlan, monitor: Monitor, poses: np.ndarray, sim_tim
             min_clearance_m=min(obstacle_gap, robot_gap if robot_gap is not None else math.inf),
             min_obstacle_clearance_m=obstacle_gap, min_robot_clearance_m=robot_gap,
             distance_travelled_m=float(monitor.distance[i]), vertex_times_s=arrival.vertex_times_s,
-            dependency_wait_s=float(held_s[i])))
+            dependency_wait_s=float(gate.held_s[i])))
         if not reached:
             where = f"{math.hypot(poses[i, 0] - gx, poses[i, 1] - gy):.2f} m from it"
             failures.append(f"robot {rplan.id} did not reach its goal within {limit:.1f} s ({where})")

@@ -42,10 +42,13 @@ def timed_plan(world, paths, *, algorithm="test"):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("path", WORLDS, ids=[p.stem for p in WORLDS])
-def test_every_shipped_world_runs_clean(path):
+def test_every_shipped_world_runs_clean_under_adg_and_open_alike(path):
+    """adg (the default) passes with 0 contacts; open execution (no coordination) gives the same verdict and
+    nearly the same arrival times when nothing goes wrong."""
     world = load_world(path)
     plan = plan_fleet(world)
     result = simulate(world, plan)
+    assert result.execution == "adg" and result.graph is not None
     assert result.robot_obstacle_contacts == 0, result.contact_events
     assert result.robot_robot_contacts == 0, result.contact_events
     for r in result.robots:
@@ -53,6 +56,14 @@ def test_every_shipped_world_runs_clean(path):
         assert r.max_arrival_deviation_s <= TOLERANCE, r.id
         assert r.min_obstacle_clearance_m >= -0.001, r.id  # at most solver-level (< 1 mm) penetration
     assert result.passed, result.failures
+    baseline = simulate(world, plan, config=SimConfig().with_changes(execution="open", **_sim(world)))
+    assert baseline.passed == result.passed, baseline.failures
+    for a, b in zip(result.robots, baseline.robots):
+        assert abs(a.arrival_time_s - b.arrival_time_s) <= 1.0, a.id
+
+
+def _sim(world) -> dict:
+    return {k: v for k, v in world.sim.items() if k != "execution"}
 
 
 @pytest.mark.slow
