@@ -13,9 +13,9 @@ it thinks it is).
   to rest there (speed below ``rest_speed``) and leaves when it last rested there, and the first and last
   copies' planned times are compared with those. Both are what the plan's times mean, so nothing is biased
   by the disc.
-* A robot at rest within ``tolerance`` of its goal has arrived, whatever the place sequence made of the
-  vertices before it (a leg shorter than the tolerance, a vertex never come near): its arrival is when it
-  came to rest there and stayed in the goal's disc.
+* A robot at rest within ``tolerance`` of its goal at the end has arrived, whatever the place sequence made
+  of the vertices before it (a leg shorter than the tolerance, a vertex never come near): its arrival is when
+  that last rest began (not an earlier stop inside the goal's disc, such as the turn before a 4 cm last leg).
 
 One implementation for the fleet, vectorised over it: during a visit the closest approach and the times at
 rest are kept in arrays (one rule, :meth:`Arrivals._observe`, for one robot or all at once), and the
@@ -157,9 +157,9 @@ class Arrivals:
     def step(self, t: float, positions: np.ndarray, speeds: np.ndarray) -> None:
         """Feed the measured centres (n, 2) [m] and speeds (n,) [m/s] at time t [s]."""
         dg = np.hypot(positions[:, 0] - self._goal_xy[:, 0], positions[:, 1] - self._goal_xy[:, 1])
-        inside = dg <= self.tolerance
-        self._goal_rest[~inside] = np.nan
-        self._goal_rest[inside & (speeds < self.rest_speed) & np.isnan(self._goal_rest)] = t
+        resting = (dg <= self.tolerance) & (speeds < self.rest_speed)
+        self._goal_rest[~resting] = np.nan
+        self._goal_rest[resting & np.isnan(self._goal_rest)] = t
         dv = np.hypot(positions[:, 0] - self._visit_xy[:, 0], positions[:, 1] - self._visit_xy[:, 1])
         dn = np.hypot(positions[:, 0] - self._next_xy[:, 0], positions[:, 1] - self._next_xy[:, 1])
         visiting = self._visiting != NO_VISIT
@@ -186,8 +186,8 @@ class Arrivals:
                     self.depart[i][g] = None  # never left
         out = []
         for i, pl in enumerate(self.places):
-            if self.arrive[i][-1] is None and not np.isnan(self._goal_rest[i]):
-                self.arrive[i][-1] = float(self._goal_rest[i])  # resting on its goal: arrived
+            if not np.isnan(self._goal_rest[i]):  # resting on its goal at the end: arrived when that rest began
+                self.arrive[i][-1] = float(self._goal_rest[i])
             times = vertex_times(pl.times, pl.groups, self.arrive[i], self.depart[i])
             devs = [abs(a - p) for a, p in zip(times, pl.times) if a is not None]
             out.append(Arrival(self.arrive[i][-1], tuple(times), max(devs) if devs else None))

@@ -145,3 +145,16 @@ def test_a_plan_ending_in_a_4_cm_leg_after_a_turn_is_reached():
     assert arrival.reached_goal
     assert arrival.arrival_time_s == pytest.approx(6.2 + DT, abs=0.02)
     assert arrival.max_deviation_s < 0.05
+
+
+def test_a_stop_inside_the_goal_disc_is_not_the_arrival():
+    """The plan turns in place at (5, 0) and ends 4 cm on, with ramp breakpoints between (as timed_path makes
+    them): the turn happens inside the goal's 0.1 m disc, yet the arrival is when the robot rests on the goal."""
+    path = [(0.0, 0.0), (5.0, 0.0), (5.0, 0.0), (5.004, 0.0), (5.014, 0.0), (5.025, 0.0), (5.04, 0.0)]
+    times = [0.0, 5.0, 5.9, 6.0, 6.1, 6.2, 6.3]
+    samples = straight_motion(0.0, 5.0, 0.0, 5.0) + rest(5.0, 5.9, 5.0)
+    samples += straight_motion(5.9, 6.3, 5.0, 5.04) + rest(6.3, 8.0, 5.04)
+    arrival = track(path, times, samples)
+    assert arrival.arrival_time_s == pytest.approx(6.3 + DT, abs=0.02)
+    # the ramp breakpoints inside the corner's 2 cm place are read at its departure, 5.9 s: 0.2 s off at worst
+    assert arrival.max_deviation_s == pytest.approx(0.2)

@@ -162,3 +162,17 @@ def test_a_start_touching_an_obstacle_is_exempt_only_until_the_robot_leaves():
     result = simulate(world, back, time_limit_s=12.0)
     assert result.robot_obstacle_contacts >= 1
     assert result.contact_events[0]["time_s"] > 2.0 and result.contact_events[0]["b"] == "wall_block"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("turn_deg", [45, 90, 135])
+def test_a_plan_ending_in_a_4_cm_leg_after_a_turn_arrives_in_physics(turn_deg):
+    """The depot-map case: the plan turns in place at (5, 5) and ends 4 cm further on; the robot that stands on
+    its goal has arrived (the verdict once said it had not)."""
+    a = math.radians(turn_deg)
+    goal = (5 + 0.04 * math.cos(a), 5 + 0.04 * math.sin(a))
+    world = small_world(robots=[{"id": "r", "start": [1, 5], "goal": list(goal)}])
+    result = simulate(world, timed_plan(world, [[(1.0, 5.0), (5.0, 5.0), goal]]))
+    (robot,) = result.robots
+    assert robot.reached and result.passed, result.failures
+    assert robot.arrival_time_s == pytest.approx(robot.planned_arrival_time_s, abs=TOLERANCE)
