@@ -38,7 +38,8 @@ def run_local(cells: Sequence[Cell], out: str, *, jobs: int) -> Iterator[CellOut
             yield run_cell(cell, out)
         return
     context = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=min(jobs, len(cells)), mp_context=context) as pool:
+    pool = ProcessPoolExecutor(max_workers=min(jobs, len(cells)), mp_context=context)
+    try:
         pending = {pool.submit(run_cell, cell, out): cell for cell in cells}
         while pending:
             done, _ = wait(pending, return_when=FIRST_COMPLETED)
@@ -48,12 +49,18 @@ def run_local(cells: Sequence[Cell], out: str, *, jobs: int) -> Iterator[CellOut
                     yield future.result()
                 except Exception as exc:  # the worker died (e.g. a crash inside PyBullet): an error row
                     yield CellOutcome(cell.id, None, error=f"{type(exc).__name__}: {exc}")
+    finally:  # interrupted: drop the cells not started yet, let the running ones finish
+        pool.shutdown(wait=True, cancel_futures=True)
 
 
 def run_ray(cells: Sequence[Cell], out: str, *, address: str | None, jobs: int | None) -> Iterator[CellOutcome]:
     """Cells as Ray tasks of one CPU each, yielded as they finish (ray.wait). ``address`` joins a running
     cluster ("auto": the one this machine belongs to); None starts a local instance with ``jobs`` CPUs
-    (default: all). Every node must have the project installed: tasks import sim.cell there."""
+    (default: all). Every node must have the project installed: tasks import sim.cell there.
+
+    Ray is imported and connected here, before the first outcome is asked for, so a missing Ray or an
+    unreachable cluster raises BackendError at once.
+    """
     try:
         import ray
     except ImportError:
@@ -68,6 +75,10 @@ def run_ray(cells: Sequence[Cell], out: str, *, address: str | None, jobs: int |
                 ray.init(address=address, **options)
         except (ConnectionError, RuntimeError, ValueError) as exc:
             raise BackendError(f"cannot start Ray (address {address or 'local'}): {exc}") from None
+    return _ray_outcomes(ray, cells, out, shutdown=started_here)
+
+
+def _ray_outcomes(ray, cells: Sequence[Cell], out: str, *, shutdown: bool) -> Iterator[CellOutcome]:
     try:
         task = ray.remote(num_cpus=1, max_retries=0)(run_cell)
         pending = {task.remote(cell, out): cell for cell in cells}
@@ -80,5 +91,5 @@ def run_ray(cells: Sequence[Cell], out: str, *, address: str | None, jobs: int |
                 except Exception as exc:  # the task's worker died: an error row
                     yield CellOutcome(cell.id, None, error=f"{type(exc).__name__}: {str(exc).splitlines()[0]}")
     finally:
-        if started_here:
+        if shutdown:
             ray.shutdown()

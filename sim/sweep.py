@@ -91,9 +91,10 @@ def run_sweep(study: Study, out: Path, *, backend: str = "local", jobs: int | No
     skipped = len(rows)
     by_id = {c.id: c for c in cells}
     failed = 0
+    finished = outcomes(to_run, out, backend=backend, jobs=jobs, address=address) if to_run else iter(())
     with tqdm(total=len(to_run), unit="cell", desc=study.name, file=sys.stderr, smoothing=0.0,
               disable=not progress or not to_run, dynamic_ncols=True) as bar:
-        for outcome in outcomes(to_run, out, backend=backend, jobs=jobs, address=address):
+        for outcome in finished:
             cell = by_id[outcome.cell_id]
             if outcome.metrics is not None:
                 write_metrics(out, cell, outcome.metrics)
