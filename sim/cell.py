@@ -84,9 +84,10 @@ def fault_specs(cell: Cell, robot_ids: list[str], makespan_s: float) -> list[str
     return list(cell.faults.specs)
 
 
-def path_figures(world, plan) -> list[dict[str, Any]]:
-    """Table 1 per robot: the planner's own path (length, obstacles considered, query time, fell back) and the
-    VG optimum at the same clearance (the radius for VG and CA; radius + the D_s the path kept for OCA).
+def path_figures(world, plan) -> dict[str, Any]:
+    """Table 1: the planner built afresh (``build_time_s``, once per world) and per robot its own path (length,
+    obstacles considered, query time, fell back) and the VG optimum at the same clearance (the radius for VG
+    and CA; radius + the D_s the path kept for OCA), timed apart from the planner.
 
     The optimum is null where an end lies closer to an obstacle than that clearance (no optimum exists there).
     """
@@ -113,7 +114,7 @@ def path_figures(world, plan) -> list[dict[str, Any]]:
                      "optimal_length_m": None if best is None else round(best, 6),
                      "obstacles_considered": int(path.obstacles_considered),
                      "planning_time_s": round(float(path.planning_time_s), 6), "fell_back": bool(path.fell_back)})
-    return rows
+    return {"build_time_s": round(float(planner.build_time_s), 6), "robots": rows}
 
 
 def plan_figures(plan) -> dict[str, Any]:

@@ -52,14 +52,16 @@ def result_row(metrics: Mapping[str, Any]) -> dict[str, Any]:
 
     makespan_s and sum_of_costs_s are the simulated ones (latest and summed goal arrivals, every robot starting
     at 0 s); both are empty when a robot did not reach its goal. plan_time_s is the planner's own timing of the
-    fleet plan (build, paths, schedule); wall_time_s the whole cell (load, plan, simulate, video).
+    fleet plan (build, paths, schedule); path_time_s the single-robot planner alone (its build once per world
+    plus every robot's query); wall_time_s the whole cell (load, plan, simulate, video).
     """
     robots = metrics["robots"]
     arrivals = [r["arrival_time_s"] for r in robots]
     reached = sum(1 for r in robots if r["reached"])
     finished = reached == len(robots) and all(a is not None for a in arrivals)
     deviations = [r["max_arrival_deviation_s"] for r in robots if r["max_arrival_deviation_s"] is not None]
-    paths = metrics.get("paths", [])
+    paths = metrics.get("paths", {}).get("robots", [])
+    path_build = metrics.get("paths", {}).get("build_time_s", 0.0)
     lengths = [p["length_m"] for p in paths]
     optima = [p["optimal_length_m"] for p in paths]
     ratios = [a / b for a, b in zip(lengths, optima) if a is not None and b]
@@ -87,8 +89,8 @@ def result_row(metrics: Mapping[str, Any]) -> dict[str, Any]:
         "optimal_length_m": _r(sum(optima)) if optima and None not in optima else None,
         "length_ratio_max": _r(max(ratios), 6) if ratios else None,
         "obstacles_considered": _r(fmean(considered), 3) if considered else None,
-        "path_time_s": _r(sum(p["planning_time_s"] for p in paths if p["planning_time_s"] is not None), 6)
-        if paths else None,
+        "path_time_s": _r(path_build + sum(p["planning_time_s"] for p in paths if p["planning_time_s"] is not None),
+                          6) if paths else None,
         "fell_back": sum(1 for p in paths if p["fell_back"]) if paths else None,
         "failures": "; ".join(metrics.get("failures", [])) or None,
     })

@@ -228,10 +228,11 @@ def fake_metrics(cell: Cell, *, arrivals=(4.0, 6.5), passed=True, contacts=(0, 0
         "cell": cell.parameters(), "passed": passed, "failures": [] if passed else ["robot r1 did not reach its goal"],
         "injected_faults": [], "video": None,
         "plan": {"makespan_s": 6.0, "sum_of_travel_times_s": 10.0, "total_time_s": 0.25},
-        "paths": [{"id": "r0", "length_m": 4.0, "optimal_length_m": 4.0, "obstacles_considered": 1,
-                   "planning_time_s": 0.001, "fell_back": False},
-                  {"id": "r1", "length_m": 5.5, "optimal_length_m": 5.0, "obstacles_considered": 2,
-                   "planning_time_s": 0.002, "fell_back": True}],
+        "paths": {"build_time_s": 0.004, "robots": [
+            {"id": "r0", "length_m": 4.0, "optimal_length_m": 4.0, "obstacles_considered": 1,
+             "planning_time_s": 0.001, "fell_back": False},
+            {"id": "r1", "length_m": 5.5, "optimal_length_m": 5.0, "obstacles_considered": 2,
+             "planning_time_s": 0.002, "fell_back": True}]},
         "cell_wall_time_s": 0.9,
     }
 
@@ -251,7 +252,7 @@ def test_row_from_metrics_uses_the_simulated_arrivals():
         "cell": "w__oca__adg__none__seed0", "verdict": "pass", "reached": 2, "makespan_s": 6.5,
         "sum_of_costs_s": 10.5, "min_clearance_m": 0.2, "max_arrival_deviation_s": 0.2, "plan_time_s": 0.25,
         "sim_time_s": 7.0, "wall_time_s": 0.9, "planned_makespan_s": 6.0, "path_length_m": 9.5,
-        "optimal_length_m": 9.0, "length_ratio_max": 1.1, "obstacles_considered": 1.5, "path_time_s": 0.003,
+        "optimal_length_m": 9.0, "length_ratio_max": 1.1, "obstacles_considered": 1.5, "path_time_s": 0.007,
         "fell_back": 1, "error": None}
     late = result_row(fake_metrics(a_cell(), arrivals=(4.0, None), passed=False, contacts=(1, 2)))
     assert (late["verdict"], late["reached"], late["makespan_s"], late["sum_of_costs_s"]) == ("fail", 1, None, None)
