@@ -89,10 +89,21 @@ def path_figures(world, plan) -> dict[str, Any]:
     obstacles considered, query time, fell back) and the VG optimum at the same clearance (the radius for VG
     and CA; radius + the D_s the path kept for OCA), timed apart from the planner.
 
-    The optimum is null where an end lies closer to an obstacle than that clearance (no optimum exists there).
+    Where an end lies closer to an obstacle than OCA's clearance (no optimum exists there), the path is compared
+    with the optimum at the radius, as benchmarks/bench_planners.py does; null when there is none at all.
     """
     planner = PLANNERS[plan.algorithm](world)
     optimum_at: dict[float, Any] = {}
+
+    def optimum(task, clearance: float) -> float | None:
+        key = round(clearance, 9)
+        if key not in optimum_at:
+            optimum_at[key] = PLANNERS["vg"](world, clearance=clearance)
+        try:
+            return float(optimum_at[key].plan(task.id, task.start, task.goal).length)
+        except PlanningError:
+            return None
+
     rows = []
     for task in world.robots:
         try:
@@ -102,14 +113,9 @@ def path_figures(world, plan) -> dict[str, Any]:
                          "planning_time_s": None, "fell_back": None})
             continue
         kept = (path.safety_distance_m or 0.0) if plan.algorithm == "oca" else 0.0
-        clearance = world.robot.radius + kept
-        key = round(clearance, 9)
-        if key not in optimum_at:
-            optimum_at[key] = PLANNERS["vg"](world, clearance=clearance)
-        try:
-            best = float(optimum_at[key].plan(task.id, task.start, task.goal).length)
-        except PlanningError:
-            best = None
+        best = optimum(task, world.robot.radius + kept)
+        if best is None and kept > 0:
+            best = optimum(task, world.robot.radius)
         rows.append({"id": task.id, "length_m": round(float(path.length), 6),
                      "optimal_length_m": None if best is None else round(best, 6),
                      "obstacles_considered": int(path.obstacles_considered),
