@@ -38,8 +38,8 @@ class CellOutcome:
     cell_id: str
     metrics: dict[str, Any] | None
     error: str | None = None
-    skipped: bool = False
-    """True when the cell was complete from an earlier run and did not run again."""
+    wall_time_s: float | None = None
+    """How long the cell ran before it raised [s] (error outcomes; a finished cell's is in its metrics)."""
 
     @property
     def verdict(self) -> str:
@@ -174,9 +174,11 @@ def simulate_cell(cell: Cell, out: str | Path) -> dict[str, Any]:
 def run_cell(cell: Cell, out: str) -> CellOutcome:
     """The sweep's unit of work (a process-pool or Ray task): run the cell; never raises, so one bad cell
     cannot stop the sweep."""
+    started = time.perf_counter()
     try:
         return CellOutcome(cell.id, simulate_cell(cell, out))
     except Exception as exc:  # any failure of one cell is recorded in its row
         log.debug("cell %s raised:\n%s", cell.id, traceback.format_exc())
         message = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
-        return CellOutcome(cell.id, None, error=f"{type(exc).__name__}: {message}" if message else type(exc).__name__)
+        return CellOutcome(cell.id, None, error=f"{type(exc).__name__}: {message}" if message else type(exc).__name__,
+                           wall_time_s=round(time.perf_counter() - started, 3))

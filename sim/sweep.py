@@ -100,7 +100,8 @@ def run_sweep(study: Study, out: Path, *, backend: str = "local", jobs: int | No
                 write_metrics(out, cell, outcome.metrics)
                 rows[cell.id] = result_row(outcome.metrics)
             else:
-                rows[cell.id] = error_row(cell.parameters(), outcome.error or "unknown error")
+                rows[cell.id] = error_row(cell.parameters(), outcome.error or "unknown error",
+                                          wall_time_s=outcome.wall_time_s)
             failed += rows[cell.id]["verdict"] != "pass"
             bar.set_postfix_str(f"{failed} not passed" if failed else "all passed", refresh=False)
             bar.update(1)

@@ -39,11 +39,12 @@ def _r(value: float | None, digits: int = 4) -> float | None:
     return None if value is None or not math.isfinite(value) else round(float(value), digits)
 
 
-def error_row(parameters: Mapping[str, Any], message: str) -> dict[str, Any]:
-    """The row of a cell that raised: its parameters, verdict ``error`` and the message; no figures."""
+def error_row(parameters: Mapping[str, Any], message: str, *, wall_time_s: float | None = None) -> dict[str, Any]:
+    """The row of a cell that raised: its parameters, verdict ``error``, the message and how long it ran before
+    it raised [s]; no other figures."""
     row: dict[str, Any] = dict.fromkeys(COLUMNS)
     row.update({k: parameters[k] for k in PARAMETER_COLUMNS})
-    row.update({"verdict": "error", "error": message})
+    row.update({"verdict": "error", "error": message, "wall_time_s": wall_time_s})
     return row
 
 
@@ -225,7 +226,7 @@ def write_chart(path, rows: Sequence[Mapping[str, Any]], *, title: str) -> str:
         seen = {x for points in series.values() for x, *_ in points}
         key = _fault_order if axis == "faults" else str
         categories = sorted(seen, key=key)
-    fig, (ax_pass, ax_span) = plt.subplots(1, 2, figsize=(11, 4.2), constrained_layout=True)
+    fig, (ax_pass, ax_span) = plt.subplots(1, 2, figsize=(11, 4.2), sharex=True, constrained_layout=True)
     joined = axis != "world"  # worlds are unordered categories: markers only, side by side
     for k, (label, points) in enumerate(series.items()):
         color = f"C{k % 10}"
