@@ -23,6 +23,7 @@ from typing import Any
 from planner import PLANNERS
 from planner.atomic import write_json_atomically
 from planner.errors import PlanningError
+from sim.config import sim_config
 from sim.study import DEFAULT_EXECUTION, Cell
 
 log = logging.getLogger(__name__)
@@ -146,6 +147,7 @@ def simulate_cell(cell: Cell, out: str | Path) -> dict[str, Any]:
 
     started = time.perf_counter()
     world = cell_world(cell)
+    sim_config(world)  # a sim section the simulator rejects fails here, before the planning time is spent
     plan_started = time.perf_counter()
     plan = plan_world(world, cell.algorithm)
     plan_time = time.perf_counter() - plan_started

@@ -26,6 +26,8 @@ from sim.sweep_report import error_row, result_row, summary_table, write_chart, 
 SWEEP_DIR = Path("sweeps")
 RESULTS_FILE = "results.csv"
 CHART_FILE = "summary.png"
+#: Most errors printed at the end (results.csv has all of them).
+ERRORS_SHOWN = 10
 
 
 class UsageError(TestbedError):
@@ -139,9 +141,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     print(summary_table(outcome.rows))
     print(f"{len(outcome.rows)} cells: {outcome.ran} run, {outcome.skipped} skipped (complete); "
           f"{counts['pass']} pass, {counts['fail']} fail, {counts['error']} error; {outcome.wall_time_s:.1f} s")
-    for row in outcome.rows:
-        if row["verdict"] == "error":
-            print(f"ERROR {row['cell']}: {row['error']}")
+    errors = [r for r in outcome.rows if r["verdict"] == "error"]
+    for row in errors[:ERRORS_SHOWN]:
+        print(f"ERROR {row['cell']}: {row['error']}")
+    if len(errors) > ERRORS_SHOWN:
+        print(f"... {len(errors) - ERRORS_SHOWN} more errors (results.csv has every one)")
     print(f"results: {out / RESULTS_FILE}\nchart: {out / CHART_FILE}")
     return outcome.exit_code
 
