@@ -42,12 +42,6 @@ class CellOutcome:
     wall_time_s: float | None = None
     """How long the cell ran before it raised [s] (error outcomes; a finished cell's is in its metrics)."""
 
-    @property
-    def verdict(self) -> str:
-        if self.metrics is None:
-            return "error"
-        return "pass" if self.metrics["passed"] else "fail"
-
 
 def cell_dir(out: str | Path, cell: Cell) -> Path:
     """DIR/cells/<cell id>/."""

@@ -62,7 +62,7 @@ def build_parser() -> argparse.ArgumentParser:
                          f"{default_jobs()} here)")
     ap.add_argument("--address", default=None,
                     help="Ray cluster to join ('auto': the one this machine is part of; default: start a local one)")
-    ap.add_argument("--force", action="store_true", help="run every cell again, even those complete from a rerun")
+    ap.add_argument("--force", action="store_true", help="run every cell again, also the complete ones")
     return ap
 
 
