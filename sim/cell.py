@@ -24,6 +24,9 @@ from planner import PLANNERS
 from planner.atomic import write_json_atomically
 from planner.errors import PlanningError
 from sim.config import sim_config
+from sim.faults import random_stalls
+from sim.run import plan_world
+from sim.simulation import simulate
 from sim.study import DEFAULT_EXECUTION, Cell
 
 log = logging.getLogger(__name__)
@@ -73,8 +76,6 @@ def cell_world(cell: Cell):
 def fault_specs(cell: Cell, robot_ids: list[str], makespan_s: float) -> list[str]:
     """The cell's fault strings: its explicit ones, or random:N stalls drawn from the cell's seed."""
     if cell.faults.random:
-        from sim.faults import random_stalls
-
         return [f.spec() for f in random_stalls(cell.faults.random, robot_ids, makespan_s, seed=cell.seed)]
     return list(cell.faults.specs)
 
@@ -136,9 +137,6 @@ def write_metrics(out: str | Path, cell: Cell, metrics: dict[str, Any]) -> Path:
 def simulate_cell(cell: Cell, out: str | Path) -> dict[str, Any]:
     """Plan and simulate one cell (the video, when asked, goes to its folder); returns the metrics.json data
     (raises on any error)."""
-    from sim.run import plan_world
-    from sim.simulation import simulate
-
     started = time.perf_counter()
     world = cell_world(cell)
     sim_config(world)  # a sim section the simulator rejects fails here, before the planning time is spent

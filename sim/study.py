@@ -32,8 +32,7 @@ from typing import Any
 from planner import load_world
 from planner.errors import WorldError
 from planner.world import ALGORITHMS, World
-from sim.config import sim_config_from_dict
-from sim.execution import EXECUTION_MODES
+from sim.config import EXECUTION_MODES, sim_config_from_dict
 from sim.faults import check_robots, parse_fault
 
 #: Top-level keys of a study file; anything else is a typo and is rejected.

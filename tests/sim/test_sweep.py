@@ -406,7 +406,6 @@ def test_video_first_renders_one_video_per_world_and_algorithm(tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=False, reason="needs issue 9 integration (sim.execution and sim.faults in the world's sim)")
 def test_executions_and_faults_run_as_cells(tmp_path):
     write(tmp_path, "open.json", OPEN)
     study = write(tmp_path, "s.yaml", "worlds: [open.json]\nexecutions: [adg, open]\n"
