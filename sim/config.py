@@ -27,6 +27,8 @@ from planner.errors import FieldError, WorldError
 from planner.validation import check_number
 from sim.faults import Fault, check_robots, fault_from_data
 
+#: Video views: "top" (orthographic, drawn with OpenCV from the world and the poses; the default) or "3d" (TinyRenderer).
+VIEWS = ("top", "3d")
 #: Execution modes: "adg" (the dependency graph holds robots, the default) or "open" (each on its own clock).
 EXECUTION_MODES = ("adg", "open")
 
@@ -155,13 +157,15 @@ class ControllerConfig:
 
 @dataclass(frozen=True)
 class RenderConfig:
-    """Headless video: TinyRenderer camera frames at a fixed video rate, with an OpenCV overlay."""
+    """Headless video at a fixed video rate: a top-down OpenCV drawing or TinyRenderer camera frames, with an overlay."""
 
+    view: str = "top"
+    """"top": orthographic top-down view drawn with OpenCV (crisp, to scale, cheap); "3d": TinyRenderer camera."""
     fps: int = 20
     """Video frame rate [frames per simulated second], independent of the physics rate."""
-    width: int = 512
+    width: int = 640
     """Frame width [px]."""
-    height: int = 384
+    height: int = 480
     """Frame height [px]."""
     camera_pitch_deg: float = -70.0
     """Camera pitch [deg] (-90 looks straight down)."""
@@ -169,6 +173,8 @@ class RenderConfig:
     """Vertical field of view [deg]."""
 
     def __post_init__(self) -> None:
+        if self.view not in VIEWS:
+            raise _ConfigError("view", f"must be one of {', '.join(VIEWS)}, got {self.view!r}")
         for name in ("fps", "width", "height"):
             _check(name, getattr(self, name), integer=True)
         if self.width < 64 or self.height < 64 or self.width % 2 or self.height % 2:

@@ -1,9 +1,10 @@
-"""Headless video: TinyRenderer camera frames with an OpenCV overlay (paths, goals, labels, clock) to mp4.
+"""Headless video to mp4: a top-down view (sim.topview) or TinyRenderer camera frames, with an OpenCV overlay.
 
 Frames are taken at a fixed video rate (``RenderConfig.fps`` frames per simulated second), independent of
-the physics rate; the simulation loop calls :meth:`VideoRenderer.frame` when a frame is due. The overlay
-projects world points with the same view and projection matrices the camera uses, so drawn paths sit
-exactly on the rendered floor.
+the physics rate; the simulation loop calls :meth:`VideoRenderer.frame` when a frame is due, with the
+recorder's observation (sim.recorder). The overlay projects world points with the view's own projection (the
+top view's affine map, or the camera's view and projection matrices), so drawn paths sit exactly on the
+rendered floor and a contact marker exactly on the contact point.
 """
 
 from __future__ import annotations
@@ -18,7 +19,9 @@ import pybullet as p
 
 from planner.errors import TestbedError
 from sim.config import RenderConfig
+from sim.recorder import HOLD_KINDS, Observation
 from sim.robot import robot_rgba
+from sim.topview import SHIFT, TopView, fixed, point
 
 #: MPEG-4 Part 2 in an mp4 container: written by every OpenCV build with FFmpeg, decoded by OpenCV,
 #: VLC, mpv, QuickTime and ffmpeg-based players.
@@ -71,61 +74,187 @@ class Camera:
         return cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)
 
 
+#: Overlay colours (BGR). Robot colours (sim.robot.robot_rgba) avoid the red and amber hues.
+CONTACT_BGR = (0, 0, 255)
+NEAR_MISS_BGR = (0, 191, 255)
+EXECUTION_BGR = (230, 140, 0)
+FAULT_BGR = (230, 0, 230)
+WAIT_BGR = (255, 255, 255)
+#: How long [s of simulated time] a contact marker stays on screen after the contact event.
+CONTACT_HOLD_S = 1.0
+#: The legend's entries, left to right.
+LEGEND = (("contact", "contact"), ("near", "near miss (gap < D_s/2)"), ("wait", "plan wait"),
+          ("execution", "held by execution"), ("fault", "fault"))
+
+
 class VideoRenderer:
-    """Writes the frames of one run to an mp4 file; use as a context manager (closes the file)."""
+    """Writes the frames of one run to an mp4 file; use as a context manager (closes the file).
+
+    ``config.view`` picks the picture: "top" (sim.topview, drawn from the world's geometry) or "3d" (the
+    TinyRenderer camera). Both get the same overlay, projected with the view's own projection: planned paths
+    and goals, each robot's footprint circle of its true radius with its heading and id, a glyph for a held
+    robot (plan wait, execution-layer hold, fault), an amber ring on a near miss, a red marker with the two
+    bodies' names on every kept contact event for CONTACT_HOLD_S after it, a banner with the clock and the
+    verdict so far, and a legend.
+    """
 
     def __init__(self, path: str | Path, world, plans, config: RenderConfig, *, client: int, title: str = ""):
         self.path = Path(path)
         self.config = config
         self.client = client
         self.title = title
-        self.camera = Camera(world.bounds, config)
         self.frames = 0
+        self.font_scale = fs = max(0.35, min(0.5, config.height / 960))
+        self.line_px = int(round(17 * fs / 0.45))
+        self.banner_px = 2 * self.line_px + 4
+        self.legend_px = self.line_px + 4
+        self.colors = [_bgr(robot_rgba(i)) for i in range(len(plans))]
+        self.ids = [plan.id for plan in plans]
+        self.robot_height = float(world.robot.height)
+        self.robot_radius = float(world.robot.radius)
+        self.top: TopView | None = None
+        self.camera: Camera | None = None
+        if config.view == "top":
+            self.top = TopView(world.bounds, config.width, config.height, top=self.banner_px, bottom=self.legend_px)
+            self.project = self.top.project
+            polygons = [np.asarray(poly.exterior.coords)[:-1] for poly in world.obstacle_polygons()]
+            self.static = self._with_plans(self.top.background(polygons), plans)
+        else:
+            self.camera = Camera(world.bounds, config)
+            self.project = self.camera.project
+            self.static = None
+        self._plans = plans
+        self.legend = self._legend()
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.writer = cv2.VideoWriter(str(self.path), cv2.VideoWriter_fourcc(*FOURCC), float(config.fps),
                                       (config.width, config.height))
         if not self.writer.isOpened():
             raise VideoError(f"{self.path}: OpenCV cannot open an {FOURCC} video writer")
-        self.colors = [_bgr(robot_rgba(i)) for i in range(len(plans))]
-        self.ids = [plan.id for plan in plans]
-        z = 0.01
-        self.paths = [self.camera.project(np.c_[np.asarray(plan.path, float), np.full(len(plan.path), z)])
-                      for plan in plans]
-        self.goals = [self.camera.project(np.array([[*plan.path[-1], z]]))[0] for plan in plans]
-        self.robot_height = float(world.robot.height)
-        self.robot_radius = float(world.robot.radius)
-        self.font_scale = max(0.35, min(0.6, config.height / 900))
 
-    def frame(self, t: float, poses: np.ndarray) -> None:
-        """Render, annotate and write the frame for simulated time t [s]; poses is (n, 2+) robot centres [m]."""
-        image = self.camera.capture(self.client)
+    # -- the picture ----------------------------------------------------------------------------------
+
+    def _with_plans(self, image: np.ndarray, plans) -> np.ndarray:
+        """image with the planned paths (blended) and the goals drawn on it."""
         overlay = image.copy()
-        for pts, color in zip(self.paths, self.colors):
-            cv2.polylines(overlay, [np.round(pts).astype(np.int32)], False, color, 2, cv2.LINE_AA)
+        z = 0.01
+        for plan, color in zip(plans, self.colors):
+            pts = self.project(np.c_[np.asarray(plan.path, float), np.full(len(plan.path), z)])
+            cv2.polylines(overlay, [fixed(pts)], False, color, 2, cv2.LINE_AA, SHIFT)
         image = cv2.addWeighted(overlay, 0.6, image, 0.4, 0)
-        for (gx, gy), color in zip(self.goals, self.colors):
-            c = (int(round(gx)), int(round(gy)))
-            cv2.circle(image, c, 7, color, 2, cv2.LINE_AA)
-            cv2.drawMarker(image, c, color, cv2.MARKER_CROSS, 8, 1, cv2.LINE_AA)
-        top = np.c_[poses[:, :2], np.full(len(poses), self.robot_height)]
-        centres = self.camera.project(top)
-        rims = self.camera.project(top + np.array([self.robot_radius, 0.0, 0.0]))
+        for plan, color in zip(plans, self.colors):
+            c = self.project(np.array([[*plan.path[-1], z]]))[0]
+            cv2.drawMarker(image, (int(round(c[0])), int(round(c[1]))), color, cv2.MARKER_TILTED_CROSS, 9, 2,
+                           cv2.LINE_AA)
+        return image
+
+    def picture(self) -> np.ndarray:
+        """This frame's picture before the robots: the top view's static image, or a camera image with plans."""
+        if self.static is not None:
+            return self.static.copy()
+        return self._with_plans(self.camera.capture(self.client), self._plans)
+
+    def frame(self, t: float, poses: np.ndarray, seen: Observation | None = None) -> None:
+        """Render, annotate and write the frame for simulated time t [s]; poses is (n, 2+) robot centres [m],
+        seen the recorder's observation (headings, holds, near misses, contacts; None: robots only)."""
+        image = self.picture()
+        self._robots(image, np.asarray(poses, dtype=float), seen)
+        if seen is not None:
+            self._contacts(image, t, seen)
+        self._banner(image, t, seen)
+        image[self.config.height - self.legend_px:] = self.legend
+        self.writer.write(image)
+        self.frames += 1
+
+    def _robots(self, image: np.ndarray, poses: np.ndarray, seen: Observation | None) -> None:
+        n = len(poses)
+        xy = poses[:, :2]
+        r, h = self.robot_radius, self.robot_height
+        centres = self.project(np.c_[xy, np.full(n, h)])
+        yaw = seen.pose[:, 2] if seen is not None else (poses[:, 2] if poses.shape[1] > 2 else None)
+        if self.top is not None:
+            rings = None
+            rad_px = np.full(n, r * self.top.scale)
+        else:  # the footprint at the chassis top, projected: an ellipse-like ring of the true radius
+            angles = np.linspace(0.0, 2 * math.pi, 24, endpoint=False)
+            ring = np.c_[np.cos(angles), np.sin(angles)] * r
+            pts = (xy[:, None, :] + ring[None, :, :]).reshape(-1, 2)
+            rings = self.project(np.c_[pts, np.full(len(pts), h)]).reshape(n, len(angles), 2)
+            rad_px = np.abs(rings[:, :, 0] - centres[:, None, 0]).max(axis=1)
         fs = self.font_scale
-        for (cx, cy), (rx, ry), rid, color in zip(centres, rims, self.ids, self.colors):
-            c = (int(round(cx)), int(round(cy)))
-            rad = max(3, int(round(math.hypot(rx - cx, ry - cy))))
-            cv2.circle(image, c, rad + 1, (0, 0, 0), 2, cv2.LINE_AA)
-            cv2.circle(image, c, rad, color, 2, cv2.LINE_AA)
-            org = (c[0] + rad + 2, c[1] - rad)
-            cv2.putText(image, rid, org, cv2.FONT_HERSHEY_SIMPLEX, fs, (0, 0, 0), 3, cv2.LINE_AA)
-            cv2.putText(image, rid, org, cv2.FONT_HERSHEY_SIMPLEX, fs, (255, 255, 255), 1, cv2.LINE_AA)
+        for i in range(n):
+            c = point(centres[i])
+            color = self.colors[i]
+            rad = max(2.0, float(rad_px[i]))
+            if seen is not None and seen.near_miss[i]:
+                cv2.circle(image, c, int(round((rad + 3) * 16)), NEAR_MISS_BGR, 3, cv2.LINE_AA, SHIFT)
+            if rings is None:
+                cv2.circle(image, c, int(round((rad + 0.5) * 16)), (0, 0, 0), 3, cv2.LINE_AA, SHIFT)
+                cv2.circle(image, c, int(round(rad * 16)), color, 2, cv2.LINE_AA, SHIFT)
+            else:
+                cv2.polylines(image, [fixed(rings[i])], True, (0, 0, 0), 3, cv2.LINE_AA, SHIFT)
+                cv2.polylines(image, [fixed(rings[i])], True, color, 2, cv2.LINE_AA, SHIFT)
+            if yaw is not None:
+                tip = self.project(np.array([[xy[i, 0] + r * math.cos(yaw[i]), xy[i, 1] + r * math.sin(yaw[i]), h]]))
+                cv2.line(image, c, point(tip[0]), color, 2, cv2.LINE_AA, SHIFT)
+            if seen is not None and seen.hold[i]:
+                _glyph(image, seen.hold[i], (int(centres[i][0]), int(centres[i][1])), max(3, int(rad * 0.7)))
+            org = (int(centres[i][0] + rad + 2), int(centres[i][1] - rad))
+            cv2.putText(image, self.ids[i], org, cv2.FONT_HERSHEY_SIMPLEX, fs, (0, 0, 0), 3, cv2.LINE_AA)
+            cv2.putText(image, self.ids[i], org, cv2.FONT_HERSHEY_SIMPLEX, fs, (255, 255, 255), 1, cv2.LINE_AA)
+
+    def _contacts(self, image: np.ndarray, t: float, seen: Observation) -> None:
+        """A red marker and the two bodies' names on every kept contact event of the last CONTACT_HOLD_S."""
+        fs = self.font_scale
+        for event in seen.events:
+            if not (event.time_s - 1e-9 <= t < event.time_s + CONTACT_HOLD_S):
+                continue
+            c = self.project(np.array([event.position], dtype=float))[0]
+            cv2.circle(image, point(c), 7 << SHIFT, (0, 0, 0), 2, cv2.LINE_AA, SHIFT)
+            cv2.circle(image, point(c), 6 << SHIFT, CONTACT_BGR, -1, cv2.LINE_AA, SHIFT)
+            text = f"{event.a} x {event.b}"
+            width = cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, fs, 1)[0][0]
+            x = c[0] + 9 if c[0] + 9 + width < self.config.width else c[0] - 9 - width  # keep it in the frame
+            org = (int(x), int(min(c[1] + 14, self.config.height - self.legend_px - 4)))
+            cv2.putText(image, text, org, cv2.FONT_HERSHEY_SIMPLEX, fs, (0, 0, 0), 3, cv2.LINE_AA)
+            cv2.putText(image, text, org, cv2.FONT_HERSHEY_SIMPLEX, fs, CONTACT_BGR, 1, cv2.LINE_AA)
+
+    def _banner(self, image: np.ndarray, t: float, seen: Observation | None) -> None:
+        """Clock and title on the first line; the verdict so far on the second."""
+        fs, line = self.font_scale, self.line_px
+        cv2.rectangle(image, (0, 0), (self.config.width, self.banner_px), (0, 0, 0), -1)
         text = f"t = {t:6.2f} s"
         if self.title:
             text = f"{self.title}   {text}"
-        cv2.rectangle(image, (0, 0), (self.config.width, int(28 * fs / 0.5)), (0, 0, 0), -1)
-        cv2.putText(image, text, (8, int(20 * fs / 0.5)), cv2.FONT_HERSHEY_SIMPLEX, fs, (255, 255, 255), 1, cv2.LINE_AA)
-        self.writer.write(image)
-        self.frames += 1
+        cv2.putText(image, text, (6, line - 4), cv2.FONT_HERSHEY_SIMPLEX, fs, (255, 255, 255), 1, cv2.LINE_AA)
+        if seen is None:
+            return
+        obstacle, robot = seen.contacts
+        held = {kind: seen.hold.count(kind) for kind in HOLD_KINDS}
+        parts = [(f"contacts: obstacle {obstacle}, robot {robot}", CONTACT_BGR if obstacle + robot else WHITE),
+                 (f"late {seen.late}", NEAR_MISS_BGR if seen.late else WHITE),
+                 (f"near misses {seen.near_misses}", NEAR_MISS_BGR if seen.near_misses else WHITE),
+                 (f"held: execution {held['execution']}, fault {held['fault']}, wait {held['wait']}", WHITE)]
+        x = 6
+        for label, color in parts:
+            cv2.putText(image, label, (x, 2 * line - 2), cv2.FONT_HERSHEY_SIMPLEX, fs, color, 1, cv2.LINE_AA)
+            x += cv2.getTextSize(label, cv2.FONT_HERSHEY_SIMPLEX, fs, 1)[0][0] + 14
+
+    def _legend(self) -> np.ndarray:
+        """The legend strip (drawn once): each marker the overlay uses and what it means."""
+        strip = np.zeros((self.legend_px, self.config.width, 3), dtype=np.uint8)
+        fs = self.font_scale
+        x, y = 10, self.legend_px // 2
+        for kind, label in LEGEND:
+            if kind == "contact":
+                cv2.circle(strip, (x, y), 5, CONTACT_BGR, -1, cv2.LINE_AA)
+            elif kind == "near":
+                cv2.circle(strip, (x, y), 5, NEAR_MISS_BGR, 2, cv2.LINE_AA)
+            else:
+                _glyph(strip, kind, (x, y), 5)
+            x += 9
+            cv2.putText(strip, label, (x, y + 4), cv2.FONT_HERSHEY_SIMPLEX, fs * 0.9, (255, 255, 255), 1, cv2.LINE_AA)
+            x += cv2.getTextSize(label, cv2.FONT_HERSHEY_SIMPLEX, fs * 0.9, 1)[0][0] + 16
+        return strip
 
     def close(self) -> None:
         self.writer.release()
@@ -135,6 +264,28 @@ class VideoRenderer:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+WHITE = (255, 255, 255)
+
+
+def _glyph(image: np.ndarray, kind: str, c: tuple[int, int], size: int) -> None:
+    """The mark of a held robot at pixel c: plan wait two white bars (pause), execution-layer hold a blue
+    square (stop), fault a magenta triangle (warning); size is the half-width [px]."""
+    x, y = c
+    if kind == "wait":
+        w = max(1, size // 2)
+        for dx in (-size + w // 2, size - w - w // 2):
+            cv2.rectangle(image, (x + dx - 1, y - size - 1), (x + dx + w + 1, y + size + 1), (0, 0, 0), -1)
+            cv2.rectangle(image, (x + dx, y - size), (x + dx + w, y + size), WAIT_BGR, -1)
+    elif kind == "execution":
+        cv2.rectangle(image, (x - size - 1, y - size - 1), (x + size + 1, y + size + 1), (255, 255, 255), -1)
+        cv2.rectangle(image, (x - size, y - size), (x + size, y + size), EXECUTION_BGR, -1)
+    elif kind == "fault":
+        tri = np.array([[x, y - size - 1], [x + size + 1, y + size], [x - size - 1, y + size]], dtype=np.int32)
+        cv2.fillPoly(image, [tri], (255, 255, 255), cv2.LINE_AA)
+        cv2.fillPoly(image, [np.array([[x, y - size + 1], [x + size - 1, y + size - 1], [x - size + 1, y + size - 1]],
+                                      dtype=np.int32)], FAULT_BGR, cv2.LINE_AA)
 
 
 def video_to_gif(video: str | Path, gif: str | Path, *, start_s: float = 0.0, duration_s: float = 12.0,

@@ -37,8 +37,9 @@ LEFT, RIGHT = 0, 1
 
 
 def robot_rgba(index: int) -> tuple[float, float, float, float]:
-    """A distinct, stable colour for robot number index (golden-angle hues)."""
-    hue = (index * 0.618033988749895) % 1.0
+    """A distinct, stable colour for robot number index (golden-angle hues, kept between yellow-green and
+    magenta: red is the video's contact colour and amber its near-miss colour)."""
+    hue = 0.25 + 0.6 * ((index * 0.618033988749895) % 1.0)
     h6 = hue * 6.0
     c, x = 0.85, 0.85 * (1 - abs(h6 % 2 - 1))
     r, g, b = [(c, x, 0), (x, c, 0), (0, c, x), (0, x, c), (x, 0, c), (c, 0, x)][int(h6) % 6]

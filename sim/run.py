@@ -1,7 +1,7 @@
 """CLI: plan a world's fleet, simulate it in PyBullet, check it, and write metrics.json and a video.
 
-    python -m sim.run WORLD [--algorithm vg|ca|oca] [--out DIR] [--no-video] [--video FILE]
-                            [--fps N] [--size WxH] [--seed N] [--time-limit S]
+    python -m sim.run WORLD [--algorithm vg|ca|oca] [--out DIR] [--no-video] [--video FILE] [--view top|3d]
+                            [--fps N] [--size WxH] [--seed N] [--time-limit S] [--no-figure] [--trace FILE.csv]
                             [--execution adg|open] [--fault ROBOT:KIND:START_S:DURATION_S[:VALUE] ...]
                             [--random-faults N]
 
@@ -22,7 +22,7 @@ from planner.atomic import write_json_atomically
 from planner.errors import PlanningError, TestbedError
 from planner.plan import FleetPlan
 from planner.world import ALGORITHMS
-from sim.config import EXECUTION_MODES, ExecutionConfig, PhysicsConfig, RenderConfig, sim_config
+from sim.config import EXECUTION_MODES, VIEWS, ExecutionConfig, PhysicsConfig, RenderConfig, sim_config
 from sim.faults import RANDOM_STALL_S, Fault, check_robots, parse_fault, random_stalls
 
 #: Where generated output goes unless --out / --video say otherwise.
@@ -92,6 +92,12 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--no-video", action="store_true", help="do not render (fastest)")
     ap.add_argument("--video", type=Path, default=None,
                     help=f"video file (default: <out>/<name>.mp4 with --out, else {VIDEO_DIR}/<name>.mp4)")
+    ap.add_argument("--view", choices=VIEWS, default=None,
+                    help=f"top: orthographic top-down drawing; 3d: TinyRenderer camera (default: the world's "
+                         f"sim.view, else {render.view})")
+    ap.add_argument("--no-figure", action="store_true", help="do not write <out>/run.png")
+    ap.add_argument("--trace", type=Path, default=None, metavar="FILE.csv",
+                    help="write every robot's pose, speed and mode at 10 Hz to FILE.csv")
     ap.add_argument("--fps", type=int, default=None, help=f"video frames per simulated second (default {render.fps})")
     ap.add_argument("--size", default=None, help=f"video frame size WxH (default {render.width}x{render.height})")
     ap.add_argument("--seed", type=int, default=0,
@@ -113,7 +119,7 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
-def summary(result, *, seed: int, metrics_path: Path, render=None) -> str:
+def summary(result, *, seed: int, metrics_path: Path, render=None, extra: Sequence[str] = ()) -> str:
     """The one-screen report: verdict, per-robot rows, contacts, outputs, failures."""
     verdict = "PASS" if result.passed else "FAIL"
     lines = [f"{result.world} · {result.algorithm} · seed {seed}: {verdict}   "
@@ -138,8 +144,10 @@ def summary(result, *, seed: int, metrics_path: Path, render=None) -> str:
                  f"   (arrival tolerance {result.arrival_tolerance_s:g} s, time limit {result.time_limit_s:.1f} s)")
     if result.video:
         size = f", {render.fps} fps, {render.width}x{render.height}" if render is not None else ""
-        lines.append(f"video: {result.video} ({result.frames} frames{size})")
+        view = f", {render.view} view" if render is not None else ""
+        lines.append(f"video: {result.video} ({result.frames} frames{size}{view})")
     lines.append(f"metrics: {metrics_path}")
+    lines.extend(extra)
     for failure in result.failures:
         lines.append(f"FAILED: {failure}")
     return "\n".join(lines)
@@ -160,6 +168,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         changes = {}
         if args.fps is not None:
             changes["fps"] = args.fps
+        if args.view is not None:
+            changes["view"] = args.view
         if args.size is not None:
             changes["width"], changes["height"] = parse_size(args.size)
         if args.time_limit is not None:
@@ -173,6 +183,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         faults = list(config.execution.faults) + [_cli_fault(text) for text in args.fault]
         check_robots(faults[len(config.execution.faults):], [r.id for r in world.robots], source="--fault",
                      where="--fault")
+        if args.trace is not None and args.trace.is_dir():
+            raise UsageError(f"--trace: {args.trace} is a folder; expected a file such as run.csv")
         if args.random_faults < 0:
             raise UsageError(f"--random-faults: must be >= 0, got {args.random_faults}")
     except TestbedError as exc:
@@ -211,7 +223,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
         try:
             result = simulate(world, plan, config=config, seed=args.seed, video=video, progress=progress,
-                              title=f"{world.name} / {algorithm}")
+                              title=f"{world.name} / {algorithm}",
+                              record=not args.no_figure or args.trace is not None)
         except TestbedError as exc:
             bar.close()
             print(f"error: {exc}", file=sys.stderr)
@@ -220,7 +233,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         bar.update(max(bar.total - bar.n, 0.0))
     metrics_path = out / "metrics.json"
     write_json_atomically(metrics_path, result.to_metrics())
-    print(summary(result, seed=args.seed, metrics_path=metrics_path, render=config.render))
+    extra = []
+    if not args.no_figure:
+        from sim.figure import write_run_figure  # matplotlib only when a figure is asked for
+        write_run_figure(out / "run.png", world, plan, result)
+        extra.append(f"figure: {out / 'run.png'}")
+    if args.trace is not None:
+        from sim.trace import write_trace
+        rows = write_trace(args.trace, result.recording)
+        extra.append(f"trace: {args.trace} ({rows} rows)")
+    print(summary(result, seed=args.seed, metrics_path=metrics_path, render=config.render, extra=extra))
     return 0 if result.passed else 1
 
 

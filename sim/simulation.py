@@ -16,7 +16,7 @@ import logging
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -29,6 +29,7 @@ from sim.faults import Fault, fault_allowance
 from sim.kinematics import yaw_of
 from sim.monitor import Monitor
 from sim.pure_pursuit import DriveLimits, PurePursuit
+from sim.recorder import Recorder, Recording
 from sim.robot import Robot
 
 log = logging.getLogger(__name__)
@@ -96,6 +97,8 @@ class SimResult:
     """The faults applied, as injected."""
     graph: DependencyGraph | None = None
     """The execution layer's dependency graph (None under open execution)."""
+    recording: Recording | None = None
+    """The 10 Hz record of every robot (sim.recorder), when simulate was asked to record."""
 
     @property
     def passed(self) -> bool:
@@ -150,10 +153,11 @@ def separation(world, plan: FleetPlan) -> float:
 
 def simulate(world, plan: FleetPlan, *, config: SimConfig | None = None, seed: int = 0,
              time_limit_s: float | None = None, video: str | Path | None = None,
-             progress: Callable[[float], None] | None = None, title: str = "") -> SimResult:
+             progress: Callable[[float], None] | None = None, title: str = "", record: bool = False) -> SimResult:
     """Simulate the fleet following plan in world; returns the measured result (never raises on a failed check).
 
     progress, when given, is called with the simulated time [s] about ten times per simulated second.
+    record: keep a 10 Hz record of every robot (SimResult.recording, for sim.figure and sim.trace).
     """
     cfg = config or sim_config(world)
     phys = cfg.physics
@@ -196,6 +200,12 @@ def simulate(world, plan: FleetPlan, *, config: SimConfig | None = None, seed: i
         frame_period = 1.0 / cfg.render.fps
         next_frame = 0.0
         progress_every = max(1, phys.physics_hz // 10)
+        recorder = None
+        if record or renderer is not None:
+            recorder = Recorder(world, plan.robots, tolerance_s=phys.arrival_tolerance_s,
+                                allowance_s=fault_allowance(faults))
+        modes = ["wait"] * len(plan.robots)
+        faulted = [""] * len(plan.robots)
 
         bodies = [r.body for r in robots]
         get_pose = p.getBasePositionAndOrientation
@@ -212,6 +222,14 @@ def simulate(world, plan: FleetPlan, *, config: SimConfig | None = None, seed: i
         speed = [c.speed for c in controllers]
         slipping = [False] * len(robots)
 
+        def observe(t: float, states: list):
+            pose = [(pos[0], pos[1], yaw_of(orn)) for pos, orn in states]
+            speeds = [math.hypot(*p.getBaseVelocity(body, physicsClientId=client)[0][:2]) for body in bodies]
+            return recorder.observe(t, pose, speeds, modes=modes, holding=gate.holding, faults=faulted,
+                                    progress=[c.progress(q[:2]) for c, q in zip(controllers, pose)],
+                                    planned=[c.reference(t) for c in controllers], counts=monitor.counts,
+                                    events=monitor.events)
+
         states, poses = read_states()
         step = 0
         t = 0.0
@@ -227,6 +245,7 @@ def simulate(world, plan: FleetPlan, *, config: SimConfig | None = None, seed: i
                                          [c.progress(q[:2]) for c, q in zip(controllers, xy_yaw)])
                 for i, (robot, ctrl) in enumerate(zip(robots, controllers)):
                     active = [f for f in by_robot[i] if f.active(t)]
+                    faulted[i] = "+".join(f.kind for f in active)
                     slow = [f.value for f in active if f.kind == "slow"]
                     ctrl.speed = speed[i] * min(slow, default=1.0)
                     slip = [f.value for f in active if f.kind == "slip"]
@@ -234,14 +253,22 @@ def simulate(world, plan: FleetPlan, *, config: SimConfig | None = None, seed: i
                         robot.set_wheel_friction(slip[0] if slip else phys.wheel_friction)
                         slipping[i] = bool(slip)
                     cmd = ctrl.update(xy_yaw[i], gate.clock[i], control_dt, hold_s=holds[i])
+                    modes[i] = cmd.mode
                     if any(f.kind == "stall" for f in active):
                         ctrl.v = ctrl.omega = 0.0  # the wheels are held at zero: the robot stands
                         robot.drive(0.0, 0.0)
                     else:
                         robot.drive(cmd.left, cmd.right)
-            if renderer is not None and t >= next_frame - dt / 2:
-                renderer.frame(t, poses)
-                next_frame += frame_period
+            # -- observation (sim.recorder): the video frame and the 10 Hz record ------------------------
+            frame_due = renderer is not None and t >= next_frame - dt / 2
+            record_due = record and recorder.due(t, dt)
+            if frame_due or record_due:
+                seen = observe(t, states)
+                if record_due:
+                    recorder.record(seen)
+                if frame_due:
+                    renderer.frame(t, poses, seen)
+                    next_frame += frame_period
             p.stepSimulation(physicsClientId=client)
             step += 1
             t = step * dt
@@ -252,7 +279,7 @@ def simulate(world, plan: FleetPlan, *, config: SimConfig | None = None, seed: i
             if all(c.done for c in controllers) and monitor.arrivals.all_reached_goal():
                 break
         if renderer is not None:
-            renderer.frame(t, poses)  # the final state
+            renderer.frame(t, poses, observe(t, states))  # the final state
         sim_time = step * dt
         frames = renderer.frames if renderer is not None else 0
     finally:
@@ -262,8 +289,9 @@ def simulate(world, plan: FleetPlan, *, config: SimConfig | None = None, seed: i
     wall = time.perf_counter() - started
     log.debug("simulated %.2f s of %s in %.2f s wall (%d contact reads)", sim_time, world.name, wall,
               monitor.contact_reads)
-    return _result(world, plan, monitor, poses, sim_time, wall, limit, phys.arrival_tolerance_s,
-                   frames, None if video is None else str(video), cfg, graph, gate.held_s)
+    result = _result(world, plan, monitor, poses, sim_time, wall, limit, phys.arrival_tolerance_s,
+                     frames, None if video is None else str(video), cfg, graph, gate.held_s)
+    return replace(result, recording=recorder.recording()) if record else result
 
 
 def _result(world, plan: FleetPlan, monitor: Monitor, poses: np.ndarray, sim_time: float,
