@@ -1,12 +1,14 @@
 """Benchmark: real-time factor without video for warehouse fleets of 8, 20 and 50 robots, and the render cost per frame.
 
     python benchmarks/bench_sim.py [--sizes 8 20 50] [--seed 1] [--algorithm oca] [--frames 40] [--size WxH]
+                                   [--render-robots 50]
 
 The fleets are planner.scenarios.warehouse fleets (racks in rows, random starts and goals), planned with
 planner.fleet.plan_fleet (not timed here), then simulated headless. The real-time factor is simulated
 seconds per wall-clock second of the simulation alone; CPU seconds are shown too, since on a shared
-machine the wall clock also counts other processes. The render cost is the wall time of one video frame
-(camera image, overlay, encoding) at the given size with the 20-robot fleet in view.
+machine the wall clock also counts other processes. The render cost is the wall time of one video frame at the given
+size with the --render-robots fleet in view, for each view (top: OpenCV drawing; 3d: TinyRenderer camera), once
+for drawing alone and once with the mp4 encoding.
 """
 
 from __future__ import annotations
@@ -24,7 +26,8 @@ from text_tables import format_table
 
 from planner.fleet import plan_fleet
 from planner.scenarios import warehouse
-from sim.config import PhysicsConfig, RenderConfig, SimConfig
+from sim.config import VIEWS, PhysicsConfig, RenderConfig, SimConfig
+from sim.recorder import Recorder
 from sim.render import VideoRenderer
 from sim.robot import Robot
 from sim.run import parse_size
@@ -50,7 +53,8 @@ def fleet_row(n: int, *, seed: int, algorithm: str) -> dict:
 
 
 def render_cost(n: int, *, seed: int, algorithm: str, frames: int, config: RenderConfig) -> dict:
-    """Milliseconds per video frame (render + overlay + encode) with an n-robot fleet in the scene."""
+    """Milliseconds per video frame with an n-robot fleet in the scene, in config.view: drawing alone (picture,
+    overlay) and drawing + mp4 encoding (what a run pays per frame)."""
     world = warehouse(n, seed=seed, algorithm=algorithm)
     plan = plan_fleet(world)
     client = p.connect(p.DIRECT)
@@ -59,18 +63,27 @@ def render_cost(n: int, *, seed: int, algorithm: str, frames: int, config: Rende
         for i, rplan in enumerate(plan.robots):
             Robot.spawn(rplan.id, world.robot, start_pose(rplan), client=client, index=i)
         poses = np.array([start_pose(r) for r in plan.robots])
+        recorder = Recorder(world, plan.robots, tolerance_s=1.0)
+        seen = recorder.observe(0.0, poses, np.zeros(n), modes=["wait"] * n, holding=[False] * n,
+                                faults=[""] * n, progress=[0.0] * n, planned=[0.0] * n,
+                                counts={"robot_obstacle": 0, "robot_robot": 0}, events=[])
         with tempfile.TemporaryDirectory() as tmp:
             with VideoRenderer(Path(tmp) / "bench.mp4", world, plan.robots, config, client=client) as video:
-                video.frame(0.0, poses)  # warm-up
+                video.frame(0.0, poses, seen)  # warm-up
                 started = time.perf_counter()
                 for k in range(frames):
-                    video.frame(k / config.fps, poses)
+                    video.draw(k / config.fps, poses, seen)
+                drawn = time.perf_counter() - started
+                started = time.perf_counter()
+                for k in range(frames):
+                    video.frame(k / config.fps, poses, seen)
                 elapsed = time.perf_counter() - started
     finally:
         p.disconnect(client)
     per_frame = elapsed / frames
-    return {"robots": n, "size": f"{config.width}x{config.height}", "ms_per_frame": 1000 * per_frame,
-            "fps": config.fps, "wall_per_sim_s": per_frame * config.fps}
+    return {"view": config.view, "robots": n, "size": f"{config.width}x{config.height}",
+            "draw_ms": 1000 * drawn / frames, "draw_encode_ms": 1000 * per_frame, "fps": config.fps,
+            "wall_per_sim_s": per_frame * config.fps}
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -82,10 +95,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--frames", type=int, default=40, help="frames timed for the render cost (default 40)")
     ap.add_argument("--size", default=f"{defaults.width}x{defaults.height}",
                     help="frame size WxH (default the video's)")
+    ap.add_argument("--render-robots", type=int, default=50, help="fleet size of the render cost (default 50)")
     args = ap.parse_args(argv)
     try:
         width, height = parse_size(args.size)
-        render = RenderConfig(width=width, height=height)
+        renders = [RenderConfig(view=view, width=width, height=height) for view in VIEWS]
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -94,9 +108,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         rows.append(fleet_row(n, seed=args.seed, algorithm=args.algorithm))
         print(f"simulated {n} robots", file=sys.stderr, flush=True)
     print(format_table(rows, "Real-time factor without video (rtf: simulated s per wall s; cpu_rtf: per CPU s)"))
-    c = render_cost(20, seed=args.seed, algorithm=args.algorithm, frames=args.frames, config=render)
-    print(f"render: {c['ms_per_frame']:.1f} ms per frame at {c['size']} with {c['robots']} robots; "
-          f"at {c['fps']} fps that is {c['wall_per_sim_s']:.2f} wall s per simulated s")
+    costs = [render_cost(args.render_robots, seed=args.seed, algorithm=args.algorithm, frames=args.frames,
+                         config=render) for render in renders]
+    print(format_table(costs, "Render cost per video frame (draw: picture + overlay; draw_encode: + mp4 encoding; "
+                              "wall_per_sim_s at fps)"))
     return 0
 
 

@@ -27,7 +27,8 @@ from planner.errors import FieldError, WorldError
 from planner.validation import check_number
 from sim.faults import Fault, check_robots, fault_from_data
 
-#: Video views: "top" (orthographic, drawn with OpenCV from the world and the poses; the default) or "3d" (TinyRenderer).
+#: Video views: "top" (orthographic, drawn with OpenCV from the world and the poses; the default) or "3d"
+#: (the TinyRenderer camera).
 VIEWS = ("top", "3d")
 #: Execution modes: "adg" (the dependency graph holds robots, the default) or "open" (each on its own clock).
 EXECUTION_MODES = ("adg", "open")
@@ -157,7 +158,7 @@ class ControllerConfig:
 
 @dataclass(frozen=True)
 class RenderConfig:
-    """Headless video at a fixed video rate: a top-down OpenCV drawing or TinyRenderer camera frames, with an overlay."""
+    """Headless video at a fixed video rate: a top-down OpenCV drawing or TinyRenderer frames, with an overlay."""
 
     view: str = "top"
     """"top": orthographic top-down view drawn with OpenCV (crisp, to scale, cheap); "3d": TinyRenderer camera."""

@@ -153,16 +153,20 @@ class VideoRenderer:
             return self.static.copy()
         return self._with_plans(self.camera.capture(self.client), self._plans)
 
-    def frame(self, t: float, poses: np.ndarray, seen: Observation | None = None) -> None:
-        """Render, annotate and write the frame for simulated time t [s]; poses is (n, 2+) robot centres [m],
-        seen the recorder's observation (headings, holds, near misses, contacts; None: robots only)."""
+    def draw(self, t: float, poses: np.ndarray, seen: Observation | None = None) -> np.ndarray:
+        """The annotated frame (BGR) for simulated time t [s]; poses is (n, 2+) robot centres [m], seen the
+        recorder's observation (headings, holds, near misses, contacts; None: robots only)."""
         image = self.picture()
         self._robots(image, np.asarray(poses, dtype=float), seen)
         if seen is not None:
             self._contacts(image, t, seen)
         self._banner(image, t, seen)
         image[self.config.height - self.legend_px:] = self.legend
-        self.writer.write(image)
+        return image
+
+    def frame(self, t: float, poses: np.ndarray, seen: Observation | None = None) -> None:
+        """Draw the frame for simulated time t [s] (see draw) and write it to the video."""
+        self.writer.write(self.draw(t, poses, seen))
         self.frames += 1
 
     def _robots(self, image: np.ndarray, poses: np.ndarray, seen: Observation | None) -> None:
@@ -180,6 +184,9 @@ class VideoRenderer:
             pts = (xy[:, None, :] + ring[None, :, :]).reshape(-1, 2)
             rings = self.project(np.c_[pts, np.full(len(pts), h)]).reshape(n, len(angles), 2)
             rad_px = np.abs(rings[:, :, 0] - centres[:, None, 0]).max(axis=1)
+        tips = None
+        if yaw is not None:
+            tips = self.project(np.c_[xy + r * np.c_[np.cos(yaw), np.sin(yaw)], np.full(n, h)])
         fs = self.font_scale
         for i in range(n):
             c = point(centres[i])
@@ -188,14 +195,13 @@ class VideoRenderer:
             if seen is not None and seen.near_miss[i]:
                 cv2.circle(image, c, int(round((rad + 3) * 16)), NEAR_MISS_BGR, 3, cv2.LINE_AA, SHIFT)
             if rings is None:
-                cv2.circle(image, c, int(round((rad + 0.5) * 16)), (0, 0, 0), 3, cv2.LINE_AA, SHIFT)
+                cv2.circle(image, c, int(round((rad + 0.5) * 16)), (0, 0, 0), 4, cv2.LINE_8, SHIFT)  # outline
                 cv2.circle(image, c, int(round(rad * 16)), color, 2, cv2.LINE_AA, SHIFT)
             else:
                 cv2.polylines(image, [fixed(rings[i])], True, (0, 0, 0), 3, cv2.LINE_AA, SHIFT)
                 cv2.polylines(image, [fixed(rings[i])], True, color, 2, cv2.LINE_AA, SHIFT)
-            if yaw is not None:
-                tip = self.project(np.array([[xy[i, 0] + r * math.cos(yaw[i]), xy[i, 1] + r * math.sin(yaw[i]), h]]))
-                cv2.line(image, c, point(tip[0]), color, 2, cv2.LINE_AA, SHIFT)
+            if tips is not None:
+                cv2.line(image, c, point(tips[i]), color, 2, cv2.LINE_AA, SHIFT)
             if seen is not None and seen.hold[i]:
                 _glyph(image, seen.hold[i], (int(centres[i][0]), int(centres[i][1])), max(3, int(rad * 0.7)))
             org = (int(centres[i][0] + rad + 2), int(centres[i][1] - rad))

@@ -1,7 +1,7 @@
 """The map import CLI: an occupancy-grid map to a world file.
 
     python -m planner.maps MAP [--resolution M] [--robots N --seed S | --scen FILE.scen --agents N]
-                           [--simplify TOL] [--radius R] [--unknown occupied|free] -o worlds/NAME.json
+                           [--simplify TOL] [--radius R] [--unknown occupied|free] [--no-crop] -o worlds/NAME.json
 
 Writes the world atomically and prints what the conversion found; bad input exits with status 2 and one message.
 """
@@ -51,6 +51,9 @@ def _parser() -> argparse.ArgumentParser:
                         f".map grids, capped at {PlannerSettings.safety_distance:g}; "
                         f"{PlannerSettings.safety_distance:g} otherwise)")
     p.add_argument("--name", default=d.name, help="world name (default: map-<map file stem>)")
+    p.add_argument("--no-crop", action="store_true",
+                   help="keep the whole map (default: crop the world to the free cells' bounding box plus one robot "
+                        "diameter, in the map's coordinates)")
     return p
 
 
@@ -74,7 +77,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             robots=ImportSettings.robots if args.robots is None else args.robots,
             seed=ImportSettings.seed if args.seed is None else args.seed,
             scen=args.scen, agents=args.agents, radius=args.radius, unknown=args.unknown,
-            safety_distance=args.safety_distance, name=args.name or output.stem,
+            safety_distance=args.safety_distance, name=args.name or output.stem, crop=not args.no_crop,
         )
     except FieldError as exc:  # a bad option: named as typed, for the map it was given with
         print(f"error: {WorldError(args.map, '--' + exc.where.replace('_', '-'), exc.problem)}", file=sys.stderr)
@@ -107,6 +110,7 @@ def summary(conversion: MapConversion, output: Path) -> str:
         f"map       {conversion.world.source}: {p.cols} x {p.rows} cells, {p.blocked_cells} blocked{unknown}, "
         f"{free} free",
         f"bounds    {list(w.bounds)} m",
+        f"crop      {'off (--no-crop): the whole map' if conversion.crop is None else conversion.crop.describe()}",
         f"contours  {p.outer_contours} outer, {counted(p.hole_contours, 'hole')} "
         f"({p.contour_points} traced lattice points)",
         f"vertices  {p.vertices_exact} exact -> {p.vertices_simplified} simplified (tolerance {p.tolerance:g} m) "

@@ -10,9 +10,10 @@ and the result is validated by planner.world like any world file. The CLI is pla
 from __future__ import annotations
 
 import logging
+import math
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -63,6 +64,9 @@ class ImportSettings:
     (resolution / 2 - radius) / 2, capped at the planner default; otherwise the planner default)."""
     name: str | None = None
     """World name (None: 'map-' + the map file's stem)."""
+    crop: bool = True
+    """Crop the world to the bounding box of the free cells plus one robot diameter (whole cells), keeping the
+    map's coordinates; False: the whole map."""
 
     def __post_init__(self) -> None:
         """Raises FieldError naming the field (the CLI turns it into a message naming the map and the option)."""
@@ -111,6 +115,71 @@ class MapPolygons:
 
 
 @dataclass(frozen=True)
+class Crop:
+    """The part of a map a world keeps: whole cells, rows counted from the top as in the file."""
+
+    rows: tuple[int, int]
+    """First row and the row after the last kept (0 is the top of the file)."""
+    cols: tuple[int, int]
+    """First column and the column after the last kept."""
+    margin_cells: int
+    """Cells kept around the free cells' bounding box: one robot diameter, rounded up to whole cells."""
+    full_bounds: tuple[float, float, float, float]
+    """The whole map's bounds [m]."""
+    bounds: tuple[float, float, float, float]
+    """The kept part's bounds [m], in the map's frame."""
+
+    @property
+    def cropped(self) -> bool:
+        """Whether anything was cut away."""
+        return self.bounds != self.full_bounds
+
+    def describe(self) -> str:
+        """One sentence for reports: what was kept, or that nothing was cut."""
+        if not self.cropped:
+            return "none (the free cells' bounding box plus one robot diameter is the whole map)"
+        (r0, r1), (c0, c1) = self.rows, self.cols
+        return (f"columns {c0}-{c1 - 1}, rows {r0}-{r1 - 1} (free cells' bounding box + {self.margin_cells} "
+                f"cells, >= one robot diameter): bounds {list(self.bounds)} m of the map's {list(self.full_bounds)} m")
+
+
+def crop_to_free(grid: OccupancyGrid, *, free: np.ndarray, margin: float) -> Crop:
+    """The crop that keeps every free cell and margin [m] around their bounding box (rounded up to whole
+    cells, within the map); free is the (rows, cols) bool of free cells (at least one).
+
+    >>> from planner.maps.readers import OccupancyGrid
+    >>> occupied = np.ones((6, 8), bool); occupied[2:4, 3:5] = False
+    >>> g = OccupancyGrid(occupied, np.zeros((6, 8), bool), 0.5, (-2.0, 3.0), "m.yaml", "ros")
+    >>> c = crop_to_free(g, free=~occupied, margin=0.6)
+    >>> c.rows, c.cols, c.margin_cells, c.bounds
+    ((0, 6), (1, 7), 2, (-1.5, 3.0, 1.5, 6.0))
+    """
+    rows, cols = grid.shape
+    res = grid.resolution
+    m = max(0, math.ceil(margin / res - 1e-9))
+    used_rows = np.flatnonzero(free.any(axis=1))
+    used_cols = np.flatnonzero(free.any(axis=0))
+    r0, r1 = max(0, int(used_rows[0]) - m), min(rows, int(used_rows[-1]) + 1 + m)
+    c0, c1 = max(0, int(used_cols[0]) - m), min(cols, int(used_cols[-1]) + 1 + m)
+    ox, oy = grid.origin
+    left, bottom = round(ox + c0 * res, COORD_DECIMALS), round(oy + (rows - r1) * res, COORD_DECIMALS)
+    bounds = (left, bottom, round(left + (c1 - c0) * res, COORD_DECIMALS),
+              round(bottom + (r1 - r0) * res, COORD_DECIMALS))
+    if (r0, r1, c0, c1) == (0, rows, 0, cols):
+        bounds = grid.bounds
+    return Crop(rows=(r0, r1), cols=(c0, c1), margin_cells=m, full_bounds=grid.bounds, bounds=bounds)
+
+
+def cropped_grid(grid: OccupancyGrid, crop: Crop) -> OccupancyGrid:
+    """The grid's kept cells, placed where they are in the map's frame."""
+    if not crop.cropped:
+        return grid
+    (r0, r1), (c0, c1) = crop.rows, crop.cols
+    return replace(grid, occupied=grid.occupied[r0:r1, c0:c1], unknown=grid.unknown[r0:r1, c0:c1],
+                   origin=(crop.bounds[0], crop.bounds[1]))
+
+
+@dataclass(frozen=True)
 class MapConversion:
     """A converted map: the validated world, its JSON form (with a description) and the figures."""
 
@@ -119,6 +188,8 @@ class MapConversion:
     polygons: MapPolygons
     robots_from: str
     """Where the robots came from (scenario lines or random seed), for messages."""
+    crop: Crop | None
+    """What the world keeps of the map (None: --no-crop, the whole map)."""
     seconds: float
     """Wall time of the whole conversion, validation included [s]."""
 
@@ -191,8 +262,10 @@ def convert_grid(grid: OccupancyGrid, settings: ImportSettings = ImportSettings(
         hint = " (unknown cells count as blocked; try --unknown free)" if grid.unknown.any() else ""
         raise WorldError(source, "", f"no free space: all {rows * cols} cells are blocked{hint}")
     tolerance = default_tolerance(grid) if settings.simplify is None else float(settings.simplify)
-    polys = polygonize_grid(grid, tolerance=tolerance, unknown_is_occupied=unknown_is_occupied)
-    bounds = grid.bounds
+    crop = crop_to_free(grid, free=~blocked, margin=2 * settings.radius) if settings.crop else None
+    kept = grid if crop is None else cropped_grid(grid, crop)
+    polys = polygonize_grid(kept, tolerance=tolerance, unknown_is_occupied=unknown_is_occupied)
+    bounds = kept.bounds
 
     if settings.scen is not None:
         if settings.radius >= grid.resolution / 2:
@@ -216,7 +289,7 @@ def convert_grid(grid: OccupancyGrid, settings: ImportSettings = ImportSettings(
         safety = PlannerSettings.safety_distance
     planner_settings = PlannerSettings(safety_distance=round(safety, COORD_DECIMALS), adaptive_safety_distance=True)
     name = settings.name or f"map-{Path(source).stem}"
-    description = describe(grid, polys, robots_from, settings.radius, safety, command)
+    description = describe(grid, polys, robots_from, settings.radius, safety, command, crop=crop)
     data: dict[str, Any] = {
         "name": name,
         "description": description,
@@ -232,7 +305,7 @@ def convert_grid(grid: OccupancyGrid, settings: ImportSettings = ImportSettings(
              "vertices %d exact, %d simplified, %d in %d obstacles",
              source, rows * cols, polys.blocked_cells, polys.outer_contours, polys.hole_contours, polys.vertices_exact,
              polys.vertices_simplified, polys.vertices_world, len(polys.obstacles))
-    return MapConversion(world=world, data=data, polygons=polys, robots_from=robots_from,
+    return MapConversion(world=world, data=data, polygons=polys, robots_from=robots_from, crop=crop,
                          seconds=time.perf_counter() - started)
 
 
@@ -242,14 +315,22 @@ def world_from_map(path: str | Path, settings: ImportSettings = ImportSettings()
 
 
 def describe(grid: OccupancyGrid, polys: MapPolygons, robots_from: str, radius: float, safety: float,
-             command: str | None) -> str:
-    """One paragraph for the world's description: origin, cells, contours, vertices, robots, the command."""
+             command: str | None, *, crop: Crop | None = None) -> str:
+    """One paragraph for the world's description: origin, cells, crop, contours, vertices, robots, the command.
+
+    The counts after the crop sentence are of the kept cells; a map the crop leaves whole reads as before."""
     unknown = f", {polys.unknown_cells} unknown" if polys.unknown_cells else ""
+    rows, cols = grid.shape
+    counts = f"{polys.blocked_cells} blocked{unknown}"
+    cropped = ""
+    if crop is not None and crop.cropped:
+        cropped = f"Cropped to {crop.describe()}; the kept {polys.cols} x {polys.rows} cells: {counts}. "
+        counts = "cropped below"
     text = (
-        f"Converted from {Path(grid.source).name} ({grid.kind}): {polys.cols} x {polys.rows} cells of "
-        f"{grid.resolution:g} m, {polys.blocked_cells} blocked{unknown}; map row 0 is the top (y up in the world), "
+        f"Converted from {Path(grid.source).name} ({grid.kind}): {cols} x {rows} cells of "
+        f"{grid.resolution:g} m, {counts}; map row 0 is the top (y up in the world), "
         f"bottom-left corner at ({grid.origin[0]:g}, {grid.origin[1]:g}) m. "
-        f"OpenCV contours: {polys.outer_contours} outer, {counted(polys.hole_contours, 'hole')}; "
+        f"{cropped}OpenCV contours: {polys.outer_contours} outer, {counted(polys.hole_contours, 'hole')}; "
         f"vertices {polys.vertices_exact} exact, {polys.vertices_simplified} after outward simplification "
         f"(tolerance {polys.tolerance:g} m), {polys.vertices_world} in {len(polys.obstacles)} hole-free obstacles. "
         f"Robots: {robots_from}, radius {radius:g} m; OCA safety distance {safety:g} m (adaptive)."
