@@ -203,7 +203,8 @@ class VideoRenderer:
             if tips is not None:
                 cv2.line(image, c, point(tips[i]), color, 2, cv2.LINE_AA, SHIFT)
             if seen is not None and seen.hold[i]:
-                _glyph(image, seen.hold[i], (int(centres[i][0]), int(centres[i][1])), max(3, int(rad * 0.7)))
+                at = (int(round(centres[i][0])), int(round(centres[i][1])))
+                _glyph(image, seen.hold[i], at, max(2, int(rad * 0.5)))  # inside the footprint ring
             org = (int(centres[i][0] + rad + 2), int(centres[i][1] - rad))
             cv2.putText(image, self.ids[i], org, cv2.FONT_HERSHEY_SIMPLEX, fs, (0, 0, 0), 3, cv2.LINE_AA)
             cv2.putText(image, self.ids[i], org, cv2.FONT_HERSHEY_SIMPLEX, fs, (255, 255, 255), 1, cv2.LINE_AA)

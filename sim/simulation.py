@@ -278,6 +278,8 @@ def simulate(world, plan: FleetPlan, *, config: SimConfig | None = None, seed: i
                 progress(t)
             if all(c.done for c in controllers) and monitor.arrivals.all_reached_goal():
                 break
+        if record and recorder.due(t, dt):  # the final state, when it falls on the record's clock
+            recorder.record(observe(t, states))
         if renderer is not None:
             renderer.frame(t, poses, observe(t, states))  # the final state
         sim_time = step * dt
