@@ -176,8 +176,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             changes["time_limit_s"] = args.time_limit
         if args.execution is not None:
             changes["execution"] = args.execution
+        base = sim_config(world)  # a bad "sim" section is the world's error (WorldError naming sim.<field>)
         try:
-            config = sim_config(world).with_changes(**changes)
+            config = base.with_changes(**changes)
         except ValueError as exc:
             raise UsageError(f"bad option: {exc}") from None
         faults = list(config.execution.faults) + [_cli_fault(text) for text in args.fault]

@@ -304,3 +304,16 @@ def test_clean_run_has_no_red_pixels_and_shows_every_robot(tmp_path):
         ring = [first[int(round(cy - rad * math.sin(a))), int(round(cx + rad * math.cos(a)))].astype(int)
                 for a in np.linspace(0, 2 * math.pi, 12, endpoint=False)]
         assert sum(np.abs(px - color).max() <= 60 for px in ring) >= 7, plan.robots[i].id
+
+
+def test_bad_view_and_trace_folder_exit_2(tmp_path, capsys):
+    world = tmp_path / "room.json"
+    world.write_text(json.dumps(ROOM))
+    assert run.main([str(world), "--view", "side", "--no-video"]) == 2
+    assert "argument --view: invalid choice: 'side'" in capsys.readouterr().err
+    assert run.main([str(world), "--no-video", "--out", str(tmp_path / "o"), "--trace", str(tmp_path)]) == 2
+    assert capsys.readouterr().err == f"error: --trace: {tmp_path} is a folder; expected a file such as run.csv\n"
+    world.write_text(json.dumps({**ROOM, "sim": {"view": "side"}}))
+    assert run.main([str(world), "--no-video"]) == 2
+    assert capsys.readouterr().err == f"error: {world}: sim.view: must be one of top, 3d, got 'side'\n"
+    assert not (tmp_path / "o").exists()
