@@ -296,10 +296,13 @@ def _glyph(image: np.ndarray, kind: str, c: tuple[int, int], size: int) -> None:
 
 
 def video_to_gif(video: str | Path, gif: str | Path, *, start_s: float = 0.0, duration_s: float = 12.0,
-                 fps: float = 10.0, width: int = 480, speed: float = 1.0) -> int:
+                 fps: float = 10.0, width: int = 480, speed: float = 1.0, colors: int | None = None) -> int:
     """Write a GIF excerpt of an mp4 (OpenCV's animation writer); returns the number of frames written.
 
-    fps frames per second of the video are kept, shown speed times faster than real time.
+    fps frames per second of the video are kept, shown speed times faster than real time. colors, when given
+    (2-256), maps every frame to one shared palette of that many colours without dithering (Pillow, which
+    matplotlib brings): flat drawings such as the top view then lose the video's compression noise and
+    the GIF shrinks several times.
     """
     cap = cv2.VideoCapture(str(video))
     if not cap.isOpened():
@@ -323,9 +326,30 @@ def video_to_gif(video: str | Path, gif: str | Path, *, start_s: float = 0.0, du
         cap.release()
     if not frames:
         raise VideoError(f"{video}: no frames between {start_s} s and {start_s + duration_s} s")
+    delay = max(20, int(round(1000 * every / src_fps / speed)))
+    if colors is not None:
+        _write_paletted_gif(gif, frames, colors=colors, delay_ms=delay)
+        return len(frames)
     animation = cv2.Animation()
     animation.frames = frames
-    animation.durations = [max(20, int(round(1000 * every / src_fps / speed)))] * len(frames)
+    animation.durations = [delay] * len(frames)
     if not cv2.imwriteanimation(str(gif), animation):
         raise VideoError(f"{gif}: OpenCV cannot write the GIF")
     return len(frames)
+
+
+def _write_paletted_gif(gif: str | Path, frames: list[np.ndarray], *, colors: int, delay_ms: int) -> None:
+    """frames (BGR) as a looping GIF with one palette of colors colours (octree over a montage of 8 frames)."""
+    from PIL import Image  # Pillow: a dependency of matplotlib
+
+    if not 2 <= colors <= 256:
+        raise VideoError(f"{gif}: colors must be between 2 and 256, got {colors}")
+    images = [Image.fromarray(cv2.cvtColor(f, cv2.COLOR_BGR2RGB)) for f in frames]
+    montage = Image.fromarray(np.concatenate([np.asarray(im) for im in images[::max(1, len(images) // 8)]]))
+    palette = montage.quantize(min(colors, 255), method=Image.Quantize.FASTOCTREE)
+    paletted = [im.quantize(palette=palette, dither=Image.Dither.NONE) for im in images]
+    try:
+        paletted[0].save(str(gif), format="GIF", save_all=True, append_images=paletted[1:], duration=delay_ms,
+                         loop=0, optimize=True)
+    except OSError as exc:
+        raise VideoError(f"{gif}: cannot write the GIF: {exc}") from None

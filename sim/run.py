@@ -1,4 +1,4 @@
-"""CLI: plan a world's fleet, simulate it in PyBullet, check it, and write metrics.json and a video.
+"""CLI: plan a world's fleet, simulate it in PyBullet, check it, and write metrics.json, run.png and a video.
 
     python -m sim.run WORLD [--algorithm vg|ca|oca] [--out DIR] [--no-video] [--video FILE] [--view top|3d]
                             [--fps N] [--size WxH] [--seed N] [--time-limit S] [--no-figure] [--trace FILE.csv]

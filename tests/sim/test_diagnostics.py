@@ -317,3 +317,21 @@ def test_bad_view_and_trace_folder_exit_2(tmp_path, capsys):
     assert run.main([str(world), "--no-video"]) == 2
     assert capsys.readouterr().err == f"error: {world}: sim.view: must be one of top, 3d, got 'side'\n"
     assert not (tmp_path / "o").exists()
+
+
+def test_gif_with_one_shared_palette(tmp_path):
+    from PIL import Image
+
+    from sim.render import video_to_gif
+
+    video = tmp_path / "c.mp4"
+    writer = cv2.VideoWriter(str(video), cv2.VideoWriter_fourcc(*"mp4v"), 10.0, (160, 120))
+    for k in range(20):
+        image = np.full((120, 160, 3), 236, np.uint8)
+        cv2.circle(image, (20 + 6 * k, 60), 10, (200, 80, 20), -1)
+        writer.write(image)
+    writer.release()
+    assert video_to_gif(video, tmp_path / "c.gif", duration_s=2.0, fps=5, width=80, colors=16) == 10
+    gif = Image.open(tmp_path / "c.gif")
+    assert (gif.n_frames, gif.size, gif.info["duration"]) == (10, (80, 60), 200)
+    assert len(gif.convert("RGB").getcolors(256)) <= 16
