@@ -26,7 +26,6 @@ Definitions (documented in the README):
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
@@ -177,11 +176,3 @@ class Recorder:
             gap_robot=stack("gap_robot"), deviation=stack("deviation"), radius=self.radius,
             safety_distance=self.safety_distance)
 
-
-def planar_speed(linear_velocity: Sequence[float]) -> float:
-    """|(vx, vy)| [m/s] of a base velocity.
-
-    >>> planar_speed((3.0, 4.0, 9.0))
-    5.0
-    """
-    return math.hypot(linear_velocity[0], linear_velocity[1])
