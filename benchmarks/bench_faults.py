@@ -8,7 +8,9 @@ thirds of that robot's planned arrival (while it is on its way). Each stall is s
 execution (every robot on its own clock: the baseline) and ``adg`` (the dependency graph). Reported per fleet
 and mode: the runs with contacts, the runs that passed, and the makespan increase (latest actual arrival) over
 the nominal run of the same mode, mean and maximum, with the share of runs whose increase stays at or below
-the stall. Also the time to build the dependency graph for 50 robots (median of 5).
+the stall (and at or below the stall + 1 s, the cost of one stop and start at 1 m/s and 1 m/s^2), then every
+adg run that failed with its first failure. Also the time to build the dependency graph for 50 robots
+(median of 5).
 """
 
 from __future__ import annotations
@@ -41,6 +43,7 @@ def _run(job: tuple[Any, Any, str, Fault | None]) -> dict[str, Any]:
     arrivals = [r.arrival_time_s for r in result.robots]
     return {"world": world.name, "mode": mode, "fault": None if fault is None else fault.spec(),
             "contacts": result.robot_obstacle_contacts + result.robot_robot_contacts, "passed": result.passed,
+            "failure": result.failures[0] if result.failures else "",
             "makespan": max(arrivals) if all(a is not None for a in arrivals) else None}
 
 
@@ -78,6 +81,7 @@ def summarise(rows: list[dict[str, Any]], stall: float) -> list[dict[str, Any]]:
                 "mean_increase_s": statistics.fmean(rises) if rises else None,
                 "max_increase_s": max(rises) if rises else None,
                 "within_stall": f"{sum(x <= stall + 1e-9 for x in rises)}/{len(rises)}",
+                "within_stall_1s": f"{sum(x <= stall + 1.0 + 1e-9 for x in rises)}/{len(rises)}",
             })
     return out
 
@@ -110,6 +114,9 @@ def main(argv: list[str] | None = None) -> int:
         rows = list(pool.map(_run, jobs, chunksize=1))
     print(format_table(summarise(rows, args.stall), f"Single-robot stalls of {args.stall:g} s "
                                                     f"({time.perf_counter() - started:.0f} s wall)"))
+    failed = [{"world": r["world"], "mode": r["mode"], "fault": r["fault"], "failure": r["failure"][:90]}
+              for r in rows if r["mode"] == "adg" and not r["passed"]]
+    print(format_table(failed, "adg runs that failed, and why"))
     print(format_table([graph_build_time()], "Dependency graph build"))
     return 0
 
