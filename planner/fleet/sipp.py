@@ -20,7 +20,7 @@ from __future__ import annotations
 import heapq
 import itertools
 import math
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, replace
 from typing import NamedTuple
 
@@ -28,7 +28,7 @@ import networkx as nx
 import numpy as np
 
 from planner.fleet.roadmap import Roadmap
-from planner.fleet.schedule import ScheduleSettings, move_duration, turn_duration, wrap_angle
+from planner.fleet.schedule import ScheduleSettings, move_duration, profile_durations, turn_duration, wrap_angle
 from planner.fleet.traffic import Traffic
 from planner.fleet.window_cache import WindowCache
 from planner.fleet.windows import earliest_outside, safe_intervals
@@ -37,6 +37,10 @@ from planner.world import RobotModel
 
 #: States expanded before the search gives up.
 MAX_EXPANSIONS = 20000
+#: Moves of one expanded state solved together against the traffic when the first of them is popped.
+EDGE_BATCH = 16
+#: Heuristics (one per robot's goal and own nodes) memoised per planner.
+HEURISTIC_MEMO = 256
 
 
 @dataclass(frozen=True)
@@ -64,17 +68,28 @@ class Visit(NamedTuple):
     departure: float
 
 
-class _Entry(NamedTuple):
-    """A heap entry, ordered by f = arrival + heuristic [s], then arrival [s], then push order (unique)."""
+class OutEdges(NamedTuple):
+    """The drives out of one node in one search: target nodes, drive times [s], headings [rad], and drive time
+    plus the target's heuristic [s]."""
 
-    f: float
-    arrival: float
-    tie: int
+    nbrs: np.ndarray
+    durations: np.ndarray
+    headings: np.ndarray
+    cost: np.ndarray
+
+
+class Pending(NamedTuple):
+    """An expanded state whose moves wait in the heap, one at a time: rank orders its OutEdges by optimistic
+    f [s] (f, ascending); heading [rad] on arrival, moved [s] driving and turning so far, end [s] of its safe
+    interval."""
+
     state: State
+    arrival: float
+    heading: float | None
     moved: float
-    """Time [s] spent driving and turning so far (the rest is waiting)."""
-    parent: State | None
-    departure: float
+    end: float
+    rank: np.ndarray
+    f: np.ndarray
 
 
 class SafeIntervalPlanner:
@@ -96,6 +111,8 @@ class SafeIntervalPlanner:
             for v, w in nbrs.items():
                 if u < v:
                     self._graph.add_edge(u, v, time=move_duration((0.0, 0.0), (w, 0.0), model))
+        self._h_memo: dict[tuple, dict[int, float]] = {}
+        self._static: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
 
     def plan(self, start: Point2, goal: Point2, *, start_heading: float | None, extra: np.ndarray | None = None,
              legs: Sequence[tuple[Point2, Point2]] = (), max_wait: float = math.inf, max_arrival: float = math.inf,
@@ -122,7 +139,8 @@ class SafeIntervalPlanner:
             if ia != ib and w > 0:
                 rm.adjacency[ia][ib] = rm.adjacency[ib][ia] = w
         try:
-            route = self._search(rm, src, dst, start_heading, max_wait, max_arrival, max_expansions)
+            key = (src, dst, rm.points[self.static:].tobytes(), tuple(map(tuple, legs)))
+            route = self._search(rm, src, dst, start_heading, max_wait, max_arrival, max_expansions, key)
         finally:
             self.windows.forget()
         if route is not None:  # the exact start and goal, not a roadmap node within 1e-9 m of them
@@ -137,29 +155,86 @@ class SafeIntervalPlanner:
             memo[node] = safe_intervals(*self.windows.node_windows(rm, node))
         return memo[node]
 
-    def _heuristic(self, rm: Roadmap, dst: int) -> dict[int, float]:
-        """Fastest roadmap time [s] from each node to dst (rest-to-rest drives, no turns): consistent for A*."""
+    def _heuristic(self, rm: Roadmap, dst: int, key: tuple | None = None) -> dict[int, float]:
+        """Fastest roadmap time [s] from each node to dst (rest-to-rest drives, no turns): consistent for A*.
+
+        A reverse Dijkstra from the goal over the roadmap with this robot's nodes; key (the robot's own nodes and
+        legs) memoises it, as a robot is searched again with the same nodes (lower bound, prioritised pass, local
+        search)."""
+        if key is not None and key in self._h_memo:
+            return self._h_memo[key]
         g, base = self._graph, self.static
         added = [(u, v) for u in range(base, len(rm)) for v in rm.adjacency[u] if not g.has_edge(u, v)]
         for u, v in added:
             g.add_edge(u, v, time=move_duration((0.0, 0.0), (rm.adjacency[u][v], 0.0), self.model))
         try:
-            return nx.single_source_dijkstra_path_length(g, dst, weight="time")
+            h = nx.single_source_dijkstra_path_length(g, dst, weight="time")
         finally:
             g.remove_nodes_from([n for n in range(base, len(rm)) if n in g])
+        if key is not None:
+            if len(self._h_memo) >= HEURISTIC_MEMO:
+                self._h_memo.pop(next(iter(self._h_memo)))
+            self._h_memo[key] = h
+        return h
+
+    def _out_edges(self, rm: Roadmap, node: int, h: np.ndarray, memo: dict[int, OutEdges]) -> OutEdges:
+        """The drives out of node to the nodes that reach the goal (h [s] finite), as arrays (memoised for one
+        search; a shared roadmap node's drives to shared nodes are kept across searches)."""
+        out = memo.get(node)
+        if out is None:
+            if node < self.static:
+                ids, durations, headings = self._static_out(node)
+                more = sorted(rm.adjacency[node].keys() - self.roadmap.adjacency[node].keys())
+            else:
+                ids, durations, headings = (np.zeros(0, dtype=int), np.zeros(0), np.zeros(0))
+                more = sorted(rm.adjacency[node])
+            if more:
+                ids = np.concatenate([ids, np.asarray(more, dtype=int)])
+                durations = np.concatenate([durations, [self._duration(rm, node, v) for v in more]])
+                d = rm.points[more] - rm.points[node]
+                headings = np.concatenate([headings, np.arctan2(d[:, 1], d[:, 0])])
+            cost = durations + h[ids]
+            keep = np.isfinite(cost)
+            out = memo[node] = OutEdges(ids[keep], durations[keep], headings[keep], cost[keep])
+        return out
+
+    def _static_out(self, node: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Targets, drive times [s] and headings [rad] of the shared roadmap's drives out of node (cached)."""
+        got = self._static.get(node)
+        if got is None:
+            rm = self.roadmap
+            nbrs = sorted(rm.adjacency[node])
+            ids = np.asarray(nbrs, dtype=int)
+            durations = np.asarray([self._duration(rm, node, v) for v in nbrs], dtype=float)
+            d = rm.points[ids].reshape(-1, 2) - rm.points[node]
+            got = self._static[node] = (ids, durations, np.arctan2(d[:, 1], d[:, 0]))
+        return got
+
+    def _duration(self, rm: Roadmap, u: int, v: int) -> float:
+        """The rest-to-rest drive time [s] u -> v (the same number as WindowCache.drive(...).duration)."""
+        return move_duration(tuple(rm.points[u]), tuple(rm.points[v]), self.model)
 
     def _search(self, rm: Roadmap, src: int, dst: int, start_heading: float | None, max_wait: float,
-                max_arrival: float = math.inf, max_expansions: int = MAX_EXPANSIONS) -> TimedRoute | None:
-        h = self._heuristic(rm, dst)
+                max_arrival: float = math.inf, max_expansions: int = MAX_EXPANSIONS,
+                key: tuple | None = None) -> TimedRoute | None:
+        """A* with lazy edges: an expanded state's moves enter the heap one at a time, cheapest optimistic f
+        (arrival + turn + drive + heuristic, no traffic) first, and a move's departure windows and its target's
+        safe intervals are solved only when it is popped. Its real successors' f are never below the optimistic
+        one, so states still leave the heap in f order and the first goal state popped is the earliest."""
+        h = self._heuristic(rm, dst, key)
         if src not in h or h[src] > max_arrival + 1e-9:
             return None
+        hvec = np.full(len(rm), math.inf)
+        hvec[list(h)] = list(h.values())
         memo: dict[int, list[tuple[float, float]]] = {}
+        outs: dict[int, OutEdges] = {}
         start_iv = self._intervals(rm, src, memo)
         if not start_iv or start_iv[0][0] > 0.0:
             return None
         model, turning = self.model, self.settings.turn_in_place
+        rate, accel = model.max_angular_speed, model.max_angular_acceleration
         counter = itertools.count()
-        heap: list[_Entry] = [_Entry(h[src], 0.0, next(counter), State(src, 0, -1), 0.0, None, 0.0)]
+        heap: list[tuple] = [(h[src], 0.0, next(counter), State(src, 0, -1), 0.0, None, 0.0)]
         closed: set[State] = set()
         reached: dict[tuple[int, int], list[tuple[float, float | None]]] = {}  # (node, interval): (arrival, heading)
         visits: dict[State, Visit] = {}
@@ -171,7 +246,11 @@ class SafeIntervalPlanner:
             return turn_duration(wrap_angle(b - a), model)
 
         while heap and expansions < max_expansions:
-            _, arrival, _, key, moved, from_key, depart = heapq.heappop(heap)
+            entry = heapq.heappop(heap)
+            if len(entry) == 5:  # a lazy move: (f, arrival, tie, Pending, rank)
+                self._relax(rm, entry[3], entry[4], heap, counter, h, memo, outs, closed, max_wait, max_arrival)
+                continue
+            _, arrival, _, key, moved, from_key, depart = entry
             if key in closed:
                 continue
             node, iv, prev = key
@@ -187,35 +266,66 @@ class SafeIntervalPlanner:
             end = self._intervals(rm, node, memo)[iv][1]
             if node == dst and not math.isfinite(end):
                 return self._route(rm, key, visits, start_heading)
-            nbrs = [v for v in rm.adjacency[node] if v in h]
-            self.windows.prepare_nodes(rm, [v for v in nbrs if v not in memo])
-            self.windows.prepare_edges(rm, node, nbrs)
-            for nbr in nbrs:
-                move = self.windows.drive(rm, node, nbr)
-                duration = move.duration
-                ready = arrival + turn(heading, move.heading)
-                if ready > end:
-                    continue
-                wlo, whi = self.windows.departures(node, nbr)
-                for j, (s, e) in enumerate(self._intervals(rm, nbr, memo)):
-                    if s - duration > end:
-                        break
-                    lo_d = max(ready, s - duration)
-                    hi_d = min(end, e - duration)
-                    if lo_d > hi_d:
-                        continue
-                    state = State(nbr, j, node)
-                    if state in closed:
-                        continue
-                    lo_d = earliest_outside(wlo, whi, lo_d, hi_d)
-                    if lo_d is None:
-                        continue
-                    arr = lo_d + duration
-                    mv = moved + (ready - arrival) + duration
-                    if arr - mv > max_wait + 1e-9 or arr + h[nbr] > max_arrival + 1e-9:
-                        continue
-                    heapq.heappush(heap, _Entry(arr + h[nbr], arr, next(counter), state, mv, key, lo_d))
+            out = self._out_edges(rm, node, hvec, outs)
+            if not len(out.nbrs):
+                continue
+            if turning and heading is not None:
+                turns = profile_durations(np.abs((out.headings - heading + math.pi) % (2.0 * math.pi) - math.pi),
+                                          rate, accel)
+            else:
+                turns = np.zeros(len(out.nbrs))
+            ready = arrival + turns
+            f = ready + out.cost
+            ok = (ready <= end + 1e-9) & (f <= max_arrival + 1e-9)
+            rank = np.nonzero(ok)[0]
+            if not len(rank):
+                continue
+            rank = rank[np.argsort(f[rank], kind="stable")]
+            pending = Pending(key, arrival, heading, moved, end, rank, f[rank])
+            heapq.heappush(heap, (float(pending.f[0]) - 1e-9, arrival, next(counter), pending, 0))
         return None
+
+    def _relax(self, rm: Roadmap, pending: Pending, k: int, heap: list, counter: Iterator[int], h: dict[int, float],
+               memo: dict[int, list[tuple[float, float]]], outs: dict[int, OutEdges], closed: set[State],
+               max_wait: float, max_arrival: float) -> None:
+        """Solve the pending state's k-th cheapest move against the traffic (its real successors into the heap)
+        and put its next move in line."""
+        if k + 1 < len(pending.rank):
+            heapq.heappush(heap, (float(pending.f[k + 1]) - 1e-9, pending.arrival, next(counter), pending, k + 1))
+        key, arrival, end = pending.state, pending.arrival, pending.end
+        node = key.node
+        out = outs[node]
+        e = int(pending.rank[k])
+        nbr = int(out.nbrs[e])
+        move = self.windows.drive(rm, node, nbr)
+        duration = move.duration
+        turning = self.settings.turn_in_place and pending.heading is not None
+        ready = arrival + (turn_duration(wrap_angle(move.heading - pending.heading), self.model) if turning else 0.0)
+        if ready > end:
+            return
+        if k % EDGE_BATCH == 0:  # solve this move and the next few of the same state in one vectorised pass
+            batch = out.nbrs[pending.rank[k:k + EDGE_BATCH]].tolist()
+            self.windows.prepare_nodes(rm, [v for v in batch if v not in memo])
+            self.windows.prepare_edges(rm, node, batch)
+        wlo, whi = self.windows.departures(node, nbr)
+        for j, (s, e_) in enumerate(self._intervals(rm, nbr, memo)):
+            if s - duration > end:
+                break
+            lo_d = max(ready, s - duration)
+            hi_d = min(end, e_ - duration)
+            if lo_d > hi_d:
+                continue
+            state = State(nbr, j, node)
+            if state in closed:
+                continue
+            lo_d = earliest_outside(wlo, whi, lo_d, hi_d)
+            if lo_d is None:
+                continue
+            arr = lo_d + duration
+            mv = pending.moved + (ready - arrival) + duration
+            if arr - mv > max_wait + 1e-9 or arr + h[nbr] > max_arrival + 1e-9:
+                continue
+            heapq.heappush(heap, (arr + h[nbr], arr, next(counter), state, mv, key, lo_d))
 
     def _route(self, rm: Roadmap, key: State, visits: dict[State, Visit], start_heading: float | None) -> TimedRoute:
         chain: list[tuple[int, Visit]] = []  # (node, how it was reached), from the start
