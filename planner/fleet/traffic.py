@@ -31,6 +31,7 @@ class Traffic:
         """Indices (into ids) of committed trajectories taken out again (the local search re-plans them): their
         pieces stay indexed, so windows cached against them stay valid, but no check counts them."""
         self._dead = np.zeros(0, dtype=bool)
+        self._envelopes: tuple[np.ndarray, np.ndarray] | None = None
 
     def add(self, plan: RobotPlan) -> int:
         """Commit one more trajectory; its index (into ids)."""
@@ -39,6 +40,7 @@ class Traffic:
         self._dead = np.append(self._dead, False)
         self._pieces = None
         self._tree = None
+        self._envelopes = None
         return len(self.ids) - 1
 
     def hide(self, indices: Iterable[int]) -> None:
@@ -64,6 +66,14 @@ class Traffic:
             self._pieces = Pieces.concat(self._parts)
             self._tree = shapely.STRtree(self._pieces.geometries()) if len(self._pieces) else None
         return self._pieces
+
+    @property
+    def envelopes(self) -> tuple[np.ndarray, np.ndarray]:
+        """Lower and upper corners (n, 2) [m] of every committed piece's swept segment (built with the pieces)."""
+        if self._envelopes is None or len(self._envelopes[0]) != len(self.pieces):
+            pieces = self.pieces
+            self._envelopes = (np.minimum(pieces.p0, pieces.p1), np.maximum(pieces.p0, pieces.p1))
+        return self._envelopes
 
     @property
     def tree(self) -> shapely.STRtree | None:

@@ -137,18 +137,19 @@ class WindowCache:
         move = self._moves.get(key)
         if move is None:
             a, b = rm.points[u], rm.points[v]
-            length = float(np.linalg.norm(b - a))
+            ax, ay = a.tolist()
+            bx, by = b.tolist()
+            length = math.hypot(bx - ax, by - ay)
             marks = ramp_breakpoints(length, self.model.max_speed, self.model.max_acceleration,
                                      self.settings.ramp_pieces)
-            total = move_duration(tuple(a), tuple(b), self.model)
+            total = move_duration((ax, ay), (bx, by), self.model)
             s = np.asarray([0.0] + [m for m, _ in marks] + [length])
             t = np.asarray([0.0] + [m for _, m in marks] + [total])
-            unit = (b - a) / length
+            unit = np.asarray([(bx - ax) / length, (by - ay) / length])
             pts = a[None, :] + s[:, None] * unit[None, :]
-            dt = np.diff(t)
+            dt = t[1:] - t[:-1]
             vel = (pts[1:] - pts[:-1]) / dt[:, None]
-            move = self._moves[key] = Drive(pts[:-1], vel, t[:-1], dt, total,
-                                            math.atan2(float(unit[1]), float(unit[0])))
+            move = self._moves[key] = Drive(pts[:-1], vel, t[:-1], dt, total, math.atan2(unit[1], unit[0]))
             if u >= self.static or v >= self.static:
                 self._own_moves.append(key)
         return move
@@ -193,7 +194,7 @@ class WindowCache:
         if total:  # and per pair of pieces, by envelopes: a far pair has no window whatever the departure
             b = a + w * h[:, None]
             my_lo, my_hi = np.minimum(a, b) - self.allowed, np.maximum(a, b) + self.allowed
-            their_lo, their_hi = np.minimum(pieces.p0, pieces.p1), np.maximum(pieces.p0, pieces.p1)
+            their_lo, their_hi = self.traffic.envelopes
             near = np.all((my_lo[mine] <= their_hi[theirs]) & (their_lo[theirs] <= my_hi[mine]), axis=1)
             mine, theirs, owner = mine[near], theirs[near], owner[near]
         lo, hi = departure_windows(a[mine], w[mine], s0[mine], h[mine], pieces.p0[theirs], pieces.v[theirs],
