@@ -1,16 +1,22 @@
-"""Fleet benchmark: seeded warehouse fleets of 10, 20, 50 robots, planned and separated, against the lower bound."""
+"""Fleet benchmark: seeded warehouse fleets of 10, 20, 50 robots, and the first N agents of the vendored MAPF
+warehouse scenario, planned and separated, against the lower bound; each plan also checked by sampling."""
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Sequence
 from dataclasses import replace
+from pathlib import Path
 from typing import Any
 
+import numpy as np
 from text_tables import format_table
 
 from planner.fleet import plan_fleet
+from planner.fleet.conflicts import find_conflicts
 from planner.fleet.schedule import ScheduleSettings
+from planner.maps.convert import ImportSettings, convert_map
 from planner.scenarios import warehouse
 from planner.world import World
 
@@ -25,6 +31,8 @@ def fleet_row(world: World, *, algorithm: str | None = None, improve_iterations:
     plan = plan_fleet(world, algorithm=algorithm)
     elapsed = time.perf_counter() - started
     m = plan.metrics
+    settings = plan.schedule
+    allowed = settings.allowed_distance(world.robot.radius)
     return {
         "world": world.name, "algorithm": plan.algorithm, "robots": m["robots"],
         "time_s": round(elapsed, 3), "paths_s": round(m["planning_time_s"], 3),
@@ -37,7 +45,42 @@ def fleet_row(world: World, *, algorithm: str | None = None, improve_iterations:
         "waiting_s": round(m["total_waiting_s"], 2), "corrections": m["corrections"],
         "orders": m["priority_orders_tried"],
         "lns": f'{m["improvements"]}/{m["improve_iterations"]}',
+        "exact_conflicts": len(find_conflicts(plan.robots, world.robot.radius, settings.margin)),
+        "sampled_gap_m": round(sampled_min_distance(plan.robots) - allowed, 4),
     }
+
+
+def sampled_min_distance(robots, dt: float = 0.01) -> float:
+    """The independent check: the smallest centre distance [m] of any pair, sampled every dt [s] until all are
+    parked (+1 s), each parked at its start before its first time and at its goal after its last."""
+    end = max(r.times[-1] for r in robots) + 1.0
+    t = np.arange(0.0, end + dt, dt)
+    pos = np.stack([np.stack([np.interp(t, r.times, [p[0] for p in r.path]),
+                              np.interp(t, r.times, [p[1] for p in r.path])], axis=1) for r in robots])
+    smallest = math.inf
+    for i in range(len(robots) - 1):
+        smallest = min(smallest, float(np.sqrt(((pos[i + 1:] - pos[i][None]) ** 2).sum(axis=2).min())))
+    return smallest
+
+
+MAPF_DIR = Path(__file__).resolve().parents[1] / "worlds" / "maps" / "mapf"
+MAPF_MAP = "warehouse-10-20-10-2-1"
+
+
+def mapf_world(agents: int, *, mapf_dir: Path = MAPF_DIR) -> World:
+    """The vendored MAPF warehouse with the first agents of its random-1 scenario (as python -m planner.maps)."""
+    settings = ImportSettings(scen=str(mapf_dir / f"{MAPF_MAP}-random-1.scen"), agents=agents,
+                              name=f"mapf-{MAPF_MAP}-{agents}")
+    return convert_map(mapf_dir / f"{MAPF_MAP}.map", settings).world
+
+
+def mapf_benchmark(rows: list[dict[str, Any]] | None = None, *, sizes: Sequence[int] = (50, 100, 200),
+                   algorithm: str | None = None) -> list[dict[str, Any]]:
+    """Benchmark rows for the MAPF warehouse's first N agents, for each N (the world's own planner: OCA)."""
+    out = rows if rows is not None else []
+    for n in sizes:
+        out.append(fleet_row(mapf_world(n), algorithm=algorithm))
+    return out
 
 
 def fleet_benchmark(rows: list[dict[str, Any]] | None = None, *, sizes: Sequence[int] = (10, 20, 50),
@@ -61,9 +104,12 @@ if __name__ == "__main__":  # pragma: no cover  (CLI entry point: prints)
     parser.add_argument("--sizes", type=int, nargs="+", default=[10, 20, 50])
     parser.add_argument("--seeds", type=int, nargs="+", default=[0])
     parser.add_argument("--algorithm", default="vg")
+    parser.add_argument("--mapf", type=int, nargs="*", default=[],
+                        help="also the first N agents of the vendored MAPF warehouse scenario, for each N given")
     parser.add_argument("--improve-iterations", type=int, default=None,
                         help="local-search iterations (schedule.improve_iterations; default: "
                              f"{ScheduleSettings().improve_iterations}); 0: the prioritised pass only")
     args = parser.parse_args()
-    print(format_table(fleet_benchmark(sizes=args.sizes, seeds=args.seeds, algorithm=args.algorithm,
-                                       improve_iterations=args.improve_iterations)), end="")
+    rows = fleet_benchmark(sizes=args.sizes, seeds=args.seeds, algorithm=args.algorithm,
+                           improve_iterations=args.improve_iterations)
+    print(format_table(mapf_benchmark(rows, sizes=args.mapf)), end="")

@@ -5,7 +5,9 @@
 The fleets are planner.scenarios.warehouse fleets (racks in rows, random starts and goals), planned with
 planner.fleet.plan_fleet (not timed here), then simulated headless. The real-time factor is simulated
 seconds per wall-clock second of the simulation alone; CPU seconds are shown too, since on a shared
-machine the wall clock also counts other processes. The render cost is the wall time of one video frame
+machine the wall clock also counts other processes. step_s is the wall time inside PyBullet's stepSimulation
+and wall_vs_step the run's wall time over it (1.0: the loop costs nothing beyond the physics). The render
+cost is the wall time of one video frame
 (camera image, overlay, encoding) at the given size with the 20-robot fleet in view.
 """
 
@@ -43,7 +45,8 @@ def fleet_row(n: int, *, seed: int, algorithm: str) -> dict:
     cpu = time.process_time() - cpu
     verdict = "pass" if result.passed else "FAIL: " + "; ".join(result.failures[:2])
     return {"robots": n, "plan_s": planned, "sim_s": result.sim_time_s, "wall_s": result.wall_time_s,
-            "cpu_s": cpu, "rtf": result.real_time_factor,
+            "cpu_s": cpu, "rtf": result.real_time_factor, "step_s": result.physics_time_s,
+            "wall_vs_step": result.wall_time_s / result.physics_time_s if result.physics_time_s > 0 else float("inf"),
             "cpu_rtf": result.sim_time_s / cpu if cpu > 0 else float("inf"),
             "max_dev_s": max((r.max_arrival_deviation_s or 0.0) for r in result.robots),
             "contacts": result.robot_obstacle_contacts + result.robot_robot_contacts, "verdict": verdict}

@@ -96,6 +96,8 @@ class SimResult:
     """The faults applied, as injected."""
     graph: DependencyGraph | None = None
     """The execution layer's dependency graph (None under open execution)."""
+    physics_time_s: float = 0.0
+    """Wall time [s] spent inside PyBullet's stepSimulation (the rest of wall_time_s is ours)."""
 
     @property
     def passed(self) -> bool:
@@ -215,6 +217,7 @@ def simulate(world, plan: FleetPlan, *, config: SimConfig | None = None, seed: i
         states, poses = read_states()
         step = 0
         t = 0.0
+        physics = 0.0
         while step < max_steps:
             t = step * dt
             if step % steps_per_control == 0:
@@ -242,7 +245,9 @@ def simulate(world, plan: FleetPlan, *, config: SimConfig | None = None, seed: i
             if renderer is not None and t >= next_frame - dt / 2:
                 renderer.frame(t, poses)
                 next_frame += frame_period
+            tick = time.perf_counter()
             p.stepSimulation(physicsClientId=client)
+            physics += time.perf_counter() - tick
             step += 1
             t = step * dt
             states, poses = read_states()
@@ -263,12 +268,12 @@ def simulate(world, plan: FleetPlan, *, config: SimConfig | None = None, seed: i
     log.debug("simulated %.2f s of %s in %.2f s wall (%d contact reads)", sim_time, world.name, wall,
               monitor.contact_reads)
     return _result(world, plan, monitor, poses, sim_time, wall, limit, phys.arrival_tolerance_s,
-                   frames, None if video is None else str(video), cfg, graph, gate.held_s)
+                   frames, None if video is None else str(video), cfg, graph, gate.held_s, physics)
 
 
 def _result(world, plan: FleetPlan, monitor: Monitor, poses: np.ndarray, sim_time: float,
             wall: float, limit: float, tolerance: float, frames: int, video: str | None, cfg: SimConfig,
-            graph: DependencyGraph | None, held_s: list[float]) -> SimResult:
+            graph: DependencyGraph | None, held_s: list[float], physics_s: float = 0.0) -> SimResult:
     robots: list[RobotResult] = []
     failures: list[str] = []
     goal_tol = monitor.config.vertex_tolerance
@@ -307,4 +312,4 @@ def _result(world, plan: FleetPlan, monitor: Monitor, poses: np.ndarray, sim_tim
         robot_obstacle_contacts=monitor.counts["robot_obstacle"], robot_robot_contacts=monitor.counts["robot_robot"],
         contact_events=tuple(e.to_dict() for e in monitor.events), failures=tuple(failures),
         arrival_tolerance_s=tolerance, time_limit_s=limit, frames=frames, video=video,
-        execution=cfg.execution.execution, faults=faults, graph=graph)
+        execution=cfg.execution.execution, faults=faults, graph=graph, physics_time_s=physics_s)

@@ -21,6 +21,13 @@ def test_fleet_benchmark_rows():
     assert row["sum_ratio"] >= 1.0 - 1e-9  # the lower bound is a bound
 
 
+def test_mapf_benchmark_rows_are_checked_plans():
+    (row,) = bench_fleet.mapf_benchmark(sizes=(4,))
+    assert row["robots"] == 4 and row["algorithm"] == "oca"
+    assert row["exact_conflicts"] == 0 and row["sampled_gap_m"] >= -1e-6  # conflict-free, checked by sampling
+    assert row["sum_ratio"] >= 1.0 - 1e-9
+
+
 def test_import_benchmark_rows():
     rows = bench_maps.import_benchmark(mapf_dir=MAPF, grid_size=128, repeat=1)
     by_case = {r["case"]: r for r in rows}

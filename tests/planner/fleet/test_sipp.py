@@ -1,0 +1,138 @@
+"""The safe-interval search: its heuristic (admissible, consistent, memoised) and exact hand-checked arrivals."""
+
+from __future__ import annotations
+
+import math
+import random
+
+import numpy as np
+import pytest
+import shapely
+
+from planner.fleet.roadmap import Roadmap
+from planner.fleet.schedule import (
+    ScheduleSettings,
+    move_duration,
+    profile_duration,
+    profile_durations,
+    timed_path,
+    turn_duration,
+)
+from planner.fleet.sipp import SafeIntervalPlanner
+from planner.fleet.traffic import Traffic
+from planner.geometry import ConfigurationSpace
+from planner.plan import RobotPlan
+from planner.world import RobotModel
+
+MODEL = RobotModel()
+SETTINGS = ScheduleSettings()
+RACKS = [[(2.0, 1.0), (6.0, 1.0), (6.0, 2.0), (2.0, 2.0)], [(2.0, 4.0), (6.0, 4.0), (6.0, 5.0), (2.0, 5.0)],
+         [(8.0, 1.0), (9.0, 1.0), (9.0, 5.0), (8.0, 5.0)]]
+
+
+def rack_planner(traffic: Traffic | None = None) -> SafeIntervalPlanner:
+    cs = ConfigurationSpace.build((0.0, 0.0, 11.0, 6.0), [shapely.Polygon(r) for r in RACKS], 0.35)
+    return SafeIntervalPlanner(Roadmap.build(cs), traffic or Traffic(0.7), MODEL, SETTINGS)
+
+
+def brute_force_times(rm: Roadmap, dst: int) -> list[float]:
+    """Independent reference: Bellman-Ford relaxation to a fixed point over every edge, fastest rest-to-rest
+    drive time [s] from each node to dst (no turns)."""
+    d = [math.inf] * len(rm)
+    d[dst] = 0.0
+    changed = True
+    while changed:
+        changed = False
+        for u in range(len(rm)):
+            for v, w in rm.adjacency[u].items():
+                t = profile_duration(w, MODEL.max_speed, MODEL.max_acceleration) + d[v]
+                if t < d[u] - 1e-12:
+                    d[u], changed = t, True
+    return d
+
+
+def with_ends(sipp: SafeIntervalPlanner, start, goal) -> tuple[Roadmap, int, int]:
+    rm = sipp.roadmap.copy()
+    src, dst = (rm.add_points(np.asarray([p], dtype=float))[0] for p in (start, goal))
+    return rm, src, dst
+
+
+def test_heuristic_is_the_true_fastest_roadmap_time_and_consistent():
+    sipp = rack_planner()
+    rm, src, dst = with_ends(sipp, (1.0, 3.0), (10.2, 3.0))
+    h = sipp._heuristic(rm, dst)
+    ref = brute_force_times(rm, dst)
+    assert h[dst] == 0.0
+    for node in range(len(rm)):
+        assert h.get(node, math.inf) == pytest.approx(ref[node], abs=1e-9)
+    for u in h:  # consistent: never drops by more than one drive, so A* pops states in arrival order
+        for v in rm.adjacency[u]:
+            assert h[u] <= move_duration(tuple(rm.points[u]), tuple(rm.points[v]), MODEL) + h[v] + 1e-9
+
+
+def test_heuristic_never_exceeds_the_searched_arrival_from_any_node():
+    """Admissible: from every roadmap node, alone and facing any way, the search's arrival (turns included)
+    is at least the heuristic."""
+    sipp = rack_planner()
+    goal = (10.2, 3.0)
+    rng = random.Random(3)
+    nodes = rng.sample(range(sipp.static), 12)
+    for node in nodes:
+        start = tuple(map(float, sipp.roadmap.points[node]))
+        rm, src, dst = with_ends(sipp, start, goal)
+        h = sipp._heuristic(rm, dst)
+        route = sipp.plan(start, goal, start_heading=rng.uniform(-math.pi, math.pi))
+        assert route is not None
+        assert h[src] <= route.arrival + 1e-9
+
+
+def test_heuristic_is_memoised_per_goal_and_own_nodes():
+    sipp = rack_planner()
+    first = sipp.plan((1.0, 3.0), (10.2, 3.0), start_heading=0.0)
+    assert len(sipp._h_memo) == 1
+    again = sipp.plan((1.0, 3.0), (10.2, 3.0), start_heading=0.0)
+    assert len(sipp._h_memo) == 1 and again == first
+    sipp.plan((1.0, 3.0), (10.2, 0.5), start_heading=0.0)
+    assert len(sipp._h_memo) == 2
+
+
+def test_alone_in_the_open_the_arrival_is_the_drive_plus_the_first_turn():
+    cs = ConfigurationSpace.build((-1.0, -1.0, 11.0, 1.0), [], 0.3)
+    sipp = SafeIntervalPlanner(Roadmap.build(cs), Traffic(0.7), MODEL, SETTINGS)
+    ahead = sipp.plan((0.0, 0.0), (10.0, 0.0), start_heading=0.0)
+    assert ahead.path == ((0.0, 0.0), (10.0, 0.0)) and ahead.arrival == pytest.approx(11.0)  # 1 s up, 9, 1 down
+    sideways = sipp.plan((0.0, 0.0), (10.0, 0.0), start_heading=math.pi / 2)
+    # a quarter turn at 2 rad/s, 4 rad/s^2: 0.5 s ramps + (pi/2 - 1 rad) / 2 rad/s cruise = pi/4 + 0.5 s
+    assert turn_duration(math.pi / 2, MODEL) == pytest.approx(math.pi / 4 + 0.5)
+    assert sideways.arrival == pytest.approx(11.0 + math.pi / 4 + 0.5)
+
+
+def test_a_robot_parked_on_the_line_until_t_makes_the_search_wait_exactly_for_it():
+    """A robot stands at (5, 0) until t = 20 s and then leaves down to (5, -5) at 1 m/s over 5 s (0.7 m apart
+    allowed). In a 2 m corridor the other cannot pass it, so it leaves (0, 0) exactly when the drive's closest
+    approach clears: the arrival is the lower bound of that departure, checked by the exact conflict test."""
+    blocks = [shapely.box(-1.0, -6.0, 4.0, -1.0), shapely.box(6.0, -6.0, 11.0, -1.0)]
+    cs = ConfigurationSpace.build((-1.0, -6.0, 11.0, 1.0), blocks, 0.3)
+    traffic = Traffic(0.7)
+    traffic.add(RobotPlan("p", ((5.0, 0.0), (5.0, 0.0), (5.0, -5.0)), (0.0, 20.0, 25.0), 5.0))
+    sipp = SafeIntervalPlanner(Roadmap.build(cs), traffic, MODEL, SETTINGS)
+    route = sipp.plan((0.0, 0.0), (10.0, 0.0), start_heading=0.0)
+    assert route is not None and route.arrival > 20.0
+    sched = timed_path(route.path, MODEL, SETTINGS, waits=route.waits, stops=(True,) * len(route.path),
+                       start_heading=0.0)
+    assert sched.duration == pytest.approx(route.arrival, abs=1e-9)
+    mine = RobotPlan("m", sched.points, sched.times, 10.0)
+    assert traffic.conflicts(mine) == []
+    # and no earlier: the same route leaving 0.05 s sooner runs into p
+    early = [max(0.0, w - 0.05) if k == 0 else w for k, w in enumerate(route.waits)]
+    sooner = timed_path(route.path, MODEL, SETTINGS, waits=tuple(early), stops=(True,) * len(route.path),
+                        start_heading=0.0)
+    if sooner.duration < sched.duration - 1e-6:
+        assert traffic.conflicts(RobotPlan("m", sooner.points, sooner.times, 10.0))
+
+
+def test_vectorised_profile_matches_the_scalar_one():
+    d = np.concatenate([np.linspace(0.0, 3.0, 301), [10.0, 0.25]])
+    for top, accel in ((1.0, 1.0), (2.0, 4.0), (0.5, 2.0)):
+        assert profile_durations(d, top, accel).tolist() == pytest.approx(
+            [profile_duration(float(x), top, accel) for x in d], abs=1e-12)
