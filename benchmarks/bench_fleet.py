@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 from text_tables import format_table
 
-from planner.fleet import plan_fleet
+from planner.fleet import UnresolvableConflictError, plan_fleet
 from planner.fleet.conflicts import find_conflicts
 from planner.fleet.schedule import ScheduleSettings
 from planner.maps.convert import ImportSettings, convert_map
@@ -28,7 +28,11 @@ def fleet_row(world: World, *, algorithm: str | None = None, improve_iterations:
     if improve_iterations is not None:
         world = replace(world, schedule={**dict(world.schedule), "improve_iterations": improve_iterations})
     started = time.perf_counter()
-    plan = plan_fleet(world, algorithm=algorithm)
+    try:
+        plan = plan_fleet(world, algorithm=algorithm)
+    except UnresolvableConflictError as exc:  # a figure too: how long it took to give up, and why
+        return {"world": world.name, "algorithm": algorithm or world.planner.algorithm, "robots": len(world.robots),
+                "time_s": round(time.perf_counter() - started, 3), "failed": str(exc)}
     elapsed = time.perf_counter() - started
     m = plan.metrics
     settings = plan.schedule
