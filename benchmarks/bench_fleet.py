@@ -24,22 +24,23 @@ from planner.world import World
 def fleet_row(world: World, *, algorithm: str | None = None, improve_iterations: int | None = None) -> dict[str, Any]:
     """One printable benchmark row for a world: time, ratios over the lower bound (sum_vs_paths: over each robot
     alone on its planner path, the bound as first defined), conflicts found/resolved; improve_iterations
-    overrides the world's schedule.improve_iterations (local search) when given."""
+    overrides the world's schedule.improve_iterations (local search) when given. cpu_s is the process's CPU time
+[s]: on a shared machine the wall clock (time_s) also counts the other processes."""
     if improve_iterations is not None:
         world = replace(world, schedule={**dict(world.schedule), "improve_iterations": improve_iterations})
-    started = time.perf_counter()
+    started, cpu = time.perf_counter(), time.process_time()
     try:
         plan = plan_fleet(world, algorithm=algorithm)
     except UnresolvableConflictError as exc:  # a figure too: how long it took to give up, and why
         return {"world": world.name, "algorithm": algorithm or world.planner.algorithm, "robots": len(world.robots),
                 "time_s": round(time.perf_counter() - started, 3), "failed": str(exc)}
-    elapsed = time.perf_counter() - started
+    elapsed, cpu = time.perf_counter() - started, time.process_time() - cpu
     m = plan.metrics
     settings = plan.schedule
     allowed = settings.allowed_distance(world.robot.radius)
     return {
         "world": world.name, "algorithm": plan.algorithm, "robots": m["robots"],
-        "time_s": round(elapsed, 3), "paths_s": round(m["planning_time_s"], 3),
+        "time_s": round(elapsed, 3), "cpu_s": round(cpu, 3), "paths_s": round(m["planning_time_s"], 3),
         "schedule_s": round(m["scheduling_time_s"], 3),
         "sum_ratio": round(m["sum_ratio"], 4),
         "sum_vs_paths": (round(m["sum_of_travel_times_s"] / m["planner_path_sum_s"], 4)
