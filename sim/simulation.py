@@ -99,6 +99,8 @@ class SimResult:
     """The execution layer's dependency graph (None under open execution)."""
     recording: Recording | None = None
     """The 10 Hz record of every robot (sim.recorder), when simulate was asked to record."""
+    physics_time_s: float = 0.0
+    """Wall time [s] spent inside PyBullet's stepSimulation (the rest of wall_time_s is ours)."""
 
     @property
     def passed(self) -> bool:
@@ -233,6 +235,7 @@ def simulate(world, plan: FleetPlan, *, config: SimConfig | None = None, seed: i
         states, poses = read_states()
         step = 0
         t = 0.0
+        physics = 0.0
         while step < max_steps:
             t = step * dt
             if step % steps_per_control == 0:
@@ -269,7 +272,9 @@ def simulate(world, plan: FleetPlan, *, config: SimConfig | None = None, seed: i
                 if frame_due:
                     renderer.frame(t, poses, seen)
                     next_frame += frame_period
+            tick = time.perf_counter()
             p.stepSimulation(physicsClientId=client)
+            physics += time.perf_counter() - tick
             step += 1
             t = step * dt
             states, poses = read_states()
@@ -292,13 +297,13 @@ def simulate(world, plan: FleetPlan, *, config: SimConfig | None = None, seed: i
     log.debug("simulated %.2f s of %s in %.2f s wall (%d contact reads)", sim_time, world.name, wall,
               monitor.contact_reads)
     result = _result(world, plan, monitor, poses, sim_time, wall, limit, phys.arrival_tolerance_s,
-                     frames, None if video is None else str(video), cfg, graph, gate)
+                     frames, None if video is None else str(video), cfg, graph, gate, physics)
     return replace(result, recording=recorder.recording()) if record else result
 
 
 def _result(world, plan: FleetPlan, monitor: Monitor, poses: np.ndarray, sim_time: float,
             wall: float, limit: float, tolerance: float, frames: int, video: str | None, cfg: SimConfig,
-            graph: DependencyGraph | None, gate: ExecutionGate) -> SimResult:
+            graph: DependencyGraph | None, gate: ExecutionGate, physics_s: float = 0.0) -> SimResult:
     robots: list[RobotResult] = []
     failures: list[str] = []
     goal_tol = monitor.config.vertex_tolerance
@@ -341,4 +346,4 @@ def _result(world, plan: FleetPlan, monitor: Monitor, poses: np.ndarray, sim_tim
         robot_obstacle_contacts=monitor.counts["robot_obstacle"], robot_robot_contacts=monitor.counts["robot_robot"],
         contact_events=tuple(e.to_dict() for e in monitor.events), failures=tuple(failures),
         arrival_tolerance_s=tolerance, time_limit_s=limit, frames=frames, video=video,
-        execution=cfg.execution.execution, faults=faults, graph=graph)
+        execution=cfg.execution.execution, faults=faults, graph=graph, physics_time_s=physics_s)
