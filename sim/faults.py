@@ -10,7 +10,7 @@ object ``{"robot", "kind", "start_s", "duration_s", "value"}`` (or that same str
 
 ``random_stalls(n, ...)`` draws n stalls from a seed: the robot uniform over the fleet, the start uniform over
 [0, planned makespan), the duration uniform over [1, 8] s. ``fault_allowance`` is what the pass criterion
-forgives a run with faults: the sum of every fault's duration.
+forgives a run with faults: the sum of every fault's duration, and per stall one stop and start.
 
 >>> parse_fault("r1:stall:4:5")
 Fault(robot='r1', kind='stall', start_s=4.0, duration_s=5.0, value=None)
@@ -181,7 +181,12 @@ def random_stalls(count: int, robot_ids: Sequence[str], makespan_s: float, *, se
     return tuple(sorted(faults, key=lambda f: (f.start_s, f.robot)))
 
 
-def fault_allowance(faults: Iterable[Fault]) -> float:
-    """Seconds [s] a run with these faults may arrive late: the sum of all fault durations (an upper bound on
-    the time a stall or a slow-down costs; a slip's duration counts too)."""
-    return float(sum(f.duration_s for f in faults))
+def fault_allowance(faults: Iterable[Fault], *, stop_and_go_s: float = 0.0) -> float:
+    """Seconds [s] a run with these faults may arrive late: every fault's duration (for a slow-down or a slip, an
+    upper bound on what it costs), and per stall also stop_and_go_s, what one stop from top speed and the start
+    back to it cost (max_speed / max_acceleration: braking and accelerating each lose half of it).
+
+    >>> fault_allowance([Fault("a", "stall", 4.0, 5.0), Fault("b", "slow", 0.0, 2.0, 0.5)], stop_and_go_s=1.0)
+    8.0
+    """
+    return float(sum(f.duration_s + (stop_and_go_s if f.kind == "stall" else 0.0) for f in faults))

@@ -105,7 +105,7 @@ def build_parser() -> argparse.ArgumentParser:
     time_limit_default = (": sim.time_limit_s, else 1.5 x latest planned arrival + 10 s" if physics.time_limit_s is None
                           else f" {physics.time_limit_s}")
     ap.add_argument("--time-limit", type=float, default=None,
-                    help=f"simulated time limit [s] (default{time_limit_default}, plus the faults' durations)")
+                    help=f"simulated time limit [s] (default{time_limit_default}, plus the faults' allowance)")
     ap.add_argument("--execution", choices=EXECUTION_MODES, default=None,
                     help=f"adg: robots wait for the robots their plan comes after; open: each follows its own clock "
                          f"(default: the world's sim.execution, else {ExecutionConfig().execution})")

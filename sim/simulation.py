@@ -140,10 +140,16 @@ def start_pose(plan: RobotPlan) -> tuple[float, float, float]:
     return (float(x), float(y), 0.0)
 
 
-def default_time_limit(plan: FleetPlan, faults: tuple[Fault, ...] = ()) -> float:
-    """1.5 x the latest planned arrival + 10 s [s], plus the faults' allowance."""
+def default_time_limit(plan: FleetPlan, allowance_s: float = 0.0) -> float:
+    """1.5 x the latest planned arrival + 10 s [s], plus the faults' allowance [s]."""
     latest = max((r.arrival_time for r in plan.robots), default=0.0)
-    return TIME_LIMIT_FACTOR * latest + TIME_LIMIT_MARGIN_S + fault_allowance(faults)
+    return TIME_LIMIT_FACTOR * latest + TIME_LIMIT_MARGIN_S + allowance_s
+
+
+def allowance(world, faults: tuple[Fault, ...]) -> float:
+    """How late [s] the faults may make a robot of world arrive (sim.faults.fault_allowance, one stop and start
+    per stall taken from the robot's speed and acceleration limits)."""
+    return fault_allowance(faults, stop_and_go_s=world.robot.max_speed / world.robot.max_acceleration)
 
 
 def separation(world, plan: FleetPlan) -> float:
@@ -164,7 +170,7 @@ def simulate(world, plan: FleetPlan, *, config: SimConfig | None = None, seed: i
     cfg = config or sim_config(world)
     phys = cfg.physics
     faults = cfg.execution.faults
-    limit = time_limit_s or phys.time_limit_s or default_time_limit(plan, faults)
+    limit = time_limit_s or phys.time_limit_s or default_time_limit(plan, allowance(world, faults))
     graph = None
     if cfg.execution.execution == "adg":
         graph = build_dependency_graph(plan.robots, separation(world, plan))
@@ -205,7 +211,7 @@ def simulate(world, plan: FleetPlan, *, config: SimConfig | None = None, seed: i
         recorder = None
         if record or renderer is not None:
             recorder = Recorder(world, plan.robots, tolerance_s=phys.arrival_tolerance_s,
-                                allowance_s=fault_allowance(faults))
+                                allowance_s=allowance(world, faults))
         modes = ["wait"] * len(plan.robots)
         faulted = [""] * len(plan.robots)
 
@@ -308,7 +314,7 @@ def _result(world, plan: FleetPlan, monitor: Monitor, poses: np.ndarray, sim_tim
     failures: list[str] = []
     goal_tol = monitor.config.vertex_tolerance
     faults = cfg.execution.faults
-    allowance = fault_allowance(faults)
+    late_by = allowance(world, faults)
     arrivals = monitor.arrivals.finish()
     for i, (rplan, arrival) in enumerate(zip(plan.robots, arrivals)):
         gx, gy = rplan.path[-1]
@@ -332,10 +338,10 @@ def _result(world, plan: FleetPlan, monitor: Monitor, poses: np.ndarray, sim_tim
             where = f"{math.hypot(poses[i, 0] - gx, poses[i, 1] - gy):.2f} m from it"
             failures.append(f"robot {rplan.id} did not reach its goal within {limit:.1f} s ({where})")
         elif faults:  # the plan's times cannot hold: each arrival may be late by the faults' time, no more
-            latest = rplan.arrival_time + allowance + tolerance
+            latest = rplan.arrival_time + late_by + tolerance
             if arrival.arrival_time_s > latest + 1e-9:
                 failures.append(f"robot {rplan.id} arrived at {arrival.arrival_time_s:.2f} s, later than planned "
-                                f"{rplan.arrival_time:.2f} s + faults {allowance:.2f} s + tolerance {tolerance:g} s")
+                                f"{rplan.arrival_time:.2f} s + faults {late_by:.2f} s + tolerance {tolerance:g} s")
         elif deviation is not None and deviation > tolerance:
             failures.append(f"robot {rplan.id}: arrival deviation {deviation:.2f} s exceeds {tolerance:g} s")
     for kind, label in (("robot_obstacle", "robot-obstacle"), ("robot_robot", "robot-robot")):

@@ -14,7 +14,7 @@ from planner import load_world, plan_fleet
 from planner.scenarios import warehouse
 from sim.config import SimConfig
 from sim.faults import Fault, random_stalls
-from sim.simulation import simulate
+from sim.simulation import allowance, default_time_limit, simulate
 
 ROOT = Path(__file__).resolve().parents[2]
 #: Two robots whose straight paths cross at (5, 5); the plan sends one through first.
@@ -131,10 +131,10 @@ def test_a_world_that_gives_only_the_radius_plans_and_simulates(tmp_path, radius
     assert all(r["reached"] for r in metrics["robots"]) and metrics["contacts"]["robot_obstacle"] == 0
 
 
-def test_fault_allowance_is_written_into_the_time_limit():
-    from sim.simulation import default_time_limit
-
-    plan = plan_fleet(load_world(ROOT / "worlds" / "paper.json"))
-    base = default_time_limit(plan)
-    assert default_time_limit(plan, (Fault("R1", "stall", 1.0, 4.0), Fault("R2", "slow", 0, 3.0, 0.5))) == \
-        pytest.approx(base + 7.0)
+def test_fault_allowance_counts_durations_and_one_stop_and_start_per_stall():
+    world = load_world(ROOT / "worlds" / "paper.json")
+    plan = plan_fleet(world)
+    faults = (Fault("R1", "stall", 1.0, 4.0), Fault("R2", "slow", 0, 3.0, 0.5))
+    # 4 s stall + 1 m/s / 1 m/s^2 to stop and start again, and the 3 s slow-down
+    assert allowance(world, faults) == pytest.approx(8.0)
+    assert default_time_limit(plan, allowance(world, faults)) == pytest.approx(default_time_limit(plan) + 8.0)
