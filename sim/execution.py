@@ -301,7 +301,7 @@ class ExecutionGate:
         for i, limit in enumerate(limits):
             old = self.clock[i]
             new = max(old, min(old + dt, limit))
-            held = dt - (new - old)
+            held = max(0.0, dt - (new - old))
             if held > TIME_EPS:
                 if self._history[i][-1][1] == self.held_s[i]:
                     self._history[i].append((self.time - dt, self.held_s[i]))  # the hold starts here

@@ -125,8 +125,8 @@ def summary(result, *, seed: int, metrics_path: Path, render=None, extra: Sequen
     lines = [f"{result.world} · {result.algorithm} · seed {seed}: {verdict}   "
              f"(simulated {result.sim_time_s:.2f} s in {result.wall_time_s:.2f} s wall, "
              f"{result.real_time_factor:.1f}x real time)"]
-    lines.append(f"{'robot':<12} {'reached':>7} {'arrival':>9} {'planned':>9} {'max dev':>8} {'gap obst':>9} "
-                 f"{'gap robot':>9} {'travelled':>9}")
+    lines.append(f"{'robot':<12} {'reached':>7} {'arrival':>9} {'planned':>9} {'max dev':>8} {'held':>7} "
+                 f"{'gap obst':>9} {'gap robot':>9} {'travelled':>9}")
 
     def order(r):
         return (r.reached, -(r.max_arrival_deviation_s or 0.0))
@@ -137,11 +137,15 @@ def summary(result, *, seed: int, metrics_path: Path, render=None, extra: Sequen
         dev = f"{r.max_arrival_deviation_s:.2f} s" if r.max_arrival_deviation_s is not None else "-"
         rg = f"{r.min_robot_clearance_m:.3f} m" if r.min_robot_clearance_m is not None else "-"
         lines.append(f"{r.id[:12]:<12} {'yes' if r.reached else 'NO':>7} {arr:>9} {r.planned_arrival_time_s:>7.2f} s "
-                     f"{dev:>8} {r.min_obstacle_clearance_m:>7.3f} m {rg:>9} {r.distance_travelled_m:>7.2f} m")
+                     f"{dev:>8} {r.dependency_wait_s:>5.2f} s {r.min_obstacle_clearance_m:>7.3f} m {rg:>9} "
+                     f"{r.distance_travelled_m:>7.2f} m")
     if len(rows) > SUMMARY_ROWS:
         lines.append(f"... {len(rows) - SUMMARY_ROWS} more robots (the rows above are the worst)")
     lines.append(f"contacts: robot-obstacle {result.robot_obstacle_contacts}, robot-robot {result.robot_robot_contacts}"
                  f"   (arrival tolerance {result.arrival_tolerance_s:g} s, time limit {result.time_limit_s:.1f} s)")
+    graph = f"{len(result.graph.edges)} dependencies" if result.graph is not None else "no dependency graph"
+    faults = "; ".join(f.spec() for f in result.faults) or "none"
+    lines.append(f"execution: {result.execution} ({graph}); faults: {faults}")
     if result.video:
         size = f", {render.fps} fps, {render.width}x{render.height}" if render is not None else ""
         view = f", {render.view} view" if render is not None else ""
