@@ -31,10 +31,8 @@ coordination: every clock is the simulated time.
 
 from __future__ import annotations
 
-import bisect
 import graphlib
 import math
-import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -43,6 +41,7 @@ import numpy as np
 import shapely
 
 from planner.plan import RobotPlan
+from sim.kinematics import arc_lengths, progress_at
 
 #: Halvings of an overlapping close pair before it is ordered start-to-start.
 MAX_SPLIT_DEPTH = 40
@@ -79,7 +78,6 @@ class DependencyGraph:
     """Piece halvings done to order overlapping close pairs."""
     fallback_pairs: int
     """Close pairs still overlapping after MAX_SPLIT_DEPTH halvings, ordered start-to-start."""
-    build_time_s: float
 
     def incoming(self, robot: int) -> list[Dependency]:
         """The dependencies robot waits on, by its plan time."""
@@ -126,7 +124,6 @@ def build_dependency_graph(plans: Sequence[RobotPlan], distance: float, *,
     overlapping pair by halving it, a sub-pair that keeps ``distance - graze`` [m] whatever the timing needs no
     edge, so under any delays the robots keep at least distance - graze apart where their plans come close.
     """
-    started = time.perf_counter()
     robot, t0, t1, p0, p1 = [], [], [], [], []
     for i, plan in enumerate(plans):
         pts = np.asarray(plan.path, dtype=float).reshape(-1, 2)
@@ -184,8 +181,7 @@ def build_dependency_graph(plans: Sequence[RobotPlan], distance: float, *,
     table = sparse_table(np.concatenate(firsts) if firsts else np.zeros((0, 4)))
     edges = [Dependency(int(f), ft, int(th), tt) for f, ft, th, tt in table.tolist()]
     return DependencyGraph(robots=tuple(p.id for p in plans), edges=tuple(edges), pieces=len(robot),
-                           close_pairs=close, splits=splits, fallback_pairs=fallbacks,
-                           build_time_s=time.perf_counter() - started)
+                           close_pairs=close, splits=splits, fallback_pairs=fallbacks)
 
 
 def _halve(a: list[np.ndarray], b: list[np.ndarray]) -> tuple[list[np.ndarray], list[np.ndarray]]:
@@ -237,20 +233,12 @@ class _Schedule:
     """One robot's planned progress: arc length [m] at plan time, and where its stays are."""
 
     def __init__(self, plan: RobotPlan):
-        pts = np.asarray(plan.path, dtype=float).reshape(-1, 2)
-        steps = np.hypot(*np.diff(pts, axis=0).T) if len(pts) > 1 else np.zeros(0)
         self.times = [float(t) for t in plan.times]
-        self.arcs = [float(s) for s in np.concatenate([[0.0], np.cumsum(steps)])]
+        self.arcs = arc_lengths(plan.path)
 
     def arc(self, t: float) -> float:
         """Planned arc length [m] at plan time t [s]."""
-        k = bisect.bisect_right(self.times, t)
-        if k == 0:
-            return self.arcs[0]
-        if k == len(self.times):
-            return self.arcs[-1]
-        t0, t1 = self.times[k - 1], self.times[k]
-        return self.arcs[k - 1] + (self.arcs[k] - self.arcs[k - 1]) * (t - t0) / (t1 - t0)
+        return progress_at(self.times, self.arcs, t)
 
     def stays_at(self, t: float) -> bool:
         """Whether the plan stands still just before plan time t (inside or at the end of a stay)."""

@@ -1,5 +1,5 @@
-"""Differential-drive kinematics: body velocities to wheel speeds and back, saturation, exact unicycle motion, and
-the yaw of a measured orientation.
+"""Differential-drive kinematics: body velocities to wheel speeds and back, saturation, exact unicycle motion, the
+yaw of a measured orientation, and a timed path's planned progress.
 
 Pure math (no pybullet), so the controller can be tested with plain numbers; angles wrap with
 ``planner.geometry.wrap_angle``.
@@ -14,8 +14,11 @@ Pure math (no pybullet), so the controller can be tested with plain numbers; ang
 
 from __future__ import annotations
 
+import bisect
 import math
 from collections.abc import Sequence
+
+import numpy as np
 
 from planner.geometry import wrap_angle
 
@@ -85,3 +88,30 @@ def integrate_unicycle(pose: Pose, v: float, omega: float, dt: float) -> Pose:
         float(y - radius * (math.cos(new_yaw) - math.cos(yaw))),
         wrap_angle(new_yaw),
     )
+
+
+def arc_lengths(path: Sequence[Sequence[float]]) -> list[float]:
+    """Cumulative length [m] of a path at each of its vertices (a repeated vertex adds nothing).
+
+    >>> arc_lengths([(0, 0), (3, 4), (3, 4), (3, 5)])
+    [0.0, 5.0, 5.0, 6.0]
+    """
+    pts = np.asarray(path, dtype=float).reshape(-1, 2)
+    steps = np.hypot(*np.diff(pts, axis=0).T) if len(pts) > 1 else np.zeros(0)
+    return [float(s) for s in np.concatenate([[0.0], np.cumsum(steps)])]
+
+
+def progress_at(times: Sequence[float], arcs: Sequence[float], t: float) -> float:
+    """Planned progress [m] at time t [s] of a path that is at arcs[k] at times[k], linear in between (at the
+    start before times[0], at the end after times[-1]).
+
+    >>> progress_at([0.0, 5.0, 7.0, 8.0], [0.0, 5.0, 5.0, 6.0], 6.0), progress_at([0.0, 5.0], [0.0, 5.0], 9.0)
+    (5.0, 5.0)
+    """
+    k = bisect.bisect_right(times, t)
+    if k == 0:
+        return arcs[0]
+    if k == len(times):
+        return arcs[-1]
+    t0, t1 = times[k - 1], times[k]
+    return arcs[k - 1] + (arcs[k] - arcs[k - 1]) * (t - t0) / (t1 - t0)

@@ -32,7 +32,7 @@ import numpy as np
 from planner.geometry import wrap_angle
 from sim.arrivals import vertex_groups
 from sim.config import ControllerConfig
-from sim.kinematics import Pose, body_to_wheels, rate_limit, saturate_wheels, wheels_to_body
+from sim.kinematics import Pose, arc_lengths, body_to_wheels, progress_at, rate_limit, saturate_wheels, wheels_to_body
 
 #: Heading error [rad] a robot waiting at a vertex turns away before it leaves.
 ALIGN_ANGLE = 0.02
@@ -166,8 +166,7 @@ class PurePursuit:
         self.max_omega = min(config.max_angular_velocity or limits.max_angular_speed, limits.max_angular_speed)
         # Schedule over the original vertices (waits are repeated vertices).
         pts = np.asarray(path, dtype=float).reshape(-1, 2)
-        steps = np.hypot(*np.diff(pts, axis=0).T) if len(pts) > 1 else np.zeros(0)
-        self._ref_s = np.concatenate([[0.0], np.cumsum(steps)])
+        self._ref_s = np.asarray(arc_lengths(pts))
         self._ref_t = np.asarray(times, dtype=float)
         # Distinct places ("groups"), each with arrival and departure times.
         # Vertices within STOP_PRECISION of a place's first vertex are that place (a repeated vertex is a wait;
@@ -202,14 +201,7 @@ class PurePursuit:
 
     def reference(self, t: float) -> float:
         """Planned progress along the path [m] at time t [s] (linear between the plan's vertices)."""
-        times, arc = self._ref_t, self._ref_s
-        k = bisect.bisect_right(times, t)
-        if k == 0:
-            return arc[0]
-        if k == len(times):
-            return arc[-1]
-        t0, t1 = times[k - 1], times[k]
-        return arc[k - 1] + (arc[k] - arc[k - 1]) * (t - t0) / (t1 - t0)
+        return progress_at(self._ref_t, self._ref_s, t)
 
     def progress(self, xy: Sequence[float]) -> float:
         """Arc length [m] of the robot's projection on its current segment."""

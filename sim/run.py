@@ -50,12 +50,11 @@ def output_stem(world_name: str, algorithm: str, seed: int, execution: str = "ad
     >>> output_stem("warehouse", "oca", 0, "open", [Fault("dock1", "stall", 4.0, 5.0)])
     'warehouse-oca-seed0-open-faults-cc2df4c2'
     """
-    stem = world_name if algorithm == "oca" and seed == 0 else f"{world_name}-{algorithm}-seed{seed}"
-    if execution != "adg" or faults:
-        stem = f"{world_name}-{algorithm}-seed{seed}" + ("" if execution == "adg" else f"-{execution}")
+    if (algorithm, seed, execution, tuple(faults)) == ("oca", 0, "adg", ()):
+        return world_name
+    stem = f"{world_name}-{algorithm}-seed{seed}" + ("" if execution == "adg" else f"-{execution}")
     if faults:
-        digest = hashlib.sha1(";".join(f.spec() for f in faults).encode()).hexdigest()[:8]
-        stem += f"-faults-{digest}"
+        stem += "-faults-" + hashlib.sha1(";".join(f.spec() for f in faults).encode()).hexdigest()[:8]
     return stem
 
 

@@ -47,7 +47,7 @@ def test_the_graph_is_acyclic(fleets, name):
 
 def test_the_acyclic_check_can_fail():
     """Negative control: a hand-made pair of dependencies that wait on each other is a deadlock."""
-    graph = DependencyGraph(("a", "b"), (Dependency(0, 5.0, 1, 1.0), Dependency(1, 5.0, 0, 1.0)), 0, 0, 0, 0, 0.0)
+    graph = DependencyGraph(("a", "b"), (Dependency(0, 5.0, 1, 1.0), Dependency(1, 5.0, 0, 1.0)), 0, 0, 0, 0)
     with pytest.raises(RuntimeError, match="cycle"):
         graph.check_acyclic()
 
