@@ -55,7 +55,7 @@ def plan_fleet(world: World, *, algorithm: str | None = None, resolve: bool = Tr
     order = precedence_order(world, {rid: m.path for rid, m in base.items()}, order, scheduler.allowed)
     motions, orders_tried, iterations, improvements = base, 0, 0, 0
     if resolve:
-        resolved = scheduler.resolve(base, order)
+        resolved = scheduler.resolve(base, order, lower.fastest)
         motions, orders_tried, order = resolved.motions, resolved.orders_tried, resolved.order
         if settings.improve_iterations > 0:
             improved = improve(scheduler, base, resolved, lower)

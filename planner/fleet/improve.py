@@ -85,7 +85,7 @@ def improve(scheduler: FleetScheduler, base: dict[str, Motion], resolved: Resolv
         old_sum = sum(plans[r].times[-1] for r in group)
         old = [slot[r] for r in group]
         traffic.hide(old)
-        new = _replan(scheduler, base, group, traffic, resolved.planners, lower_bounds, old_sum - LNS_MIN_GAIN)
+        new = _replan(scheduler, base, group, traffic, resolved.planners, lower, old_sum - LNS_MIN_GAIN)
         if new.motions is None or new.plans is None:
             traffic.hide(new.added)
             traffic.show(old)
@@ -117,11 +117,12 @@ def neighbourhood(scheduler: FleetScheduler, rid: str, lone: Motion, traffic: Tr
 
 
 def _replan(scheduler: FleetScheduler, base: dict[str, Motion], group: Sequence[str], traffic: Traffic,
-            planners: Planners, lower_bounds: dict[str, float], budget: float) -> Replanned:
+            planners: Planners, lower: LowerBounds, budget: float) -> Replanned:
     """The group (hidden in traffic) planned one by one, in the given order, against every other robot and
     committed. Fails when one does not fit or the group's sum of travel times cannot stay under budget [s]:
     each search is bounded by what the budget leaves after the robots planned so far and the lower bounds [s]
     of the rest."""
+    lower_bounds = lower.travel_time
     motions: dict[str, Motion] = {}
     out: dict[str, RobotPlan] = {}
     added: list[int] = []
@@ -130,7 +131,8 @@ def _replan(scheduler: FleetScheduler, base: dict[str, Motion], group: Sequence[
         if left < lower_bounds[rid]:
             return Replanned(None, None, added)
         try:
-            motions[rid] = scheduler.fit(rid, base[rid], traffic, planners, max_arrival=left)
+            motions[rid] = scheduler.fit(rid, base[rid], traffic, planners, max_arrival=left,
+                                         fastest=lower.fastest[rid])
         except Stuck:
             return Replanned(None, None, added)
         out[rid] = scheduler.robot_plan(rid, motions[rid])

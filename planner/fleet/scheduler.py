@@ -151,8 +151,10 @@ class FleetScheduler:
 
     # -- the prioritised pass ---------------------------------------------------------------------------------
 
-    def resolve(self, base: dict[str, Motion], order: Sequence[str]) -> Resolved:
-        """Conflict-free motions for every robot, fitted one by one in order.
+    def resolve(self, base: dict[str, Motion], order: Sequence[str],
+                fastest: dict[str, Motion] | None = None) -> Resolved:
+        """Conflict-free motions for every robot, fitted one by one in order (fastest: each robot's fastest lone
+        motion, LowerBounds.fastest, kept without a search where it is clear; see fit).
 
         A robot that cannot be fitted is moved just before the committed robot that blocks it (or to the
         front) and the fleet is planned again from there; the robots before that point keep their motions.
@@ -166,7 +168,7 @@ class FleetScheduler:
         while len(tried) < self.settings.max_orders:
             tried.append(tuple(order))
             try:
-                return replace(self._run(base, order, memo), orders_tried=len(tried))
+                return replace(self._run(base, order, memo, fastest or {}), orders_tried=len(tried))
             except Stuck as stuck:
                 last = stuck
                 log.info("order %d: robot %s stuck behind %s (%s)", len(tried), stuck.robot, stuck.other, stuck.why)
@@ -201,7 +203,8 @@ class FleetScheduler:
                         f"they {verb} {float(d[k]):.3f} m apart, closer than the allowed {self.allowed:g} m "
                         f"(2 x radius + schedule.margin)")
 
-    def _run(self, base: dict[str, Motion], order: Sequence[str], memo: dict[tuple[str, ...], Motion]) -> Resolved:
+    def _run(self, base: dict[str, Motion], order: Sequence[str], memo: dict[tuple[str, ...], Motion],
+             fastest: dict[str, Motion]) -> Resolved:
         """Fit the robots one by one in order; memo holds the motion fitted after each order prefix."""
         traffic = Traffic(self.allowed)
         planners: Planners = {}
@@ -209,17 +212,22 @@ class FleetScheduler:
         for k, rid in enumerate(order):
             prefix = tuple(order[:k + 1])
             if prefix not in memo:
-                memo[prefix] = self.fit(rid, base[rid], traffic, planners)
+                memo[prefix] = self.fit(rid, base[rid], traffic, planners, fastest=fastest.get(rid))
             out[rid] = memo[prefix]
             traffic.add(self.robot_plan(rid, out[rid]))
         return Resolved(motions=out, order=list(order), orders_tried=1, traffic=traffic, planners=planners)
 
     def fit(self, rid: str, motion: Motion, traffic: Traffic, planners: Planners, *, max_arrival: float = math.inf,
-            max_expansions: int = MAX_EXPANSIONS) -> Motion:
+            max_expansions: int = MAX_EXPANSIONS, fastest: Motion | None = None) -> Motion:
         """The robot's earliest-arriving motion around the committed ones (SIPP), checked by the exact test.
 
-        max_arrival [s]: the search gives up on routes arriving later (the local search's bound). Raises Stuck
-        when neither a searched motion nor the planner path (motion) fits."""
+        fastest: the robot's fastest lone motion (LowerBounds.fastest). When the exact test finds it clear of
+        every committed robot it is returned without a search: it arrives at the robot's lower bound, which no
+        searched route around the traffic can beat. max_arrival [s]: the search gives up on routes arriving
+        later (the local search's bound). Raises Stuck when neither a searched motion nor the planner path
+        (motion) fits."""
+        if fastest is not None and not traffic.conflicts(self.robot_plan(rid, fastest)):
+            return fastest
         fitted = self._sipp(rid, motion, traffic, planners, max_arrival=max_arrival, max_expansions=max_expansions)
         if fitted is not None:
             if not traffic.conflicts(self.robot_plan(rid, fitted)):

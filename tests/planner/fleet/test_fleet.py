@@ -12,12 +12,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from planner import load_world
+from planner import load_world, make_planner
 from planner.fleet import UnresolvableConflictError, plan_fleet
 from planner.fleet.conflicts import find_conflicts
 from planner.fleet.improve import improve
 from planner.fleet.schedule import ScheduleSettings, schedule_settings
 from planner.fleet.scheduler import FleetScheduler, Motion
+from planner.fleet.traffic import Traffic
 from planner.plan import fleet_plan_to_dict
 from planner.scenarios import warehouse
 from planner.world import world_from_dict
@@ -200,6 +201,30 @@ def test_local_search_undoes_a_bad_order_and_keeps_only_a_lower_sum():
     kept = improve(again, base, again.resolve(base, ["q", "p"]), again.lower_bounds(base, lone))
     assert kept.improvements == 0 and kept.order == ["q", "p"]
     assert kept.motions["q"].waits == (0.0, 0.0) and kept.motions["p"] == motions["p"]
+
+
+def test_a_clear_fastest_motion_is_kept_without_a_search_and_arrives_no_later_than_one():
+    # the prioritised pass on a seeded fleet, each robot fitted twice: with its fastest lone motion offered (kept
+    # when the exact test finds it clear) and by the search alone; the shortcut never arrives later
+    world = warehouse(12, seed=3)
+    scheduler = FleetScheduler(world, schedule_settings(world))
+    planner = make_planner(world, "vg")
+    base = {t.id: Motion.straight(planner.plan(t.id, t.start, t.goal).path) for t in world.robots}
+    lower = scheduler.lower_bounds(base, {rid: scheduler.schedule(rid, m).duration for rid, m in base.items()})
+    traffic, planners = Traffic(scheduler.allowed), {}
+    kept = searched = 0
+    for rid in scheduler.ids:
+        quick = scheduler.fit(rid, base[rid], traffic, planners, fastest=lower.fastest[rid])
+        slow = scheduler.fit(rid, base[rid], traffic, planners)
+        clear = not traffic.conflicts(scheduler.robot_plan(rid, lower.fastest[rid]))
+        assert (quick == lower.fastest[rid]) == clear  # kept exactly when clear: else searched, and clear itself
+        kept += clear
+        searched += not clear
+        assert not traffic.conflicts(scheduler.robot_plan(rid, quick))
+        assert scheduler.schedule(rid, quick).duration <= scheduler.schedule(rid, slow).duration + 1e-9
+        assert scheduler.schedule(rid, quick).duration >= lower.travel_time[rid] - 1e-9
+        traffic.add(scheduler.robot_plan(rid, quick))
+    assert kept and searched  # both branches ran: some robots are clear, some must be searched around others
 
 
 def test_local_search_is_deterministic_and_never_worse():
