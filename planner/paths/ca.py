@@ -91,10 +91,12 @@ def offset_waypoints(cs: ConfigurationSpace, p: np.ndarray, q: np.ndarray, k: in
 def nearest_free_on_ray(cs: ConfigurationSpace, origin: np.ndarray, direction: np.ndarray, target: float,
                         margin: float) -> np.ndarray | None:
     """The free point on the ray origin + t * direction (t > 0) nearest to t = target, kept margin inside its
-    free stretch.
+    free stretch (the first such stretch on a tie).
 
     The ray is cut at the shrunk bounds; the obstacles it meets (from the spatial index) cut out the
-    stretches that are blocked.
+    stretches that are blocked. Only a first length of the ray is cut up, doubled until the answer is known:
+    nothing beyond it can be nearer to target than the best point found (on a large map the ray crosses
+    the whole hall, and most of it is beside the point).
     """
     x0, y0, x1, y1 = cs.inner_bounds
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -103,7 +105,19 @@ def nearest_free_on_ray(cs: ConfigurationSpace, origin: np.ndarray, direction: n
     reach = float(min(exits))
     if not reach > 0:
         return None
-    ray = LineString([tuple(origin), tuple(origin + direction * reach)])
+    length = min(reach, 2.0 * target + 4.0 * margin + 1.0)
+    while True:
+        found = _nearest_within(cs, origin, direction, target, margin, length, whole=length >= reach)
+        if found is not None or length >= reach:
+            return None if found is None else found[0]
+        length = min(reach, 2.0 * length)
+
+
+def _nearest_within(cs: ConfigurationSpace, origin: np.ndarray, direction: np.ndarray, target: float,
+                    margin: float, length: float, *, whole: bool) -> tuple[np.ndarray | None] | None:
+    """nearest_free_on_ray's answer from the ray's first length [m] (whole: the ray ends there), as a 1-tuple
+    (its point, or None when no stretch is free); None when the rest of the ray could still hold a nearer point."""
+    ray = LineString([tuple(origin), tuple(origin + direction * length)])
     hits = cs.obstacles_crossed(ray)
     blocked = []
     for piece in shapely.intersection(np.asarray(cs.obstacles, dtype=object)[hits], ray) if hits else []:
@@ -116,15 +130,22 @@ def nearest_free_on_ray(cs: ConfigurationSpace, origin: np.ndarray, direction: n
         if b0 > t:
             stretches.append((t, b0))
         t = max(t, b1)
-    if t < reach:
-        stretches.append((t, reach))
+    if t < length - (0.0 if whole else 1e-9):  # a cut within 1 nm of a blocked end: not known to be free
+        stretches.append((t, length))
     best, best_gap = None, np.inf
     for t0, t1 in stretches:
-        inset = min(margin, 0.5 * (t1 - t0))
-        t = min(max(target, t0 + inset), t1 - inset)
+        if not whole and t1 >= length:  # cut here, not blocked: its end lies further on
+            if t1 - t0 < 2.0 * margin or max(target, t0 + margin) > t1 - margin:
+                return None  # where the stretch ends decides its point
+            t = max(target, t0 + margin)
+        else:
+            inset = min(margin, 0.5 * (t1 - t0))
+            t = min(max(target, t0 + inset), t1 - inset)
         if abs(t - target) < best_gap:
             best, best_gap = origin + direction * t, abs(t - target)
-    return best
+    if not whole and not best_gap <= length - target:
+        return None  # a stretch beyond the cut could be nearer
+    return (best,)
 
 
 

@@ -437,3 +437,60 @@ def test_oca_says_so_when_an_end_is_closer_than_the_safety_distance():
     result = plan_of(path, "oca", "r_along")
     assert result.clearance_m == pytest.approx(0.3, abs=1e-9)
     assert result.note, "OCA kept only 0.3 m of the 0.5 m it was asked for and did not say so"
+
+
+def _nearest_free_on_whole_ray(cs, origin, direction, target, margin):
+    """Reference for ca.nearest_free_on_ray: the whole ray to the shrunk bounds cut up at once, then the free
+    stretch nearest to target (margin inside it; the first on a tie)."""
+    x0, y0, x1, y1 = cs.inner_bounds
+    exits = [((x1 if direction[0] > 0 else x0) - origin[0]) / direction[0] if direction[0] else math.inf,
+             ((y1 if direction[1] > 0 else y0) - origin[1]) / direction[1] if direction[1] else math.inf]
+    reach = min(exits)
+    if not reach > 0:
+        return None
+    ray = LineString([tuple(origin), tuple(origin + direction * reach)])
+    blocked = sorted(((float(ts.min()), float(ts.max())) for ob in cs.obstacles
+                      for line in shapely.get_parts(ob.intersection(ray))
+                      if line.geom_type == "LineString" and not line.is_empty
+                      for ts in [(np.asarray(line.coords) - origin) @ direction]))
+    stretches, t = [], 0.0
+    for b0, b1 in blocked:
+        if b0 > t:
+            stretches.append((t, b0))
+        t = max(t, b1)
+    if t < reach:
+        stretches.append((t, reach))
+    best, gap = None, math.inf
+    for t0, t1 in stretches:
+        inset = min(margin, 0.5 * (t1 - t0))
+        t = min(max(target, t0 + inset), t1 - inset)
+        if abs(t - target) < gap:
+            best, gap = origin + direction * t, abs(t - target)
+    return best
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_nearest_free_point_on_a_ray_equals_cutting_up_the_whole_ray(seed):
+    # CA's Eq. (1) waypoint moved along its normal: the ray is cut up a first length at a time; on a seeded field
+    # of boxes the answer is the whole ray's, from random origins, directions, targets and margins
+    from planner.paths.ca import nearest_free_on_ray
+
+    rng = np.random.default_rng(seed)
+    boxes = [box(x, y, x + w, y + h) for x, y, w, h in zip(rng.uniform(1, 55, 60), rng.uniform(1, 35, 60),
+                                                           rng.uniform(0.3, 4, 60), rng.uniform(0.3, 4, 60))]
+    cs = ConfigurationSpace.build((0, 0, 60, 40), boxes, 0.3)
+    checked = 0
+    for _ in range(150):
+        origin = rng.uniform((1, 1), (59, 39))
+        angle = rng.uniform(0, 2 * math.pi)
+        direction = np.array([math.cos(angle), math.sin(angle)])
+        if rng.random() < 0.2:
+            direction = np.array([1.0, 0.0]) if rng.random() < 0.5 else np.array([0.0, -1.0])
+        target, margin = float(rng.uniform(0, 12)), float(rng.choice([0.0, 0.05, 0.2, 1.0]))
+        got = nearest_free_on_ray(cs, origin, direction, target, margin)
+        want = _nearest_free_on_whole_ray(cs, origin, direction, target, margin)
+        assert (got is None) == (want is None)
+        if want is not None:
+            assert np.allclose(got, want, atol=1e-9), (origin, direction, target, margin)
+            checked += 1
+    assert checked > 100
