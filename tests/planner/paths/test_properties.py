@@ -449,10 +449,10 @@ def _nearest_free_on_whole_ray(cs, origin, direction, target, margin):
     if not reach > 0:
         return None
     ray = LineString([tuple(origin), tuple(origin + direction * reach)])
-    blocked = sorted(((float(ts.min()), float(ts.max())) for ob in cs.obstacles
+    blocked = sorted((float(ts.min()), float(ts.max())) for ob in cs.obstacles
                       for line in shapely.get_parts(ob.intersection(ray))
                       if line.geom_type == "LineString" and not line.is_empty
-                      for ts in [(np.asarray(line.coords) - origin) @ direction]))
+                      for ts in [(np.asarray(line.coords) - origin) @ direction])
     stretches, t = [], 0.0
     for b0, b1 in blocked:
         if b0 > t:
