@@ -28,7 +28,14 @@ import networkx as nx
 import numpy as np
 
 from planner.fleet.roadmap import Roadmap
-from planner.fleet.schedule import ScheduleSettings, move_duration, profile_durations, turn_duration, wrap_angle
+from planner.fleet.schedule import (
+    ScheduleSettings,
+    move_duration,
+    profile_duration,
+    profile_durations,
+    turn_duration,
+    wrap_angle,
+)
 from planner.fleet.traffic import Traffic
 from planner.fleet.window_cache import WindowCache
 from planner.fleet.windows import earliest_outside, safe_intervals
@@ -112,6 +119,7 @@ class SafeIntervalPlanner:
                 if u < v:
                     self._graph.add_edge(u, v, time=move_duration((0.0, 0.0), (w, 0.0), model))
         self._h_memo: dict[tuple, dict[int, float]] = {}
+        self._goal_memo: dict[tuple, dict[int, float]] = {}
         self._static: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
 
     def plan(self, start: Point2, goal: Point2, *, start_heading: float | None, extra: np.ndarray | None = None,
@@ -158,24 +166,60 @@ class SafeIntervalPlanner:
     def _heuristic(self, rm: Roadmap, dst: int, key: tuple | None = None) -> dict[int, float]:
         """Fastest roadmap time [s] from each node to dst (rest-to-rest drives, no turns): consistent for A*.
 
-        A reverse Dijkstra from the goal over the roadmap with this robot's nodes; key (the robot's own nodes and
-        legs) memoises it, as a robot is searched again with the same nodes (lower bound, prioritised pass, local
-        search)."""
+        The exact shortest times over the roadmap with this robot's nodes, in two steps: a reverse Dijkstra
+        from the goal over the shared roadmap and the goal alone (memoised per goal and its links: the
+        robot's other nodes, e.g. detours around committed goals, change from one search to the next), then
+        the robot's own nodes are joined and every time they shorten is carried on from them. key (the robot's
+        own nodes and legs) memoises the whole, as a robot is searched again with the same nodes (lower bound,
+        prioritised pass, local search)."""
         if key is not None and key in self._h_memo:
             return self._h_memo[key]
-        g, base = self._graph, self.static
-        added = [(u, v) for u in range(base, len(rm)) for v in rm.adjacency[u] if not g.has_edge(u, v)]
-        for u, v in added:
-            g.add_edge(u, v, time=move_duration((0.0, 0.0), (rm.adjacency[u][v], 0.0), self.model))
-        try:
-            h = nx.single_source_dijkstra_path_length(g, dst, weight="time")
-        finally:
-            g.remove_nodes_from([n for n in range(base, len(rm)) if n in g])
+        h = dict(self._goal_times(rm, dst))
+        own = [n for n in range(self.static, len(rm)) if n != dst]
+        for n in own:  # joined from their neighbours' times, then carried on (a label-correcting Dijkstra)
+            h[n] = min((self._drive_time(rm, n, v) + h[v] for v in rm.adjacency[n] if v in h), default=math.inf)
+        heap = [(t, n) for n, t in zip(own, (h[n] for n in own)) if math.isfinite(t)]
+        heapq.heapify(heap)
+        while heap:
+            t, u = heapq.heappop(heap)
+            if t > h[u]:
+                continue
+            for v in rm.adjacency[u]:
+                tv = t + self._drive_time(rm, u, v)
+                if tv < h.get(v, math.inf) - 1e-12:
+                    h[v] = tv
+                    heapq.heappush(heap, (tv, v))
+        h = {n: t for n, t in h.items() if math.isfinite(t)}
         if key is not None:
             if len(self._h_memo) >= HEURISTIC_MEMO:
                 self._h_memo.pop(next(iter(self._h_memo)))
             self._h_memo[key] = h
         return h
+
+    def _goal_times(self, rm: Roadmap, dst: int) -> dict[int, float]:
+        """Fastest time [s] to dst from each shared roadmap node over the shared roadmap and dst's links to it
+        (a reverse Dijkstra, memoised per goal point and those links)."""
+        links = tuple(sorted(v for v in rm.adjacency[dst] if v < self.static)) if dst >= self.static else ()
+        key = (tuple(rm.points[dst].tolist()), links)
+        got = self._goal_memo.get(key)
+        if got is None:
+            g = self._graph
+            if dst >= self.static:
+                for v in links:
+                    g.add_edge(dst, v, time=self._drive_time(rm, dst, v))
+            try:
+                got = nx.single_source_dijkstra_path_length(g, dst, weight="time")
+            finally:
+                if dst >= self.static and dst in g:
+                    g.remove_node(dst)
+            if len(self._goal_memo) >= HEURISTIC_MEMO:
+                self._goal_memo.pop(next(iter(self._goal_memo)))
+            self._goal_memo[key] = got
+        return got
+
+    def _drive_time(self, rm: Roadmap, u: int, v: int) -> float:
+        """Rest-to-rest drive time [s] of the roadmap link u - v (its length at full profile)."""
+        return profile_duration(rm.adjacency[u][v], self.model.max_speed, self.model.max_acceleration)
 
     def _out_edges(self, rm: Roadmap, node: int, h: np.ndarray, memo: dict[int, OutEdges]) -> OutEdges:
         """The drives out of node to the nodes that reach the goal (h [s] finite), as arrays (memoised for one

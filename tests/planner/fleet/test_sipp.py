@@ -70,6 +70,26 @@ def test_heuristic_is_the_true_fastest_roadmap_time_and_consistent():
             assert h[u] <= move_duration(tuple(rm.points[u]), tuple(rm.points[v]), MODEL) + h[v] + 1e-9
 
 
+@pytest.mark.parametrize("seed", range(4))
+def test_heuristic_with_a_robots_own_nodes_is_the_true_fastest_time(seed):
+    # the goal's times over the shared roadmap are memoised and the robot's own nodes (its path, detours) joined
+    # afterwards; with seeded extra nodes (and goals) the result still equals the brute force over everything
+    sipp = rack_planner()
+    rng = np.random.default_rng(seed)
+    cs = sipp.roadmap.cspace
+    free = rng.uniform((0.5, 0.5), (10.5, 5.5), size=(200, 2))
+    free = free[cs.points_free(free)]
+    for _ in range(3):
+        start, goal, *extra = free[rng.choice(len(free), size=int(rng.integers(3, 14)), replace=False)]
+        rm, src, dst = with_ends(sipp, tuple(start), tuple(goal))
+        rm.add_points(np.asarray(extra))
+        h = sipp._heuristic(rm, dst)
+        ref = brute_force_times(rm, dst)
+        for node in range(len(rm)):
+            assert h.get(node, math.inf) == pytest.approx(ref[node], abs=1e-9)
+    assert len(sipp._goal_memo) >= 1
+
+
 def test_heuristic_never_exceeds_the_searched_arrival_from_any_node():
     """Admissible: from every roadmap node, alone and facing any way, the search's arrival (turns included)
     is at least the heuristic."""
