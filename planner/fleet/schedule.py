@@ -57,6 +57,10 @@ class ScheduleSettings:
     """Local-search budget (large neighbourhood search, MAPF-LNS style) after the prioritised pass: groups of
     robots re-planned in another order, each change kept only when the sum of travel times drops. An
     iteration count, not a wall-clock budget, so the same input gives the same plan (0: off)."""
+    search_weight: float = 1.0
+    """Weight w on the safe-interval search's heuristic (weighted A*): each robot's searched arrival is at most w
+    times the earliest one around the committed robots (1: the earliest). A larger w expands far fewer states
+    where a robot must wait long. The lower bounds are always searched with w = 1."""
 
     def __post_init__(self) -> None:
         check_number(self.margin, where="margin", minimum=0.0)
@@ -72,6 +76,7 @@ class ScheduleSettings:
         check_number(self.max_orders, where="max_orders", minimum=1, integer=True)
         check_number(self.wait_tolerance, where="wait_tolerance", minimum=1e-6, maximum=1.0)
         check_number(self.improve_iterations, where="improve_iterations", minimum=0, maximum=10000, integer=True)
+        check_number(self.search_weight, where="search_weight", minimum=1.0, maximum=10.0)
 
     def allowed_distance(self, radius: float) -> float:
         """Smallest allowed distance [m] between two robot centres."""

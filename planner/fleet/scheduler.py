@@ -143,7 +143,7 @@ class FleetScheduler:
         planners: Planners = {}
         travel_time, fastest = {}, {}
         for rid in self.ids:
-            found = self._sipp(rid, base[rid], empty, planners)
+            found = self._sipp(rid, base[rid], empty, planners, weight=1.0)
             alone = self.schedule(rid, found).duration if found is not None else math.inf
             fastest[rid] = found if found is not None and alone <= lone[rid] else base[rid]
             travel_time[rid] = float(min(lone[rid], alone))
@@ -294,16 +294,19 @@ class FleetScheduler:
         return legs
 
     def _sipp(self, rid: str, motion: Motion, traffic: Traffic, planners: Planners, *,
-              max_arrival: float = math.inf, max_expansions: int = MAX_EXPANSIONS) -> Motion | None:
-        """The earliest-arriving motion over the roadmap (or, without corrections, along the planner path)."""
+              max_arrival: float = math.inf, max_expansions: int = MAX_EXPANSIONS,
+              weight: float | None = None) -> Motion | None:
+        """The earliest-arriving motion over the roadmap (or, without corrections, along the planner path); with
+        weight (default: schedule.search_weight) > 1, one arriving at most weight times the earliest."""
         task = self.tasks[rid]
+        weight = self.settings.search_weight if weight is None else weight
         if not self.settings.corrections:
             chain = Roadmap.chain(self._cspace or self._space(self.model.radius + self.model.tracking_margin),
                                    motion.path)
             planner = SafeIntervalPlanner(chain, traffic, self.model, self.settings)
             route = planner.plan(task.start, task.goal, start_heading=task.start_heading,
                                  legs=self._legs(chain, motion), max_wait=self.settings.max_wait,
-                                 max_arrival=max_arrival, max_expansions=max_expansions)
+                                 max_arrival=max_arrival, max_expansions=max_expansions, weight=weight)
         else:
             pieces = traffic.pieces
             goals = pieces.p0[(pieces.state == PieceState.GOAL) & traffic.live(pieces.robot)]
@@ -321,7 +324,7 @@ class FleetScheduler:
                 route = planners[id(roadmap)].plan(task.start, task.goal, start_heading=task.start_heading,
                                                    extra=extra, legs=self._legs(roadmap, motion),
                                                    max_wait=self.settings.max_wait, max_arrival=max_arrival,
-                                                   max_expansions=max_expansions)
+                                                   max_expansions=max_expansions, weight=weight)
                 if route is not None:
                     break
         if route is None:

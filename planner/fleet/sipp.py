@@ -83,6 +83,7 @@ class OutEdges(NamedTuple):
     durations: np.ndarray
     headings: np.ndarray
     cost: np.ndarray
+    h: np.ndarray
 
 
 class Pending(NamedTuple):
@@ -124,7 +125,7 @@ class SafeIntervalPlanner:
 
     def plan(self, start: Point2, goal: Point2, *, start_heading: float | None, extra: np.ndarray | None = None,
              legs: Sequence[tuple[Point2, Point2]] = (), max_wait: float = math.inf, max_arrival: float = math.inf,
-             max_expansions: int = MAX_EXPANSIONS) -> TimedRoute | None:
+             max_expansions: int = MAX_EXPANSIONS, weight: float = 1.0) -> TimedRoute | None:
         """The earliest-arriving timed route from start to goal around the traffic, or None.
 
         extra: more nodes for this robot only (its planner path, detour nodes), linked to every node they see;
@@ -148,7 +149,7 @@ class SafeIntervalPlanner:
                 rm.adjacency[ia][ib] = rm.adjacency[ib][ia] = w
         try:
             key = (src, dst, rm.points[self.static:].tobytes(), tuple(map(tuple, legs)))
-            route = self._search(rm, src, dst, start_heading, max_wait, max_arrival, max_expansions, key)
+            route = self._search(rm, src, dst, start_heading, max_wait, max_arrival, max_expansions, key, weight)
         finally:
             self.windows.forget()
         if route is not None:  # the exact start and goal, not a roadmap node within 1e-9 m of them
@@ -239,7 +240,7 @@ class SafeIntervalPlanner:
                 headings = np.concatenate([headings, np.arctan2(d[:, 1], d[:, 0])])
             cost = durations + h[ids]
             keep = np.isfinite(cost)
-            out = memo[node] = OutEdges(ids[keep], durations[keep], headings[keep], cost[keep])
+            out = memo[node] = OutEdges(ids[keep], durations[keep], headings[keep], cost[keep], h[ids][keep])
         return out
 
     def _static_out(self, node: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -260,7 +261,7 @@ class SafeIntervalPlanner:
 
     def _search(self, rm: Roadmap, src: int, dst: int, start_heading: float | None, max_wait: float,
                 max_arrival: float = math.inf, max_expansions: int = MAX_EXPANSIONS,
-                key: tuple | None = None) -> TimedRoute | None:
+                key: tuple | None = None, weight: float = 1.0) -> TimedRoute | None:
         """A* with lazy edges: an expanded state's moves enter the heap one at a time, cheapest optimistic f
         (arrival + turn + drive + heuristic, no traffic) first, and a move's departure windows and its target's
         safe intervals are solved only when it is popped. Its real successors' f are never below the optimistic
@@ -278,7 +279,7 @@ class SafeIntervalPlanner:
         model, turning = self.model, self.settings.turn_in_place
         rate, accel = model.max_angular_speed, model.max_angular_acceleration
         counter = itertools.count()
-        heap: list[tuple] = [(h[src], 0.0, next(counter), State(src, 0, -1), 0.0, None, 0.0)]
+        heap: list[tuple] = [(weight * h[src], 0.0, next(counter), State(src, 0, -1), 0.0, None, 0.0)]
         closed: set[State] = set()
         reached: dict[tuple[int, int], list[tuple[float, float | None]]] = {}  # (node, interval): (arrival, heading)
         visits: dict[State, Visit] = {}
@@ -292,7 +293,8 @@ class SafeIntervalPlanner:
         while heap and expansions < max_expansions:
             entry = heapq.heappop(heap)
             if len(entry) == 5:  # a lazy move: (f, arrival, tie, Pending, rank)
-                self._relax(rm, entry[3], entry[4], heap, counter, h, memo, outs, closed, max_wait, max_arrival)
+                self._relax(rm, entry[3], entry[4], heap, counter, h, memo, outs, closed, max_wait, max_arrival,
+                            weight)
                 continue
             _, arrival, _, key, moved, from_key, depart = entry
             if key in closed:
@@ -324,6 +326,8 @@ class SafeIntervalPlanner:
             rank = np.nonzero(ok)[0]
             if not len(rank):
                 continue
+            if weight != 1.0:
+                f = f + (weight - 1.0) * out.h
             rank = rank[np.argsort(f[rank], kind="stable")]
             pending = Pending(key, arrival, heading, moved, end, rank, f[rank])
             heapq.heappush(heap, (float(pending.f[0]) - 1e-9, arrival, next(counter), pending, 0))
@@ -331,7 +335,7 @@ class SafeIntervalPlanner:
 
     def _relax(self, rm: Roadmap, pending: Pending, k: int, heap: list, counter: Iterator[int], h: dict[int, float],
                memo: dict[int, list[tuple[float, float]]], outs: dict[int, OutEdges], closed: set[State],
-               max_wait: float, max_arrival: float) -> None:
+               max_wait: float, max_arrival: float, weight: float = 1.0) -> None:
         """Solve the pending state's k-th cheapest move against the traffic (its real successors into the heap)
         and put its next move in line."""
         if k + 1 < len(pending.rank):
@@ -369,7 +373,7 @@ class SafeIntervalPlanner:
             mv = pending.moved + (ready - arrival) + duration
             if arr - mv > max_wait + 1e-9 or arr + h[nbr] > max_arrival + 1e-9:
                 continue
-            heapq.heappush(heap, (arr + h[nbr], arr, next(counter), state, mv, key, lo_d))
+            heapq.heappush(heap, (arr + weight * h[nbr], arr, next(counter), state, mv, key, lo_d))
 
     def _route(self, rm: Roadmap, key: State, visits: dict[State, Visit], start_heading: float | None) -> TimedRoute:
         chain: list[tuple[int, Visit]] = []  # (node, how it was reached), from the start

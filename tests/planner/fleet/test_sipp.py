@@ -156,3 +156,29 @@ def test_vectorised_profile_matches_the_scalar_one():
     for top, accel in ((1.0, 1.0), (2.0, 4.0), (0.5, 2.0)):
         assert profile_durations(d, top, accel).tolist() == pytest.approx(
             [profile_duration(float(x), top, accel) for x in d], abs=1e-12)
+
+
+@pytest.mark.parametrize("weight", [1.25, 2.0])
+def test_a_weighted_search_arrives_within_its_weight_of_the_earliest(weight):
+    # seeded robots committed on the rack roadmap; each new robot's weighted arrival lies between the earliest
+    # (w = 1) and w times it
+    rng = np.random.default_rng(7)
+    traffic = Traffic(0.7)
+    cs = rack_planner().roadmap.cspace
+    free = rng.uniform((0.5, 0.5), (10.5, 5.5), size=(400, 2))
+    free = free[cs.points_free(free)]
+    checked = 0
+    for k in range(8):
+        start, goal = (tuple(map(float, p)) for p in free[rng.choice(len(free), 2, replace=False)])
+        exact = rack_planner(traffic).plan(start, goal, start_heading=0.0)
+        weighted = rack_planner(traffic).plan(start, goal, start_heading=0.0, weight=weight)
+        assert (exact is None) == (weighted is None)
+        if exact is None:
+            continue
+        assert exact.arrival - 1e-9 <= weighted.arrival <= weight * exact.arrival + 1e-9
+        checked += 1
+        times = [0.0]
+        for a, b, w in zip(exact.path, exact.path[1:], exact.waits):
+            times.append(times[-1] + w + move_duration(a, b, MODEL) + 1.0)
+        traffic.add(RobotPlan(f"r{k}", exact.path, tuple(times), 0.0))
+    assert checked >= 5
