@@ -276,6 +276,9 @@ class SafeIntervalPlanner:
         start_iv = self._intervals(rm, src, memo)
         if not start_iv or start_iv[0][0] > 0.0:
             return None
+        goal_iv = self._intervals(rm, dst, memo)
+        if not goal_iv or math.isfinite(goal_iv[-1][1]) or goal_iv[-1][0] > max_arrival + 1e-9:
+            return None  # the goal is never clear for good (a committed robot parks too close), or not in time
         model, turning = self.model, self.settings.turn_in_place
         rate, accel = model.max_angular_speed, model.max_angular_acceleration
         counter = itertools.count()
