@@ -10,12 +10,17 @@ The monitor measures independently of the controller (it never asks the controll
   obstacle's boundary, which worlds allow) are exempt until they have once been ``contact_check_margin``
   apart; from then on any touch counts.
 * **Clearance**: the robot chassis is a cylinder of the footprint radius, so the gap between a robot and
-  the obstacles is the distance from its centre to the nearest obstacle or wall minus the radius (shapely,
-  vectorised over the fleet), and between two robots the centre distance minus two radii. The exact
-  obstacle distance is recomputed only for robots whose lower bound (last exact gap minus the distance
-  travelled since) could set a new minimum, so the minimum is exact at every step at a fraction of the cost.
-* Contacts are read from PyBullet on every step where some gap is within ``contact_check_margin``; on the
-  other steps no contact is geometrically possible (the bodies are farther apart than any tilt can close).
+  the obstacles is the distance from its centre to the nearest obstacle or wall minus the radius, and
+  between two robots the centre distance minus two radii (``sim.clearance``). The minimum is exact over
+  every physics step: the exact obstacle distance (shapely) is computed for the steps where a lower bound
+  (the last exact gap minus how far the robot has moved from there) could set a new minimum.
+* Contacts are read from PyBullet on every step where some gap could be within ``contact_check_margin``;
+  on the other steps no contact is geometrically possible (the bodies are farther apart than any tilt can
+  close). The gate is a lower bound on every gap after every step: the gaps at the last evaluated step
+  minus how far each robot has moved since (gaps are 1-Lipschitz in the positions).
+* **Blocks**: the positions after each step are buffered, and the clearance, the contacts read and the
+  arrivals are evaluated ``block_steps`` steps at a time (one vectorised pass instead of one per step;
+  :meth:`Monitor.flush` evaluates what is buffered on demand). Every step is still evaluated, in order.
 * **Arrivals**: every step's measured positions and speeds also go to :class:`sim.arrivals.Arrivals`,
   which times the visits to every path vertex.
 """
@@ -30,7 +35,11 @@ import pybullet as p
 import shapely
 
 from sim.arrivals import Arrivals
+from sim.clearance import centre_distances, obstacle_gaps, robot_gaps, wall_gaps
 from sim.config import PhysicsConfig
+
+#: Physics steps the monitor buffers and evaluates together (the contact gate still runs after every step).
+BLOCK_STEPS = 16
 
 
 @dataclass(frozen=True)
@@ -58,9 +67,10 @@ class ContactEvent:
 
 
 class Monitor:
-    """Contacts, clearance and distance for a fleet, and its arrival tracking, updated after every physics step."""
+    """Contacts, clearance and distance for a fleet, and its arrival tracking, fed after every physics step."""
 
-    def __init__(self, world, plans, robot_bodies: Sequence[int], scene, config: PhysicsConfig):
+    def __init__(self, world, plans, robot_bodies: Sequence[int], scene, config: PhysicsConfig, *,
+                 block_steps: int = BLOCK_STEPS):
         self.config = config
         self.client = scene.client
         self.body_to_robot = {body: plan.id for body, plan in zip(robot_bodies, plans)}
@@ -75,53 +85,135 @@ class Monitor:
         self.bounds = world.bounds
         polygons = world.obstacle_polygons()
         self.obstacles = shapely.union_all(polygons) if polygons else None
-        if self.obstacles is not None:
-            shapely.prepare(self.obstacles)
         n = len(plans)
         self.arrivals = Arrivals(plans, tolerance=config.vertex_tolerance, radius=self.radius)
         self.min_obstacle_gap = np.full(n, np.inf)
         self.min_robot_gap = np.full(n, np.inf)
         self.distance = np.zeros(n)
-        self.last: np.ndarray | None = None
         self.counts = {"robot_obstacle": 0, "robot_robot": 0}
         self.events: list[ContactEvent] = []
         self.touching: set[tuple[int, int]] = set()
         self.contact_reads = 0
         """Physics steps on which PyBullet's contact list was read (the others could not have a contact)."""
-        # Exact obstacle gap at the last evaluation and distance travelled since: gap - travelled bounds the
-        # gap from below, so the exact distance is recomputed only where the bound could set a new minimum.
-        self._obstacle_gap = np.full(n, -np.inf)
-        self._since = np.zeros(n)
+        # The block buffered since the last evaluation: times [s], positions [m], contacts read after each step.
+        self._t = np.zeros(block_steps)
+        self._xyz = np.zeros((block_steps, n, 3))
+        self._rows = 0
+        self._read: dict[int, list[tuple]] = {}
+        # The last evaluated step: positions [m] and gaps [m] there (to obstacles and walls, to the nearest robot).
+        self._last: np.ndarray | None = None
+        self._last_gap = np.full(n, -np.inf)
+        self._last_robot_gap = np.full(n, -np.inf)
+        # Where each robot's obstacle gap was last computed exactly, and that gap [m].
+        self._exact_xy = np.zeros((n, 2))
+        self._exact_gap = np.full(n, -np.inf)
 
-    def step(self, t: float, positions: np.ndarray) -> None:
-        """Check the state after the physics step that ended at time t [s]; positions is (n, 2) [m]."""
-        step = np.hypot(*(positions - self.last).T) if self.last is not None else np.zeros(len(positions))
-        self.distance += step
-        self.last = positions.copy()
-        nearest = self._clearance(positions, step)
+    def step(self, t: float, positions: Sequence[Sequence[float]]) -> None:
+        """Take the state after the physics step that ended at time t [s]: positions, one (x, y, z) [m] per robot.
+
+        Reads PyBullet's contacts now when some body could touch; evaluates when the block is full.
+        """
+        j = self._rows
+        self._t[j] = t
+        self._xyz[j] = positions
+        self._rows = j + 1
         margin = self.config.contact_check_margin
-        if margin < 0 or nearest <= margin:
+        if margin < 0 or self._last is None or self._nearest(self._xyz[j, :, :2]) <= margin:
             self.contact_reads += 1
-            self._contacts(t)
-        elif self.touching:
-            self.touching = set()
-        self.arrivals.step(t, positions, step / self.config.dt)
+            self._read[j] = self._contact_points()
+        if self._rows == len(self._t) or self._last is None:  # the first step alone: the gate's reference
+            self.flush()
 
-    def _contacts(self, t: float) -> None:
-        now: set[tuple[int, int]] = set()
+    def _nearest(self, xy: np.ndarray) -> float:
+        """A lower bound [m] on the smallest gap at positions xy: the last evaluated gaps minus the moves since."""
+        moved = np.hypot(*(xy - self._last).T)
+        return float((np.minimum(self._last_gap, self._last_robot_gap - moved.max()) - moved).min())
+
+    def _contact_points(self) -> list[tuple]:
+        """The contacts PyBullet reports now that involve a robot and are not with the ground, robot first:
+        (robot body, other body, position on the robot, signed distance [m], normal force [N])."""
         robots, ground = self.body_to_robot, self.ground
         limit, force = self.config.contact_distance, self.config.contact_force
+        out = []
         for cp in p.getContactPoints(physicsClientId=self.client):
             a, b = cp[1], cp[2]
             if a == ground or b == ground or a == b or cp[8] > limit or cp[9] < force:
                 continue
-            if a not in robots:
-                a, b = b, a
-                pos = cp[6]
+            if a in robots:
+                out.append((a, b, cp[5], cp[8], cp[9]))
+            elif b in robots:
+                out.append((b, a, cp[6], cp[8], cp[9]))
+        return out
+
+    def flush(self) -> None:
+        """Evaluate the buffered steps, in order: distance, clearance, contact events and arrivals."""
+        k = self._rows
+        if not k:
+            return
+        xy = self._xyz[:k, :, :2]
+        last = xy[0] if self._last is None else self._last
+        steps = np.hypot(*np.moveaxis(np.diff(xy, axis=0, prepend=last[None]), -1, 0))  # (k, n) [m]
+        self.distance += steps.sum(axis=0)
+        gap = wall_gaps(xy, self.bounds, self.radius)
+        if self.obstacles is not None:
+            gap = np.minimum(gap, self._obstacle_gaps(xy))
+        np.minimum(self.min_obstacle_gap, gap.min(axis=0), out=self.min_obstacle_gap)
+        distances = None
+        robot_gap = np.full(gap.shape, np.inf)
+        if xy.shape[1] > 1:
+            distances = centre_distances(xy)
+            robot_gap = robot_gaps(distances, self.radius)
+            np.minimum(self.min_robot_gap, robot_gap.min(axis=0), out=self.min_robot_gap)
+        self._contact_events(gap, distances)
+        speeds = steps / self.config.dt
+        for j in range(k):
+            self.arrivals.step(float(self._t[j]), xy[j], speeds[j])
+        self._last = xy[-1].copy()
+        self._last_gap, self._last_robot_gap = gap[-1].copy(), robot_gap[-1].copy()
+        self._rows = 0
+        self._read = {}
+
+    def _obstacle_gaps(self, xy: np.ndarray) -> np.ndarray:
+        """(k, n) gaps [m] to the obstacles over a block: exact (shapely) for every step where the lower bound
+        could set a robot's new minimum or end an exemption, and at the block's last step; the bound elsewhere."""
+        bound = self._exact_gap - np.hypot(*np.moveaxis(xy - self._exact_xy, -1, 0))
+        need = bound < self.min_obstacle_gap
+        if self._exempt_obstacle is None:
+            need[:] = True
+        else:
+            need |= self._exempt_obstacle
+        need[-1] = True
+        bound[need] = obstacle_gaps(xy[need], self.obstacles, self.radius)
+        self._exact_xy, self._exact_gap = xy[-1].copy(), bound[-1].copy()
+        return bound
+
+    def _contact_events(self, gap: np.ndarray, distances: np.ndarray | None) -> None:
+        """Step by step through the block: end the exemptions the gaps end, then count the contacts read."""
+        margin = max(self.config.contact_check_margin, 0.0)
+        last_read = max(self._read, default=-1)
+        for j in range(len(gap)):
+            if self._exempt_obstacle is None:  # the first step: the contacts the world starts with
+                self._exempt_obstacle = gap[j] <= margin
+                if distances is not None:
+                    close = np.argwhere(np.triu(distances[j] - 2 * self.radius <= margin, 1))
+                    self._exempt_pairs = {(int(a), int(b)) for a, b in close}
             else:
-                pos = cp[5]
-            if a not in robots:
-                continue
+                if self._exempt_obstacle.any():
+                    self._exempt_obstacle &= gap[j] <= margin
+                if self._exempt_pairs:
+                    d = distances[j]
+                    self._exempt_pairs = {(a, b) for a, b in self._exempt_pairs if d[a, b] - 2 * self.radius <= margin}
+            if j in self._read:
+                self._contacts(float(self._t[j]), self._read[j])
+            elif self.touching:
+                self.touching = set()
+            if j >= last_read and not self.touching and not self._exempt_pairs and not self._exempt_obstacle.any():
+                return  # nothing left in this block can change
+
+    def _contacts(self, t: float, contacts: list[tuple]) -> None:
+        now: set[tuple[int, int]] = set()
+        robots = self.body_to_robot
+        for a, b, pos, distance, force in contacts:
             pair = (min(a, b), max(a, b))
             if pair in now:
                 continue
@@ -130,50 +222,13 @@ class Monitor:
                 continue
             kind = "robot_robot" if b in robots else "robot_obstacle"
             ia = self.body_index[a]
-            if kind == "robot_obstacle" and self._exempt_obstacle is not None and self._exempt_obstacle[ia]:
+            if kind == "robot_obstacle" and self._exempt_obstacle[ia]:
                 continue
             if kind == "robot_robot" and tuple(sorted((ia, self.body_index[b]))) in self._exempt_pairs:
                 continue
             self.counts[kind] += 1
             if len(self.events) < self.config.max_contact_events:
                 other = robots[b] if b in robots else self.scene.name(b)
-                self.events.append(ContactEvent(float(t), kind, robots[a], other,
-                                                tuple(float(v) for v in pos), float(max(-cp[8], 0.0)),
-                                                float(cp[9])))
+                self.events.append(ContactEvent(t, kind, robots[a], other, tuple(float(v) for v in pos),
+                                                float(max(-distance, 0.0)), float(force)))
         self.touching = now
-
-    def _clearance(self, positions: np.ndarray, step: np.ndarray) -> float:
-        """Update the minimum gaps; returns the smallest current gap bound over the fleet [m]."""
-        xmin, ymin, xmax, ymax = self.bounds
-        x, y = positions[:, 0], positions[:, 1]
-        gap = np.minimum.reduce([x - xmin, xmax - x, y - ymin, ymax - y]) - self.radius
-        if self.obstacles is not None:
-            self._since += step
-            bound = self._obstacle_gap - self._since
-            need = np.flatnonzero((bound < self.min_obstacle_gap) | (bound <= self.config.contact_check_margin))
-            if len(need):
-                exact = shapely.distance(shapely.points(positions[need]), self.obstacles) - self.radius
-                self._obstacle_gap[need] = exact
-                self._since[need] = 0.0
-                bound[need] = exact
-            gap = np.minimum(gap, bound)
-        np.minimum(self.min_obstacle_gap, gap, out=self.min_obstacle_gap)
-        nearest = float(gap.min())
-        margin = max(self.config.contact_check_margin, 0.0)
-        first = self._exempt_obstacle is None
-        if first:
-            self._exempt_obstacle = gap <= margin
-        elif self._exempt_obstacle.any():
-            self._exempt_obstacle &= gap <= margin
-        if len(positions) > 1:
-            d = np.hypot(x[:, None] - x[None, :], y[:, None] - y[None, :])
-            np.fill_diagonal(d, np.inf)
-            robot_gap = d.min(axis=1) - 2 * self.radius
-            np.minimum(self.min_robot_gap, robot_gap, out=self.min_robot_gap)
-            nearest = min(nearest, float(robot_gap.min()))
-            if first:
-                close = np.argwhere(np.triu(d - 2 * self.radius <= margin, 1))
-                self._exempt_pairs = {(int(i), int(j)) for i, j in close}
-            elif self._exempt_pairs:
-                self._exempt_pairs = {(i, j) for i, j in self._exempt_pairs if d[i, j] - 2 * self.radius <= margin}
-        return nearest

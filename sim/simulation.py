@@ -140,6 +140,15 @@ def start_pose(plan: RobotPlan) -> tuple[float, float, float]:
     return (float(x), float(y), 0.0)
 
 
+def positions(states: list) -> np.ndarray:
+    """(n, 2) centres [m] of PyBullet (position, orientation) states.
+
+    >>> positions([((1.0, 2.0, 0.1), (0.0, 0.0, 0.0, 1.0))]).tolist()
+    [[1.0, 2.0]]
+    """
+    return np.array([pos[:2] for pos, _ in states], dtype=float).reshape(-1, 2)
+
+
 def default_time_limit(plan: FleetPlan, allowance_s: float = 0.0) -> float:
     """1.5 x the latest planned arrival + 10 s [s], plus the faults' allowance [s]."""
     latest = max((r.arrival_time for r in plan.robots), default=0.0)
@@ -218,9 +227,9 @@ def simulate(world, plan: FleetPlan, *, config: SimConfig | None = None, seed: i
         bodies = [r.body for r in robots]
         get_pose = p.getBasePositionAndOrientation
 
-        def read_states() -> tuple[list, np.ndarray]:
-            states = [get_pose(body, physicsClientId=client) for body in bodies]
-            return states, np.array([s[0][:2] for s in states], dtype=float).reshape(-1, 2)
+        def read_states() -> list:
+            """Every robot's (position, orientation): one call per body, the fewest PyBullet allows."""
+            return [get_pose(body, physicsClientId=client) for body in bodies]
 
         gate = ExecutionGate(plan.robots, graph)
         index = {r.id: k for k, r in enumerate(plan.robots)}
@@ -231,6 +240,7 @@ def simulate(world, plan: FleetPlan, *, config: SimConfig | None = None, seed: i
         slipping = [False] * len(robots)
 
         def observe(t: float, states: list):
+            monitor.flush()  # the counts and events up to now
             pose = [(pos[0], pos[1], yaw_of(orn)) for pos, orn in states]
             speeds = [math.hypot(*p.getBaseVelocity(body, physicsClientId=client)[0][:2]) for body in bodies]
             return recorder.observe(t, pose, speeds, modes=modes, holding=gate.holding, faults=faulted,
@@ -238,7 +248,8 @@ def simulate(world, plan: FleetPlan, *, config: SimConfig | None = None, seed: i
                                     planned=[c.reference(t) for c in controllers], counts=monitor.counts,
                                     events=monitor.events)
 
-        states, poses = read_states()
+        states = read_states()
+        all_done = False
         step = 0
         t = 0.0
         physics = 0.0
@@ -268,6 +279,7 @@ def simulate(world, plan: FleetPlan, *, config: SimConfig | None = None, seed: i
                         robot.drive(0.0, 0.0)
                     else:
                         robot.drive(cmd.left, cmd.right)
+                all_done = all(c.done for c in controllers)
             # -- observation (sim.recorder): the video frame and the 10 Hz record ------------------------
             frame_due = renderer is not None and t >= next_frame - dt / 2
             record_due = record and recorder.due(t, dt)
@@ -276,19 +288,23 @@ def simulate(world, plan: FleetPlan, *, config: SimConfig | None = None, seed: i
                 if record_due:
                     recorder.record(seen)
                 if frame_due:
-                    renderer.frame(t, poses, seen)
+                    renderer.frame(t, positions(states), seen)
                     next_frame += frame_period
             tick = time.perf_counter()
             p.stepSimulation(physicsClientId=client)
             physics += time.perf_counter() - tick
             step += 1
             t = step * dt
-            states, poses = read_states()
-            monitor.step(t, poses)
+            states = read_states()
+            monitor.step(t, [pos for pos, _ in states])
             if progress is not None and step % progress_every == 0:
                 progress(t)
-            if all(c.done for c in controllers) and monitor.arrivals.all_reached_goal():
-                break
+            if all_done:  # the arrivals must be up to date to end on the very step the last robot came to rest
+                monitor.flush()
+                if monitor.arrivals.all_reached_goal():
+                    break
+        monitor.flush()
+        poses = positions(states)
         if record and recorder.due(t, dt):  # the final state, when it falls on the record's clock
             recorder.record(observe(t, states))
         if renderer is not None:

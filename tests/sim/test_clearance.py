@@ -1,0 +1,86 @@
+"""The vectorised gaps against shapely, point by point, and the monitor's blocks against a step-by-step monitor."""
+
+from __future__ import annotations
+
+import numpy as np
+import pybullet as p
+import pytest
+import shapely
+from shapely.geometry import Point, box
+
+from planner.plan import RobotPlan
+from planner.world import world_from_dict
+from sim.clearance import centre_distances, obstacle_gaps, robot_gaps, wall_gaps
+from sim.config import PhysicsConfig
+from sim.monitor import Monitor
+from sim.scene import build_scene
+
+BOUNDS = (0.0, 0.0, 10.0, 6.0)
+RADIUS = 0.3
+OBSTACLES = [[[2, 1], [4, 1], [4, 2], [2, 2]], [[6, 3], [8, 3], [8, 5], [7, 5], [7, 4], [6, 4]]]  # a box and an L
+
+
+def random_block(rng, k=7, n=5):
+    return rng.uniform([0.2, 0.2], [9.8, 5.8], (k, n, 2))
+
+
+def test_gaps_of_a_block_equal_shapely_point_by_point():
+    rng = np.random.default_rng(3)
+    xy = random_block(rng)
+    union = shapely.union_all([shapely.Polygon(q) for q in OBSTACLES])
+    walls = box(*BOUNDS).exterior
+    obstacle, wall = obstacle_gaps(xy, union, RADIUS), wall_gaps(xy, BOUNDS, RADIUS)
+    robot = robot_gaps(centre_distances(xy), RADIUS)
+    assert obstacle.shape == wall.shape == robot.shape == (7, 5)
+    for j in range(7):
+        for i in range(5):
+            here = Point(xy[j, i])
+            assert obstacle[j, i] == pytest.approx(here.distance(union) - RADIUS, abs=1e-12)
+            assert wall[j, i] == pytest.approx(here.distance(walls) - RADIUS, abs=1e-12)
+            others = [here.distance(Point(xy[j, m])) for m in range(5) if m != i]
+            assert robot[j, i] == pytest.approx(min(others) - 2 * RADIUS, abs=1e-12)
+
+
+def test_a_lone_robot_has_no_robot_gap():
+    assert robot_gaps(centre_distances(np.array([[1.0, 1.0]])), RADIUS).tolist() == [np.inf]
+
+
+def walk(rng, steps, n):
+    """A random walk of n robots, 5 mm per step at most, kept inside the bounds (obstacles may be crossed)."""
+    xy = [rng.uniform([1.0, 1.0], [9.0, 5.0], (n, 2))]
+    for _ in range(steps - 1):
+        xy.append(np.clip(xy[-1] + rng.uniform(-0.0035, 0.0035, (n, 2)), 0.3, [9.7, 5.7]))
+    return np.array(xy)
+
+
+@pytest.mark.parametrize("block", [5, 16])
+def test_blocks_give_the_step_by_step_minimum_exactly(block):
+    """Buffered blocks and a monitor that evaluates every step alone agree, and both equal the brute-force
+    minimum over every step (the lower bound never hides a step that sets a minimum)."""
+    world = world_from_dict({"name": "c", "bounds": list(BOUNDS),
+                             "robot": {"radius": RADIUS},
+                             "robots": [{"id": f"r{i}", "start": [1 + i, 0.5], "goal": [1 + i, 5.5]} for i in range(4)],
+                             "obstacles": [{"id": f"o{k}", "polygon": q} for k, q in enumerate(OBSTACLES)]})
+    plans = [RobotPlan(r.id, (r.start, r.goal), (0.0, 10.0), 0.0) for r in world.robots]
+    xy = walk(np.random.default_rng(7), 300, 4)
+    client = p.connect(p.DIRECT)
+    try:
+        scene = build_scene(world, PhysicsConfig(), client=client)
+        monitors = [Monitor(world, plans, [-1, -2, -3, -4], scene, PhysicsConfig(), block_steps=b) for b in (1, block)]
+        for j in range(len(xy)):
+            for monitor in monitors:
+                monitor.step((j + 1) / 240, [(x, y, 0.1) for x, y in xy[j]])
+        for monitor in monitors:
+            monitor.flush()
+    finally:
+        p.disconnect(client)
+    union = shapely.union_all([shapely.Polygon(q) for q in OBSTACLES])
+    expected = np.minimum(obstacle_gaps(xy, union, RADIUS), wall_gaps(xy, BOUNDS, RADIUS)).min(axis=0)
+    expected_robot = robot_gaps(centre_distances(xy), RADIUS).min(axis=0)
+    travelled = np.hypot(*np.moveaxis(np.diff(xy, axis=0), -1, 0)).sum(axis=0)
+    for monitor in monitors:
+        assert monitor.min_obstacle_gap.tolist() == pytest.approx(expected.tolist(), abs=1e-12)
+        assert monitor.min_robot_gap.tolist() == pytest.approx(expected_robot.tolist(), abs=1e-12)
+        assert monitor.distance.tolist() == pytest.approx(travelled.tolist(), abs=1e-9)
+    assert [a.vertex_times_s for a in monitors[0].arrivals.finish()] == \
+        [a.vertex_times_s for a in monitors[1].arrivals.finish()]
