@@ -146,6 +146,9 @@ class Arrivals:
         # Where the per-robot rules must run: beyond tolerance of _visit_xy, or within _next_reach of _next_xy.
         self._visit_xy = np.zeros((n, 2))
         self._next_xy = np.zeros((n, 2))
+        self._prev_xy = np.zeros((n, 2))
+        self._visit_stop = np.zeros(n, dtype=bool)
+        self._next_stop = np.zeros(n, dtype=bool)
         self._next_reach = np.full(n, -1.0)
         self._arrived = np.zeros(n, dtype=bool)
         # The goal watch: the goal itself (the path's last vertex) and since when the robot rests in its disc.
@@ -156,20 +159,75 @@ class Arrivals:
 
     def step(self, t: float, positions: np.ndarray, speeds: np.ndarray) -> None:
         """Feed the measured centres (n, 2) [m] and speeds (n,) [m/s] at time t [s]."""
-        dg = np.hypot(positions[:, 0] - self._goal_xy[:, 0], positions[:, 1] - self._goal_xy[:, 1])
+        self.steps(np.array([t], dtype=float), positions[None], speeds[None])
+
+    def steps(self, times: np.ndarray, positions: np.ndarray, speeds: np.ndarray) -> None:
+        """Feed a block of consecutive steps: times (k,) [s], centres (k, n, 2) [m], speeds (k, n) [m/s]; the
+        same as k calls of :meth:`step`, in one vectorised pass (the per-robot rules run only where they must)."""
+        dg = np.hypot(positions[..., 0] - self._goal_xy[:, 0], positions[..., 1] - self._goal_xy[:, 1])
         resting = (dg <= self.tolerance) & (speeds < self.rest_speed)
-        self._goal_rest[~resting] = np.nan
-        self._goal_rest[resting & np.isnan(self._goal_rest)] = t
-        dv = np.hypot(positions[:, 0] - self._visit_xy[:, 0], positions[:, 1] - self._visit_xy[:, 1])
-        dn = np.hypot(positions[:, 0] - self._next_xy[:, 0], positions[:, 1] - self._next_xy[:, 1])
-        visiting = self._visiting != NO_VISIT
-        event = (visiting & (dv > self.tolerance)) | (dn <= self._next_reach)
+        # The goal watch after the block: since the start of the robot's last run of rest in its goal's disc.
+        moved = ~resting
+        calm = len(times) - 1 - np.argmax(moved[::-1], axis=0)  # the last step not at rest (when any)
+        began = np.where(moved.any(axis=0), times[np.minimum(calm + 1, len(times) - 1)],
+                         np.where(np.isnan(self._goal_rest), times[0], self._goal_rest))
+        self._goal_rest = np.where(resting[-1], began, np.nan)
+        self._block(times, positions, speeds, np.arange(positions.shape[1]))
+
+    def _block(self, times: np.ndarray, xy: np.ndarray, speeds: np.ndarray, robots: np.ndarray) -> None:
+        """The place rules over a block for the given robots (xy (k, n, 2) and speeds (k, n) hold all robots):
+        observe every robot up to its first event, run that event, then the rest of its block again."""
+        x, y = xy[:, robots, 0], xy[:, robots, 1]
+        dv = np.hypot(x - self._visit_xy[robots, 0], y - self._visit_xy[robots, 1])
+        nx, ny = self._next_xy[robots, 0], self._next_xy[robots, 1]
+        dn = np.hypot(x - nx, y - ny)
+        visiting = self._visiting[robots] != NO_VISIT
+        # The per-robot rules (_event) change something only on leaving the visited place's disc, on a handover
+        # to the next place or on crossing it; the same conditions here, vectorised, find the first such step.
+        sp = speeds[:, robots]
+        tol = self.tolerance
+        here = np.where(visiting & (dv <= tol), dv, np.inf)
+        at_stop = visiting & self._visit_stop[robots]
+        rest_seen = np.logical_or.accumulate(visiting & (sp < self.rest_speed), axis=0) | ~np.isnan(self._rest0[robots])
+        passing = ~at_stop | (rest_seen & (sp >= self.rest_speed))
+        short = (sp < self.rest_speed) & self._next_stop[robots] & ~at_stop
+        handover = (dn <= tol) & (((dn < here) & passing) | short)
+        past = (x - nx) * (nx - self._prev_xy[robots, 0]) + (y - ny) * (ny - self._prev_xy[robots, 1]) >= 0.0
+        crossing = (dn <= self.radius) & past & passing
+        event = (visiting & (dv > tol)) | ((dn <= self._next_reach[robots]) & (handover | crossing))
+        k = len(times)
+        first = np.where(event.any(axis=0), np.argmax(event, axis=0), k)
+        rows = np.arange(k)[:, None]
+        observe = (rows < first) & visiting
         # Parked at the goal (came to rest there): only a push off it matters, no more observing.
-        observe = np.flatnonzero(visiting & ~event & ~(self._at_goal() & ~np.isnan(self._rest0)))
-        self._observe(observe, t, dv[observe], speeds[observe])
-        for i in np.flatnonzero(event):
-            self._event(int(i), t, float(positions[i, 0]), float(positions[i, 1]), float(speeds[i]))
-            self._refresh(int(i))
+        at_goal = self._at_goal()[robots]
+        parked = at_goal & ~np.isnan(self._rest0[robots])
+        observe[:, parked] = False
+        settling = observe & (at_goal & ~parked) & (sp < self.rest_speed)
+        settled = settling.any(axis=0)
+        observe &= ~(settled & (rows > np.argmax(settling, axis=0)))  # up to the step it came to rest
+        self._observe_block(robots, times, np.where(observe, dv, np.inf), observe & (sp < self.rest_speed))
+        for c in np.flatnonzero(first < k):
+            i, j = int(robots[c]), int(first[c])
+            self._event(i, float(times[j]), float(xy[j, i, 0]), float(xy[j, i, 1]), float(speeds[j, i]))
+            self._refresh(i)
+            if j + 1 < k:
+                self._block(times[j + 1:], xy[j + 1:], speeds[j + 1:], np.array([i]))
+
+    def _observe_block(self, robots: np.ndarray, times: np.ndarray, dist: np.ndarray, rest: np.ndarray) -> None:
+        """:meth:`_observe` over a block: dist (k, m) [m] to the visited place (inf where not observed), rest
+        (k, m) where observed at rest; the first strict closest approach, the first and last rest."""
+        best = np.argmin(dist, axis=0)
+        d = dist[best, np.arange(len(robots))]
+        better = d < self._best_d[robots]
+        self._best_d[robots[better]] = d[better]
+        self._best_t[robots[better]] = times[best[better]]
+        rested = rest.any(axis=0)
+        first = times[np.argmax(rest, axis=0)]
+        last = times[len(times) - 1 - np.argmax(rest[::-1], axis=0)]
+        r = robots[rested]
+        self._rest0[r] = np.where(np.isnan(self._rest0[r]), first[rested], self._rest0[r])
+        self._rest1[r] = last[rested]
 
     def all_reached_goal(self) -> bool:
         """Every robot has come to rest at its goal (the visit may still be open)."""
@@ -268,8 +326,10 @@ class Arrivals:
         self._arrived[i] = self.arrive[i][-1] is not None
         if visiting != NO_VISIT:
             self._visit_xy[i] = pl.xy[visiting]
+        self._visit_stop[i] = visiting != NO_VISIT and pl.stops[visiting]
+        self._next_stop[i] = g <= pl.goal and pl.stops[g]
         if g <= pl.goal:
-            self._next_xy[i] = pl.xy[g]
+            self._next_xy[i], self._prev_xy[i] = pl.xy[g], pl.xy[g - 1]
             at_stop = visiting != NO_VISIT and pl.stops[visiting]  # no crossing handover from a stop place
             self._next_reach[i] = self.tolerance if at_stop else max(self.tolerance, self.radius)
         else:

@@ -165,9 +165,7 @@ class Monitor:
             robot_gap = robot_gaps(distances, self.radius)
             np.minimum(self.min_robot_gap, robot_gap.min(axis=0), out=self.min_robot_gap)
         self._contact_events(gap, distances)
-        speeds = steps / self.config.dt
-        for j in range(k):
-            self.arrivals.step(float(self._t[j]), xy[j], speeds[j])
+        self.arrivals.steps(self._t[:k], xy, steps / self.config.dt)
         self._last = xy[-1].copy()
         self._last_gap, self._last_robot_gap = gap[-1].copy(), robot_gap[-1].copy()
         self._rows = 0
