@@ -1,0 +1,52 @@
+"""Fleets at warehouse scale (issue 10): 50 agents of the MAPF benchmark warehouse and a 50-robot generated
+warehouse, planned, checked by an independent sampler and then judged by physics."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from planner import plan_fleet
+from planner.fleet.schedule import schedule_settings
+from planner.maps.convert import ImportSettings, convert_map
+from planner.scenarios import warehouse
+from sim.simulation import simulate
+
+MAPF = Path(__file__).resolve().parents[2] / "worlds" / "maps" / "mapf"
+
+
+def mapf_world(agents: int):
+    settings = ImportSettings(scen=str(MAPF / "warehouse-10-20-10-2-1-random-1.scen"), agents=agents,
+                              name=f"mapf-warehouse-{agents}")
+    return convert_map(MAPF / "warehouse-10-20-10-2-1.map", settings).world
+
+
+def smallest_sampled_gap(plan, allowed: float, dt: float = 0.02) -> float:
+    """Every pair at every dt [s] (each robot at its start before its first time, at its goal after its last):
+    the smallest centre distance minus allowed [m]."""
+    end = max(r.times[-1] for r in plan.robots) + 1.0
+    t = np.arange(0.0, end + dt, dt)
+    pos = np.stack([np.stack([np.interp(t, r.times, [p[0] for p in r.path]),
+                              np.interp(t, r.times, [p[1] for p in r.path])], axis=1) for r in plan.robots])
+    smallest = np.inf
+    for i in range(len(pos) - 1):
+        smallest = min(smallest, float(np.linalg.norm(pos[i + 1:] - pos[i][None], axis=2).min()))
+    return smallest - allowed
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["mapf-50", "generated-50"])
+def test_a_fleet_of_50_is_separated_and_physics_sees_no_contact(name):
+    world = mapf_world(50) if name == "mapf-50" else warehouse(50, seed=1, algorithm="oca")
+    plan = plan_fleet(world)
+    assert plan.metrics["conflicts_remaining"] == 0
+    if name == "mapf-50":  # issue 10's quality bound (the generated hall's lower bound is far looser: 1.4x)
+        assert plan.metrics["sum_ratio"] <= 1.10
+    allowed = schedule_settings(world).allowed_distance(world.robot.radius)
+    assert smallest_sampled_gap(plan, allowed) >= -1e-6
+    result = simulate(world, plan)
+    assert result.robot_obstacle_contacts == 0 and result.robot_robot_contacts == 0
+    assert all(r.reached for r in result.robots)
+    assert result.passed, result.failures[:3]
