@@ -31,6 +31,7 @@ coordination: every clock is the simulated time.
 
 from __future__ import annotations
 
+import bisect
 import graphlib
 import math
 from collections.abc import Sequence
@@ -230,11 +231,19 @@ def sparse_table(table: np.ndarray) -> np.ndarray:
 
 
 class _Schedule:
-    """One robot's planned progress: arc length [m] at plan time, and where its stays are."""
+    """One robot's planned progress: arc length [m] at plan time, its planned speed, and where its stays are."""
 
     def __init__(self, plan: RobotPlan):
         self.times = [float(t) for t in plan.times]
         self.arcs = arc_lengths(plan.path)
+        # The pieces of positive duration: start times, end times and planned speeds [m/s].
+        keep = [k for k in range(len(self.times) - 1) if self.times[k + 1] > self.times[k] + TIME_EPS]
+        self._t0 = [self.times[k] for k in keep]
+        self._t1 = [self.times[k + 1] for k in keep]
+        self._speed = [(self.arcs[k + 1] - self.arcs[k]) / (self.times[k + 1] - self.times[k]) for k in keep]
+        # When the plan comes to rest: the start of every stay, and the arrival (it rests there for ever after).
+        rests = [t0 for t0, v in zip(self._t0, self._speed, strict=True) if v < 1e-12]
+        self._rests = sorted(set(rests + [self.times[-1]]))
 
     def arc(self, t: float) -> float:
         """Planned arc length [m] at plan time t [s]."""
@@ -244,16 +253,53 @@ class _Schedule:
         """Whether the plan stands still just before plan time t (inside or at the end of a stay)."""
         return t > self.times[0] + TIME_EPS and abs(self.arc(t) - self.arc(t - 1e-6)) < 1e-12
 
+    def speed(self, t: float) -> float:
+        """Planned speed [m/s] just after plan time t [s] (0 before the start, in a stay and after the end).
+
+        >>> s = _Schedule(RobotPlan("a", ((0.0, 0.0), (1.0, 0.0), (1.0, 0.0), (3.0, 0.0)), (0.0, 1.0, 2.0, 3.0), 3.0))
+        >>> s.speed(0.5), s.speed(1.0), s.speed(2.0), s.speed(3.0)
+        (1.0, 0.0, 2.0, 0.0)
+        """
+        k = bisect.bisect_right(self._t0, t) - 1
+        return self._speed[k] if k >= 0 and t < self._t1[k] - TIME_EPS else 0.0
+
+    def at_rest(self, t: float) -> bool:
+        """Whether the plan is at rest at plan time t [s]: in a stay, at either end of one, at the start or the
+        goal (a restart from there is the plan's own, its acceleration in the plan's times).
+
+        >>> s = _Schedule(RobotPlan("a", ((0.0, 0.0), (1.0, 0.0), (1.0, 0.0), (3.0, 0.0)), (0.0, 1.0, 2.0, 3.0), 3.0))
+        >>> [s.at_rest(t) for t in (0.0, 0.5, 1.0, 2.0, 2.5, 3.0)]
+        [True, False, True, True, False, True]
+        """
+        return self.speed(t) == 0.0 or self.stays_at(t) or t <= self.times[0] + TIME_EPS
+
+    def rests_between(self, t0: float, t1: float) -> bool:
+        """Whether the plan comes to rest at some plan time in [t0, t1] [s]."""
+        k = bisect.bisect_left(self._rests, t0 - TIME_EPS)
+        return k < len(self._rests) and self._rests[k] <= t1 + TIME_EPS
+
 
 class ExecutionGate:
-    """Per-robot schedule clocks and hold points from a dependency graph (``open`` mode: no holds)."""
+    """Per-robot schedule clocks and hold points from a dependency graph (``open`` mode: no holds).
 
-    def __init__(self, plans: Sequence[RobotPlan], graph: DependencyGraph | None):
+    max_acceleration [m/s^2] and min_speed [m/s] are the robot's: with them, a robot's clock runs as an ideal
+    robot of those limits would follow the plan when holds stop it (it brakes to a hold point mid-drive and
+    gets back up to the plan's speed after the release), so the delay a robot inherits includes the stop and
+    the start a hold costs; without (math.inf), the clock stands still at hold points only.
+    """
+
+    def __init__(self, plans: Sequence[RobotPlan], graph: DependencyGraph | None, *,
+                 max_acceleration: float = math.inf, min_speed: float = 0.0):
+        if not max_acceleration > 0 or min_speed < 0:
+            raise ValueError(f"max_acceleration {max_acceleration} must be > 0 and min_speed {min_speed} >= 0")
         self.schedules = [_Schedule(p) for p in plans]
+        self.max_acceleration = float(max_acceleration)
+        self.min_speed = float(min_speed)
         self.clock = [0.0] * len(plans)
         """Each robot's schedule clock [s] (plan time): simulated time minus the delay it inherited."""
         self.held_s = [0.0] * len(plans)
-        """Seconds [s] each robot's clock stood still waiting for a predecessor (dependency_wait_s)."""
+        """Seconds [s] each robot's clock stood still at a hold point, waiting for a predecessor
+        (dependency_wait_s; the inherited delay, ``delay_at``, adds the braking and restarting around it)."""
         self.progress = [0.0] * len(plans)
         self._pending = [graph.incoming(i) if graph is not None else [] for i in range(len(plans))]
         self._next = [0] * len(plans)
@@ -262,6 +308,8 @@ class ExecutionGate:
         self.time = 0.0
         """Simulated time [s] the clocks have been advanced to."""
         self._history: list[list[tuple[float, float]]] = [[(0.0, 0.0)] for _ in plans]
+        self._speed = [math.inf] * len(plans)
+        """The ideal robot's speed [m/s] along the path after a hold; inf: on the plan (its clock at rate 1)."""
 
     def reached(self, robot: int, plan_time: float) -> bool:
         """Whether robot has physically reached its plan point at plan_time (and waited there long enough)."""
@@ -288,17 +336,47 @@ class ExecutionGate:
         self.time += dt
         for i, limit in enumerate(limits):
             old = self.clock[i]
-            new = max(old, min(old + dt, limit))
-            held = max(0.0, dt - (new - old))
-            if held > TIME_EPS:
-                if self._history[i][-1][1] == self.held_s[i]:
-                    self._history[i].append((self.time - dt, self.held_s[i]))  # the hold starts here
-                self._history[i].append((self.time, self.held_s[i] + held))
+            rate = self._rate(i, old, limit, dt)
+            new = max(old, min(old + rate * dt, limit))
+            if new >= limit and not self.schedules[i].at_rest(limit):
+                self._speed[i] = 0.0  # stopped at a hold point mid-drive: the ideal robot starts again from rest
+            held = 0.0  # the part of dt the clock stood at the hold point
+            if new >= limit:
+                held = dt - (new - old) / rate if rate > 0 else dt
+            lost = dt - (new - old)
+            if lost > TIME_EPS:
+                before = self.time - dt - old
+                if self._history[i][-1][0] < self.time - dt - TIME_EPS:
+                    self._history[i].append((self.time - dt, before))  # the delay starts growing here
+                self._history[i].append((self.time, before + lost))
+            held = max(held, 0.0)
             self.held_s[i] += held
             self.clock[i] = new
             self.holding[i] = held > TIME_EPS
             holds.append(None if math.isinf(limit) else self.schedules[i].arc(limit))
         return holds
+
+    def _rate(self, i: int, clock: float, limit: float, dt: float) -> float:
+        """How fast [s/s] robot i's clock may run over the next dt [s]: 1 on the plan; below 1 while the ideal
+        robot (max_acceleration, min_speed) brakes to a hold point the plan drives through, or gets back up to
+        the plan's speed after one, so the clock says where such a robot is."""
+        a = self.max_acceleration
+        sched = self.schedules[i]
+        if math.isinf(a) or sched.at_rest(clock):
+            self._speed[i] = math.inf  # the plan stands here: its own restart is in its times
+            return 1.0
+        planned = sched.speed(clock)
+        u = self._speed[i]
+        if not math.isinf(u):
+            u = u + a * dt
+            if u >= planned:
+                u = math.inf  # back up to the plan's speed
+        if not math.isinf(limit) and not sched.rests_between(clock, limit):
+            brake = max(math.sqrt(2.0 * a * max(sched.arc(limit) - sched.arc(clock), 0.0)), self.min_speed)
+            if brake < min(u, planned):
+                u = brake
+        self._speed[i] = u
+        return min(1.0, u / planned)
 
     def delay_at(self, robot: int, t: float) -> float:
         """The delay [s] robot had inherited by simulated time t (its clock then read t minus this).
@@ -311,3 +389,14 @@ class ExecutionGate:
         """
         times, held = zip(*self._history[robot], strict=True)
         return float(np.interp(t, times, held))
+
+    def clock_at(self, robot: int, t: float | None) -> float | None:
+        """What robot's schedule clock read [s] at simulated time t [s] (None stays None).
+
+        >>> from planner.plan import RobotPlan
+        >>> gate = ExecutionGate([RobotPlan("a", ((0.0, 0.0), (1.0, 0.0)), (0.0, 1.0), 1.0)], None)
+        >>> gate._history[0] += [(2.0, 0.0), (3.0, 1.0)]
+        >>> gate.clock_at(0, 2.5), gate.clock_at(0, 9.0), gate.clock_at(0, None)
+        (2.0, 8.0, None)
+        """
+        return None if t is None else float(t) - self.delay_at(robot, t)

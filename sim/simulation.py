@@ -222,7 +222,8 @@ def simulate(world, plan: FleetPlan, *, config: SimConfig | None = None, seed: i
             states = [get_pose(body, physicsClientId=client) for body in bodies]
             return states, np.array([s[0][:2] for s in states], dtype=float).reshape(-1, 2)
 
-        gate = ExecutionGate(plan.robots, graph)
+        gate = ExecutionGate(plan.robots, graph, max_acceleration=limits.max_acceleration,
+                             min_speed=cfg.controller.min_speed)
         index = {r.id: k for k, r in enumerate(plan.robots)}
         by_robot: list[list[Fault]] = [[] for _ in plan.robots]
         for fault in faults:
@@ -321,7 +322,7 @@ def _result(world, plan: FleetPlan, monitor: Monitor, poses: np.ndarray, sim_tim
         parked = math.hypot(poses[i, 0] - gx, poses[i, 1] - gy) <= goal_tol
         reached = arrival.reached_goal and parked
         deviation = arrival.max_deviation_s
-        if graph is not None and gate.held_s[i] > 0:  # against the robot's schedule clock: plan + inherited delay
+        if graph is not None:  # against the robot's schedule clock: plan + inherited delay (0 if never held)
             devs = [abs(a - gate.delay_at(i, a) - p) for a, p in zip(arrival.vertex_times_s, rplan.times)
                     if a is not None]
             deviation = max(devs) if devs else None

@@ -167,3 +167,66 @@ def test_a_stay_is_satisfied_only_when_its_time_has_come():
     assert gate.reached(0, 1.0) and not gate.reached(0, 2.5)
     gate.clock = [2.5]
     assert gate.reached(0, 2.5) and not gate.reached(0, 3.5)
+
+
+# -- the restart a hold costs --------------------------------------------------------------------------------------
+#: Robot "b" drives 10 m at 1 m/s in 10 s and may not pass its plan point at 5 s before robot "a" (which stands
+#: in for any predecessor) has reached the end of its plan.
+HOLD_PLANS = [RobotPlan("a", ((20.0, 0.0), (21.0, 0.0)), (0.0, 1.0), 1.0),
+              RobotPlan("b", ((0.0, 0.0), (10.0, 0.0)), (0.0, 10.0), 10.0)]
+HOLD_GRAPH = DependencyGraph(("a", "b"), (Dependency(0, 1.0, 1, 5.0),), 2, 1, 0, 0)
+
+
+def held_robot(release_s: float, *, max_acceleration: float = 1.0, top_speed=lambda t: 1.0, dt: float = 0.001):
+    """Robot b as a point of the drive limits (1 m/s^2), given an independent rule: as fast as it may (at most
+    top_speed(t) [m/s]) without passing the hold point, braking to it at the limit; robot a is done from release_s
+    [s] on. b starts at the plan's 1 m/s and drives through its last point, as the plan does. Returns when b
+    passed its last point [s], the gate, and b's largest lead over its clock's plan position [m]."""
+    gate = ExecutionGate(HOLD_PLANS, HOLD_GRAPH, max_acceleration=max_acceleration, min_speed=0.05)
+    s = t = 0.0
+    v = 1.0
+    overshoot = -math.inf
+    while s < 10.0 - 1e-9:
+        holds = gate.advance(dt if t else 0.0, [1.0 if t >= release_s else 0.0, s])
+        brake = math.inf if holds[1] is None else max(math.sqrt(2.0 * 1.0 * max(holds[1] - s, 0.0)), 0.05)
+        v = min(v + 1.0 * dt, top_speed(t), brake)
+        if holds[1] is not None and s + v * dt >= holds[1]:
+            s, v = holds[1], 0.0  # at the hold point: at rest
+        s += v * dt
+        t += dt
+        overshoot = max(overshoot, s - gate.schedules[1].arc(gate.clock[1]))
+    return t, gate, overshoot
+
+
+@pytest.mark.parametrize("release_s, arrival_s, inherited_s", [
+    (8.0, 13.5, 3.5),  # at rest at the hold point from 5.5 s, waits to 8 s, 1 s back up to speed costs 0.5 s
+    (5.5, 11.0, 1.0),  # let go as it comes to rest: 0.5 s lost braking, 0.5 s getting back up to speed
+    (0.0, 10.0, 0.0),  # never held: on the plan
+])
+def test_the_clock_after_a_hold_counts_the_stop_and_the_restart(release_s, arrival_s, inherited_s):
+    """A held robot brakes before the hold point and starts again from rest: its schedule clock runs as such a
+    robot moves, so the delay it inherits is the physical one and its deviation from that schedule is ~0."""
+    arrival, gate, lead = held_robot(release_s)
+    assert arrival == pytest.approx(arrival_s, abs=0.02)
+    assert gate.delay_at(1, arrival) == pytest.approx(inherited_s, abs=0.02)
+    assert abs(gate.clock_at(1, arrival) - 10.0) < 0.02  # on its shifted schedule at the goal
+    assert lead < 0.01  # and never ahead of its clock: the clock does not hold back a robot that can go
+    assert gate.held_s[1] == pytest.approx(max(release_s - 5.5, 0.0), abs=0.03)  # stood still at 5 m only
+
+
+def test_without_the_restart_the_held_robot_is_off_its_schedule():
+    """Negative control: a clock that only stands still while held (no acceleration limit) leaves the stop and the
+    restart unaccounted: 0.5 s off at the goal, as much again at every further hold."""
+    arrival, gate, _ = held_robot(8.0, max_acceleration=math.inf)
+    assert arrival == pytest.approx(13.5, abs=0.02)
+    assert gate.delay_at(1, arrival) == pytest.approx(3.0, abs=0.02)
+    assert arrival - gate.delay_at(1, arrival) - 10.0 == pytest.approx(0.5, abs=0.02)
+
+
+@pytest.mark.parametrize("release_s, slow_from_s, inherited_s", [(8.0, 8.0, 3.5), (0.0, 0.0, 0.0)])
+def test_a_robot_slow_of_itself_is_still_late_on_its_clock(release_s, slow_from_s, inherited_s):
+    """Negative control: a robot at half speed from slow_from_s (a fault, no dependency) inherits only what an
+    ideal robot would have lost to the hold, so its own lateness shows against its schedule."""
+    arrival, gate, _ = held_robot(release_s, top_speed=lambda t: 0.5 if t >= slow_from_s else 1.0)
+    assert gate.delay_at(1, arrival) == pytest.approx(inherited_s, abs=0.02)
+    assert gate.clock_at(1, arrival) - 10.0 > 4.0  # more than 4 s late on its shifted schedule
