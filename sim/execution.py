@@ -42,6 +42,7 @@ import numpy as np
 import shapely
 
 from planner.plan import RobotPlan
+from sim.arrivals import vertex_times
 from sim.kinematics import arc_lengths, progress_at
 
 #: Halvings of an overlapping close pair before it is ordered start-to-start.
@@ -400,3 +401,16 @@ class ExecutionGate:
         (2.0, 8.0, None)
         """
         return None if t is None else float(t) - self.delay_at(robot, t)
+
+    def deviation(self, robot: int, groups: list[list[int]], arrive: Sequence[float | None],
+                  depart: Sequence[float | None]) -> float | None:
+        """Largest |actual - planned| [s] over robot's plan vertices on its schedule clock, from the arrival
+        tracker's places (groups of vertex indices) and when it arrived at and left each [s] (None: did not):
+        those read on the clock, then a stay's middle copies placed among them as sim.arrivals.vertex_times
+        does (a middle copy's planned time clipped into the stay as the clock saw it, not as simulated time did).
+        None if no vertex was reached."""
+        times = self.schedules[robot].times
+        on_clock = vertex_times(times, groups, [self.clock_at(robot, a) for a in arrive],
+                                [self.clock_at(robot, d) for d in depart])
+        devs = [abs(c - p) for c, p in zip(on_clock, times, strict=True) if c is not None]
+        return max(devs) if devs else None

@@ -323,9 +323,8 @@ def _result(world, plan: FleetPlan, monitor: Monitor, poses: np.ndarray, sim_tim
         reached = arrival.reached_goal and parked
         deviation = arrival.max_deviation_s
         if graph is not None:  # against the robot's schedule clock: plan + inherited delay (0 if never held)
-            devs = [abs(a - gate.delay_at(i, a) - p) for a, p in zip(arrival.vertex_times_s, rplan.times)
-                    if a is not None]
-            deviation = max(devs) if devs else None
+            tracked = monitor.arrivals
+            deviation = gate.deviation(i, tracked.places[i].groups, tracked.arrive[i], tracked.depart[i])
         robot_gap = float(monitor.min_robot_gap[i]) if len(plan.robots) > 1 else None
         obstacle_gap = float(monitor.min_obstacle_gap[i])
         robots.append(RobotResult(

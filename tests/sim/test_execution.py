@@ -230,3 +230,24 @@ def test_a_robot_slow_of_itself_is_still_late_on_its_clock(release_s, slow_from_
     arrival, gate, _ = held_robot(release_s, top_speed=lambda t: 0.5 if t >= slow_from_s else 1.0)
     assert gate.delay_at(1, arrival) == pytest.approx(inherited_s, abs=0.02)
     assert gate.clock_at(1, arrival) - 10.0 > 4.0  # more than 4 s late on its shifted schedule
+
+
+#: A drive to (1, 0), a stay there from 1 s to 3 s (the vertex three times: arrival, a middle copy, departure),
+#: a drive on to (2, 0) by 4 s.
+STAY_PLAN = RobotPlan("a", ((0.0, 0.0), (1.0, 0.0), (1.0, 0.0), (1.0, 0.0), (2.0, 0.0)), (0.0, 1.0, 2.0, 3.0, 4.0), 4.0)
+STAY_GROUPS = [[0], [1, 2, 3], [4]]
+
+
+@pytest.mark.parametrize("depart_s, deviation_s", [(5.0, 0.0), (6.0, 1.0)])
+def test_a_stays_middle_copy_is_read_on_the_clock(depart_s, deviation_s):
+    """The robot inherited 2 s before the stay and arrives at 3 s (1 s on its clock); its middle copy (planned
+    at 2 s) is on time if it is still there when its clock reads 2 s: 0 s off when it leaves at 5 s (3 s on its
+    clock), and a departure 1 s late is 1 s off."""
+    gate = ExecutionGate([STAY_PLAN], None)
+    gate._history[0] += [(0.2, 0.0), (0.5, 2.0)]  # held 2 s by 0.5 s
+    assert gate.deviation(0, STAY_GROUPS, [0.0, 3.0, 6.0 + depart_s - 5.0], [0.0, depart_s, None]) == (
+        pytest.approx(deviation_s))
+    # Negative control, the old reading: the middle copy clipped into the stay in simulated time (at 3 s, 1 s
+    # on the clock) is 1 s early though the robot stood there all along.
+    middle = min(max(2.0, 3.0), depart_s)
+    assert abs(gate.clock_at(0, middle) - 2.0) == pytest.approx(1.0)
