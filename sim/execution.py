@@ -254,6 +254,22 @@ class _Schedule:
         """Whether the plan stands still just before plan time t (inside or at the end of a stay)."""
         return t > self.times[0] + TIME_EPS and abs(self.arc(t) - self.arc(t - 1e-6)) < 1e-12
 
+    def time_at(self, s: float) -> float:
+        """The first plan time [s] at which the plan has come s [m] along its path (the arrival, for a stay's
+        place; the plan's last time beyond its end).
+
+        >>> s = _Schedule(RobotPlan("a", ((0.0, 0.0), (1.0, 0.0), (1.0, 0.0), (3.0, 0.0)), (0.0, 1.0, 2.0, 3.0), 3.0))
+        >>> s.time_at(0.5), s.time_at(1.0), s.time_at(2.0), s.time_at(9.0)
+        (0.5, 1.0, 2.5, 3.0)
+        """
+        k = bisect.bisect_left(self.arcs, s)
+        if k == 0:
+            return self.times[0]
+        if k == len(self.arcs):
+            return self.times[-1]
+        s0, s1 = self.arcs[k - 1], self.arcs[k]
+        return self.times[k - 1] + (self.times[k] - self.times[k - 1]) * (s - s0) / (s1 - s0)
+
     def speed(self, t: float) -> float:
         """Planned speed [m/s] just after plan time t [s] (0 before the start, in a stay and after the end).
 
@@ -338,7 +354,11 @@ class ExecutionGate:
         for i, limit in enumerate(limits):
             old = self.clock[i]
             rate = self._rate(i, old, limit, dt)
-            new = max(old, min(old + rate * dt, limit))
+            # never behind where the robot is: the ideal robot sets the pace, not a bound on a robot that did better
+            new = max(old, min(old + dt, limit, max(old + rate * dt, self.schedules[i].time_at(self.progress[i]))))
+            if dt > 0 and new - old > rate * dt + TIME_EPS and not math.isinf(self._speed[i]):
+                faster = (new - old) / dt
+                self._speed[i] = math.inf if faster >= 1.0 - TIME_EPS else faster * self.schedules[i].speed(old)
             if new >= limit and not self.schedules[i].at_rest(limit):
                 self._speed[i] = 0.0  # stopped at a hold point mid-drive: the ideal robot starts again from rest
             held = 0.0  # the part of dt the clock stood at the hold point

@@ -177,10 +177,12 @@ HOLD_PLANS = [RobotPlan("a", ((20.0, 0.0), (21.0, 0.0)), (0.0, 1.0), 1.0),
 HOLD_GRAPH = DependencyGraph(("a", "b"), (Dependency(0, 1.0, 1, 5.0),), 2, 1, 0, 0)
 
 
-def held_robot(release_s: float, *, max_acceleration: float = 1.0, top_speed=lambda t: 1.0, dt: float = 0.001):
+def held_robot(release_s: float, *, max_acceleration: float = 1.0, top_speed=lambda t: 1.0, accel: float = 1.0,
+               dt: float = 0.001):
     """Robot b as a point of the drive limits (1 m/s^2), given an independent rule: as fast as it may (at most
     top_speed(t) [m/s]) without passing the hold point, braking to it at the limit; robot a is done from release_s
-    [s] on. b starts at the plan's 1 m/s and drives through its last point, as the plan does. Returns when b
+    [s] on; b speeds up at accel [m/s^2]. b starts at the plan's 1 m/s and drives through its last point, as the
+    plan does. Returns when b
     passed its last point [s], the gate, and b's largest lead over its clock's plan position [m]."""
     gate = ExecutionGate(HOLD_PLANS, HOLD_GRAPH, max_acceleration=max_acceleration, min_speed=0.05)
     s = t = 0.0
@@ -189,7 +191,7 @@ def held_robot(release_s: float, *, max_acceleration: float = 1.0, top_speed=lam
     while s < 10.0 - 1e-9:
         holds = gate.advance(dt if t else 0.0, [1.0 if t >= release_s else 0.0, s])
         brake = math.inf if holds[1] is None else max(math.sqrt(2.0 * 1.0 * max(holds[1] - s, 0.0)), 0.05)
-        v = min(v + 1.0 * dt, top_speed(t), brake)
+        v = min(v + accel * dt, top_speed(t), brake)
         if holds[1] is not None and s + v * dt >= holds[1]:
             s, v = holds[1], 0.0  # at the hold point: at rest
         s += v * dt
@@ -212,6 +214,15 @@ def test_the_clock_after_a_hold_counts_the_stop_and_the_restart(release_s, arriv
     assert abs(gate.clock_at(1, arrival) - 10.0) < 0.02  # on its shifted schedule at the goal
     assert lead < 0.01  # and never ahead of its clock: the clock does not hold back a robot that can go
     assert gate.held_s[1] == pytest.approx(max(release_s - 5.5, 0.0), abs=0.03)  # stood still at 5 m only
+
+
+def test_a_robot_quicker_than_the_ideal_one_is_not_held_back_by_its_clock():
+    """A robot that gets back up to speed at 2 m/s^2 (the gate assumes 1) loses 0.25 s restarting, not 0.5 s:
+    its clock is never behind where it is, so it inherits 3.25 s and is on its schedule at the goal."""
+    arrival, gate, lead = held_robot(8.0, accel=2.0)
+    assert arrival == pytest.approx(13.25, abs=0.02)
+    assert gate.delay_at(1, arrival) == pytest.approx(3.25, abs=0.02)
+    assert lead < 0.01
 
 
 def test_without_the_restart_the_held_robot_is_off_its_schedule():
