@@ -7,8 +7,8 @@ it thinks it is).
   first are one place (a repeated vertex is a wait; a few millimetres apart cannot be told apart in physics).
   The start, the goal and every place with more than one vertex (turns in place, waits) are stop places.
 * A place is visited when the robot's centre comes within ``tolerance`` of it, or crosses the perpendicular
-  through it while within one footprint ``radius``; the visit ends when the robot leaves that disc or
-  reaches the next place.
+  through it while within one footprint ``radius``; the visit ends when the robot leaves that disc (once it
+  has rested in it, ``LEAVE_MARGIN`` beyond it) or reaches the next place.
 * A place driven through is passed at the closest approach; at a stop place the robot arrives when it comes
   to rest there (speed below ``rest_speed``) and leaves when it last rested there, and the first and last
   copies' planned times are compared with those. Both are what the plan's times mean, so nothing is biased
@@ -35,6 +35,10 @@ import numpy as np
 MERGE_DISTANCE = 0.02
 #: Below this speed [m/s] a robot counts as at rest (arrived, or not yet left).
 REST_SPEED = 0.02
+#: A robot that has rested in a place's disc leaves it only this far [m] beyond the tolerance: at rest on the
+#: disc's edge (held there by the execution layer), station keeping and the solver move it by millimetres, which
+#: would otherwise end the visit and lose its departure.
+LEAVE_MARGIN = 0.02
 #: ``visiting`` of a robot between two places.
 NO_VISIT = -1
 
@@ -163,7 +167,8 @@ class Arrivals:
         dv = np.hypot(positions[:, 0] - self._visit_xy[:, 0], positions[:, 1] - self._visit_xy[:, 1])
         dn = np.hypot(positions[:, 0] - self._next_xy[:, 0], positions[:, 1] - self._next_xy[:, 1])
         visiting = self._visiting != NO_VISIT
-        event = (visiting & (dv > self.tolerance)) | (dn <= self._next_reach)
+        leave = self.tolerance + np.where(np.isnan(self._rest0), 0.0, LEAVE_MARGIN)
+        event = (visiting & (dv > leave)) | (dn <= self._next_reach)
         # Parked at the goal (came to rest there): only a push off it matters, no more observing.
         observe = np.flatnonzero(visiting & ~event & ~(self._at_goal() & ~np.isnan(self._rest0)))
         self._observe(observe, t, dv[observe], speeds[observe])
@@ -215,7 +220,7 @@ class Arrivals:
         if self._visiting[i] != NO_VISIT:
             px, py = pl.xy[self._visiting[i]]
             here = math.hypot(x - px, y - py)
-            if here > self.tolerance:
+            if here > self.tolerance + (0.0 if np.isnan(self._rest0[i]) else LEAVE_MARGIN):
                 self._close(i)
                 here = math.inf
             else:

@@ -70,6 +70,27 @@ def test_a_wait_is_measured_at_arrival_and_departure():
     assert arrival.max_deviation_s == pytest.approx(1.0, abs=2 * DT)
 
 
+def test_a_robot_held_at_rest_on_the_edge_of_a_wait_place_does_not_leave_it_by_a_millimetre():
+    """Held 9.8 cm short of a wait place (the execution layer's hold point), the robot comes to rest in its
+    0.1 m disc, is pushed 3 mm back out of it by station keeping, then moves up to the place, waits there and
+    leaves at its planned 3 s: it left at 3 s, not when the push took it 2 mm beyond the disc."""
+    samples = [(0.0, 0.0, 0.0)] + straight_motion(0.0, 0.902, 0.0, 0.902) + rest(0.902, 1.5, 0.902)
+    samples += straight_motion(1.5, 1.6, 0.902, 0.899) + rest(1.6, 2.0, 0.899)
+    samples += straight_motion(2.0, 2.1, 0.899, 1.0) + rest(2.1, 3.0, 1.0)
+    samples += straight_motion(3.0, 4.0, 1.0, 2.0) + rest(4.0, 5.0, 2.0)
+    arrival = track([(0, 0), (1, 0), (1, 0), (2, 0)], [0.0, 1.0, 3.0, 4.0], samples)
+    times = arrival.vertex_times_s
+    assert times[1] == pytest.approx(0.902 + DT, abs=2 * DT)  # came to rest inside the disc
+    assert times[2] == pytest.approx(3.0, abs=2 * DT)  # and left it at 3 s (before: at 1.5 s, 1.5 s early)
+    # Negative control: 2.1 cm beyond the disc (farther than the margin) is leaving.
+    samples = [(0.0, 0.0, 0.0)] + straight_motion(0.0, 0.902, 0.0, 0.902) + rest(0.902, 1.5, 0.902)
+    samples += straight_motion(1.5, 1.6, 0.902, 0.879) + rest(1.6, 2.0, 0.879)
+    samples += straight_motion(2.0, 2.1, 0.879, 1.0) + rest(2.1, 3.0, 1.0)
+    samples += straight_motion(3.0, 4.0, 1.0, 2.0) + rest(4.0, 5.0, 2.0)
+    left = track([(0, 0), (1, 0), (1, 0), (2, 0)], [0.0, 1.0, 3.0, 4.0], samples)
+    assert left.vertex_times_s[2] == pytest.approx(1.5, abs=2 * DT)
+
+
 def test_never_reaching_the_goal_is_reported():
     arrival = track([(0, 0), (5, 0)], [0.0, 5.0], [(0.0, 0.0, 0.0)] + straight_motion(0.0, 2.0, 0.0, 2.0))
     assert not arrival.reached_goal
