@@ -355,10 +355,8 @@ class ExecutionGate:
             old = self.clock[i]
             rate = self._rate(i, old, limit, dt)
             # never behind where the robot is: the ideal robot sets the pace, not a bound on a robot that did better
+            # (its speed is left as it was: a robot's centimetre past a hold point is no speed to restart with)
             new = max(old, min(old + dt, limit, max(old + rate * dt, self.schedules[i].time_at(self.progress[i]))))
-            if dt > 0 and new - old > rate * dt + TIME_EPS and not math.isinf(self._speed[i]):
-                faster = (new - old) / dt
-                self._speed[i] = math.inf if faster >= 1.0 - TIME_EPS else faster * self.schedules[i].speed(old)
             if new >= limit and not self.schedules[i].at_rest(limit):
                 self._speed[i] = 0.0  # stopped at a hold point mid-drive: the ideal robot starts again from rest
             held = 0.0  # the part of dt the clock stood at the hold point

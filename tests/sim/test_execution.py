@@ -84,12 +84,13 @@ def test_every_pair_of_robots_whose_plans_come_close_is_ordered(fleets, name):
     assert checked > 100  # the fleets do share space
 
 
-def kinematic_run(plan, graph, faults, *, dt=0.05):
+def kinematic_run(plan, graph, faults, *, dt=0.05, max_acceleration=math.inf):
     """Robots that track their schedule clock perfectly, except that a stalled robot stops and afterwards
-    catches up at twice the plan's pace; the gate (graph) or no gate (None) sets the clocks. Returns the
+    catches up at twice the plan's pace; the gate (graph, its clocks stopping and
+    starting at max_acceleration [m/s^2]) or no gate (None) sets the clocks. Returns the
     positions over time and the gate."""
     n = len(plan.robots)
-    gate = ExecutionGate(plan.robots, graph)
+    gate = ExecutionGate(plan.robots, graph, max_acceleration=max_acceleration, min_speed=0.05)
     phys = [0.0] * n  # the plan time each robot has physically reached
     horizon = max(r.arrival_time for r in plan.robots) + sum(f.duration_s for f in faults) + 30.0
     index = {r.id: k for k, r in enumerate(plan.robots)}
@@ -142,12 +143,13 @@ def test_a_stall_is_waited_for_under_adg_and_run_into_under_open(fleets):
     assert max(gate.held_s) > 0.5  # somebody did wait for the stalled robot
 
 
-def test_seeded_random_stalls_never_bring_robots_together_under_adg(fleets):
+@pytest.mark.parametrize("max_acceleration", [math.inf, 1.0])  # the clock standing still, or stopping and starting
+def test_seeded_random_stalls_never_bring_robots_together_under_adg(fleets, max_acceleration):
     plan, distance, graph = fleets["random-20"]
     makespan = max(r.arrival_time for r in plan.robots)
     for seed in range(3):
         faults = random_stalls(3, [r.id for r in plan.robots], makespan, seed=seed)
-        trace, _ = kinematic_run(plan, graph, faults)
+        trace, _ = kinematic_run(plan, graph, faults, max_acceleration=max_acceleration)
         assert min_gap(trace) >= distance - GRAZE_TOLERANCE - 0.05, (seed, faults)
 
 
@@ -178,26 +180,28 @@ HOLD_GRAPH = DependencyGraph(("a", "b"), (Dependency(0, 1.0, 1, 5.0),), 2, 1, 0,
 
 
 def held_robot(release_s: float, *, max_acceleration: float = 1.0, top_speed=lambda t: 1.0, accel: float = 1.0,
-               dt: float = 0.001):
+               overshoot: float = 0.0, dt: float = 0.001):
     """Robot b as a point of the drive limits (1 m/s^2), given an independent rule: as fast as it may (at most
     top_speed(t) [m/s]) without passing the hold point, braking to it at the limit; robot a is done from release_s
-    [s] on; b speeds up at accel [m/s^2]. b starts at the plan's 1 m/s and drives through its last point, as the
-    plan does. Returns when b
-    passed its last point [s], the gate, and b's largest lead over its clock's plan position [m]."""
+    [s] on. b speeds up at accel [m/s^2], is measured overshoot [m] ahead while at the hold point, starts at the
+    plan's 1 m/s and drives through its last point, as the plan does. Returns when b passed its last point [s],
+    the gate, and b's largest lead over its clock's plan position [m]."""
     gate = ExecutionGate(HOLD_PLANS, HOLD_GRAPH, max_acceleration=max_acceleration, min_speed=0.05)
     s = t = 0.0
     v = 1.0
-    overshoot = -math.inf
+    holds: list[float | None] = [None, None]
+    lead = -math.inf
     while s < 10.0 - 1e-9:
-        holds = gate.advance(dt if t else 0.0, [1.0 if t >= release_s else 0.0, s])
+        measured = s + (overshoot if holds[1] is not None and s >= holds[1] else 0.0) if t else s
+        holds = gate.advance(dt if t else 0.0, [1.0 if t >= release_s else 0.0, measured])
         brake = math.inf if holds[1] is None else max(math.sqrt(2.0 * 1.0 * max(holds[1] - s, 0.0)), 0.05)
         v = min(v + accel * dt, top_speed(t), brake)
         if holds[1] is not None and s + v * dt >= holds[1]:
             s, v = holds[1], 0.0  # at the hold point: at rest
         s += v * dt
         t += dt
-        overshoot = max(overshoot, s - gate.schedules[1].arc(gate.clock[1]))
-    return t, gate, overshoot
+        lead = max(lead, s - gate.schedules[1].arc(gate.clock[1]))
+    return t, gate, lead
 
 
 @pytest.mark.parametrize("release_s, arrival_s, inherited_s", [
@@ -223,6 +227,14 @@ def test_a_robot_quicker_than_the_ideal_one_is_not_held_back_by_its_clock():
     assert arrival == pytest.approx(13.25, abs=0.02)
     assert gate.delay_at(1, arrival) == pytest.approx(3.25, abs=0.02)
     assert lead < 0.01
+
+
+def test_a_robot_measured_past_its_hold_point_restarts_from_rest_on_its_clock():
+    """Physical robots stop a centimetre or two past a hold point: its clock comes up to that place, but the
+    ideal robot still starts from rest, so the restart is inherited and the robot is on its schedule."""
+    arrival, gate, _ = held_robot(8.0, overshoot=0.02)
+    assert arrival == pytest.approx(13.5, abs=0.02)
+    assert abs(gate.clock_at(1, arrival) - 10.0) < 0.05
 
 
 def test_without_the_restart_the_held_robot_is_off_its_schedule():
