@@ -24,9 +24,12 @@ At run time (``ExecutionGate``), each robot follows its own schedule clock. A ro
 simulated time but never beyond the first plan time whose predecessors are not done; the controller gets a
 hold point (the plan position at that time) it must not drive past. While held, the clock stands still, so the
 robot's schedule is shifted by the delay it inherited and schedule keeping does not make it race to catch up.
-A predecessor is done when its robot's measured progress along its path reaches the plan position at that
-time (and, inside a stay, its own clock has reached the time too). ``open`` mode is the baseline without
-coordination: every clock is the simulated time.
+That delay is the physical one: around a hold point the plan drives through, the clock runs as an ideal robot of
+the drive limits moves (braking to the hold point, and after the release getting back up to the plan's speed,
+each about v/(2a) the plan does not have), never behind where the robot measurably is, and at rate 1 wherever
+the plan itself is at rest (its own stops and starts are in its times). A predecessor is done when its robot's
+measured progress along its path reaches the plan position at that time (and, inside a stay, its own clock has
+reached the time too). ``open`` mode is the baseline without coordination: every clock is the simulated time.
 """
 
 from __future__ import annotations
