@@ -7,8 +7,8 @@ it thinks it is).
   first are one place (a repeated vertex is a wait; a few millimetres apart cannot be told apart in physics).
   The start, the goal and every place with more than one vertex (turns in place, waits) are stop places.
 * A place is visited when the robot's centre comes within ``tolerance`` of it, or crosses the perpendicular
-  through it while within one footprint ``radius``; the visit ends when the robot leaves that disc or
-  reaches the next place.
+  through it while within one footprint ``radius``; the visit ends when the robot leaves that disc (once it
+  has rested in it, ``LEAVE_MARGIN`` beyond it) or reaches the next place.
 * A place driven through is passed at the closest approach; at a stop place the robot arrives when it comes
   to rest there (speed below ``rest_speed``) and leaves when it last rested there, and the first and last
   copies' planned times are compared with those. Both are what the plan's times mean, so nothing is biased
@@ -35,6 +35,10 @@ import numpy as np
 MERGE_DISTANCE = 0.02
 #: Below this speed [m/s] a robot counts as at rest (arrived, or not yet left).
 REST_SPEED = 0.02
+#: A robot that has rested in a place's disc leaves it only this far [m] beyond the tolerance: at rest on the
+#: disc's edge (held there by the execution layer), station keeping and the solver move it by millimetres, which
+#: would otherwise end the visit and lose its departure.
+LEAVE_MARGIN = 0.02
 #: ``visiting`` of a robot between two places.
 NO_VISIT = -1
 
@@ -186,15 +190,20 @@ class Arrivals:
         # to the next place or on crossing it; the same conditions here, vectorised, find the first such step.
         sp = speeds[:, robots]
         tol = self.tolerance
-        here = np.where(visiting & (dv <= tol), dv, np.inf)
+        at_rest = np.logical_or.accumulate(visiting & (sp < self.rest_speed), axis=0)
+        rest_seen = at_rest | ~np.isnan(self._rest0[robots])
+        # once it has rested in the disc (before this step), a robot leaves it only LEAVE_MARGIN beyond it
+        rested_before = np.vstack([np.zeros((1, len(robots)), dtype=bool), at_rest[:-1]]) | ~np.isnan(
+            self._rest0[robots])
+        leave = tol + np.where(rested_before, LEAVE_MARGIN, 0.0)
+        here = np.where(visiting & (dv <= leave), dv, np.inf)
         at_stop = visiting & self._visit_stop[robots]
-        rest_seen = np.logical_or.accumulate(visiting & (sp < self.rest_speed), axis=0) | ~np.isnan(self._rest0[robots])
         passing = ~at_stop | (rest_seen & (sp >= self.rest_speed))
         short = (sp < self.rest_speed) & self._next_stop[robots] & ~at_stop
         handover = (dn <= tol) & (((dn < here) & passing) | short)
         past = (x - nx) * (nx - self._prev_xy[robots, 0]) + (y - ny) * (ny - self._prev_xy[robots, 1]) >= 0.0
         crossing = (dn <= self.radius) & past & passing
-        event = (visiting & (dv > tol)) | ((dn <= self._next_reach[robots]) & (handover | crossing))
+        event = (visiting & (dv > leave)) | ((dn <= self._next_reach[robots]) & (handover | crossing))
         k = len(times)
         first = np.where(event.any(axis=0), np.argmax(event, axis=0), k)
         rows = np.arange(k)[:, None]
@@ -273,7 +282,7 @@ class Arrivals:
         if self._visiting[i] != NO_VISIT:
             px, py = pl.xy[self._visiting[i]]
             here = math.hypot(x - px, y - py)
-            if here > self.tolerance:
+            if here > self.tolerance + (0.0 if np.isnan(self._rest0[i]) else LEAVE_MARGIN):
                 self._close(i)
                 here = math.inf
             else:
