@@ -208,8 +208,8 @@ class SafeIntervalPlanner:
             if dst >= self.static:
                 for v in links:
                     g.add_edge(dst, v, time=self._drive_time(rm, dst, v))
-            try:
-                got = nx.single_source_dijkstra_path_length(g, dst, weight="time")
+            try:  # a goal linked by its planner leg alone (inside the inflation) starts from itself only
+                got = nx.single_source_dijkstra_path_length(g, dst, weight="time") if dst in g else {dst: 0.0}
             finally:
                 if dst >= self.static and dst in g:
                     g.remove_node(dst)

@@ -90,6 +90,22 @@ def test_heuristic_with_a_robots_own_nodes_is_the_true_fastest_time(seed):
     assert len(sipp._goal_memo) >= 1
 
 
+def test_heuristic_for_a_goal_joined_by_its_leg_alone():
+    # a goal inside the roadmap's inflation (OCA's D_s) is linked only by its planner leg to an own node: the
+    # times still equal the brute force, the goal seeding the search from itself
+    sipp = rack_planner()
+    rm = sipp.roadmap.copy()
+    src = rm.add_points(np.asarray([(1.0, 3.0)]))[0]
+    dst = rm.add_points(np.asarray([(4.0, 2.2)]), link=False)[0]  # 0.2 m from a rack: inside the 0.35 m inflation
+    via = rm.add_points(np.asarray([(4.0, 3.0)]))[0]
+    rm.adjacency[dst][via] = rm.adjacency[via][dst] = 0.8
+    h = sipp._heuristic(rm, dst)
+    ref = brute_force_times(rm, dst)
+    assert h[dst] == 0.0 and math.isfinite(h[src])
+    for node in range(len(rm)):
+        assert h.get(node, math.inf) == pytest.approx(ref[node], abs=1e-9)
+
+
 def test_heuristic_never_exceeds_the_searched_arrival_from_any_node():
     """Admissible: from every roadmap node, alone and facing any way, the search's arrival (turns included)
     is at least the heuristic."""
