@@ -26,13 +26,14 @@ import bisect
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
 from planner.geometry import wrap_angle
 from sim.arrivals import vertex_groups
 from sim.config import ControllerConfig
-from sim.kinematics import Pose, arc_lengths, body_to_wheels, progress_at, rate_limit, saturate_wheels, wheels_to_body
+from sim.kinematics import Pose, arc_lengths, progress_at
 
 #: Heading error [rad] a robot waiting at a vertex turns away before it leaves.
 ALIGN_ANGLE = 0.02
@@ -72,9 +73,8 @@ class DriveLimits:
         return self.max_speed / self.wheel_radius
 
 
-@dataclass(frozen=True)
-class Command:
-    """One control step's output."""
+class Command(NamedTuple):
+    """One control step's output (a NamedTuple: one is built per robot at every control step)."""
 
     v: float
     """Linear speed [m/s] after limits and wheel saturation."""
@@ -152,7 +152,13 @@ def braking_speed(distance: float, deceleration: float) -> float:
 
 
 class PurePursuit:
-    """State of one robot's controller along its timed path."""
+    """State of one robot's controller along its timed path.
+
+    :meth:`update` runs for every robot at the control rate, so it is written in plain float maths: the small
+    functions above (pursuit_curvature, tracking_speed, braking_speed, regulated_speed, and sim.kinematics'
+    rate_limit, body_to_wheels, saturate_wheels, wheels_to_body) are inlined there with the very same
+    operations in the same order, so the commands are bit for bit theirs (tests/sim/test_pursuit_reference.py).
+    """
 
     def __init__(self, path: Sequence[Sequence[float]], times: Sequence[float], *, limits: DriveLimits,
                  config: ControllerConfig | None = None):
@@ -163,6 +169,7 @@ class PurePursuit:
         self.config = config
         self.speed = config.desired_linear_velocity or limits.max_speed
         self.speed = min(self.speed, limits.max_speed)
+        """Speed limit [m/s] (the loop scales it during a 'slow' fault)."""
         self.max_omega = min(config.max_angular_velocity or limits.max_angular_speed, limits.max_angular_speed)
         # Schedule over the original vertices (waits are repeated vertices).
         pts = np.asarray(path, dtype=float).reshape(-1, 2)
@@ -188,6 +195,13 @@ class PurePursuit:
         for g in range(1, n - 1):
             sharp = turn_angle(self.points[g - 1], self.points[g], self.points[g + 1]) > config.corner_angle
             self.stop[g] = sharp or self.t_depart[g] > self.t_arrive[g] + TIME_EPS
+        # The first stop point at or after each place (the goal is one, so every place has one).
+        self._stop_from = [0] * n
+        nxt = n - 1
+        for g in range(n - 1, -1, -1):
+            if self.stop[g]:
+                nxt = g
+            self._stop_from[g] = nxt
         self.target = 1 if n > 1 else 0
         """Index of the next place not yet reached (the robot is on the segment target-1 -> target)."""
         self.v = 0.0
@@ -196,6 +210,14 @@ class PurePursuit:
         self.done = False
         self.reached_at: list[float | None] = [float(self._ref_t[0])] + [None] * (n - 1)
         """When the controller considered each place reached [s] (diagnostic; the monitor measures independently)."""
+        # The limits as plain floats, read at every update.
+        self._max_acc = float(limits.max_acceleration)
+        self._max_ang_acc = float(limits.max_angular_acceleration)
+        self._wheel_radius = float(limits.wheel_radius)
+        self._track = float(limits.track_width)
+        self._max_wheel = limits.max_wheel_speed
+        self._dt = None
+        self._dv = self._domega = 0.0
 
     # -- schedule --------------------------------------------------------------------------------------
 
@@ -214,18 +236,16 @@ class PurePursuit:
         return self.arc[g - 1] + min(max(u, 0.0), length)
 
     def _point_at(self, s: float) -> tuple[float, float]:
-        g = bisect.bisect_left(self.arc, s)
-        g = min(max(g, 1), len(self.arc) - 1)
+        arc = self.arc
+        g = bisect.bisect_left(arc, s)
+        g = min(max(g, 1), len(arc) - 1)
         (ax, ay), (bx, by) = self.points[g - 1], self.points[g]
-        length = self.arc[g] - self.arc[g - 1]
-        f = 0.0 if length <= 0 else min(max((s - self.arc[g - 1]) / length, 0.0), 1.0)
+        length = arc[g] - arc[g - 1]
+        f = 0.0 if length <= 0 else min(max((s - arc[g - 1]) / length, 0.0), 1.0)
         return (ax + f * (bx - ax), ay + f * (by - ay))
 
     def _next_stop(self) -> int:
-        g = self.target
-        while not self.stop[g]:
-            g += 1
-        return g
+        return self._stop_from[self.target]
 
     def _advance(self, xy: tuple[float, float], t: float) -> None:
         """Mark the places reached: a stop point within goal_tolerance, any other vertex past its perpendicular."""
@@ -261,64 +281,93 @@ class PurePursuit:
         hold_s: an arc length [m] along the path the robot must not pass (the execution layer's hold point);
         the robot brakes to it and keeps station there, as at a stop point, until it is lifted.
         """
-        lim, cfg = self.limits, self.config
-        xy = (float(pose[0]), float(pose[1]))
+        cfg = self.config
+        x, y, yaw = float(pose[0]), float(pose[1]), pose[2]
+        xy = (x, y)
         if not self.done:
             self._advance(xy, t)
+        cos, sin = math.cos(yaw), math.sin(yaw)
         if self.done:
-            return self._command(self._hold(pose, self.points[-1]), 0.0, dt, "done")
+            return self._command(self._push(x, y, cos, sin, self.points[-1]), 0.0, dt, "done")
 
         g = self.target
-        stop = self._next_stop()
-        s = self.progress(xy)
+        arc = self.arc
+        stop = self._stop_from[g]
+        # progress(xy), inlined
+        (ax, ay), (bx, by) = self.points[g - 1], self.points[g]
+        length = arc[g] - arc[g - 1]
+        u = ((xy[0] - ax) * (bx - ax) + (xy[1] - ay) * (by - ay)) / length if length > 0 else 0.0
+        s = arc[g - 1] + min(max(u, 0.0), length)
         holding = self.reached_at[g] is not None  # at a wait vertex before its departure time
-        limit_s = self.arc[stop] if hold_s is None else min(self.arc[stop], hold_s)
+        limit_s = arc[stop] if hold_s is None else min(arc[stop], hold_s)
         if hold_s is not None and not holding and hold_s - s <= STOP_PRECISION:
-            return self._command(self._hold(pose, self._point_at(hold_s)), 0.0, dt, "held")
-        look = self._point_at(min(s + cfg.lookahead_distance, max(limit_s, s)))
-        if holding:
-            # Face the way out while waiting.
-            look = self._point_at(min(self.arc[g] + cfg.lookahead_distance, self.arc[-1]))
-        alpha, _, kappa = pursuit_curvature(pose, look)
+            return self._command(self._push(x, y, cos, sin, self._point_at(hold_s)), 0.0, dt, "held")
+        if holding:  # face the way out while waiting
+            lx, ly = self._point_at(min(arc[g] + cfg.lookahead_distance, arc[-1]))
+        else:
+            lx, ly = self._point_at(min(s + cfg.lookahead_distance, max(limit_s, s)))
+        # pursuit_curvature(pose, look), inlined
+        dx, dy = lx - x, ly - y
+        lx, ly = cos * dx + sin * dy, -sin * dx + cos * dy
+        dist = math.hypot(lx, ly)
+        if dist < 1e-12:
+            alpha = kappa = 0.0
+        else:
+            alpha, kappa = math.atan2(ly, lx), 2.0 * ly / (dist * dist)
 
         # Speed limits: schedule tracking, arrive-not-early caps, braking to the next stop, curvature.
-        v = min(max(tracking_speed(self.reference(t + cfg.schedule_horizon), s, cfg.schedule_horizon), 0.0), self.speed)
-        if self.t_arrive[g] > t + TIME_EPS and self.reached_at[g] is None:
-            v = min(v, max(self.arc[g] - s, 0.0) / (self.t_arrive[g] - t))
+        horizon = cfg.schedule_horizon
+        v = min(max((progress_at(self._ref_t, self._ref_s, t + horizon) - s) / horizon, 0.0), self.speed)
+        if self.t_arrive[g] > t + TIME_EPS and not holding:
+            v = min(v, max(arc[g] - s, 0.0) / (self.t_arrive[g] - t))
         d_stop = limit_s - s
-        brake = braking_speed(d_stop, lim.max_acceleration)
+        brake = math.sqrt(2.0 * self._max_acc * max(d_stop, 0.0))
         if d_stop > 0.5 * STOP_PRECISION:
             brake = max(brake, cfg.min_speed)
         v = min(v, brake)
         if holding:
             v = 0.0
-        v = regulated_speed(v, kappa, cfg.min_turning_radius)
+        turning = abs(kappa) * cfg.min_turning_radius
+        if turning > 1.0:
+            v = v / turning
 
         # Waiting at a vertex (the plan's turn-in-place stays are waits): face the way out precisely.
         threshold = ALIGN_ANGLE if holding else cfg.rotate_in_place_angle
-        if abs(alpha) > threshold or (self.rotating and abs(alpha) > min(threshold, cfg.rotate_in_place_angle / 3)):
+        error = abs(alpha)
+        if error > threshold or (self.rotating and error > min(threshold, cfg.rotate_in_place_angle / 3)):
             self.rotating = True
-            turn = min(cfg.heading_gain * abs(alpha), self.max_omega,
-                       math.sqrt(2.0 * lim.max_angular_acceleration * abs(alpha)))
+            turn = min(cfg.heading_gain * error, self.max_omega, math.sqrt(2.0 * self._max_ang_acc * error))
             return self._command(0.0, math.copysign(turn, alpha), dt, "rotate")
         self.rotating = False
         if holding and v == 0.0:
-            return self._command(self._hold(pose, self.points[g]), 0.0, dt, "wait")
+            return self._command(self._push(x, y, cos, sin, self.points[g]), 0.0, dt, "wait")
         return self._command(v, v * kappa, dt, "drive" if v > 0 else "wait")
 
     def _hold(self, pose: Pose, place: tuple[float, float]) -> float:
         """Station keeping [m/s]: a slow push along the heading back onto place (wheel motors hold speed, not
         position)."""
-        ex, ey = place[0] - pose[0], place[1] - pose[1]
-        along = ex * math.cos(pose[2]) + ey * math.sin(pose[2])
-        return max(-self.config.min_speed, min(self.config.min_speed, HOLD_GAIN * along))
+        return self._push(pose[0], pose[1], math.cos(pose[2]), math.sin(pose[2]), place)
+
+    def _push(self, x: float, y: float, cos: float, sin: float, place: tuple[float, float]) -> float:
+        """_hold with the heading's cosine and sine already taken."""
+        along = (place[0] - x) * cos + (place[1] - y) * sin
+        limit = self.config.min_speed
+        return max(-limit, min(limit, HOLD_GAIN * along))
 
     def _command(self, v: float, omega: float, dt: float, mode: str) -> Command:
-        lim = self.limits
-        omega = max(-self.max_omega, min(self.max_omega, omega))
-        v = rate_limit(self.v, v, lim.max_acceleration * dt)
-        omega = rate_limit(self.omega, omega, lim.max_angular_acceleration * dt)
-        left, right = body_to_wheels(v, omega, wheel_radius=lim.wheel_radius, track_width=lim.track_width)
-        left, right = saturate_wheels(left, right, lim.max_wheel_speed)
-        self.v, self.omega = wheels_to_body(left, right, wheel_radius=lim.wheel_radius, track_width=lim.track_width)
+        if dt != self._dt:  # the rate limits' steps [m/s], [rad/s] for this dt
+            self._dt, self._dv, self._domega = dt, self._max_acc * dt, self._max_ang_acc * dt
+        max_omega = self.max_omega
+        omega = max(-max_omega, min(max_omega, omega))
+        # rate_limit, body_to_wheels, saturate_wheels and wheels_to_body, inlined
+        v = min(max(v, self.v - self._dv), self.v + self._dv)
+        omega = min(max(omega, self.omega - self._domega), self.omega + self._domega)
+        radius, track = self._wheel_radius, self._track
+        half = track / 2.0
+        left, right = (v - omega * half) / radius, (v + omega * half) / radius
+        peak = max(abs(left), abs(right))
+        if peak > self._max_wheel:
+            scale = self._max_wheel / peak
+            left, right = left * scale, right * scale
+        self.v, self.omega = radius * (left + right) / 2.0, radius * (right - left) / track
         return Command(self.v, self.omega, left, right, mode)
