@@ -228,8 +228,9 @@ def simulate(world, plan: FleetPlan, *, config: SimConfig | None = None, seed: i
         get_pose = p.getBasePositionAndOrientation
 
         def read_states() -> list:
-            """Every robot's (position, orientation): one call per body, the fewest PyBullet allows."""
-            return [get_pose(body, physicsClientId=client) for body in bodies]
+            """Every robot's (position, orientation): one call per body, the fewest PyBullet allows (the client
+            passed positionally: a keyword costs ~15% of the call)."""
+            return [get_pose(body, client) for body in bodies]
 
         gate = ExecutionGate(plan.robots, graph)
         index = {r.id: k for k, r in enumerate(plan.robots)}
@@ -248,6 +249,7 @@ def simulate(world, plan: FleetPlan, *, config: SimConfig | None = None, seed: i
                                     planned=[c.reference(t) for c in controllers], counts=monitor.counts,
                                     events=monitor.events)
 
+        perf_counter, step_simulation = time.perf_counter, p.stepSimulation
         states = read_states()
         all_done = False
         step = 0
@@ -262,19 +264,21 @@ def simulate(world, plan: FleetPlan, *, config: SimConfig | None = None, seed: i
                     holds: list[float | None] = [None] * len(robots)
                 else:
                     holds = gate.advance(control_dt if step else 0.0,
-                                         [c.progress(q[:2]) for c, q in zip(controllers, xy_yaw)])
+                                         [c.progress(q) for c, q in zip(controllers, xy_yaw)])
+                clock = gate.clock
                 for i, (robot, ctrl) in enumerate(zip(robots, controllers)):
-                    active = [f for f in by_robot[i] if f.active(t)]
-                    faulted[i] = "+".join(f.kind for f in active)
-                    slow = [f.value for f in active if f.kind == "slow"]
-                    ctrl.speed = speed[i] * min(slow, default=1.0)
-                    slip = [f.value for f in active if f.kind == "slip"]
-                    if bool(slip) != slipping[i]:
-                        robot.set_wheel_friction(slip[0] if slip else phys.wheel_friction)
-                        slipping[i] = bool(slip)
-                    cmd = ctrl.update(xy_yaw[i], gate.clock[i], control_dt, hold_s=holds[i])
+                    active = [f for f in by_robot[i] if f.active(t)] if by_robot[i] else None
+                    if active is not None:  # a robot without faults keeps its speed, friction and "" label
+                        faulted[i] = "+".join(f.kind for f in active)
+                        slow = [f.value for f in active if f.kind == "slow"]
+                        ctrl.speed = speed[i] * min(slow, default=1.0)
+                        slip = [f.value for f in active if f.kind == "slip"]
+                        if bool(slip) != slipping[i]:
+                            robot.set_wheel_friction(slip[0] if slip else phys.wheel_friction)
+                            slipping[i] = bool(slip)
+                    cmd = ctrl.update(xy_yaw[i], clock[i], control_dt, hold_s=holds[i])
                     modes[i] = cmd.mode
-                    if any(f.kind == "stall" for f in active):
+                    if active and any(f.kind == "stall" for f in active):
                         ctrl.v = ctrl.omega = 0.0  # the wheels are held at zero: the robot stands
                         robot.drive(0.0, 0.0)
                     else:
@@ -290,9 +294,9 @@ def simulate(world, plan: FleetPlan, *, config: SimConfig | None = None, seed: i
                 if frame_due:
                     renderer.frame(t, positions(states), seen)
                     next_frame += frame_period
-            tick = time.perf_counter()
-            p.stepSimulation(physicsClientId=client)
-            physics += time.perf_counter() - tick
+            tick = perf_counter()
+            step_simulation(client)
+            physics += perf_counter() - tick
             step += 1
             t = step * dt
             states = read_states()
