@@ -29,6 +29,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from itertools import chain
 
 import numpy as np
 import pybullet as p
@@ -40,6 +41,11 @@ from sim.config import PhysicsConfig
 
 #: Physics steps the monitor buffers and evaluates together (the contact gate still runs after every step).
 BLOCK_STEPS = 16
+#: Slightly above sqrt(2): a move of at most a [m] along each axis is at most SQRT2_UP * a [m] long.
+SQRT2_UP = 1.4142135623731
+#: Slack [m] of the gate's fleet-wide pre-test over float rounding (it may only ever skip what the per-robot
+#: bound skips).
+GATE_SLACK = 1e-9
 
 
 @dataclass(frozen=True)
@@ -98,12 +104,14 @@ class Monitor:
         # The block buffered since the last evaluation: times [s], positions [m], contacts read after each step.
         self._t = np.zeros(block_steps)
         self._xyz = np.zeros((block_steps, n, 3))
+        self._flat = self._xyz.reshape(block_steps, 3 * n)  # the same buffer, one row per step
         self._rows = 0
         self._read: dict[int, list[tuple]] = {}
         # The last evaluated step: positions [m] and gaps [m] there (to obstacles and walls, to the nearest robot).
         self._last: np.ndarray | None = None
         self._last_gap = np.full(n, -np.inf)
         self._last_robot_gap = np.full(n, -np.inf)
+        self._floor = (-np.inf, -np.inf)  # the fleet's smallest of each
         # Where each robot's obstacle gap was last computed exactly, and that gap [m].
         self._exact_xy = np.zeros((n, 2))
         self._exact_gap = np.full(n, -np.inf)
@@ -115,14 +123,30 @@ class Monitor:
         """
         j = self._rows
         self._t[j] = t
-        self._xyz[j] = positions
+        flat = self._flat[j]
+        flat[:] = np.fromiter(chain.from_iterable(positions), float, len(flat))  # ~2x faster than from tuples
         self._rows = j + 1
         margin = self.config.contact_check_margin
-        if margin < 0 or self._last is None or self._nearest(self._xyz[j, :, :2]) <= margin:
+        if margin < 0 or self._last is None or self._could_touch(self._xyz[j, :, :2], margin):
             self.contact_reads += 1
             self._read[j] = self._contact_points()
         if self._rows == len(self._t) or self._last is None:  # the first step alone: the gate's reference
             self.flush()
+
+    def _could_touch(self, xy: np.ndarray, margin: float) -> bool:
+        """Whether the lower bound of :meth:`_nearest` is within margin [m] at positions xy.
+
+        First a fleet-wide pre-test, a few numpy calls: with every move at most ``far`` (SQRT2_UP times the
+        largest move along an axis) and every gap at least the fleet's smallest, every robot's bound is at
+        least ``min(gap, robot_gap - far) - far``. Only when that is not clear of margin is the per-robot bound
+        taken (the decision is the same, as the pre-test is below it).
+        """
+        moved = xy - self._last
+        far = SQRT2_UP * max(float(moved.max()), -float(moved.min()))
+        gap, robot_gap = self._floor
+        if min(gap, robot_gap - far) - far > margin + GATE_SLACK:
+            return False
+        return self._nearest(xy) <= margin
 
     def _nearest(self, xy: np.ndarray) -> float:
         """A lower bound [m] on the smallest gap at positions xy: the last evaluated gaps minus the moves since."""
@@ -168,6 +192,7 @@ class Monitor:
         self.arrivals.steps(self._t[:k], xy, steps / self.config.dt)
         self._last = xy[-1].copy()
         self._last_gap, self._last_robot_gap = gap[-1].copy(), robot_gap[-1].copy()
+        self._floor = (float(self._last_gap.min()), float(self._last_robot_gap.min()))
         self._rows = 0
         self._read = {}
 

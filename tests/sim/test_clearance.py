@@ -84,3 +84,33 @@ def test_blocks_give_the_step_by_step_minimum_exactly(block):
         assert monitor.distance.tolist() == pytest.approx(travelled.tolist(), abs=1e-9)
     assert [a.vertex_times_s for a in monitors[0].arrivals.finish()] == \
         [a.vertex_times_s for a in monitors[1].arrivals.finish()]
+
+
+def test_the_gates_pre_test_reads_contacts_on_exactly_the_steps_the_bound_does(monkeypatch):
+    """The fleet-wide pre-test only ever skips steps the per-robot lower bound skips: a monitor with it and
+    one without read PyBullet's contacts on the very same steps (and some steps are read, some skipped)."""
+    world = world_from_dict({"name": "c", "bounds": list(BOUNDS), "robot": {"radius": RADIUS},
+                             "robots": [{"id": f"r{i}", "start": [1 + i, 0.5], "goal": [1 + i, 5.5]} for i in range(4)],
+                             "obstacles": [{"id": f"o{k}", "polygon": q} for k, q in enumerate(OBSTACLES)]})
+    plans = [RobotPlan(r.id, (r.start, r.goal), (0.0, 10.0), 0.0) for r in world.robots]
+    rng = np.random.default_rng(11)
+    xy = [np.array([[3.0, 0.66], [4.4, 1.5], [1.0, 3.0], [1.65, 3.0]])]  # 6 cm from the box; two robots 5 cm apart
+    for _ in range(599):
+        xy.append(np.clip(xy[-1] + rng.uniform(-0.0035, 0.0035, (4, 2)), 0.3, [9.7, 5.7]))
+    client = p.connect(p.DIRECT)
+    read: dict[str, list[int]] = {"pre-test": [], "bound alone": []}
+    try:
+        scene = build_scene(world, PhysicsConfig(), client=client)
+        for name in read:
+            if name == "bound alone":
+                monkeypatch.setattr(Monitor, "_could_touch", lambda self, q, margin: self._nearest(q) <= margin)
+            monitor = Monitor(world, plans, [-1, -2, -3, -4], scene, PhysicsConfig())
+            for j in range(len(xy)):
+                before = monitor.contact_reads
+                monitor.step((j + 1) / 240, [(x, y, 0.1) for x, y in xy[j]])
+                if monitor.contact_reads > before:
+                    read[name].append(j)
+    finally:
+        p.disconnect(client)
+    assert read["pre-test"] == read["bound alone"]
+    assert 1 < len(read["pre-test"]) < len(xy) - 1
