@@ -60,3 +60,18 @@ def robot_gaps(distances: np.ndarray, radius: float) -> np.ndarray:
     """
     return distances.min(axis=-1) - 2.0 * radius
 
+
+
+def robot_gaps_of(xy: np.ndarray, steps: np.ndarray, robots: np.ndarray, radius: float) -> np.ndarray:
+    """Gap [m] from robot robots[m] to the nearest other robot at step steps[m] of a block xy (k, n, 2) [m]:
+    the entries of ``robot_gaps(centre_distances(xy), radius)`` at (steps, robots), computed alone and equal to
+    the bit.
+
+    >>> xy = np.array([[[0.0, 0.0], [3.0, 4.0], [3.0, 5.0]]])
+    >>> robot_gaps_of(xy, np.array([0, 0]), np.array([0, 2]), 0.25).tolist()
+    [4.5, 0.5]
+    """
+    here = xy[steps, robots]
+    d = np.hypot(here[:, None, 0] - xy[steps, :, 0], here[:, None, 1] - xy[steps, :, 1])
+    d[np.arange(len(robots)), robots] = np.inf
+    return d.min(axis=-1) - 2.0 * radius

@@ -36,7 +36,7 @@ import pybullet as p
 import shapely
 
 from sim.arrivals import Arrivals
-from sim.clearance import centre_distances, obstacle_gaps, robot_gaps, wall_gaps
+from sim.clearance import centre_distances, obstacle_gaps, robot_gaps, robot_gaps_of, wall_gaps
 from sim.config import PhysicsConfig
 
 #: Physics steps the monitor buffers and evaluates together (the contact gate still runs after every step).
@@ -46,6 +46,9 @@ SQRT2_UP = 1.4142135623731
 #: Slack [m] of the gate's fleet-wide pre-test over float rounding (it may only ever skip what the per-robot
 #: bound skips).
 GATE_SLACK = 1e-9
+#: Slack [m] of the robot-gap bound over float rounding: a step whose bound comes this close to a robot's
+#: minimum gets its exact gap.
+ROBOT_GAP_SLACK = 1e-9
 
 
 @dataclass(frozen=True)
@@ -184,9 +187,12 @@ class Monitor:
         np.minimum(self.min_obstacle_gap, gap.min(axis=0), out=self.min_obstacle_gap)
         distances = None
         robot_gap = np.full(gap.shape, np.inf)
-        if xy.shape[1] > 1:
+        if xy.shape[1] > 1 and (self._last is None or self._exempt_pairs):  # every pair's distance is read
             distances = centre_distances(xy)
             robot_gap = robot_gaps(distances, self.radius)
+        elif xy.shape[1] > 1:
+            robot_gap = self._robot_gaps(xy)
+        if xy.shape[1] > 1:
             np.minimum(self.min_robot_gap, robot_gap.min(axis=0), out=self.min_robot_gap)
         self._contact_events(gap, distances)
         self.arrivals.steps(self._t[:k], xy, steps / self.config.dt)
@@ -195,6 +201,21 @@ class Monitor:
         self._floor = (float(self._last_gap.min()), float(self._last_robot_gap.min()))
         self._rows = 0
         self._read = {}
+
+    def _robot_gaps(self, xy: np.ndarray) -> np.ndarray:
+        """(k, n) gaps [m] to the nearest robot over a block: exact at the block's last step (the gate's
+        reference) and wherever the lower bound could come within ROBOT_GAP_SLACK of a robot's minimum; inf
+        elsewhere (those steps cannot set a minimum). The bound: a robot's gap at the last evaluated step minus
+        its move since and the largest move of any robot since (a pair's gap is 1-Lipschitz in both positions).
+        """
+        moved = np.hypot(*np.moveaxis(xy - self._last, -1, 0))  # (k, n) [m]
+        bound = self._last_robot_gap - moved - moved.max(axis=1, keepdims=True)
+        need = bound < self.min_robot_gap + ROBOT_GAP_SLACK
+        need[-1] = True
+        steps, robots = np.nonzero(need)
+        gap = np.full(bound.shape, np.inf)
+        gap[steps, robots] = robot_gaps_of(xy, steps, robots, self.radius)
+        return gap
 
     def _obstacle_gaps(self, xy: np.ndarray) -> np.ndarray:
         """(k, n) gaps [m] to the obstacles over a block: exact (shapely) for every step where the lower bound

@@ -10,7 +10,7 @@ from shapely.geometry import Point, box
 
 from planner.plan import RobotPlan
 from planner.world import world_from_dict
-from sim.clearance import centre_distances, obstacle_gaps, robot_gaps, wall_gaps
+from sim.clearance import centre_distances, obstacle_gaps, robot_gaps, robot_gaps_of, wall_gaps
 from sim.config import PhysicsConfig
 from sim.monitor import Monitor
 from sim.scene import build_scene
@@ -39,6 +39,14 @@ def test_gaps_of_a_block_equal_shapely_point_by_point():
             assert wall[j, i] == pytest.approx(here.distance(walls) - RADIUS, abs=1e-12)
             others = [here.distance(Point(xy[j, m])) for m in range(5) if m != i]
             assert robot[j, i] == pytest.approx(min(others) - 2 * RADIUS, abs=1e-12)
+
+
+def test_robot_gaps_of_some_entries_equal_the_whole_table_to_the_bit():
+    rng = np.random.default_rng(5)
+    xy = random_block(rng, k=9, n=6)
+    table = robot_gaps(centre_distances(xy), RADIUS)
+    steps, robots = rng.integers(0, 9, 30), rng.integers(0, 6, 30)
+    assert robot_gaps_of(xy, steps, robots, RADIUS).tolist() == table[steps, robots].tolist()
 
 
 def test_a_lone_robot_has_no_robot_gap():
