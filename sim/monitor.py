@@ -13,11 +13,13 @@ The monitor measures independently of the controller (it never asks the controll
   the obstacles is the distance from its centre to the nearest obstacle or wall minus the radius, and
   between two robots the centre distance minus two radii (``sim.clearance``). The minimum is exact over
   every physics step: the exact obstacle distance (shapely) is computed for the steps where a lower bound
-  (the last exact gap minus how far the robot has moved from there) could set a new minimum.
+  (the last exact gap minus how far the robot has moved from there) could set a new minimum, and the
+  nearest-robot gap likewise (the last gap minus the robot's move and the fleet's largest move since).
 * Contacts are read from PyBullet on every step where some gap could be within ``contact_check_margin``;
   on the other steps no contact is geometrically possible (the bodies are farther apart than any tilt can
   close). The gate is a lower bound on every gap after every step: the gaps at the last evaluated step
-  minus how far each robot has moved since (gaps are 1-Lipschitz in the positions).
+  minus how far each robot has moved since (gaps are 1-Lipschitz in the positions), tried first fleet-wide
+  (the smallest gaps minus the largest possible move: a few numpy calls settle most steps).
 * **Blocks**: the positions after each step are buffered, and the clearance, the contacts read and the
   arrivals are evaluated ``block_steps`` steps at a time (one vectorised pass instead of one per step;
   :meth:`Monitor.flush` evaluates what is buffered on demand). Every step is still evaluated, in order.
