@@ -13,11 +13,13 @@ The monitor measures independently of the controller (it never asks the controll
   the obstacles is the distance from its centre to the nearest obstacle or wall minus the radius, and
   between two robots the centre distance minus two radii (``sim.clearance``). The minimum is exact over
   every physics step: the exact obstacle distance (shapely) is computed for the steps where a lower bound
-  (the last exact gap minus how far the robot has moved from there) could set a new minimum.
+  (the last exact gap minus how far the robot has moved from there) could set a new minimum, and the
+  nearest-robot gap likewise (the last gap minus the robot's move and the fleet's largest move since).
 * Contacts are read from PyBullet on every step where some gap could be within ``contact_check_margin``;
   on the other steps no contact is geometrically possible (the bodies are farther apart than any tilt can
   close). The gate is a lower bound on every gap after every step: the gaps at the last evaluated step
-  minus how far each robot has moved since (gaps are 1-Lipschitz in the positions).
+  minus how far each robot has moved since (gaps are 1-Lipschitz in the positions), tried first fleet-wide
+  (the smallest gaps minus the largest possible move: a few numpy calls settle most steps).
 * **Blocks**: the positions after each step are buffered, and the clearance, the contacts read and the
   arrivals are evaluated ``block_steps`` steps at a time (one vectorised pass instead of one per step;
   :meth:`Monitor.flush` evaluates what is buffered on demand). Every step is still evaluated, in order.
@@ -29,17 +31,26 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from itertools import chain
 
 import numpy as np
 import pybullet as p
 import shapely
 
 from sim.arrivals import Arrivals
-from sim.clearance import centre_distances, obstacle_gaps, robot_gaps, wall_gaps
+from sim.clearance import centre_distances, obstacle_gaps, robot_gaps, robot_gaps_of, wall_gaps
 from sim.config import PhysicsConfig
 
 #: Physics steps the monitor buffers and evaluates together (the contact gate still runs after every step).
 BLOCK_STEPS = 16
+#: Slightly above sqrt(2): a move of at most a [m] along each axis is at most SQRT2_UP * a [m] long.
+SQRT2_UP = 1.4142135623731
+#: Slack [m] of the gate's fleet-wide pre-test over float rounding (it may only ever skip what the per-robot
+#: bound skips).
+GATE_SLACK = 1e-9
+#: Slack [m] of the robot-gap bound over float rounding: a step whose bound comes this close to a robot's
+#: minimum gets its exact gap.
+ROBOT_GAP_SLACK = 1e-9
 
 
 @dataclass(frozen=True)
@@ -98,12 +109,14 @@ class Monitor:
         # The block buffered since the last evaluation: times [s], positions [m], contacts read after each step.
         self._t = np.zeros(block_steps)
         self._xyz = np.zeros((block_steps, n, 3))
+        self._flat = self._xyz.reshape(block_steps, 3 * n)  # the same buffer, one row per step
         self._rows = 0
         self._read: dict[int, list[tuple]] = {}
         # The last evaluated step: positions [m] and gaps [m] there (to obstacles and walls, to the nearest robot).
         self._last: np.ndarray | None = None
         self._last_gap = np.full(n, -np.inf)
         self._last_robot_gap = np.full(n, -np.inf)
+        self._floor = (-np.inf, -np.inf)  # the fleet's smallest of each
         # Where each robot's obstacle gap was last computed exactly, and that gap [m].
         self._exact_xy = np.zeros((n, 2))
         self._exact_gap = np.full(n, -np.inf)
@@ -115,14 +128,30 @@ class Monitor:
         """
         j = self._rows
         self._t[j] = t
-        self._xyz[j] = positions
+        flat = self._flat[j]
+        flat[:] = np.fromiter(chain.from_iterable(positions), float, len(flat))  # ~2x faster than from tuples
         self._rows = j + 1
         margin = self.config.contact_check_margin
-        if margin < 0 or self._last is None or self._nearest(self._xyz[j, :, :2]) <= margin:
+        if margin < 0 or self._last is None or self._could_touch(self._xyz[j, :, :2], margin):
             self.contact_reads += 1
             self._read[j] = self._contact_points()
         if self._rows == len(self._t) or self._last is None:  # the first step alone: the gate's reference
             self.flush()
+
+    def _could_touch(self, xy: np.ndarray, margin: float) -> bool:
+        """Whether the lower bound of :meth:`_nearest` is within margin [m] at positions xy.
+
+        First a fleet-wide pre-test, a few numpy calls: with every move at most ``far`` (SQRT2_UP times the
+        largest move along an axis) and every gap at least the fleet's smallest, every robot's bound is at
+        least ``min(gap, robot_gap - far) - far``. Only when that is not clear of margin is the per-robot bound
+        taken (the decision is the same, as the pre-test is below it).
+        """
+        moved = xy - self._last
+        far = SQRT2_UP * max(float(moved.max()), -float(moved.min()))
+        gap, robot_gap = self._floor
+        if min(gap, robot_gap - far) - far > margin + GATE_SLACK:
+            return False
+        return self._nearest(xy) <= margin
 
     def _nearest(self, xy: np.ndarray) -> float:
         """A lower bound [m] on the smallest gap at positions xy: the last evaluated gaps minus the moves since."""
@@ -160,16 +189,35 @@ class Monitor:
         np.minimum(self.min_obstacle_gap, gap.min(axis=0), out=self.min_obstacle_gap)
         distances = None
         robot_gap = np.full(gap.shape, np.inf)
-        if xy.shape[1] > 1:
+        if xy.shape[1] > 1 and (self._last is None or self._exempt_pairs):  # every pair's distance is read
             distances = centre_distances(xy)
             robot_gap = robot_gaps(distances, self.radius)
+        elif xy.shape[1] > 1:
+            robot_gap = self._robot_gaps(xy)
+        if xy.shape[1] > 1:
             np.minimum(self.min_robot_gap, robot_gap.min(axis=0), out=self.min_robot_gap)
         self._contact_events(gap, distances)
         self.arrivals.steps(self._t[:k], xy, steps / self.config.dt)
         self._last = xy[-1].copy()
         self._last_gap, self._last_robot_gap = gap[-1].copy(), robot_gap[-1].copy()
+        self._floor = (float(self._last_gap.min()), float(self._last_robot_gap.min()))
         self._rows = 0
         self._read = {}
+
+    def _robot_gaps(self, xy: np.ndarray) -> np.ndarray:
+        """(k, n) gaps [m] to the nearest robot over a block: exact at the block's last step (the gate's
+        reference) and wherever the lower bound could come within ROBOT_GAP_SLACK of a robot's minimum; inf
+        elsewhere (those steps cannot set a minimum). The bound: a robot's gap at the last evaluated step minus
+        its move since and the largest move of any robot since (a pair's gap is 1-Lipschitz in both positions).
+        """
+        moved = np.hypot(*np.moveaxis(xy - self._last, -1, 0))  # (k, n) [m]
+        bound = self._last_robot_gap - moved - moved.max(axis=1, keepdims=True)
+        need = bound < self.min_robot_gap + ROBOT_GAP_SLACK
+        need[-1] = True
+        steps, robots = np.nonzero(need)
+        gap = np.full(bound.shape, np.inf)
+        gap[steps, robots] = robot_gaps_of(xy, steps, robots, self.radius)
+        return gap
 
     def _obstacle_gaps(self, xy: np.ndarray) -> np.ndarray:
         """(k, n) gaps [m] to the obstacles over a block: exact (shapely) for every step where the lower bound
