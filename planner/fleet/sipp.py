@@ -266,11 +266,6 @@ class SafeIntervalPlanner:
         (arrival + turn + drive + heuristic, no traffic) first, and a move's departure windows and its target's
         safe intervals are solved only when it is popped. Its real successors' f are never below the optimistic
         one, so states still leave the heap in f order and the first goal state popped is the earliest."""
-        h = self._heuristic(rm, dst, key)
-        if src not in h or h[src] > max_arrival + 1e-9:
-            return None
-        hvec = np.full(len(rm), math.inf)
-        hvec[list(h)] = list(h.values())
         memo: dict[int, list[tuple[float, float]]] = {}
         outs: dict[int, OutEdges] = {}
         start_iv = self._intervals(rm, src, memo)
@@ -279,6 +274,11 @@ class SafeIntervalPlanner:
         goal_iv = self._intervals(rm, dst, memo)
         if not goal_iv or math.isfinite(goal_iv[-1][1]) or goal_iv[-1][0] > max_arrival + 1e-9:
             return None  # the goal is never clear for good (a committed robot parks too close), or not in time
+        h = self._heuristic(rm, dst, key)  # after the checks above: a hopeless search costs no Dijkstra
+        if src not in h or h[src] > max_arrival + 1e-9:
+            return None
+        hvec = np.full(len(rm), math.inf)
+        hvec[list(h)] = list(h.values())
         model, turning = self.model, self.settings.turn_in_place
         rate, accel = model.max_angular_speed, model.max_angular_acceleration
         counter = itertools.count()
