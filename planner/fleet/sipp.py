@@ -132,7 +132,8 @@ class SafeIntervalPlanner:
         legs: segments known to be free at the robot's own clearance (its planner path's first and last links)
         that join a start or goal lying inside the roadmap's inflated obstacles (OCA's D_s) to the roadmap: such
         an end is linked by its leg only, so the route keeps D_s everywhere else;
-        max_wait [s]: routes that wait longer in total are pruned.
+        max_wait [s]: routes that wait longer in total are pruned; weight w >= 1: the heap orders states by
+        arrival + w x heuristic (weighted A*), so the route found arrives at most w times the earliest.
         """
         rm = self.roadmap.copy()
         ends = np.asarray([start, goal], dtype=float)
