@@ -61,7 +61,6 @@ def robot_gaps(distances: np.ndarray, radius: float) -> np.ndarray:
     return distances.min(axis=-1) - 2.0 * radius
 
 
-
 def robot_gaps_of(xy: np.ndarray, steps: np.ndarray, robots: np.ndarray, radius: float) -> np.ndarray:
     """Gap [m] from robot robots[m] to the nearest other robot at step steps[m] of a block xy (k, n, 2) [m]:
     the entries of ``robot_gaps(centre_distances(xy), radius)`` at (steps, robots), computed alone and equal to

@@ -116,9 +116,9 @@ class SafeIntervalPlanner:
         self.windows = WindowCache(self.static, traffic, model, settings)
         self._graph = nx.Graph()
         for u, nbrs in enumerate(roadmap.adjacency):
-            for v, w in nbrs.items():
+            for v in nbrs:
                 if u < v:
-                    self._graph.add_edge(u, v, time=move_duration((0.0, 0.0), (w, 0.0), model))
+                    self._graph.add_edge(u, v, time=self._drive_time(roadmap, u, v))
         self._h_memo: dict[tuple, dict[int, float]] = {}
         self._goal_memo: dict[tuple, dict[int, float]] = {}
         self._static: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
@@ -200,9 +200,9 @@ class SafeIntervalPlanner:
 
     def _goal_times(self, rm: Roadmap, dst: int) -> dict[int, float]:
         """Fastest time [s] to dst from each shared roadmap node over the shared roadmap and dst's links to it
-        (a reverse Dijkstra, memoised per goal point and those links)."""
+        (a reverse Dijkstra, memoised per goal node, its point and those links: the times are keyed by node)."""
         links = tuple(sorted(v for v in rm.adjacency[dst] if v < self.static)) if dst >= self.static else ()
-        key = (tuple(rm.points[dst].tolist()), links)
+        key = (dst, tuple(rm.points[dst].tolist()), links)
         got = self._goal_memo.get(key)
         if got is None:
             g = self._graph
