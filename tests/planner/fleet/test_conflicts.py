@@ -12,8 +12,9 @@ from planner.fleet.conflicts import PieceState, find_conflicts, vertex_conflicts
 from planner.fleet.roadmap import Roadmap
 from planner.fleet.schedule import ScheduleSettings
 from planner.fleet.sipp import SafeIntervalPlanner
+from planner.fleet.sipp_kernel import departure, safe_intervals, standing
 from planner.fleet.traffic import Traffic
-from planner.fleet.windows import departure_windows, merge_windows, safe_intervals, standing_windows
+from planner.fleet.windows import merge_windows
 from planner.geometry import ConfigurationSpace
 from planner.plan import RobotPlan, conflict_to_dict
 from planner.world import RobotModel
@@ -23,9 +24,15 @@ def plan(rid, path, times):
     return RobotPlan(rid, tuple(map(tuple, path)), tuple(times), 0.0)
 
 
-def standing(rid, point):
+def standing_robot(rid, point):
     """A robot standing at point for all time (its start and its goal)."""
     return plan(rid, [point], [0.0])
+
+
+def intervals(lo, hi):
+    """The kernel's safe intervals of windows (lo, hi) as a list of (start, end)."""
+    starts, ends = safe_intervals(np.asarray(lo, dtype=float), np.asarray(hi, dtype=float))
+    return list(zip(starts.tolist(), ends.tolist()))
 
 
 R, MARGIN = 0.3, 0.05  # allowed 0.65 m
@@ -181,10 +188,10 @@ def test_traffic_checks_one_robot_against_the_committed_ones():
     assert sorted((c.robot_a, c.robot_b) for c in found) == [("c", "a"), ("c", "b")]
     assert [c.kind for c in traffic.conflicts(new, only="b")] == ["crossing"]
     # standing at (5, 0): unsafe while a passes, |t - 5| < 0.65
-    (c,) = traffic.conflicts(standing("s", (5.0, 0.0)))
+    (c,) = traffic.conflicts(standing_robot("s", (5.0, 0.0)))
     assert (c.robot_b, c.t_start, c.t_end) == ("a", pytest.approx(4.35), pytest.approx(5.65))
     # 0.3 m from where a parks at t = 10: unsafe from t = 10 - ... for ever
-    (c,) = traffic.conflicts(standing("s", (10.0, -0.3)))
+    (c,) = traffic.conflicts(standing_robot("s", (10.0, -0.3)))
     assert c.t_start == pytest.approx(10 - math.sqrt(0.65 ** 2 - 0.09)) and c.t_end == math.inf
     # the same crossing after both have passed is clear
     assert traffic.conflicts(plan("c", [(5, -5), (5, 5)], [20, 30])) == []
@@ -197,7 +204,7 @@ def test_traffic_hides_a_committed_robot_and_shows_it_again():
     new = plan("c", [(5, -5), (5, 5)], [0, 10])
     traffic.hide([0])
     assert [(c.robot_a, c.robot_b) for c in traffic.conflicts(new)] == [("c", "b")]
-    assert traffic.conflicts(standing("s", (5.0, 0.0))) == []  # only a came by there
+    assert traffic.conflicts(standing_robot("s", (5.0, 0.0))) == []  # only a came by there
     assert traffic.conflicts(plan("c", [(5, -5), (5, 1)], [0, 6])) == []
     assert traffic.add(plan("a", [(0, 0.5), (10, 0.5)], [0, 10])) == 2  # a again, 0.5 m further up
     assert sorted((c.robot_a, c.robot_b) for c in traffic.conflicts(new)) == [("c", "a"), ("c", "b")]
@@ -206,35 +213,28 @@ def test_traffic_hides_a_committed_robot_and_shows_it_again():
     traffic.hide([1, 2])
     traffic.show([0])
     assert [(c.robot_a, c.robot_b, c.place[1]) for c in traffic.conflicts(new)] == [("c", "a", pytest.approx(0.0))]
-    (c,) = traffic.conflicts(standing("s", (5.0, 0.0)))
+    (c,) = traffic.conflicts(standing_robot("s", (5.0, 0.0)))
     assert (c.robot_b, c.t_start, c.t_end) == ("a", pytest.approx(4.35), pytest.approx(5.65))
 
 
-def departures(cache, rm, u, v):
-    """The cached departure windows of the drive u -> v, brought up to date as the search does."""
-    cache.prepare_edges(rm, u, [v])
-    return cache.departures(u, v)
-
-
-def test_sipp_cached_windows_skip_hidden_robots_and_return_when_shown():
+def test_sipp_windows_skip_hidden_robots_and_return_when_shown():
     cs = ConfigurationSpace.build((-1.0, -6.0, 11.0, 6.0), [], 0.3)
     traffic = Traffic(0.65)
     traffic.add(plan("a", [(0, 0), (10, 0)], [0, 10]))
     sipp = SafeIntervalPlanner(Roadmap(cs, np.asarray([[5.0, 0.0], [5.0, 4.0]]), [{1: 4.0}, {0: 4.0}]), traffic,
                                RobotModel(), ScheduleSettings())
-    rm = sipp.roadmap
     passing_a = [(0.0, pytest.approx(4.35 - 1e-6)), (pytest.approx(5.65 + 1e-6), math.inf)]  # SAFETY_SLACK 1e-6
-    assert safe_intervals(*sipp.windows.node_windows(rm, 0)) == passing_a
-    before = [w.tolist() for w in departures(sipp.windows, rm, 1, 0)]
+    assert sipp.safe_intervals_at((5.0, 0.0)) == passing_a
+    before = [w.tolist() for w in sipp.departure_windows((5.0, 4.0), (5.0, 0.0))]
     assert before[0]  # driving down onto a's line runs into a for some departures
     traffic.hide([0])
-    assert safe_intervals(*sipp.windows.node_windows(rm, 0)) == [(0.0, math.inf)]
-    assert len(departures(sipp.windows, rm, 1, 0)[0]) == 0
+    assert sipp.safe_intervals_at((5.0, 0.0)) == [(0.0, math.inf)]
+    assert len(sipp.departure_windows((5.0, 4.0), (5.0, 0.0))[0]) == 0
     traffic.add(plan("b", [(0, 5), (0, 5)], [0, 0]))  # far from both nodes and the edge
-    assert safe_intervals(*sipp.windows.node_windows(rm, 1)) == [(0.0, math.inf)]
+    assert sipp.safe_intervals_at((5.0, 4.0)) == [(0.0, math.inf)]
     traffic.show([0])
-    assert safe_intervals(*sipp.windows.node_windows(rm, 0)) == passing_a
-    assert [w.tolist() for w in departures(sipp.windows, rm, 1, 0)] == before
+    assert sipp.safe_intervals_at((5.0, 0.0)) == passing_a
+    assert [w.tolist() for w in sipp.departure_windows((5.0, 4.0), (5.0, 0.0))] == before
 
 
 def test_conflict_json():
@@ -259,8 +259,7 @@ def test_sipp_departure_windows_match_brute_force_sampling():
         v = rng.uniform(-1, 1, 2) if moving else np.zeros(2)
         t0 = float(rng.uniform(-2, 4))
         t1 = t0 + float(rng.uniform(0.2, 4))
-        lo, hi = departure_windows(a[None], w[None], np.array([s0]), np.array([h]), q[None], v[None], np.array([t0]),
-                                   np.array([t1]), np.array([moving]), 0.65)
+        lo, hi = departure(*a, *w, s0, h, *q, *v, t0, t1, moving, 0.65)
         for d in np.linspace(-8, 8, 161):
             t = np.linspace(max(d + s0, t0), min(d + s0 + h, t1), 400)
             if t[0] > t[-1]:
@@ -269,7 +268,7 @@ def test_sipp_departure_windows_match_brute_force_sampling():
                 mine = a[None] + w[None] * (t - d - s0)[:, None]
                 theirs = q[None] + v[None] * (t - t0)[:, None]
                 dist = float(np.min(np.linalg.norm(mine - theirs, axis=1)))
-            inside = lo[0] < d < hi[0]
+            inside = lo < d < hi
             if dist < 0.65 - 0.01:
                 assert inside, (d, dist, lo, hi)
                 checked += 1
@@ -287,10 +286,11 @@ def test_sipp_standing_windows_are_the_exact_checks_ones():
     p = traffic.pieces
     expected = {(5.0, 0.0): [(4.35, 5.65)], (10.0, -0.3): [(10 - math.sqrt(0.65 ** 2 - 0.09), math.inf)]}
     for point in [(5.0, 0.0), (10.0, -0.3), (5.2, 0.4)]:
-        lo, hi = standing_windows(np.asarray(point), p.p0, p.v, p.t0, p.t1, p.state == PieceState.MOVING, 0.65)
+        lo, hi = np.asarray([standing(*point, *p.p0[k], *p.v[k], p.t0[k], p.t1[k], p.state[k] == PieceState.MOVING,
+                                      0.65) for k in range(len(p))]).T
         keep = (lo < hi) & (hi > 0)
         windows = merge_windows(np.maximum(lo[keep], 0.0), hi[keep], tolerance=1e-9)
-        found = traffic.conflicts(standing("s", point))
+        found = traffic.conflicts(standing_robot("s", point))
         exact = merge_windows(np.asarray([c.t_start for c in found]), np.asarray([c.t_end for c in found]),
                               tolerance=1e-9)
         assert len(windows.lo) == len(exact.lo) >= 1
@@ -306,6 +306,7 @@ def test_window_union_and_safe_intervals():
     assert (merged.lo.tolist(), merged.hi.tolist()) == ([1.0, 2.5 + 5e-10, 6.0], [2.5, 3.0, 7.0])
     assert [merged.order[a:b].tolist() for a, b in zip(merged.first, [*merged.first[1:], 4])] == [[1, 2], [3], [0]]
     assert merge_windows(lo, hi, tolerance=1e-9).hi.tolist() == [3.0, 7.0]
-    assert safe_intervals(lo, hi) == [(0.0, 1.0), (2.5, 2.5 + 5e-10), (3.0, 6.0), (7.0, math.inf)]
-    assert safe_intervals(np.array([-1.0]), np.array([math.inf])) == []
-    assert safe_intervals(np.zeros(0), np.zeros(0)) == [(0.0, math.inf)]
+    assert intervals(lo, hi) == [(0.0, 1.0), (2.5, 2.5 + 5e-10), (3.0, 6.0), (7.0, math.inf)]
+    assert intervals([4.0, -np.inf, 4.5], [5.0, 1.0, 6.0]) == [(1.0, 4.0), (6.0, math.inf)]
+    assert intervals([-1.0], [math.inf]) == []
+    assert intervals([], []) == [(0.0, math.inf)]

@@ -64,16 +64,17 @@ def test_heuristic_is_the_true_fastest_roadmap_time_and_consistent():
     ref = brute_force_times(rm, dst)
     assert h[dst] == 0.0
     for node in range(len(rm)):
-        assert h.get(node, math.inf) == pytest.approx(ref[node], abs=1e-9)
-    for u in h:  # consistent: never drops by more than one drive, so A* pops states in arrival order
+        assert h[node] == pytest.approx(ref[node], abs=1e-9)
+    # consistent: never drops by more than one drive, so A* pops states in arrival order
+    for u in np.nonzero(np.isfinite(h))[0].tolist():
         for v in rm.adjacency[u]:
             assert h[u] <= move_duration(tuple(rm.points[u]), tuple(rm.points[v]), MODEL) + h[v] + 1e-9
 
 
 @pytest.mark.parametrize("seed", range(4))
 def test_heuristic_with_a_robots_own_nodes_is_the_true_fastest_time(seed):
-    # the goal's times over the shared roadmap are memoised and the robot's own nodes (its path, detours) joined
-    # afterwards; with seeded extra nodes (and goals) the result still equals the brute force over everything
+    # with seeded extra nodes of the robot's own (its path, detours) and goals, the times over the shared
+    # roadmap and the own links together equal the brute force over everything
     sipp = rack_planner()
     rng = np.random.default_rng(seed)
     cs = sipp.roadmap.cspace
@@ -86,8 +87,7 @@ def test_heuristic_with_a_robots_own_nodes_is_the_true_fastest_time(seed):
         h = sipp._heuristic(rm, dst)
         ref = brute_force_times(rm, dst)
         for node in range(len(rm)):
-            assert h.get(node, math.inf) == pytest.approx(ref[node], abs=1e-9)
-    assert len(sipp._goal_memo) >= 1
+            assert h[node] == pytest.approx(ref[node], abs=1e-9)
 
 
 def test_heuristic_for_a_goal_joined_by_its_leg_alone():
@@ -103,7 +103,7 @@ def test_heuristic_for_a_goal_joined_by_its_leg_alone():
     ref = brute_force_times(rm, dst)
     assert h[dst] == 0.0 and math.isfinite(h[src])
     for node in range(len(rm)):
-        assert h.get(node, math.inf) == pytest.approx(ref[node], abs=1e-9)
+        assert h[node] == pytest.approx(ref[node], abs=1e-9)
 
 
 def test_heuristic_never_exceeds_the_searched_arrival_from_any_node():
@@ -120,16 +120,6 @@ def test_heuristic_never_exceeds_the_searched_arrival_from_any_node():
         route = sipp.plan(start, goal, start_heading=rng.uniform(-math.pi, math.pi))
         assert route is not None
         assert h[src] <= route.arrival + 1e-9
-
-
-def test_heuristic_is_memoised_per_goal_and_own_nodes():
-    sipp = rack_planner()
-    first = sipp.plan((1.0, 3.0), (10.2, 3.0), start_heading=0.0)
-    assert len(sipp._h_memo) == 1
-    again = sipp.plan((1.0, 3.0), (10.2, 3.0), start_heading=0.0)
-    assert len(sipp._h_memo) == 1 and again == first
-    sipp.plan((1.0, 3.0), (10.2, 0.5), start_heading=0.0)
-    assert len(sipp._h_memo) == 2
 
 
 def test_alone_in_the_open_the_arrival_is_the_drive_plus_the_first_turn():

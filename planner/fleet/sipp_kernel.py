@@ -1,0 +1,585 @@
+"""The safe-interval search's inner loop, compiled with numba: windows against the traffic and A* over states.
+
+planner.fleet.sipp prepares one search (the roadmap as arrays, the heuristic, the committed robots' pieces and
+a grid over them) and calls ``search`` here; everything a search does per state runs compiled:
+
+- **The traffic grid** (build_grid): square cells, each listing the committed pieces whose swept segment passes
+  through it, so the pieces near a node or an edge are found by walking a few cells (no tree query per move).
+- **Windows in closed form** (the scalar twins of planner.fleet.windows, which stay the array reference and
+  are tested against these): when a robot standing at a node is closer than allowed to a piece
+  (``standing``), and at which departure times a rest-to-rest drive runs into one (``departure``: the extent
+  of y - x over the convex set where the two centres are too close, from the rectangle's four sides and the
+  ellipse's two extreme points).
+- **The search**: A* on arrival time over states (node, safe interval, node it came from), with lazy edges (an
+  expanded state's moves enter the heap one at a time, cheapest optimistic f first; a move's departure windows
+  and its target's safe intervals are solved when it is popped) and the exact dominance test of the Python
+  search it replaces (a state is skipped where one in the same interval arrived early enough to turn to its
+  heading by now).
+
+Each search solves the windows it needs afresh (per node and per directed edge, once), against the live
+pieces only (hidden robots are masked out), so nothing is cached across searches. Compiled on first use and
+cached on disk (``cache=True``), so later runs load it.
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+
+import numpy as np
+from numba import njit, types
+from numba.typed import Dict
+
+#: Result codes of search.
+FOUND, NO_ROUTE, EXHAUSTED = 0, 1, 2
+
+_STATE, _MOVE = 0, 1
+
+
+@njit(cache=True)
+def profile(distance: float, top: float, accel: float) -> float:
+    """Rest-to-rest time [s] over distance (planner.fleet.schedule.profile_duration)."""
+    if distance <= 0.0:
+        return 0.0
+    if distance >= top * top / accel:
+        return distance / top + top / accel
+    return 2.0 * math.sqrt(distance / accel)
+
+
+@njit(cache=True)
+def turn_time(a: float, b: float, rate: float, accel: float) -> float:
+    """Time [s] to turn in place from heading a to b [rad] (0 where either is NaN: no heading yet)."""
+    if math.isnan(a) or math.isnan(b):
+        return 0.0
+    return profile(abs((b - a + math.pi) % (2.0 * math.pi) - math.pi), rate, accel)
+
+
+@njit(cache=True)
+def _negative(a: float, b: float, c: float, top: float) -> tuple[float, float, bool]:
+    """Where a x^2 + b x + c < 0 within [0, top] (planner.fleet.windows.negative_interval, one element)."""
+    if a <= 0.0:
+        return 0.0, 0.0, False
+    disc = b * b - 4.0 * a * c
+    root = math.sqrt(max(disc, 0.0))
+    x1 = max((-b - root) / (2.0 * a), 0.0)
+    x2 = min((-b + root) / (2.0 * a), top)
+    return x1, x2, disc > 0.0 and x1 < x2
+
+
+@njit(cache=True)
+def standing(px: float, py: float, qx: float, qy: float, vx: float, vy: float, t0: float, t1: float,
+             moving: bool, allowed: float) -> tuple[float, float]:
+    """The open window (lo, hi) [s] when a robot standing at p is closer than allowed to the piece at
+    q + v (t - t0) over [t0, t1]; empty where lo >= hi (planner.fleet.windows.standing_windows)."""
+    fx, fy = qx - px, qy - py
+    c = fx * fx + fy * fy - allowed * allowed
+    if not moving:
+        if c < 0.0:
+            return t0, t1
+        return math.inf, -math.inf
+    a = vx * vx + vy * vy
+    y1, y2, ok = _negative(a, 2.0 * (fx * vx + fy * vy), c, t1 - t0)
+    if ok:
+        return t0 + y1, t0 + y2
+    return math.inf, -math.inf
+
+
+@njit(cache=True)
+def departure(ax: float, ay: float, wx: float, wy: float, s0: float, h: float, qx: float, qy: float, vx: float,
+              vy: float, t0: float, t1: float, moving: bool, allowed: float) -> tuple[float, float]:
+    """Departure times d [s] (one open window, empty where lo >= hi) for which my piece, at a + w x for
+    x = s - s0 in [0, h] (s: time since departure), runs closer than allowed to theirs at q + v y for
+    y = t - t0 in [0, t1 - t0] (planner.fleet.windows.departure_windows, one pair)."""
+    r2 = allowed * allowed
+    ex, ey = ax - qx, ay - qy
+    if not moving:
+        x1, x2, ok = _negative(wx * wx + wy * wy, 2.0 * (wx * ex + wy * ey), ex * ex + ey * ey - r2, h)
+        if ok:
+            return t0 - s0 - x2, t1 - s0 - x1
+        return math.inf, -math.inf
+    length = t1 - t0
+    lo, hi = math.inf, -math.inf
+    for side in range(4):  # x = 0, x = h (a quadratic in y); y = 0, y = length (a quadratic in x)
+        if side < 2:
+            fixed = 0.0 if side == 0 else h
+            ox, oy, dx, dy, top, sign, base = ex + wx * fixed, ey + wy * fixed, -vx, -vy, length, 1.0, -fixed
+        else:
+            fixed = 0.0 if side == 2 else length
+            ox, oy, dx, dy, top, sign, base = ex - vx * fixed, ey - vy * fixed, wx, wy, h, -1.0, fixed
+        r1, r2_, ok = _negative(dx * dx + dy * dy, 2.0 * (ox * dx + oy * dy), ox * ox + oy * oy - r2, top)
+        if ok:
+            v1, v2 = base + sign * r1, base + sign * r2_
+            lo = min(lo, min(v1, v2))
+            hi = max(hi, max(v1, v2))
+    det = vx * wy - wx * vy  # interior: the ellipse |e + [w, -v] z| = allowed at its two extremes of y - x
+    n0, n1 = vy - wy, wx - vx
+    norm = math.hypot(n0, n1)
+    if abs(det) > 1e-15 and norm > 0.0:
+        n0, n1 = n0 / norm, n1 / norm
+        for sgn in (1.0, -1.0):
+            a0 = sgn * allowed * n0 - ex
+            a1 = sgn * allowed * n1 - ey
+            x = (-vy * a0 + vx * a1) / det
+            y = (-wy * a0 + wx * a1) / det
+            if 0.0 <= x <= h and 0.0 <= y <= length:
+                lo = min(lo, y - x)
+                hi = max(hi, y - x)
+    if lo < hi:
+        shift = t0 - s0
+        return shift + lo, shift + hi
+    return math.inf, -math.inf
+
+
+@njit(cache=True)
+def _segment_distance(px: float, py: float, ax: float, ay: float, bx: float, by: float) -> float:
+    """Distance [m] from p to the segment a - b."""
+    dx, dy = bx - ax, by - ay
+    dd = dx * dx + dy * dy
+    t = 0.0 if dd <= 0.0 else min(max(((px - ax) * dx + (py - ay) * dy) / dd, 0.0), 1.0)
+    return math.hypot(px - ax - t * dx, py - ay - t * dy)
+
+
+@njit(cache=True)
+def build_grid(p0: np.ndarray, p1: np.ndarray, cell: float) -> tuple[float, float, int, int, np.ndarray, np.ndarray]:
+    """Square cells of side cell [m] over the pieces' swept segments p0 - p1 (n, 2): (x0, y0, nx, ny, ptr,
+    items), cell (i, j) listing items[ptr[k]:ptr[k + 1]] for k = j nx + i. A piece is listed in every cell
+    its segment passes through (the cell's centre within half a diagonal of it: a few more, never fewer)."""
+    n = len(p0)
+    if n == 0:
+        return 0.0, 0.0, 1, 1, np.zeros(2, dtype=np.int64), np.zeros(0, dtype=np.int64)
+    x0 = min(p0[:, 0].min(), p1[:, 0].min()) - cell
+    y0 = min(p0[:, 1].min(), p1[:, 1].min()) - cell
+    nx = int((max(p0[:, 0].max(), p1[:, 0].max()) + cell - x0) / cell) + 1
+    ny = int((max(p0[:, 1].max(), p1[:, 1].max()) + cell - y0) / cell) + 1
+    reach = 0.5 * math.sqrt(2.0) * cell + 1e-9
+    cells = [0 for _ in range(0)]
+    listed = [0 for _ in range(0)]
+    for k in range(n):
+        ax, ay, bx, by = p0[k, 0], p0[k, 1], p1[k, 0], p1[k, 1]
+        for j in range(int((min(ay, by) - y0) / cell), int((max(ay, by) - y0) / cell) + 1):
+            for i in range(int((min(ax, bx) - x0) / cell), int((max(ax, bx) - x0) / cell) + 1):
+                if _segment_distance(x0 + (i + 0.5) * cell, y0 + (j + 0.5) * cell, ax, ay, bx, by) <= reach:
+                    cells.append(j * nx + i)
+                    listed.append(k)
+    cell_of = np.array(cells)
+    order = np.argsort(cell_of, kind="mergesort")
+    ptr = np.zeros(nx * ny + 1, dtype=np.int64)
+    for c in cell_of:
+        ptr[c + 1] += 1
+    return x0, y0, nx, ny, np.cumsum(ptr), np.array(listed)[order]
+
+
+@njit(cache=True)
+def _near(traffic, ax: float, ay: float, bx: float, by: float, reach: float, stamp: np.ndarray,
+          mark: int) -> list[int]:
+    """The live pieces listed in cells within reach [m] of the segment a - b (each once: stamp, mark)."""
+    p0, p1, v, t0, t1, moving, live, x0, y0, cell, nx, ny, ptr, items = traffic
+    out = [0 for _ in range(0)]
+    if not len(items):
+        return out
+    i0 = max(int((min(ax, bx) - reach - x0) / cell), 0)
+    i1 = min(int((max(ax, bx) + reach - x0) / cell), nx - 1)
+    j0 = max(int((min(ay, by) - reach - y0) / cell), 0)
+    j1 = min(int((max(ay, by) + reach - y0) / cell), ny - 1)
+    near = reach + 0.5 * math.sqrt(2.0) * cell + 1e-9
+    point = ax == bx and ay == by
+    for j in range(j0, j1 + 1):
+        for i in range(i0, i1 + 1):
+            if not point and _segment_distance(x0 + (i + 0.5) * cell, y0 + (j + 0.5) * cell, ax, ay, bx, by) > near:
+                continue
+            k = j * nx + i
+            for m in range(ptr[k], ptr[k + 1]):
+                piece = items[m]
+                if stamp[piece] != mark and live[piece]:
+                    stamp[piece] = mark
+                    out.append(piece)
+    return out
+
+
+@njit(cache=True)
+def safe_intervals(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The complement over [0, inf) of open windows (any order, may overlap; touching ones merge): starts
+    and ends [s] of the safe intervals (planner.fleet.windows.safe_intervals)."""
+    order = np.argsort(lo, kind="mergesort")
+    starts = [0.0]
+    ends = [0.0 for _ in range(0)]
+    k = 0
+    n = len(order)
+    while k < n:
+        a, b = lo[order[k]], hi[order[k]]
+        k += 1
+        while k < n and not lo[order[k]] > b:
+            b = max(b, hi[order[k]])
+            k += 1
+        if b > 0.0:
+            ends.append(a)
+            starts.append(b)
+    ends.append(math.inf)
+    s_out, e_out = np.empty(len(starts)), np.empty(len(starts))
+    m = 0
+    for s, e in zip(starts, ends):
+        if s < e:
+            s_out[m], e_out[m] = s, e
+            m += 1
+    return s_out[:m], e_out[:m]
+
+
+@njit(cache=True)
+def node_windows(traffic, px: float, py: float, allowed: float, stamp: np.ndarray,
+                 mark: int) -> tuple[np.ndarray, np.ndarray]:
+    """Open windows [s] when a robot standing at p is closer than allowed to a live piece (non-empty ones)."""
+    p0, p1, v, t0, t1, moving, live, x0, y0, cell, nx, ny, ptr, items = traffic
+    found = _near(traffic, px, py, px, py, allowed, stamp, mark)
+    lo, hi = np.empty(len(found)), np.empty(len(found))
+    m = 0
+    for piece in found:
+        a, b = standing(px, py, p0[piece, 0], p0[piece, 1], v[piece, 0], v[piece, 1], t0[piece], t1[piece],
+                        moving[piece], allowed)
+        if a < b and b > 0.0:
+            lo[m], hi[m] = a, b
+            m += 1
+    return lo[:m], hi[:m]
+
+
+@njit(cache=True)
+def drive_pieces(ax: float, ay: float, bx: float, by: float, top: float, accel: float,
+                 pieces: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The rest-to-rest drive a -> b as linear pieces, timed like a schedule's run (its ramps cut into pieces
+    equal-time pieces, planner.fleet.schedule.ramp_breakpoints): start points (k, 2), velocities (k, 2),
+    start times and durations [s]."""
+    length = math.hypot(bx - ax, by - ay)
+    total = profile(length, top, accel)
+    ramp = min(top / accel, math.sqrt(length / accel))
+    s = [0.0]
+    t = [0.0]
+    if pieces > 0:
+        for k in range(1, pieces + 1):
+            tk = ramp * k / pieces
+            sk = 0.5 * accel * tk * tk
+            if 0.0 < sk < length:
+                s.append(sk)
+                t.append(tk)
+        last = pieces - 1 if total - ramp <= ramp + 1e-12 else pieces
+        for k in range(last, 0, -1):
+            tk = ramp * k / pieces
+            sk = length - 0.5 * accel * tk * tk
+            if 0.0 < sk < length:
+                s.append(sk)
+                t.append(total - tk)
+    s.append(length)
+    t.append(total)
+    ux, uy = (bx - ax) / length, (by - ay) / length
+    n = len(s) - 1
+    pts, vel, starts, durations = np.empty((n, 2)), np.empty((n, 2)), np.empty(n), np.empty(n)
+    for k in range(n):
+        xa, ya = ax + s[k] * ux, ay + s[k] * uy
+        xb, yb = ax + s[k + 1] * ux, ay + s[k + 1] * uy
+        dt = t[k + 1] - t[k]
+        pts[k, 0], pts[k, 1] = xa, ya
+        vel[k, 0], vel[k, 1] = (xb - xa) / dt, (yb - ya) / dt
+        starts[k], durations[k] = t[k], dt
+    return pts, vel, starts, durations
+
+
+@njit(cache=True)
+def edge_windows(traffic, ax: float, ay: float, bx: float, by: float, top: float, accel: float, pieces: int,
+                 allowed: float, stamp: np.ndarray, mark: int) -> tuple[np.ndarray, np.ndarray]:
+    """Open windows of departure times [s] at which the drive a -> b runs into a live piece (non-empty ones
+    ending after 0; may overlap)."""
+    p0, p1, v, t0, t1, moving, live, x0, y0, cell, nx, ny, ptr, items = traffic
+    found = _near(traffic, ax, ay, bx, by, allowed, stamp, mark)
+    lo = [0.0 for _ in range(0)]
+    hi = [0.0 for _ in range(0)]
+    if len(found):
+        pts, vel, starts, durations = drive_pieces(ax, ay, bx, by, top, accel, pieces)
+        for k in range(len(pts)):
+            xa, ya = pts[k, 0], pts[k, 1]
+            xb, yb = xa + vel[k, 0] * durations[k], ya + vel[k, 1] * durations[k]
+            lx, hx = min(xa, xb) - allowed, max(xa, xb) + allowed
+            ly, hy = min(ya, yb) - allowed, max(ya, yb) + allowed
+            for piece in found:  # envelopes first: a far pair has no window whatever the departure
+                if (max(p0[piece, 0], p1[piece, 0]) < lx or min(p0[piece, 0], p1[piece, 0]) > hx
+                        or max(p0[piece, 1], p1[piece, 1]) < ly or min(p0[piece, 1], p1[piece, 1]) > hy):
+                    continue
+                a, b = departure(xa, ya, vel[k, 0], vel[k, 1], starts[k], durations[k], p0[piece, 0],
+                                 p0[piece, 1], v[piece, 0], v[piece, 1], t0[piece], t1[piece], moving[piece],
+                                 allowed)
+                if a < b and b > 0.0:
+                    lo.append(a)
+                    hi.append(b)
+    return np.array(lo), np.array(hi)
+
+
+@njit(cache=True)
+def earliest_outside(lo: np.ndarray, hi: np.ndarray, t: float, latest: float) -> float:
+    """The earliest time >= t and <= latest outside every open window (lo[k], hi[k]), or NaN
+    (planner.fleet.windows.earliest_outside)."""
+    while True:
+        moved = False
+        for k in range(len(lo)):
+            if lo[k] < t < hi[k]:
+                t = max(t, hi[k])
+                moved = True
+        if not moved:
+            return t if t <= latest else math.nan
+        if t > latest:
+            return math.nan
+
+
+@njit(cache=True)
+def fastest_times(points: np.ndarray, s_ptr: np.ndarray, s_nbr: np.ndarray, o_ptr: np.ndarray, o_nbr: np.ndarray,
+                  dst: int, top: float, accel: float) -> np.ndarray:
+    """Fastest time [s] from every node to dst over the (symmetric) links, each a rest-to-rest drive and no
+    turns (inf where dst cannot be reached): the search's consistent heuristic, by Dijkstra from dst."""
+    times = np.full(len(points), math.inf)
+    times[dst] = 0.0
+    heap = [(0.0, dst)]
+    while len(heap):
+        t, u = heapq.heappop(heap)
+        if t > times[u]:
+            continue
+        for ptr, nbrs in ((s_ptr, s_nbr), (o_ptr, o_nbr)):
+            for m in range(ptr[u], ptr[u + 1]):
+                v = nbrs[m]
+                tv = t + profile(math.hypot(points[v, 0] - points[u, 0], points[v, 1] - points[u, 1]), top, accel)
+                if tv < times[v]:
+                    times[v] = tv
+                    heapq.heappush(heap, (tv, v))
+    return times
+
+
+@njit(cache=True)
+def _key(node: int, interval: int, prev: int) -> int:
+    return (node << 42) | (interval << 21) | (prev + 1)
+
+
+@njit(cache=True)
+def search(points: np.ndarray, s_ptr: np.ndarray, s_nbr: np.ndarray, o_ptr: np.ndarray, o_nbr: np.ndarray,
+           h: np.ndarray, src: int, dst: int, start_heading: float, traffic, allowed: float, motion: np.ndarray,
+           pieces: int, turning: bool, max_wait: float, max_arrival: float, max_expansions: int,
+           weight: float) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
+    """The earliest arrival at dst (in its last, endless safe interval) from src at time 0 over the roadmap.
+
+    points (n, 2); the drives out of node u are to s_nbr[s_ptr[u]:s_ptr[u + 1]] (the shared roadmap) and
+    o_nbr[o_ptr[u]:o_ptr[u + 1]] (this robot's own links); h [s]: the heuristic (inf where the goal cannot be
+    reached); start_heading [rad] or NaN; traffic: (p0, p1, v, t0, t1, moving, live, x0, y0, cell, nx, ny,
+    ptr, items), the pieces and their grid; motion: (max speed, max acceleration, max yaw rate, max yaw
+    acceleration). Returns (FOUND, nodes, arrivals, departures) of the route from src, else (NO_ROUTE or
+    EXHAUSTED, empty arrays)."""
+    top, accel, rate, yaw_accel = motion[0], motion[1], motion[2], motion[3]
+    n = len(points)
+    n_static = len(s_nbr)
+    stamp = np.zeros(len(traffic[0]), dtype=np.int64)
+    marks = 0
+    # per node: safe intervals (pool offsets); per node: its drives (pool offsets); per edge slot: windows
+    iv_at = np.full(n, -1, dtype=np.int64)
+    iv_len = np.zeros(n, dtype=np.int64)
+    iv_start = [0.0 for _ in range(0)]
+    iv_end = [0.0 for _ in range(0)]
+    out_at = np.full(n, -1, dtype=np.int64)
+    out_len = np.zeros(n, dtype=np.int64)
+    out_nbr = [0 for _ in range(0)]
+    out_slot = [0 for _ in range(0)]
+    out_dur = [0.0 for _ in range(0)]
+    out_head = [0.0 for _ in range(0)]
+    out_cost = [0.0 for _ in range(0)]
+    win_at = np.full(n_static + len(o_nbr), -1, dtype=np.int64)
+    win_len = np.zeros(n_static + len(o_nbr), dtype=np.int64)
+    win_lo = [0.0 for _ in range(0)]
+    win_hi = [0.0 for _ in range(0)]
+    # visits (closed states): node, parent visit, arrival, departure from the parent
+    vis_node = [0 for _ in range(0)]
+    vis_parent = [0 for _ in range(0)]
+    vis_arr = [0.0 for _ in range(0)]
+    vis_dep = [0.0 for _ in range(0)]
+    closed = Dict.empty(key_type=types.int64, value_type=types.int64)
+    reached = Dict.empty(key_type=types.int64, value_type=types.int64)  # (node, interval) -> its first
+    # (arrival, heading) record, the others chained by rec_next
+    rec_next = [0 for _ in range(0)]
+    rec_arr = [0.0 for _ in range(0)]
+    rec_head = [0.0 for _ in range(0)]
+    # heap payloads: states (node, interval, prev, moved, parent visit, departure); lazy moves (pending, k)
+    st_node = [0 for _ in range(0)]
+    st_iv = [0 for _ in range(0)]
+    st_prev = [0 for _ in range(0)]
+    st_moved = [0.0 for _ in range(0)]
+    st_parent = [0 for _ in range(0)]
+    st_dep = [0.0 for _ in range(0)]
+    pd_visit = [0 for _ in range(0)]
+    pd_node = [0 for _ in range(0)]
+    pd_arr = [0.0 for _ in range(0)]
+    pd_head = [0.0 for _ in range(0)]
+    pd_moved = [0.0 for _ in range(0)]
+    pd_end = [0.0 for _ in range(0)]
+    pd_at = [0 for _ in range(0)]
+    pd_len = [0 for _ in range(0)]
+    rank_pool = [0 for _ in range(0)]
+    f_pool = [0.0 for _ in range(0)]
+
+    empty_i = np.zeros(0, dtype=np.int64)
+    empty_f = np.zeros(0)
+    counter = 0
+    st_node.append(src)
+    st_iv.append(0)
+    st_prev.append(-1)
+    st_moved.append(0.0)
+    st_parent.append(-1)
+    st_dep.append(0.0)
+    heap = [(weight * h[src], 0.0, counter, _STATE, 0, 0)]
+    expansions = 0
+    while len(heap) and expansions < max_expansions:
+        f_top, arrival, _, kind, idx, k = heapq.heappop(heap)
+        if kind == _MOVE:
+            # -- a lazy move: solve the pending state's k-th cheapest drive against the traffic ------------------
+            length = pd_len[idx]
+            if k + 1 < length:
+                counter += 1
+                heapq.heappush(heap, (f_pool[pd_at[idx] + k + 1] - 1e-9, arrival, counter, _MOVE, idx, k + 1))
+            node, end, heading = pd_node[idx], pd_end[idx], pd_head[idx]
+            e = rank_pool[pd_at[idx] + k]
+            nbr, slot, duration = out_nbr[e], out_slot[e], out_dur[e]
+            ready = arrival + (turn_time(heading, out_head[e], rate, yaw_accel) if turning else 0.0)
+            if ready > end:
+                continue
+            if win_at[slot] < 0:
+                marks += 1
+                lo, hi = edge_windows(traffic, points[node, 0], points[node, 1], points[nbr, 0], points[nbr, 1],
+                                      top, accel, pieces, allowed, stamp, marks)
+                win_at[slot], win_len[slot] = len(win_lo), len(lo)
+                for m in range(len(lo)):
+                    win_lo.append(lo[m])
+                    win_hi.append(hi[m])
+            wlo = np.array(win_lo[win_at[slot]:win_at[slot] + win_len[slot]]) if win_len[slot] else empty_f
+            whi = np.array(win_hi[win_at[slot]:win_at[slot] + win_len[slot]]) if win_len[slot] else empty_f
+            if iv_at[nbr] < 0:
+                marks += 1
+                lo, hi = node_windows(traffic, points[nbr, 0], points[nbr, 1], allowed, stamp, marks)
+                starts, ends = safe_intervals(lo, hi)
+                iv_at[nbr], iv_len[nbr] = len(iv_start), len(starts)
+                for m in range(len(starts)):
+                    iv_start.append(starts[m])
+                    iv_end.append(ends[m])
+            for j in range(iv_len[nbr]):
+                s, e_ = iv_start[iv_at[nbr] + j], iv_end[iv_at[nbr] + j]
+                if s - duration > end:
+                    break
+                lo_d = max(ready, s - duration)
+                hi_d = min(end, e_ - duration)
+                if lo_d > hi_d or _key(nbr, j, node) in closed:
+                    continue
+                lo_d = earliest_outside(wlo, whi, lo_d, hi_d)
+                if math.isnan(lo_d):
+                    continue
+                arr = lo_d + duration
+                mv = pd_moved[idx] + (ready - arrival) + duration
+                if arr - mv > max_wait + 1e-9 or arr + h[nbr] > max_arrival + 1e-9:
+                    continue
+                st_node.append(nbr)
+                st_iv.append(j)
+                st_prev.append(node)
+                st_moved.append(mv)
+                st_parent.append(pd_visit[idx])
+                st_dep.append(lo_d)
+                counter += 1
+                heapq.heappush(heap, (arr + weight * h[nbr], arr, counter, _STATE, len(st_node) - 1, 0))
+            continue
+        # -- a state ------------------------------------------------------------------------------------------
+        node, iv, prev = st_node[idx], st_iv[idx], st_prev[idx]
+        key = _key(node, iv, prev)
+        if key in closed:
+            continue
+        if prev >= 0:
+            heading = math.atan2(points[node, 1] - points[prev, 1], points[node, 0] - points[prev, 0])
+        else:
+            heading = start_heading
+        # dominated: a state here in this interval arrived early enough to turn to this heading by now
+        place = (node << 21) | iv
+        first = reached.get(place, -1)
+        r = first
+        dominated = False
+        while r >= 0:
+            if rec_arr[r] + (turn_time(rec_head[r], heading, rate, yaw_accel) if turning else 0.0) <= arrival + 1e-9:
+                dominated = True
+                break
+            r = rec_next[r]
+        if dominated:
+            continue
+        rec_next.append(first)
+        rec_arr.append(arrival)
+        rec_head.append(heading)
+        reached[place] = len(rec_arr) - 1
+        visit = len(vis_node)
+        closed[key] = visit
+        vis_node.append(node)
+        vis_parent.append(st_parent[idx])
+        vis_arr.append(arrival)
+        vis_dep.append(st_dep[idx])
+        expansions += 1
+        if iv_at[node] < 0:
+            marks += 1
+            lo, hi = node_windows(traffic, points[node, 0], points[node, 1], allowed, stamp, marks)
+            starts, ends = safe_intervals(lo, hi)
+            iv_at[node], iv_len[node] = len(iv_start), len(starts)
+            for m in range(len(starts)):
+                iv_start.append(starts[m])
+                iv_end.append(ends[m])
+        if iv >= iv_len[node]:
+            continue  # the start outside its first interval (checked by the caller)
+        end = iv_end[iv_at[node] + iv]
+        if node == dst and not math.isfinite(end):
+            chain = [visit]
+            while vis_parent[chain[-1]] >= 0:
+                chain.append(vis_parent[chain[-1]])
+            m = len(chain)
+            nodes, arrivals, departures = np.empty(m, dtype=np.int64), np.empty(m), np.empty(m)
+            for q in range(m):
+                c = chain[m - 1 - q]
+                nodes[q], arrivals[q], departures[q] = vis_node[c], vis_arr[c], vis_dep[c]
+            return FOUND, nodes, arrivals, departures
+        if out_at[node] < 0:  # the drives out of node to nodes that reach the goal
+            out_at[node] = len(out_nbr)
+            for part in range(2):
+                ptr, nbrs, base = (s_ptr, s_nbr, 0) if part == 0 else (o_ptr, o_nbr, n_static)
+                for m in range(ptr[node], ptr[node + 1]):
+                    v = nbrs[m]
+                    if not math.isfinite(h[v]):
+                        continue
+                    dx, dy = points[v, 0] - points[node, 0], points[v, 1] - points[node, 1]
+                    duration = profile(math.hypot(dx, dy), top, accel)
+                    out_nbr.append(v)
+                    out_slot.append(base + m)
+                    out_dur.append(duration)
+                    out_head.append(math.atan2(dy, dx))
+                    out_cost.append(duration + h[v])
+            out_len[node] = len(out_nbr) - out_at[node]
+        a0, count = out_at[node], out_len[node]
+        if count == 0:
+            continue
+        f = np.empty(count)
+        ok = np.zeros(count, dtype=np.bool_)
+        for m in range(count):
+            ready = arrival + (turn_time(heading, out_head[a0 + m], rate, yaw_accel) if turning else 0.0)
+            f[m] = ready + out_cost[a0 + m]
+            ok[m] = ready <= end + 1e-9 and f[m] <= max_arrival + 1e-9
+            if weight != 1.0:
+                f[m] += (weight - 1.0) * h[out_nbr[a0 + m]]
+        rank = np.nonzero(ok)[0]
+        if not len(rank):
+            continue
+        rank = rank[np.argsort(f[rank], kind="mergesort")]
+        pending = len(pd_node)
+        pd_visit.append(visit)
+        pd_node.append(node)
+        pd_arr.append(arrival)
+        pd_head.append(heading)
+        pd_moved.append(st_moved[idx])
+        pd_end.append(end)
+        pd_at.append(len(rank_pool))
+        pd_len.append(len(rank))
+        for m in rank:
+            rank_pool.append(a0 + m)
+            f_pool.append(f[m])
+        counter += 1
+        heapq.heappush(heap, (f[rank[0]] - 1e-9, arrival, counter, _MOVE, pending, 0))
+    code = EXHAUSTED if expansions >= max_expansions else NO_ROUTE
+    return code, empty_i, empty_f, empty_f
