@@ -27,8 +27,7 @@ import heapq
 import math
 
 import numpy as np
-from numba import njit, types
-from numba.typed import Dict
+from numba import njit
 
 #: Result codes of search.
 FOUND, NO_ROUTE, EXHAUSTED = 0, 1, 2
@@ -152,21 +151,26 @@ def build_grid(p0: np.ndarray, p1: np.ndarray, cell: float) -> tuple[float, floa
     nx = int((max(p0[:, 0].max(), p1[:, 0].max()) + cell - x0) / cell) + 1
     ny = int((max(p0[:, 1].max(), p1[:, 1].max()) + cell - y0) / cell) + 1
     reach = 0.5 * math.sqrt(2.0) * cell + 1e-9
-    cells = [0 for _ in range(0)]
-    listed = [0 for _ in range(0)]
-    for k in range(n):
-        ax, ay, bx, by = p0[k, 0], p0[k, 1], p1[k, 0], p1[k, 1]
-        for j in range(int((min(ay, by) - y0) / cell), int((max(ay, by) - y0) / cell) + 1):
-            for i in range(int((min(ax, bx) - x0) / cell), int((max(ax, bx) - x0) / cell) + 1):
-                if _segment_distance(x0 + (i + 0.5) * cell, y0 + (j + 0.5) * cell, ax, ay, bx, by) <= reach:
-                    cells.append(j * nx + i)
-                    listed.append(k)
-    cell_of = np.array(cells)
-    order = np.argsort(cell_of, kind="mergesort")
     ptr = np.zeros(nx * ny + 1, dtype=np.int64)
-    for c in cell_of:
-        ptr[c + 1] += 1
-    return x0, y0, nx, ny, np.cumsum(ptr), np.array(listed)[order]
+    items = np.zeros(0, dtype=np.int64)
+    fill = np.zeros(0, dtype=np.int64)
+    for sweep in range(2):  # count, then fill
+        for k in range(n):
+            ax, ay, bx, by = p0[k, 0], p0[k, 1], p1[k, 0], p1[k, 1]
+            for j in range(int((min(ay, by) - y0) / cell), int((max(ay, by) - y0) / cell) + 1):
+                for i in range(int((min(ax, bx) - x0) / cell), int((max(ax, bx) - x0) / cell) + 1):
+                    if _segment_distance(x0 + (i + 0.5) * cell, y0 + (j + 0.5) * cell, ax, ay, bx, by) <= reach:
+                        c = j * nx + i
+                        if sweep == 0:
+                            ptr[c + 1] += 1
+                        else:
+                            items[fill[c]] = k
+                            fill[c] += 1
+        if sweep == 0:
+            ptr = np.cumsum(ptr)
+            items = np.empty(ptr[-1], dtype=np.int64)
+            fill = ptr[:-1].copy()
+    return x0, y0, nx, ny, ptr, items
 
 
 @njit(cache=True)
@@ -200,28 +204,24 @@ def _near(traffic, ax: float, ay: float, bx: float, by: float, reach: float, sta
 def safe_intervals(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The complement over [0, inf) of open windows (any order, may overlap; touching ones merge): starts
     and ends [s] of the safe intervals (planner.fleet.windows.safe_intervals)."""
-    order = np.argsort(lo, kind="mergesort")
-    starts = [0.0]
-    ends = [0.0 for _ in range(0)]
+    order = np.argsort(lo)
+    starts, ends = np.empty(len(lo) + 1), np.empty(len(lo) + 1)
+    starts[0] = 0.0
+    m = 0  # merged windows ending after 0
     k = 0
-    n = len(order)
-    while k < n:
+    while k < len(order):
         a, b = lo[order[k]], hi[order[k]]
         k += 1
-        while k < n and not lo[order[k]] > b:
+        while k < len(order) and not lo[order[k]] > b:
             b = max(b, hi[order[k]])
             k += 1
         if b > 0.0:
-            ends.append(a)
-            starts.append(b)
-    ends.append(math.inf)
-    s_out, e_out = np.empty(len(starts)), np.empty(len(starts))
-    m = 0
-    for s, e in zip(starts, ends):
-        if s < e:
-            s_out[m], e_out[m] = s, e
+            ends[m] = a
+            starts[m + 1] = b
             m += 1
-    return s_out[:m], e_out[:m]
+    ends[m] = math.inf
+    keep = starts[:m + 1] < ends[:m + 1]
+    return starts[:m + 1][keep], ends[:m + 1][keep]
 
 
 @njit(cache=True)
@@ -349,8 +349,32 @@ def fastest_times(points: np.ndarray, s_ptr: np.ndarray, s_nbr: np.ndarray, o_pt
 
 
 @njit(cache=True)
-def _key(node: int, interval: int, prev: int) -> int:
-    return (node << 42) | (interval << 21) | (prev + 1)
+def _intervals(node: int, points: np.ndarray, traffic, allowed: float, stamp: np.ndarray, mark: int,
+               iv_at: np.ndarray, iv_len: np.ndarray, iv_start: list, iv_end: list, iv_rec: list,
+               iv_closed: list) -> None:
+    """Solve node's safe intervals into the search's pools (once): iv_at[node] is the global index of its
+    first, iv_len[node] how many; each gets an empty record chain (iv_rec) and closed chain (iv_closed)."""
+    if iv_at[node] >= 0:
+        return
+    lo, hi = node_windows(traffic, points[node, 0], points[node, 1], allowed, stamp, mark)
+    starts, ends = safe_intervals(lo, hi)
+    iv_at[node], iv_len[node] = len(iv_start), len(starts)
+    for m in range(len(starts)):
+        iv_start.append(starts[m])
+        iv_end.append(ends[m])
+        iv_rec.append(-1)
+        iv_closed.append(-1)
+
+
+@njit(cache=True)
+def _is_closed(g: int, prev: int, iv_closed: list, cl_prev: list, cl_next: list) -> bool:
+    """Whether the state (interval g, came from prev) was expanded."""
+    c = iv_closed[g]
+    while c >= 0:
+        if cl_prev[c] == prev:
+            return True
+        c = cl_next[c]
+    return False
 
 
 @njit(cache=True)
@@ -376,6 +400,8 @@ def search(points: np.ndarray, s_ptr: np.ndarray, s_nbr: np.ndarray, o_ptr: np.n
     iv_len = np.zeros(n, dtype=np.int64)
     iv_start = [0.0 for _ in range(0)]
     iv_end = [0.0 for _ in range(0)]
+    iv_rec = [0 for _ in range(0)]  # per interval: its last (arrival, heading) record, chained by rec_next
+    iv_closed = [0 for _ in range(0)]  # per interval: its last expanded state, chained by cl_next
     out_at = np.full(n, -1, dtype=np.int64)
     out_len = np.zeros(n, dtype=np.int64)
     out_nbr = [0 for _ in range(0)]
@@ -392,9 +418,8 @@ def search(points: np.ndarray, s_ptr: np.ndarray, s_nbr: np.ndarray, o_ptr: np.n
     vis_parent = [0 for _ in range(0)]
     vis_arr = [0.0 for _ in range(0)]
     vis_dep = [0.0 for _ in range(0)]
-    closed = Dict.empty(key_type=types.int64, value_type=types.int64)
-    reached = Dict.empty(key_type=types.int64, value_type=types.int64)  # (node, interval) -> its first
-    # (arrival, heading) record, the others chained by rec_next
+    cl_prev = [0 for _ in range(0)]
+    cl_next = [0 for _ in range(0)]
     rec_next = [0 for _ in range(0)]
     rec_arr = [0.0 for _ in range(0)]
     rec_head = [0.0 for _ in range(0)]
@@ -453,19 +478,15 @@ def search(points: np.ndarray, s_ptr: np.ndarray, s_nbr: np.ndarray, o_ptr: np.n
             whi = np.array(win_hi[win_at[slot]:win_at[slot] + win_len[slot]]) if win_len[slot] else empty_f
             if iv_at[nbr] < 0:
                 marks += 1
-                lo, hi = node_windows(traffic, points[nbr, 0], points[nbr, 1], allowed, stamp, marks)
-                starts, ends = safe_intervals(lo, hi)
-                iv_at[nbr], iv_len[nbr] = len(iv_start), len(starts)
-                for m in range(len(starts)):
-                    iv_start.append(starts[m])
-                    iv_end.append(ends[m])
+                _intervals(nbr, points, traffic, allowed, stamp, marks, iv_at, iv_len, iv_start, iv_end, iv_rec,
+                           iv_closed)
             for j in range(iv_len[nbr]):
                 s, e_ = iv_start[iv_at[nbr] + j], iv_end[iv_at[nbr] + j]
                 if s - duration > end:
                     break
                 lo_d = max(ready, s - duration)
                 hi_d = min(end, e_ - duration)
-                if lo_d > hi_d or _key(nbr, j, node) in closed:
+                if lo_d > hi_d or _is_closed(iv_at[nbr] + j, node, iv_closed, cl_prev, cl_next):
                     continue
                 lo_d = earliest_outside(wlo, whi, lo_d, hi_d)
                 if math.isnan(lo_d):
@@ -485,17 +506,21 @@ def search(points: np.ndarray, s_ptr: np.ndarray, s_nbr: np.ndarray, o_ptr: np.n
             continue
         # -- a state ------------------------------------------------------------------------------------------
         node, iv, prev = st_node[idx], st_iv[idx], st_prev[idx]
-        key = _key(node, iv, prev)
-        if key in closed:
+        if iv_at[node] < 0:  # the start (every other state's node was solved when it was reached)
+            marks += 1
+            _intervals(node, points, traffic, allowed, stamp, marks, iv_at, iv_len, iv_start, iv_end, iv_rec,
+                       iv_closed)
+        if iv >= iv_len[node]:
+            continue  # the start outside its first interval (checked by the caller)
+        g = iv_at[node] + iv
+        if _is_closed(g, prev, iv_closed, cl_prev, cl_next):
             continue
         if prev >= 0:
             heading = math.atan2(points[node, 1] - points[prev, 1], points[node, 0] - points[prev, 0])
         else:
             heading = start_heading
         # dominated: a state here in this interval arrived early enough to turn to this heading by now
-        place = (node << 21) | iv
-        first = reached.get(place, -1)
-        r = first
+        r = iv_rec[g]
         dominated = False
         while r >= 0:
             if rec_arr[r] + (turn_time(rec_head[r], heading, rate, yaw_accel) if turning else 0.0) <= arrival + 1e-9:
@@ -504,27 +529,19 @@ def search(points: np.ndarray, s_ptr: np.ndarray, s_nbr: np.ndarray, o_ptr: np.n
             r = rec_next[r]
         if dominated:
             continue
-        rec_next.append(first)
+        rec_next.append(iv_rec[g])
         rec_arr.append(arrival)
         rec_head.append(heading)
-        reached[place] = len(rec_arr) - 1
+        iv_rec[g] = len(rec_arr) - 1
+        cl_next.append(iv_closed[g])
+        cl_prev.append(prev)
+        iv_closed[g] = len(cl_prev) - 1
         visit = len(vis_node)
-        closed[key] = visit
         vis_node.append(node)
         vis_parent.append(st_parent[idx])
         vis_arr.append(arrival)
         vis_dep.append(st_dep[idx])
         expansions += 1
-        if iv_at[node] < 0:
-            marks += 1
-            lo, hi = node_windows(traffic, points[node, 0], points[node, 1], allowed, stamp, marks)
-            starts, ends = safe_intervals(lo, hi)
-            iv_at[node], iv_len[node] = len(iv_start), len(starts)
-            for m in range(len(starts)):
-                iv_start.append(starts[m])
-                iv_end.append(ends[m])
-        if iv >= iv_len[node]:
-            continue  # the start outside its first interval (checked by the caller)
         end = iv_end[iv_at[node] + iv]
         if node == dst and not math.isfinite(end):
             chain = [visit]
