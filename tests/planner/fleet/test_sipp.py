@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import heapq
 import math
 import random
 
@@ -9,6 +10,7 @@ import numpy as np
 import pytest
 import shapely
 
+import planner.fleet.sipp_kernel as kernel
 from planner.fleet.roadmap import Roadmap
 from planner.fleet.schedule import (
     ScheduleSettings,
@@ -17,6 +19,7 @@ from planner.fleet.schedule import (
     profile_durations,
     timed_path,
     turn_duration,
+    wrap_angle,
 )
 from planner.fleet.sipp import SafeIntervalPlanner
 from planner.fleet.traffic import Traffic
@@ -188,3 +191,117 @@ def test_a_weighted_search_arrives_within_its_weight_of_the_earliest(weight):
             times.append(times[-1] + w + move_duration(a, b, MODEL) + 1.0)
         traffic.add(RobotPlan(f"r{k}", exact.path, tuple(times), 0.0))
     assert checked >= 5
+
+
+def plain_earliest_arrival(sipp: SafeIntervalPlanner, rm: Roadmap, src: int, dst: int,
+                           start_heading: float) -> float | None:
+    """Independent reference for the compiled search: a plain Dijkstra on arrival time over every state (node,
+    safe interval, node it came from), every move solved when its state is expanded (no heuristic, no lazy
+    moves, no dominance test, no grid), on the planner's closed-form windows."""
+    pts = [tuple(map(float, p)) for p in rm.points]
+    intervals = [sipp.safe_intervals_at(p) for p in pts]
+    if not intervals[src] or intervals[src][0][0] > 0.0:
+        return None
+    best: dict[tuple[int, int, int], float] = {(src, 0, -1): 0.0}
+    heap = [(0.0, src, 0, -1)]
+    while heap:
+        arrival, node, iv, prev = heapq.heappop(heap)
+        if arrival > best[(node, iv, prev)]:
+            continue
+        end = intervals[node][iv][1]
+        if node == dst and end == math.inf:
+            return arrival
+        heading = start_heading if prev < 0 else math.atan2(pts[node][1] - pts[prev][1], pts[node][0] - pts[prev][0])
+        for nbr in rm.adjacency[node]:
+            out = math.atan2(pts[nbr][1] - pts[node][1], pts[nbr][0] - pts[node][0])
+            ready = arrival + turn_duration(wrap_angle(out - heading), MODEL)
+            duration = move_duration(pts[node], pts[nbr], MODEL)
+            lo, hi = sipp.departure_windows(pts[node], pts[nbr])
+            for j, (s, e) in enumerate(intervals[nbr]):
+                t, latest = max(ready, s - duration), min(end, e - duration)
+                moved = True
+                while moved and t <= latest:  # the earliest departure outside every window
+                    inside = [b for a, b in zip(lo.tolist(), hi.tolist()) if a < t < b]
+                    moved = bool(inside)
+                    t = max(inside, default=t)
+                if t > latest:
+                    continue
+                key = (nbr, j, node)
+                if t + duration < best.get(key, math.inf):
+                    best[key] = t + duration
+                    heapq.heappush(heap, (t + duration, nbr, j, node))
+    return None
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_the_compiled_search_arrives_as_early_as_a_plain_dijkstra_over_every_state(seed):
+    # seeded robots committed on the rack roadmap (one hidden again); each new robot's searched arrival equals
+    # the reference's, and its route passes the exact conflict check; some are delayed by the traffic
+    rng = np.random.default_rng(seed)
+    traffic = Traffic(0.7)
+    cs = rack_planner().roadmap.cspace
+    free = rng.uniform((0.5, 0.5), (10.5, 5.5), size=(400, 2))
+    free = free[cs.points_free(free)]
+    left, right = free[free[:, 0] < 2.5], free[free[:, 0] > 8.5]
+    compared = delayed = 0
+    for k in range(9):
+        if k == 5:
+            traffic.hide([1])
+        ends = (left[rng.integers(len(left))], right[rng.integers(len(right))])  # across the racks, both ways
+        start, goal = (tuple(map(float, p)) for p in (ends if k % 2 else ends[::-1]))
+        heading = float(rng.uniform(-math.pi, math.pi))
+        sipp = rack_planner(traffic)
+        route = sipp.plan(start, goal, start_heading=heading)
+        rm, src, dst = with_ends(sipp, start, goal)
+        reference = plain_earliest_arrival(sipp, rm, src, dst, heading)
+        assert (route is None) == (reference is None)
+        if route is None:
+            continue
+        assert route.arrival == pytest.approx(reference, abs=1e-9)
+        compared += 1
+        alone = rack_planner().plan(start, goal, start_heading=heading)
+        delayed += route.arrival > alone.arrival + 1e-6  # the traffic made it wait or go round
+        sched = timed_path(route.path, MODEL, SETTINGS, waits=route.waits, stops=(True,) * len(route.path),
+                           start_heading=heading)
+        assert sched.duration == pytest.approx(route.arrival, abs=1e-9)
+        mine = RobotPlan(f"r{k}", sched.points, sched.times, 0.0)
+        assert traffic.conflicts(mine) == []
+        traffic.add(mine)
+    assert compared >= 6 and delayed >= 2
+
+
+def test_the_traffic_grid_finds_every_live_piece_near_a_segment_once():
+    rng = np.random.default_rng(11)
+    p0 = rng.uniform(0, 30, size=(300, 2))
+    p1 = p0 + rng.normal(0, 4, size=(300, 2)) * (rng.random((300, 1)) < 0.7)  # some standing (p1 = p0)
+    live = rng.random(300) < 0.8
+    x0, y0, nx, ny, ptr, items = kernel.build_grid(p0, p1, 1.5)
+    traffic = (p0, p1, np.zeros_like(p0), np.zeros(300), np.ones(300), np.ones(300, dtype=bool), live,
+               x0, y0, 1.5, nx, ny, ptr, items)
+    pieces = shapely.linestrings(np.stack([p0, p1], axis=1))
+    stamp = np.zeros(300, dtype=np.int64)
+    met = 0
+    for mark in range(1, 60):
+        a = rng.uniform(-2, 32, 2)
+        b = a if mark % 5 == 0 else a + rng.normal(0, 6, 2)
+        query = shapely.points(a) if mark % 5 == 0 else shapely.linestrings([a, b])
+        found = list(kernel._near(traffic, *a, *b, 0.7, stamp, mark))
+        assert len(found) == len(set(found)) and all(live[found])
+        near = np.nonzero(live & (shapely.distance(pieces, query) <= 0.7))[0]
+        assert set(near.tolist()) <= set(found)
+        met += len(near)
+    assert met > 200  # the queries do meet pieces
+
+
+def test_the_kernels_drive_is_timed_like_the_schedules_run():
+    for length in (0.1, 0.6, 1.0, 2.5, 9.0):
+        for pieces in (0, 1, 2, 4):
+            settings = ScheduleSettings(ramp_pieces=pieces)
+            a, b = (1.0, 2.0), (1.0 + 0.6 * length, 2.0 + 0.8 * length)
+            sched = timed_path([a, b], MODEL, settings, start_heading=math.atan2(0.8, 0.6))
+            pts, vel, starts, durations = kernel.drive_pieces(*a, *b, MODEL.max_speed, MODEL.max_acceleration, pieces)
+            assert starts.tolist() == pytest.approx(list(sched.times[:-1]), abs=1e-12)
+            assert (starts + durations).tolist() == pytest.approx(list(sched.times[1:]), abs=1e-12)
+            assert pts.tolist() == [pytest.approx(p, abs=1e-12) for p in sched.points[:-1]]
+            ends = pts + vel * durations[:, None]
+            assert ends.tolist() == [pytest.approx(p, abs=1e-12) for p in sched.points[1:]]
