@@ -53,10 +53,11 @@ def plan_fleet(world: World, *, algorithm: str | None = None, resolve: bool = Tr
     continuous = [c for c in found if c.kind != "vertex"]
     order = priority_order(world, {rid: s.duration for rid, s in lone.items()}, settings.priority)
     order = precedence_order(world, {rid: m.path for rid, m in base.items()}, order, scheduler.allowed)
-    motions, orders_tried, iterations, improvements = base, 0, 0, 0
+    motions, orders_tried, iterations, improvements, kept_starts = base, 0, 0, 0, False
     if resolve:
         resolved = scheduler.resolve(base, order, lower.fastest)
         motions, orders_tried, order = resolved.motions, resolved.orders_tried, resolved.order
+        kept_starts = resolved.kept_starts
         if settings.improve_iterations > 0:
             improved = improve(scheduler, base, resolved, lower)
             motions, order = improved.motions, improved.order
@@ -89,6 +90,7 @@ def plan_fleet(world: World, *, algorithm: str | None = None, resolve: bool = Tr
         "priority_rule": settings.priority,
         "priority_order": list(order),
         "priority_orders_tried": orders_tried,
+        "starts_kept": kept_starts,
         "improve_iterations": iterations,
         "improvements": improvements,
         "build_time_s": float(planner.build_time_s),

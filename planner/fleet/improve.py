@@ -64,7 +64,7 @@ def improve(scheduler: FleetScheduler, base: dict[str, Motion], resolved: Resolv
     plans = {rid: scheduler.robot_plan(rid, motions[rid]) for rid in scheduler.ids}
     index = {rid: k for k, rid in enumerate(scheduler.ids)}
     traffic = resolved.traffic  # every robot committed; a group is hidden while it is re-planned
-    slot = {rid: k for k, rid in enumerate(traffic.ids)}
+    slot = {rid: k for k, rid in enumerate(traffic.ids)}  # each robot's last entry: its motion (a kept start first)
     lower_bounds = lower.travel_time
     tried: set[tuple[str, frozenset[str]]] = set()
     iterations = improvements = 0

@@ -94,8 +94,10 @@ class Resolved:
     order: list[str]
     orders_tried: int
     traffic: Traffic
-    """Every robot's motion committed, in order (Traffic.ids)."""
+    """Every robot's motion committed, in order (Traffic.ids; after the starts the pass kept, all hidden)."""
     planners: Planners
+    kept_starts: bool = False
+    """Whether the pass kept the starts of the robots not fitted yet (see FleetScheduler._run)."""
 
 
 @dataclass(frozen=True)
@@ -158,33 +160,39 @@ class FleetScheduler:
 
         A robot that cannot be fitted is moved just before the committed robot that blocks it (or to the
         front) and the fleet is planned again from there; the robots before that point keep their motions.
-        Raises UnresolvableConflictError after settings.max_orders orders.
+        After settings.max_orders orders the pass starts again from the given order keeping the starts
+        (see _run): every robot then also keeps clear of the starts of the robots not fitted yet, so none is
+        boxed in at its start by the ones before it (revised prioritised planning). Raises
+        UnresolvableConflictError when that fails too, after another settings.max_orders orders.
         """
         self._check_ends()
-        tried: list[tuple[str, ...]] = []
-        order = list(order)
-        memo: dict[tuple[str, ...], Motion] = {}
+        tried: list[tuple[bool, tuple[str, ...]]] = []
         last: Stuck | None = None
-        while len(tried) < self.settings.max_orders:
-            tried.append(tuple(order))
-            try:
-                return replace(self._run(base, order, memo, fastest or {}), orders_tried=len(tried))
-            except Stuck as stuck:
-                last = stuck
-                log.info("order %d: robot %s stuck behind %s (%s)", len(tried), stuck.robot, stuck.other, stuck.why)
-                rest = [r for r in order if r != stuck.robot]
-                candidates = []
-                if stuck.other in rest:  # just before the robot that blocks it
-                    k = rest.index(stuck.other)
-                    candidates.append(rest[:k] + [stuck.robot] + rest[k:])
-                candidates.append([stuck.robot] + rest)  # to the front
-                if stuck.other in rest:  # first already: just behind the one it conflicts with, that one first
-                    others = [r for r in rest if r != stuck.other]
-                    candidates.append([stuck.other, stuck.robot] + others)
-                fresh = [c for c in candidates if tuple(c) not in tried]
-                if not fresh:
-                    break
-                order = fresh[0]
+        for keep_starts in (False, True):
+            order = list(order)
+            memo: dict[tuple[str, ...], Motion] = {}
+            for _ in range(self.settings.max_orders):
+                tried.append((keep_starts, tuple(order)))
+                try:
+                    resolved = self._run(base, order, memo, fastest or {}, keep_starts=keep_starts)
+                    return replace(resolved, orders_tried=len(tried))
+                except Stuck as stuck:
+                    last = stuck
+                    log.info("order %d: robot %s stuck behind %s (%s)", len(tried), stuck.robot, stuck.other,
+                             stuck.why)
+                    rest = [r for r in order if r != stuck.robot]
+                    candidates = []
+                    if stuck.other in rest:  # just before the robot that blocks it
+                        k = rest.index(stuck.other)
+                        candidates.append(rest[:k] + [stuck.robot] + rest[k:])
+                    candidates.append([stuck.robot] + rest)  # to the front
+                    if stuck.other in rest:  # first already: just behind the one it conflicts with, that one first
+                        others = [r for r in rest if r != stuck.other]
+                        candidates.append([stuck.other, stuck.robot] + others)
+                    fresh = [c for c in candidates if (keep_starts, tuple(c)) not in tried]
+                    if not fresh:
+                        break
+                    order = fresh[0]
         assert last is not None
         raise UnresolvableConflictError((last.robot, last.other), f"{last.why} (after {len(tried)} priority orders)",
                                         last.conflict)
@@ -204,18 +212,35 @@ class FleetScheduler:
                         f"(2 x radius + schedule.margin)")
 
     def _run(self, base: dict[str, Motion], order: Sequence[str], memo: dict[tuple[str, ...], Motion],
-             fastest: dict[str, Motion]) -> Resolved:
-        """Fit the robots one by one in order; memo holds the motion fitted after each order prefix."""
+             fastest: dict[str, Motion], *, keep_starts: bool = False) -> Resolved:
+        """Fit the robots one by one in order; memo holds the motion fitted after each order prefix.
+
+        keep_starts: every robot not fitted yet stands at its start for all time in the traffic (under its own
+        id, so a robot stuck behind one moves before it), taken out when its turn comes. While a robot is
+        fitted, the starts too close to its goal are taken out as well (it could never park there otherwise:
+        that robot must leave first)."""
         traffic = Traffic(self.allowed)
         planners: Planners = {}
         out: dict[str, Motion] = {}
+        waiting: dict[str, int] = {}
+        if keep_starts:
+            waiting = {rid: traffic.add(self.robot_plan(rid, Motion.straight([self.tasks[rid].start])))
+                       for rid in order}
         for k, rid in enumerate(order):
             prefix = tuple(order[:k + 1])
+            aside = []
+            if keep_starts:
+                traffic.hide([waiting.pop(rid)])
+                goal = self.tasks[rid].goal
+                aside = [w for r, w in waiting.items() if math.dist(self.tasks[r].start, goal) < self.allowed]
+                traffic.hide(aside)
             if prefix not in memo:
                 memo[prefix] = self.fit(rid, base[rid], traffic, planners, fastest=fastest.get(rid))
             out[rid] = memo[prefix]
             traffic.add(self.robot_plan(rid, out[rid]))
-        return Resolved(motions=out, order=list(order), orders_tried=1, traffic=traffic, planners=planners)
+            traffic.show(aside)
+        return Resolved(motions=out, order=list(order), orders_tried=1, traffic=traffic, planners=planners,
+                        kept_starts=keep_starts)
 
     def fit(self, rid: str, motion: Motion, traffic: Traffic, planners: Planners, *, max_arrival: float = math.inf,
             max_expansions: int = MAX_EXPANSIONS, fastest: Motion | None = None) -> Motion:

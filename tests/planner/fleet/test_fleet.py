@@ -283,7 +283,17 @@ def test_seeded_warehouse_fleet_is_separated(n, seed):
     world = warehouse(n, seed=seed)
     plan = plan_fleet(world, algorithm="vg")
     assert_separated(plan, world)
-    assert plan.metrics["conflicts_resolved"] == plan.metrics["conflicts_found"]
+    assert not plan.metrics["starts_kept"]
+
+
+def test_a_fleet_plain_priorities_cannot_separate_is_separated_keeping_the_starts():
+    # 50 seeded robots, starts packed 0.7-1.2 m apart: every order of the plain pass boxes some robot in at its
+    # start; the pass that keeps the starts of the robots not fitted yet separates them
+    world = warehouse(50, seed=0)
+    plan = plan_fleet(world, algorithm="vg")
+    assert plan.metrics["starts_kept"]
+    assert plan.metrics["priority_orders_tried"] > schedule_settings(world).max_orders  # the plain ones failed
+    assert_separated(plan, world)
 
 
 @pytest.mark.slow
