@@ -67,6 +67,7 @@ class SafeIntervalPlanner:
         self.settings = settings
         self.allowed = traffic.allowed + SAFETY_SLACK
         self._links = _csr([sorted(a) for a in roadmap.adjacency])
+        self._store = kernel.window_store(len(self._links[1]))  # the shared edges' windows, across searches
         self._motion = np.asarray([model.max_speed, model.max_acceleration, model.max_angular_speed,
                                    model.max_angular_acceleration], dtype=float)
         self._pieces_seen = -1
@@ -119,9 +120,10 @@ class SafeIntervalPlanner:
         counted committed robot (may overlap; only those ending after 0)."""
         traffic = self._traffic()
         stamp = np.zeros(len(traffic[0]), dtype=np.int64)
-        return kernel.edge_windows(traffic, float(a[0]), float(a[1]), float(b[0]), float(b[1]),
-                                   self.model.max_speed, self.model.max_acceleration, self.settings.ramp_pieces,
-                                   self.allowed, stamp, 1)
+        lo, hi, _ = kernel.edge_windows(traffic, float(a[0]), float(a[1]), float(b[0]), float(b[1]),
+                                        self.model.max_speed, self.model.max_acceleration,
+                                        self.settings.ramp_pieces, self.allowed, stamp, 1)
+        return lo, hi
 
     def _traffic(self) -> tuple:
         """The committed pieces as the kernel reads them, with their grid (rebuilt when robots were committed)
@@ -162,7 +164,7 @@ class SafeIntervalPlanner:
         code, nodes, arrivals, departures = kernel.search(
             rm.points, *links, h, src, dst, heading, self._traffic(), self.allowed,
             self._motion, self.settings.ramp_pieces, self.settings.turn_in_place, float(max_wait),
-            float(max_arrival), int(max_expansions), float(weight))
+            float(max_arrival), int(max_expansions), float(weight), self._store)
         if code != kernel.FOUND:
             return None
         return self._route(rm, nodes.tolist(), arrivals.tolist(), departures.tolist(), start_heading)

@@ -5,19 +5,19 @@ a grid over them) and calls ``search`` here; everything a search does per state 
 
 - **The traffic grid** (build_grid): square cells, each listing the committed pieces whose swept segment passes
   through it, so the pieces near a node or an edge are found by walking a few cells (no tree query per move).
-- **Windows in closed form** (the scalar twins of planner.fleet.windows, which stay the array reference and
-  are tested against these): when a robot standing at a node is closer than allowed to a piece
-  (``standing``), and at which departure times a rest-to-rest drive runs into one (``departure``: the extent
-  of y - x over the convex set where the two centres are too close, from the rectangle's four sides and the
-  ellipse's two extreme points).
+- **Windows in closed form**, one pair of pieces at a time: when a robot standing at a node is closer than
+  allowed to a piece (``standing``), and at which departure times a rest-to-rest drive runs into one
+  (``departure``: the extent of y - x over the convex set where the two centres are too close, from the
+  rectangle's four sides and the ellipse's two extreme points).
 - **The search**: A* on arrival time over states (node, safe interval, node it came from), with lazy edges (an
   expanded state's moves enter the heap one at a time, cheapest optimistic f first; a move's departure windows
-  and its target's safe intervals are solved when it is popped) and the exact dominance test of the Python
-  search it replaces (a state is skipped where one in the same interval arrived early enough to turn to its
-  heading by now).
+  and its target's safe intervals are solved when it is popped) and an exact dominance test (a state is
+  skipped where one in the same interval arrived early enough to turn to its heading by now).
 
-Each search solves the windows it needs afresh (per node and per directed edge, once), against the live
-pieces only (hidden robots are masked out), so nothing is cached across searches. Compiled on first use and
+The shared roadmap's departure windows are kept from one search to the next (window_store): a search solves a
+shared edge only against the pieces committed since it was last solved, and reads its windows without those
+of hidden robots (Traffic.hide), which stay stored for when they are shown again. Node safe intervals and the
+robot's own edges are solved afresh in each search, once, where it needs them. Compiled on first use and
 cached on disk (``cache=True``), so later runs load it.
 """
 
@@ -27,7 +27,8 @@ import heapq
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, types
+from numba.typed import List
 
 #: Result codes of search.
 FOUND, NO_ROUTE, EXHAUSTED = 0, 1, 2
@@ -174,9 +175,10 @@ def build_grid(p0: np.ndarray, p1: np.ndarray, cell: float) -> tuple[float, floa
 
 
 @njit(cache=True)
-def _near(traffic, ax: float, ay: float, bx: float, by: float, reach: float, stamp: np.ndarray,
-          mark: int) -> list[int]:
-    """The live pieces listed in cells within reach [m] of the segment a - b (each once: stamp, mark)."""
+def _near(traffic, ax: float, ay: float, bx: float, by: float, reach: float, stamp: np.ndarray, mark: int,
+          first: int = 0, only_live: bool = True) -> list[int]:
+    """The pieces numbered from first (live ones only, or all) listed in cells within reach [m] of the segment
+    a - b, each once (stamp, mark). A cell lists its pieces in ascending order, so it is read from its end."""
     p0, p1, v, t0, t1, moving, live, x0, y0, cell, nx, ny, ptr, items = traffic
     out = [0 for _ in range(0)]
     if not len(items):
@@ -189,12 +191,16 @@ def _near(traffic, ax: float, ay: float, bx: float, by: float, reach: float, sta
     point = ax == bx and ay == by
     for j in range(j0, j1 + 1):
         for i in range(i0, i1 + 1):
+            k = j * nx + i
+            if ptr[k + 1] == ptr[k] or items[ptr[k + 1] - 1] < first:
+                continue
             if not point and _segment_distance(x0 + (i + 0.5) * cell, y0 + (j + 0.5) * cell, ax, ay, bx, by) > near:
                 continue
-            k = j * nx + i
-            for m in range(ptr[k], ptr[k + 1]):
+            for m in range(ptr[k + 1] - 1, ptr[k] - 1, -1):
                 piece = items[m]
-                if stamp[piece] != mark and live[piece]:
+                if piece < first:
+                    break
+                if stamp[piece] != mark and (live[piece] or not only_live):
                     stamp[piece] = mark
                     out.append(piece)
     return out
@@ -283,13 +289,15 @@ def drive_pieces(ax: float, ay: float, bx: float, by: float, top: float, accel: 
 
 @njit(cache=True)
 def edge_windows(traffic, ax: float, ay: float, bx: float, by: float, top: float, accel: float, pieces: int,
-                 allowed: float, stamp: np.ndarray, mark: int) -> tuple[np.ndarray, np.ndarray]:
-    """Open windows of departure times [s] at which the drive a -> b runs into a live piece (non-empty ones
-    ending after 0; may overlap)."""
+                 allowed: float, stamp: np.ndarray, mark: int, first: int = 0,
+                 only_live: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Open windows (lo, hi) of departure times [s] at which the drive a -> b runs into a piece numbered from
+    first (live ones only, or all), and the piece of each (non-empty windows ending after 0; may overlap)."""
     p0, p1, v, t0, t1, moving, live, x0, y0, cell, nx, ny, ptr, items = traffic
-    found = _near(traffic, ax, ay, bx, by, allowed, stamp, mark)
+    found = _near(traffic, ax, ay, bx, by, allowed, stamp, mark, first, only_live)
     lo = [0.0 for _ in range(0)]
     hi = [0.0 for _ in range(0)]
+    who = [0 for _ in range(0)]
     if len(found):
         pts, vel, starts, durations = drive_pieces(ax, ay, bx, by, top, accel, pieces)
         for k in range(len(pts)):
@@ -307,19 +315,30 @@ def edge_windows(traffic, ax: float, ay: float, bx: float, by: float, top: float
                 if a < b and b > 0.0:
                     lo.append(a)
                     hi.append(b)
-    return np.array(lo), np.array(hi)
+                    who.append(piece)
+    return np.array(lo), np.array(hi), np.array(who, dtype=np.int64)
+
+
+def window_store(edges: int) -> tuple:
+    """An empty store of departure windows for edges directed edges (the shared roadmap's), kept from one
+    search to the next: per edge the first of its windows (-1: none) and how many pieces it has seen; per
+    window lo, hi [s], its piece and the edge's next window. A search solves an edge only against the pieces
+    committed since, and reads its windows without the hidden robots' (Traffic.hide), whose stay stored."""
+    return (np.full(edges, -1, dtype=np.int64), np.zeros(edges, dtype=np.int64), List.empty_list(types.float64),
+            List.empty_list(types.float64), List.empty_list(types.int64), List.empty_list(types.int64))
 
 
 @njit(cache=True)
-def earliest_outside(lo: np.ndarray, hi: np.ndarray, t: float, latest: float) -> float:
-    """The earliest time >= t and <= latest outside every open window (lo[k], hi[k]), or NaN
-    (planner.fleet.windows.earliest_outside)."""
+def _stored_earliest(first: int, lo, hi, who, nxt, live: np.ndarray, t: float, latest: float) -> float:
+    """earliest_outside over the stored windows chained from first whose piece is live, or NaN."""
     while True:
         moved = False
-        for k in range(len(lo)):
-            if lo[k] < t < hi[k]:
-                t = max(t, hi[k])
+        w = first
+        while w >= 0:
+            if lo[w] < t < hi[w] and live[who[w]]:
+                t = hi[w]
                 moved = True
+            w = nxt[w]
         if not moved:
             return t if t <= latest else math.nan
         if t > latest:
@@ -381,14 +400,15 @@ def _is_closed(g: int, prev: int, iv_closed: list, cl_prev: list, cl_next: list)
 def search(points: np.ndarray, s_ptr: np.ndarray, s_nbr: np.ndarray, o_ptr: np.ndarray, o_nbr: np.ndarray,
            h: np.ndarray, src: int, dst: int, start_heading: float, traffic, allowed: float, motion: np.ndarray,
            pieces: int, turning: bool, max_wait: float, max_arrival: float, max_expansions: int,
-           weight: float) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
+           weight: float, store: tuple) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
     """The earliest arrival at dst (in its last, endless safe interval) from src at time 0 over the roadmap.
 
     points (n, 2); the drives out of node u are to s_nbr[s_ptr[u]:s_ptr[u + 1]] (the shared roadmap) and
     o_nbr[o_ptr[u]:o_ptr[u + 1]] (this robot's own links); h [s]: the heuristic (inf where the goal cannot be
     reached); start_heading [rad] or NaN; traffic: (p0, p1, v, t0, t1, moving, live, x0, y0, cell, nx, ny,
     ptr, items), the pieces and their grid; motion: (max speed, max acceleration, max yaw rate, max yaw
-    acceleration). Returns (FOUND, nodes, arrivals, departures) of the route from src, else (NO_ROUTE or
+    acceleration); store: window_store(len(s_nbr)), the shared edges' windows, brought up to date here.
+    Returns (FOUND, nodes, arrivals, departures) of the route from src, else (NO_ROUTE or
     EXHAUSTED, empty arrays)."""
     top, accel, rate, yaw_accel = motion[0], motion[1], motion[2], motion[3]
     n = len(points)
@@ -409,10 +429,15 @@ def search(points: np.ndarray, s_ptr: np.ndarray, s_nbr: np.ndarray, o_ptr: np.n
     out_dur = [0.0 for _ in range(0)]
     out_head = [0.0 for _ in range(0)]
     out_cost = [0.0 for _ in range(0)]
-    win_at = np.full(n_static + len(o_nbr), -1, dtype=np.int64)
-    win_len = np.zeros(n_static + len(o_nbr), dtype=np.int64)
-    win_lo = [0.0 for _ in range(0)]
-    win_hi = [0.0 for _ in range(0)]
+    s_head, s_seen, s_lo, s_hi, s_who, s_next = store
+    committed = len(traffic[0])
+    live = traffic[6]
+    o_head = np.full(len(o_nbr), -1, dtype=np.int64)  # this robot's own edges' windows, for this search only
+    o_done = np.zeros(len(o_nbr), dtype=np.bool_)
+    o_lo = [0.0 for _ in range(0)]
+    o_hi = [0.0 for _ in range(0)]
+    o_who = [0 for _ in range(0)]
+    o_next = [0 for _ in range(0)]
     # visits (closed states): node, parent visit, arrival, departure from the parent
     vis_node = [0 for _ in range(0)]
     vis_parent = [0 for _ in range(0)]
@@ -466,16 +491,29 @@ def search(points: np.ndarray, s_ptr: np.ndarray, s_nbr: np.ndarray, o_ptr: np.n
             ready = arrival + (turn_time(heading, out_head[e], rate, yaw_accel) if turning else 0.0)
             if ready > end:
                 continue
-            if win_at[slot] < 0:
+            if slot < n_static and s_seen[slot] < committed:  # a shared edge: the pieces committed since
                 marks += 1
-                lo, hi = edge_windows(traffic, points[node, 0], points[node, 1], points[nbr, 0], points[nbr, 1],
-                                      top, accel, pieces, allowed, stamp, marks)
-                win_at[slot], win_len[slot] = len(win_lo), len(lo)
+                lo, hi, who = edge_windows(traffic, points[node, 0], points[node, 1], points[nbr, 0],
+                                           points[nbr, 1], top, accel, pieces, allowed, stamp, marks,
+                                           s_seen[slot], False)
                 for m in range(len(lo)):
-                    win_lo.append(lo[m])
-                    win_hi.append(hi[m])
-            wlo = np.array(win_lo[win_at[slot]:win_at[slot] + win_len[slot]]) if win_len[slot] else empty_f
-            whi = np.array(win_hi[win_at[slot]:win_at[slot] + win_len[slot]]) if win_len[slot] else empty_f
+                    s_lo.append(lo[m])
+                    s_hi.append(hi[m])
+                    s_who.append(who[m])
+                    s_next.append(s_head[slot])
+                    s_head[slot] = len(s_lo) - 1
+                s_seen[slot] = committed
+            elif slot >= n_static and not o_done[slot - n_static]:
+                marks += 1
+                lo, hi, who = edge_windows(traffic, points[node, 0], points[node, 1], points[nbr, 0],
+                                           points[nbr, 1], top, accel, pieces, allowed, stamp, marks, 0, True)
+                for m in range(len(lo)):
+                    o_lo.append(lo[m])
+                    o_hi.append(hi[m])
+                    o_who.append(who[m])
+                    o_next.append(o_head[slot - n_static])
+                    o_head[slot - n_static] = len(o_lo) - 1
+                o_done[slot - n_static] = True
             if iv_at[nbr] < 0:
                 marks += 1
                 _intervals(nbr, points, traffic, allowed, stamp, marks, iv_at, iv_len, iv_start, iv_end, iv_rec,
@@ -488,7 +526,10 @@ def search(points: np.ndarray, s_ptr: np.ndarray, s_nbr: np.ndarray, o_ptr: np.n
                 hi_d = min(end, e_ - duration)
                 if lo_d > hi_d or _is_closed(iv_at[nbr] + j, node, iv_closed, cl_prev, cl_next):
                     continue
-                lo_d = earliest_outside(wlo, whi, lo_d, hi_d)
+                if slot < n_static:
+                    lo_d = _stored_earliest(s_head[slot], s_lo, s_hi, s_who, s_next, live, lo_d, hi_d)
+                else:
+                    lo_d = _stored_earliest(o_head[slot - n_static], o_lo, o_hi, o_who, o_next, live, lo_d, hi_d)
                 if math.isnan(lo_d):
                     continue
                 arr = lo_d + duration
