@@ -146,10 +146,18 @@ class ConfigurationSpace:
     def connected(self, a: Point2, b: Point2) -> bool:
         """Whether a and b lie in the same connected piece of the free region (a path exists between them)."""
         pa, pb = Point(a), Point(b)
-        for part in polygon_parts(self.free):
-            if part.buffer(GEOMETRY_TOLERANCE).covers(pa):
-                return bool(part.buffer(GEOMETRY_TOLERANCE).covers(pb))
+        for part in self._free_parts_grown:
+            if part.covers(pa):
+                return bool(part.covers(pb))
         return False
+
+    @cached_property
+    def _free_parts_grown(self) -> tuple[Polygon, ...]:
+        """The free region's pieces, each grown by GEOMETRY_TOLERANCE and prepared: buffering a hall with hundreds
+        of holes costs milliseconds, and connected() asks twice per robot."""
+        grown = tuple(part.buffer(GEOMETRY_TOLERANCE) for part in polygon_parts(self.free))
+        shapely.prepare(np.asarray(grown, dtype=object))
+        return grown
 
     # -- segments -------------------------------------------------------------------------------------------
 
