@@ -63,6 +63,31 @@ def polygon_parts(geometry) -> list[Polygon]:
     return parts(geometry, "Polygon")
 
 
+def parts_array(geometries: np.ndarray, index: np.ndarray, kind: str) -> tuple[np.ndarray, np.ndarray]:
+    """parts for an array of geometries in a few vectorised calls: the non-empty pieces of one geometry type, and
+    for each piece the entry of index (one per geometry) of the geometry it came from; in no particular order.
+
+    >>> pieces, of = parts_array(np.array([shapely.from_wkt("GEOMETRYCOLLECTION (POINT (0 0), "
+    ...     "MULTILINESTRING ((0 0, 1 0), (2 0, 3 0)))"), shapely.from_wkt("LINESTRING (5 5, 6 6)"),
+    ...     shapely.from_wkt("LINESTRING EMPTY")]), np.array([7, 8, 9]), "LineString")
+    >>> sorted(zip(of.tolist(), [p.wkt for p in pieces]))
+    [(7, 'LINESTRING (0 0, 1 0)'), (7, 'LINESTRING (2 0, 3 0)'), (8, 'LINESTRING (5 5, 6 6)')]
+    """
+    wanted = shapely.GeometryType[kind.upper()]
+    geometries, index = np.asarray(geometries, dtype=object), np.asarray(index)
+    pieces, pieces_of = [], []
+    while len(geometries):  # one level of collections per round
+        types = shapely.get_type_id(geometries)
+        keep = (types == wanted) & ~shapely.is_empty(geometries)
+        pieces.append(geometries[keep]), pieces_of.append(index[keep])
+        collection = types >= shapely.GeometryType.MULTIPOINT  # Multi* and GeometryCollection
+        geometries, inner = shapely.get_parts(geometries[collection], return_index=True)
+        index = index[collection][inner]
+    if not pieces:
+        return np.zeros(0, dtype=object), index
+    return np.concatenate(pieces), np.concatenate(pieces_of)
+
+
 @dataclass(frozen=True, eq=False)
 class ConfigurationSpace:
     """Obstacles grown by ``clearance`` and merged, the free region, and a vectorised visibility predicate."""
@@ -213,8 +238,72 @@ class ConfigurationSpace:
 
     def blocking(self, a: Point2, b: Point2) -> list[int]:
         """Indices of the merged obstacles whose interior the segment a -> b enters, sorted along it."""
-        pa = Point(a)
-        return sorted(self.obstacles_crossed(shapely.linestrings([a, b])), key=lambda k: pa.distance(self.obstacles[k]))
+        return self.blocking_all(np.asarray([a], dtype=float), np.asarray([b], dtype=float))[0]
+
+    def blocking_all(self, starts: np.ndarray, ends: np.ndarray) -> list[list[int]]:
+        """blocking for each segment starts[i] -> ends[i], with one spatial query and one distance call for all:
+        per segment, the obstacles it enters by distance from its start (index order on a tie)."""
+        a = np.asarray(starts, dtype=float).reshape(-1, 2)
+        lines = shapely.linestrings(np.stack([a, np.asarray(ends, dtype=float).reshape(-1, 2)], axis=1))
+        line_of, blocker = self._tree.query(lines, predicate="intersects")
+        crossed = np.unique(line_of * len(self.obstacles) + self._owners[blocker])  # by segment, then obstacle
+        line_of, obstacle = np.divmod(crossed, max(len(self.obstacles), 1))
+        away = shapely.distance(shapely.points(a[line_of]), self.obstacle_array[obstacle]).tolist()
+        out: list[list[int]] = [[] for _ in range(len(a))]
+        for i, k, dist in zip(line_of.tolist(), obstacle.tolist(), away):
+            out[i].append((dist, k))
+        return [[k for _, k in sorted(hits, key=lambda hit: hit[0])] for hits in out]
+
+    def ray_spans(self, origins: np.ndarray, directions: np.ndarray,
+                  lengths: np.ndarray) -> list[list[tuple[float, float]]]:
+        """For each ray origins[i] + t directions[i], 0 <= t <= lengths[i] (unit directions, t [m]): the sorted
+        (t_min, t_max) of every line piece it shares with a merged obstacle whose interior it enters.
+
+        A ray that only runs along an obstacle (or touches it) is not cut by it; pieces that are points are left
+        out. One batch of vectorised shapely calls for all rays; t is each piece vertex's (x - origin) @ direction.
+        """
+        o = np.asarray(origins, dtype=float).reshape(-1, 2)
+        d = np.asarray(directions, dtype=float).reshape(-1, 2)
+        spans: list[list[tuple[float, float]]] = [[] for _ in range(len(o))]
+        if not len(o) or not len(self._blockers):
+            return spans
+        rays = shapely.linestrings(np.stack([o, o + d * np.asarray(lengths, dtype=float).reshape(-1, 1)], axis=1))
+        ray_of, blocker = self._tree.query(rays, predicate="intersects")
+        pairs = np.unique(ray_of * len(self.obstacles) + self._owners[blocker])  # by ray, then obstacle
+        ray_of, obstacle = np.divmod(pairs, len(self.obstacles))
+        pieces, ray_of = parts_array(shapely.intersection(self.obstacle_array[obstacle], rays[ray_of]), ray_of,
+                                     "LineString")
+        if not len(pieces):
+            return spans
+        order = np.argsort(ray_of, kind="stable")
+        pieces, ray_of = pieces[order], ray_of[order]
+        coords, vertex_of = shapely.get_coordinates(pieces, return_index=True)
+        first = np.searchsorted(vertex_of, np.arange(len(pieces)))  # each piece's first coordinate row
+        ray_starts = np.flatnonzero(np.diff(ray_of, prepend=-1))  # each hit ray's first piece
+        hit = ray_of[ray_starts].tolist()
+        row_starts = first[ray_starts]
+        t = np.empty(len(coords))
+        # one matmul per ray, not an elementwise sum for all: BLAS rounds an (n >= 2, 2) @ (2,) product in its own
+        # way (fused multiply-add), and as every piece has >= 2 vertices this is the rounding of a matmul per piece
+        for r, r0, r1 in zip(hit, row_starts.tolist(), np.append(row_starts[1:], len(coords)).tolist()):
+            t[r0:r1] = (coords[r0:r1] - o[r]) @ d[r]
+        lows, highs = np.minimum.reduceat(t, first).tolist(), np.maximum.reduceat(t, first).tolist()
+        for r, p0, p1 in zip(hit, ray_starts.tolist(), np.append(ray_starts[1:], len(pieces)).tolist()):
+            spans[r] = sorted(zip(lows[p0:p1], highs[p0:p1]))
+        return spans
+
+    @cached_property
+    def obstacle_array(self) -> np.ndarray:
+        """The merged obstacles as a numpy object array, for shapely's vectorised functions (built once)."""
+        return np.asarray(self.obstacles, dtype=object)
+
+    @cached_property
+    def obstacle_vertices(self) -> tuple[np.ndarray, ...]:
+        """Every vertex (n, 2) of each merged obstacle, exterior and holes (read-only; built once)."""
+        verts = tuple(shapely.get_coordinates(p) for p in self.obstacles)
+        for v in verts:
+            v.flags.writeable = False
+        return verts
 
     # -- corners --------------------------------------------------------------------------------------------
 

@@ -22,7 +22,9 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import networkx as nx
 import numpy as np
@@ -30,7 +32,7 @@ import shapely
 from shapely.geometry import LineString
 
 from planner.errors import NoPathError
-from planner.geometry import ConfigurationSpace, Point2, parts, path_length
+from planner.geometry import ConfigurationSpace, Point2, path_length
 from planner.paths.base import PathResult, Planner, check_ends
 from planner.paths.vg import VGPlanner
 from planner.paths.visibility import drop_short_hops
@@ -57,6 +59,14 @@ class CentralRoadmap:
     """Indices of merged obstacles whose waypoints were placed."""
 
 
+class Baseline(NamedTuple):
+    """A link that Eq. (1) goes round: start -> end [m], and the merged obstacles it crosses that get waypoints."""
+
+    start: np.ndarray
+    end: np.ndarray
+    obstacles: Sequence[int]
+
+
 def offset_waypoints(cs: ConfigurationSpace, p: np.ndarray, q: np.ndarray, k: int,
                      delta: float) -> list[tuple[np.ndarray, np.ndarray]]:
     """Eq. (1) for obstacle k crossed by baseline p -> q: [(in, out)] pairs of waypoints, one per usable side.
@@ -65,27 +75,59 @@ def offset_waypoints(cs: ConfigurationSpace, p: np.ndarray, q: np.ndarray, k: in
     m the largest distance from the baseline of the obstacle's vertices on that side. Where u' is not free
     (inside another obstacle or beyond the walls), it moves along the same normal ray to the nearest free
     stretch (``nearest_free_on_ray``): it stays on the paper's perpendicular, as close to m + delta as the
-    free space allows. A side with no free stretch is dropped.
+    free space allows. A side with no free stretch is dropped. See waypoints_around for many at once.
     """
-    d = q - p
-    length = float(np.hypot(*d))
-    if length == 0.0:
-        return []
-    e = d / length
-    n = np.array([-e[1], e[0]])
-    pieces = cs.obstacles[k].intersection(LineString([tuple(p), tuple(q)]))
-    if pieces.is_empty:
-        return []
-    t = (shapely.get_coordinates(pieces) - p) @ e
-    u_in, u_out = p + e * t.min(), p + e * t.max()
-    verts = shapely.get_coordinates(cs.obstacles[k])  # exterior and holes
-    offsets = {side: max(0.0, float(((verts - p) @ n * side).max())) + delta for side in (1.0, -1.0)}
-    bases = [(side, u) for side in (1.0, -1.0) for u in (u_in, u_out)]
-    candidates = np.array([u + side * offsets[side] * n for side, u in bases])
-    free = cs.points_free(candidates)
-    ends = [w if ok else nearest_free_on_ray(cs, u, side * n, offsets[side], delta)
-            for (side, u), w, ok in zip(bases, candidates, free.tolist())]
-    return [(ends[i], ends[i + 1]) for i in (0, 2) if ends[i] is not None and ends[i + 1] is not None]
+    return waypoints_around(cs, [Baseline(np.asarray(p, dtype=float), np.asarray(q, dtype=float), [k])], delta)[0][0]
+
+
+def waypoints_around(cs: ConfigurationSpace, baselines: Sequence[Baseline],
+                     delta: float) -> list[list[list[tuple[np.ndarray, np.ndarray]]]]:
+    """offset_waypoints for every obstacle of every baseline (per baseline, per obstacle: the pairs), with one
+    batch of vectorised shapely calls for all of them: the baselines' pieces on the obstacles, the candidates'
+    free test, the rays along which the blocked candidates move (CA refines all blocked links of a round)."""
+    jobs = []  # (baseline, position on it, obstacle) of every obstacle on a baseline of non-zero length
+    lines, frames = [], []  # per baseline: its line, its unit direction e and normal n
+    for b, (p, q, obstacles) in enumerate(baselines):
+        d = q - p
+        length = float(np.hypot(*d))
+        if length == 0.0:
+            lines.append(None), frames.append(None)
+            continue
+        e = d / length
+        frames.append((e, np.array([-e[1], e[0]])))
+        lines.append(LineString([tuple(p), tuple(q)]))
+        jobs.extend((b, j, k) for j, k in enumerate(obstacles))
+    out = [[[] for _ in obstacles] for _, _, obstacles in baselines]
+    if not jobs:
+        return out
+    pieces = shapely.intersection(cs.obstacle_array[[k for _, _, k in jobs]],
+                                  np.asarray([lines[b] for b, _, _ in jobs], dtype=object))
+    flat = []  # (job, side, u, target, normal): the four candidates u + side * target * n of each crossed obstacle
+    for job, ((b, _, k), piece) in enumerate(zip(jobs, pieces)):
+        if piece.is_empty:
+            continue
+        p = baselines[b].start
+        e, n = frames[b]
+        t = (shapely.get_coordinates(piece) - p) @ e
+        u_in, u_out = p + e * t.min(), p + e * t.max()
+        across = (cs.obstacle_vertices[k] - p) @ n  # exterior and holes
+        for side in (1.0, -1.0):
+            target = max(0.0, float((across * side).max())) + delta
+            flat.extend((job, side, u, target, n) for u in (u_in, u_out))
+    if not flat:
+        return out
+    candidates = np.array([u + side * target * n for _, side, u, target, n in flat])
+    moved = np.nonzero(~cs.points_free(candidates))[0].tolist()
+    ends: list[np.ndarray | None] = list(candidates)
+    rays = nearest_free_on_rays(cs, [flat[i][2] for i in moved], [flat[i][1] * flat[i][4] for i in moved],
+                                [flat[i][3] for i in moved], delta)
+    for i, end in zip(moved, rays):
+        ends[i] = end
+    for i in range(0, len(flat), 2):  # (in, out) of one side
+        if ends[i] is not None and ends[i + 1] is not None:
+            b, j, _ = jobs[flat[i][0]]
+            out[b][j].append((ends[i], ends[i + 1]))
+    return out
 
 
 def nearest_free_on_ray(cs: ConfigurationSpace, origin: np.ndarray, direction: np.ndarray, target: float,
@@ -96,35 +138,48 @@ def nearest_free_on_ray(cs: ConfigurationSpace, origin: np.ndarray, direction: n
     The ray is cut at the shrunk bounds; the obstacles it meets (from the spatial index) cut out the
     stretches that are blocked. Only a first length of the ray is cut up, doubled until the answer is known:
     nothing beyond it can be nearer to target than the best point found (on a large map the ray crosses
-    the whole hall, and most of it is beside the point).
+    the whole hall, and most of it is beside the point). See nearest_free_on_rays for several rays.
     """
+    return nearest_free_on_rays(cs, [origin], [direction], [target], margin)[0]
+
+
+def nearest_free_on_rays(cs: ConfigurationSpace, origins: Sequence[np.ndarray], directions: Sequence[np.ndarray],
+                         targets: Sequence[float], margin: float) -> list[np.ndarray | None]:
+    """nearest_free_on_ray for each ray, the rays still undecided cut up together (one batch per doubling)."""
     x0, y0, x1, y1 = cs.inner_bounds
-    with np.errstate(divide="ignore", invalid="ignore"):
-        exits = [((x1 if direction[0] > 0 else x0) - origin[0]) / direction[0] if direction[0] else np.inf,
-                 ((y1 if direction[1] > 0 else y0) - origin[1]) / direction[1] if direction[1] else np.inf]
-    reach = float(min(exits))
-    if not reach > 0:
-        return None
-    length = min(reach, 2.0 * target + 4.0 * margin + 1.0)
-    while True:
-        found = _nearest_within(cs, origin, direction, target, margin, length, whole=length >= reach)
-        if found is not None or length >= reach:
-            return None if found is None else found[0]
-        length = min(reach, 2.0 * length)
+    origins = [np.asarray(o, dtype=float) for o in origins]
+    directions = [np.asarray(v, dtype=float) for v in directions]
+    found: list[np.ndarray | None] = [None] * len(origins)
+    reaches, lengths, pending = {}, {}, []
+    for i, (origin, direction, target) in enumerate(zip(origins, directions, targets)):
+        with np.errstate(divide="ignore", invalid="ignore"):
+            exits = [((x1 if direction[0] > 0 else x0) - origin[0]) / direction[0] if direction[0] else np.inf,
+                     ((y1 if direction[1] > 0 else y0) - origin[1]) / direction[1] if direction[1] else np.inf]
+        reach = float(min(exits))
+        if reach > 0:
+            reaches[i], lengths[i] = reach, min(reach, 2.0 * target + 4.0 * margin + 1.0)
+            pending.append(i)
+    while pending:
+        spans = cs.ray_spans(np.asarray([origins[i] for i in pending]), np.asarray([directions[i] for i in pending]),
+                             np.asarray([lengths[i] for i in pending]))
+        undecided = []
+        for i, blocked in zip(pending, spans):
+            whole = lengths[i] >= reaches[i]
+            point = _nearest_within(blocked, origins[i], directions[i], targets[i], margin, lengths[i], whole=whole)
+            if point is not None:
+                found[i] = point[0]
+            elif not whole:
+                lengths[i] = min(reaches[i], 2.0 * lengths[i])
+                undecided.append(i)
+        pending = undecided
+    return found
 
 
-def _nearest_within(cs: ConfigurationSpace, origin: np.ndarray, direction: np.ndarray, target: float,
+def _nearest_within(blocked: list[tuple[float, float]], origin: np.ndarray, direction: np.ndarray, target: float,
                     margin: float, length: float, *, whole: bool) -> tuple[np.ndarray | None] | None:
-    """nearest_free_on_ray's answer from the ray's first length [m] (whole: the ray ends there), as a 1-tuple
-    (its point, or None when no stretch is free); None when the rest of the ray could still hold a nearer point."""
-    ray = LineString([tuple(origin), tuple(origin + direction * length)])
-    hits = cs.obstacles_crossed(ray)
-    blocked = []
-    for piece in shapely.intersection(np.asarray(cs.obstacles, dtype=object)[hits], ray) if hits else []:
-        for line in parts(piece, "LineString"):
-            ts = (np.asarray(line.coords) - origin) @ direction
-            blocked.append((float(ts.min()), float(ts.max())))
-    blocked.sort()
+    """nearest_free_on_ray's answer from the ray's first length [m] (whole: the ray ends there), cut by the sorted
+    blocked (t0, t1) stretches, as a 1-tuple (its point, or None when no stretch is free); None when the rest of
+    the ray could still hold a nearer point."""
     stretches, t = [], 0.0
     for b0, b1 in blocked:
         if b0 > t:
@@ -146,7 +201,6 @@ def _nearest_within(cs: ConfigurationSpace, origin: np.ndarray, direction: np.nd
     if not whole and not best_gap <= length - target:
         return None  # a stretch beyond the cut could be nearer
     return (best,)
-
 
 
 def central_roadmap(cs: ConfigurationSpace, start: Point2, goal: Point2, delta: float) -> CentralRoadmap:
@@ -180,8 +234,7 @@ def central_roadmap(cs: ConfigurationSpace, start: Point2, goal: Point2, delta: 
         blocked = [ln for ln in links if roadmap.state[ln] is False and roadmap.graph.has_edge(*ln)]
         if all(roadmap.state[ln] for ln in links):
             return roadmap.result(order)
-        for ln in blocked:
-            roadmap.refine(*ln)
+        roadmap.refine(blocked)
         if len(roadmap.points) >= MAX_WAYPOINTS:
             break
     return roadmap.result(None)
@@ -229,30 +282,38 @@ class _Roadmap:
             if not ok and max(self.depth[ln[0]], self.depth[ln[1]]) >= MAX_DEPTH:
                 self.graph.remove_edge(*ln)
 
-    def refine(self, a: int, b: int) -> None:
-        """Apply Eq. (1) to the blocked link a -> b as its own baseline and link the waypoints in succession."""
-        self.graph.remove_edge(a, b)
-        pa, pb = self.points[a], self.points[b]
-        depth = max(self.depth[a], self.depth[b]) + 1
-        blockers = self.cs.blocking(tuple(pa), tuple(pb))
-        if depth > 1:
-            blockers = blockers[:1]  # a sub-link: go round its first obstacle; what lies beyond is refined on demand
-        self.considered.update(blockers)
-        previous = [a]
-        for k in blockers:
-            pairs = [(self.node(w_in, depth), self.node(w_out, depth))
-                     for w_in, w_out in offset_waypoints(self.cs, pa, pb, k, self.delta)]
-            if not pairs:
-                continue
+    def refine(self, links: Sequence[tuple[int, int]]) -> None:
+        """Apply Eq. (1) to each blocked link a -> b as its own baseline and link the waypoints in succession.
+
+        The geometry of all links is computed in one batch (waypoints_around); the graph then changes link by
+        link, in order, as if each were refined on its own."""
+        if not links:
+            return
+        ends = [(self.points[a], self.points[b]) for a, b in links]
+        baselines = []
+        for (a, b), (pa, pb), blockers in zip(links, ends, self.cs.blocking_all([pa for pa, _ in ends],
+                                                                               [pb for _, pb in ends])):
+            if max(self.depth[a], self.depth[b]) >= 1:  # a sub-link: go round its first obstacle, what lies
+                blockers = blockers[:1]                    # beyond is refined on demand
+            baselines.append(Baseline(pa, pb, blockers))
+        for (a, b), baseline, waypoints in zip(links, baselines, waypoints_around(self.cs, baselines, self.delta)):
+            self.graph.remove_edge(a, b)
+            depth = max(self.depth[a], self.depth[b]) + 1
+            self.considered.update(baseline.obstacles)
+            previous = [a]
+            for around in waypoints:
+                pairs = [(self.node(w_in, depth), self.node(w_out, depth)) for w_in, w_out in around]
+                if not pairs:
+                    continue
+                for u in previous:
+                    for w_in, _ in pairs:
+                        self.link(u, w_in)
+                for w_in, w_out in pairs:
+                    self.link(w_in, w_out)
+                previous = [w_out for _, w_out in pairs]
             for u in previous:
-                for w_in, _ in pairs:
-                    self.link(u, w_in)
-            for w_in, w_out in pairs:
-                self.link(w_in, w_out)
-            previous = [w_out for _, w_out in pairs]
-        for u in previous:
-            if u != a:
-                self.link(u, b)
+                if u != a:
+                    self.link(u, b)
 
     def result(self, order: list[int] | None) -> CentralRoadmap:
         """The query's outcome; order is the node sequence of a path whose links are all free, or None."""

@@ -22,8 +22,9 @@ from shapely.geometry import LineString, Point, Polygon, box
 
 from planner import load_world
 from planner.errors import NoPathError, WorldError
-from planner.geometry import ConfigurationSpace, grow
+from planner.geometry import ConfigurationSpace, grow, parts
 from planner.paths import make_planner
+from planner.paths.ca import Baseline, nearest_free_on_ray, waypoints_around
 from planner.paths.vg import VGPlanner
 from planner.world import World, world_from_dict
 
@@ -473,8 +474,6 @@ def _nearest_free_on_whole_ray(cs, origin, direction, target, margin):
 def test_nearest_free_point_on_a_ray_equals_cutting_up_the_whole_ray(seed):
     # CA's Eq. (1) waypoint moved along its normal: the ray is cut up a first length at a time; on a seeded field
     # of boxes the answer is the whole ray's, from random origins, directions, targets and margins
-    from planner.paths.ca import nearest_free_on_ray
-
     rng = np.random.default_rng(seed)
     boxes = [box(x, y, x + w, y + h) for x, y, w, h in zip(rng.uniform(1, 55, 60), rng.uniform(1, 35, 60),
                                                            rng.uniform(0.3, 4, 60), rng.uniform(0.3, 4, 60))]
@@ -494,3 +493,94 @@ def test_nearest_free_point_on_a_ray_equals_cutting_up_the_whole_ray(seed):
             assert np.allclose(got, want, atol=1e-9), (origin, direction, target, margin)
             checked += 1
     assert checked > 100
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# The batched geometry of CA against the same geometry one ray, segment or obstacle at a time
+
+
+def _box_field(rng, count=60, size=(60, 40)):
+    """A seeded field of boxes, some overlapping (merged when grown), in a size[0] x size[1] hall [m]."""
+    w, h = size
+    xs, ys = rng.uniform(1, w - 5, count), rng.uniform(1, h - 5, count)
+    return [box(x, y, x + bw, y + bh) for x, y, bw, bh in zip(xs, ys, rng.uniform(0.3, 4, count),
+                                                               rng.uniform(0.3, 4, count))]
+
+
+def _random_rays(rng, cs, count):
+    """Rays from random origins and from obstacle vertices (touching, running along sides), random and axis
+    directions, random lengths."""
+    corners = np.concatenate([shapely.get_coordinates(p) for p in cs.obstacles])
+    for _ in range(count):
+        origin = corners[rng.integers(len(corners))] if rng.random() < 0.3 else rng.uniform((1, 1), (59, 39))
+        angle = rng.choice([0.0, math.pi / 2, math.pi, 1.5 * math.pi]) if rng.random() < 0.3 else rng.uniform(0, 7)
+        yield origin, np.array([math.cos(angle), math.sin(angle)]), float(rng.uniform(0.1, 30))
+
+
+def _spans_one_ray(cs, origin, direction, length):
+    """The stretches of one ray inside the obstacles it enters, cut one obstacle at a time (CA's first form)."""
+    ray = LineString([tuple(origin), tuple(origin + direction * length)])
+    spans = []
+    for k in cs.obstacles_crossed(ray):
+        for line in parts(cs.obstacles[k].intersection(ray), "LineString"):
+            ts = (np.asarray(line.coords) - origin) @ direction
+            spans.append((float(ts.min()), float(ts.max())))
+    return sorted(spans)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_ray_spans_of_a_batch_are_each_ray_cut_on_its_own_bit_for_bit(seed):
+    rng = np.random.default_rng(seed)
+    cs = ConfigurationSpace.build((0, 0, 60, 40), _box_field(rng), 0.3)
+    rays = list(_random_rays(rng, cs, 300))
+    got = cs.ray_spans(np.array([o for o, _, _ in rays]), np.array([d for _, d, _ in rays]),
+                       np.array([n for _, _, n in rays]))
+    want = [_spans_one_ray(cs, o, d, n) for o, d, n in rays]
+    assert got == want
+    assert sum(map(bool, want)) > 150 and sum(len(w) > 1 for w in want) > 50  # most rays are cut, many twice
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_blocking_of_a_batch_is_each_segment_on_its_own(seed):
+    rng = np.random.default_rng(seed)
+    cs = ConfigurationSpace.build((0, 0, 60, 40), _box_field(rng), 0.3)
+    a, b = rng.uniform((1, 1), (59, 39), (200, 2)), rng.uniform((1, 1), (59, 39), (200, 2))
+    want = [sorted(cs.obstacles_crossed(LineString([p, q])), key=lambda k, p=p: Point(p).distance(cs.obstacles[k]))
+            for p, q in zip(a, b)]
+    assert cs.blocking_all(a, b) == want
+    assert [cs.blocking(tuple(p), tuple(q)) for p, q in zip(a[:20], b[:20])] == want[:20]
+    assert sum(len(w) > 2 for w in want) > 50
+
+
+def _offset_waypoints_one_obstacle(cs, p, q, k, delta):
+    """Eq. (1) for one obstacle, its moved candidates one ray at a time (CA's first form)."""
+    d = q - p
+    e = d / float(np.hypot(*d))
+    n = np.array([-e[1], e[0]])
+    pieces = cs.obstacles[k].intersection(LineString([tuple(p), tuple(q)]))
+    if pieces.is_empty:
+        return []
+    t = (shapely.get_coordinates(pieces) - p) @ e
+    u_in, u_out = p + e * t.min(), p + e * t.max()
+    verts = shapely.get_coordinates(cs.obstacles[k])
+    offsets = {side: max(0.0, float(((verts - p) @ n * side).max())) + delta for side in (1.0, -1.0)}
+    bases = [(side, u) for side in (1.0, -1.0) for u in (u_in, u_out)]
+    candidates = np.array([u + side * offsets[side] * n for side, u in bases])
+    ends = [w if ok else nearest_free_on_ray(cs, u, side * n, offsets[side], delta)
+            for (side, u), w, ok in zip(bases, candidates, cs.points_free(candidates).tolist())]
+    return [(ends[i], ends[i + 1]) for i in (0, 2) if ends[i] is not None and ends[i + 1] is not None]
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_waypoints_around_many_baselines_are_each_obstacle_on_its_own_bit_for_bit(seed):
+    # a dense field, so that many candidates fall inside another obstacle and move along their rays
+    rng = np.random.default_rng(seed)
+    cs = ConfigurationSpace.build((0, 0, 60, 40), _box_field(rng, count=120), 0.3)
+    ends = rng.uniform((1, 1), (59, 39), (40, 2, 2))
+    baselines = [Baseline(p, q, cs.blocking(tuple(p), tuple(q))) for p, q in ends]
+    got = waypoints_around(cs, baselines, 0.1)
+    want = [[_offset_waypoints_one_obstacle(cs, p, q, k, 0.1) for k in ks] for p, q, ks in baselines]
+    flat = lambda pairs: [np.concatenate(pair).tolist() for per in pairs for pair in per]  # noqa: E731
+    assert [flat(g) for g in got] == [flat(w) for w in want]
+    assert [[len(x) for x in g] for g in got] == [[len(x) for x in w] for w in want]
+    assert sum(len(flat(w)) for w in want) > 200
