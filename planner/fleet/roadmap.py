@@ -102,28 +102,57 @@ class Roadmap:
         return ids
 
     def add_straight_runs(self) -> None:
-        """Link the two ends of every chain of collinear edges directly (the straight run is free: it is the chain)."""
+        """Link the two ends of every chain of collinear edges directly (the straight run is free: it is the chain).
+
+        Sweeps over the nodes until a sweep links nothing: at each node, every two neighbours in opposite
+        directions on one line are linked (ordered by their places in its adjacency). Edges are only ever added,
+        so a pair once looked at stays linked: a node is looked at again only for the pairs with a neighbour it
+        gained since. The edges, their weights and their order are those of looking at every pair each sweep.
+        """
+        points, adjacency = self.points, self.adjacency
+        paired = [0] * len(points)  # per node: how many of its first neighbours were paired up already
         changed = True
         while changed:
             changed = False
-            for v in range(len(self.points)):
-                nbrs = list(self.adjacency[v])
-                if len(nbrs) < 2:
+            for v in range(len(points)):
+                if len(adjacency[v]) == paired[v]:
                     continue
-                d = self.points[nbrs] - self.points[v]
-                u = d / np.linalg.norm(d, axis=1)[:, None]
-                cross = u[:, None, 0] * u[None, :, 1] - u[:, None, 1] * u[None, :, 0]
-                dot = u @ u.T
-                i, j = np.nonzero((np.abs(cross) < 1e-9) & (dot < -1 + 1e-9))
-                for a, b in zip(i.tolist(), j.tolist()):
-                    x, y = nbrs[a], nbrs[b]
-                    if x < y and y not in self.adjacency[x]:
-                        w = float(np.linalg.norm(self.points[x] - self.points[y]))
-                        self.adjacency[x][y] = self.adjacency[y][x] = w
-                        changed = True
+                nbrs = list(adjacency[v])
+                xs, ys = opposite_neighbours(points, v, nbrs, paired[v])
+                paired[v] = len(nbrs)
+                new = [(x, y) for x, y in zip(xs.tolist(), ys.tolist()) if y not in adjacency[x]]
+                if not new:
+                    continue
+                a, b = np.asarray(new).T
+                for (x, y), w in zip(new, np.linalg.norm(points[a] - points[b], axis=1).tolist()):
+                    adjacency[x][y] = adjacency[y][x] = w
+                changed = True
 
     def copy(self) -> Roadmap:
         return Roadmap(self.cspace, self.points.copy(), [dict(a) for a in self.adjacency])
+
+
+def opposite_neighbours(points: np.ndarray, v: int, nbrs: list[int], fresh: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """The pairs (x, y), x < y, of neighbours nbrs of node v that lie on one line through v on opposite sides of it
+    (unit directions with |cross| < 1e-9 and dot < -1 + 1e-9), at least one of them from nbrs[fresh:]; ordered by
+    (place of x, place of y) in nbrs.
+
+    >>> pts = np.array([[0.0, 0.0], [1.0, 0.0], [-2.0, 0.0], [0.0, 3.0], [0.0, -1.0], [2.0, 0.0], [-1.0, -1e-10]])
+    >>> [xs.tolist() for xs in opposite_neighbours(pts, 0, [5, 2, 3, 1, 4, 6])]
+    [[5, 2, 3, 1, 1], [6, 5, 4, 2, 6]]
+    >>> [xs.tolist() for xs in opposite_neighbours(pts, 0, [5, 2, 3, 1, 4, 6], fresh=4)]
+    [[5, 3, 1], [6, 4, 6]]
+    """
+    ids = np.asarray(nbrs, dtype=int)
+    d = points[ids] - points[v]
+    u = d / np.linalg.norm(d, axis=1)[:, None]
+    cross = u[:, None, 0] * u[None, :, 1] - u[:, None, 1] * u[None, :, 0]
+    dot = u @ u.T
+    opposite = (np.abs(cross) < 1e-9) & (dot < -1 + 1e-9) & (ids[:, None] < ids[None, :])
+    if fresh:
+        opposite[:fresh, :fresh] = False
+    i, j = np.nonzero(opposite)
+    return ids[i], ids[j]
 
 
 def free_region_vertices(cspace: ConfigurationSpace) -> np.ndarray:
