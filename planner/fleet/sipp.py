@@ -161,7 +161,7 @@ class SafeIntervalPlanner:
         if not h[src] <= max_arrival + 1e-9:
             return None
         heading = math.nan if start_heading is None else float(start_heading)
-        code, nodes, arrivals, departures = kernel.search(
+        code, nodes, arrivals, departures, self._store = kernel.search(
             rm.points, *links, h, src, dst, heading, self._traffic(), self.allowed,
             self._motion, self.settings.ramp_pieces, self.settings.turn_in_place, float(max_wait),
             float(max_arrival), int(max_expansions), float(weight), self._store)

@@ -27,8 +27,7 @@ import heapq
 import math
 
 import numpy as np
-from numba import njit, types
-from numba.typed import List
+from numba import njit
 
 #: Result codes of search.
 FOUND, NO_ROUTE, EXHAUSTED = 0, 1, 2
@@ -319,13 +318,25 @@ def edge_windows(traffic, ax: float, ay: float, bx: float, by: float, top: float
     return np.array(lo), np.array(hi), np.array(who, dtype=np.int64)
 
 
-def window_store(edges: int) -> tuple:
+def window_store(edges: int, capacity: int = 4096) -> tuple:
     """An empty store of departure windows for edges directed edges (the shared roadmap's), kept from one
-    search to the next: per edge the first of its windows (-1: none) and how many pieces it has seen; per
-    window lo, hi [s], its piece and the edge's next window. A search solves an edge only against the pieces
-    committed since, and reads its windows without the hidden robots' (Traffic.hide), whose stay stored."""
-    return (np.full(edges, -1, dtype=np.int64), np.zeros(edges, dtype=np.int64), List.empty_list(types.float64),
-            List.empty_list(types.float64), List.empty_list(types.int64), List.empty_list(types.int64))
+    search to the next: per edge the last of its windows (-1: none) and how many pieces it has seen; per
+    window lo, hi [s], its piece and the edge's window before it; and how many windows are stored. A search
+    solves an edge only against the pieces committed since, and reads its windows without the hidden robots'
+    (Traffic.hide), which stay stored. search returns the store, grown when it filled up."""
+    return (np.full(edges, -1, dtype=np.int64), np.zeros(edges, dtype=np.int64), np.empty(capacity),
+            np.empty(capacity), np.empty(capacity, dtype=np.int64), np.empty(capacity, dtype=np.int64),
+            np.zeros(1, dtype=np.int64))
+
+
+@njit(cache=True)
+def _grown(a: np.ndarray, need: int) -> np.ndarray:
+    """a, or a copy at least twice as long when need elements do not fit."""
+    if need <= len(a):
+        return a
+    out = np.empty(max(2 * len(a), need), dtype=a.dtype)
+    out[:len(a)] = a
+    return out
 
 
 @njit(cache=True)
@@ -400,7 +411,7 @@ def _is_closed(g: int, prev: int, iv_closed: list, cl_prev: list, cl_next: list)
 def search(points: np.ndarray, s_ptr: np.ndarray, s_nbr: np.ndarray, o_ptr: np.ndarray, o_nbr: np.ndarray,
            h: np.ndarray, src: int, dst: int, start_heading: float, traffic, allowed: float, motion: np.ndarray,
            pieces: int, turning: bool, max_wait: float, max_arrival: float, max_expansions: int,
-           weight: float, store: tuple) -> tuple[int, np.ndarray, np.ndarray, np.ndarray]:
+           weight: float, store: tuple) -> tuple[int, np.ndarray, np.ndarray, np.ndarray, tuple]:
     """The earliest arrival at dst (in its last, endless safe interval) from src at time 0 over the roadmap.
 
     points (n, 2); the drives out of node u are to s_nbr[s_ptr[u]:s_ptr[u + 1]] (the shared roadmap) and
@@ -408,8 +419,8 @@ def search(points: np.ndarray, s_ptr: np.ndarray, s_nbr: np.ndarray, o_ptr: np.n
     reached); start_heading [rad] or NaN; traffic: (p0, p1, v, t0, t1, moving, live, x0, y0, cell, nx, ny,
     ptr, items), the pieces and their grid; motion: (max speed, max acceleration, max yaw rate, max yaw
     acceleration); store: window_store(len(s_nbr)), the shared edges' windows, brought up to date here.
-    Returns (FOUND, nodes, arrivals, departures) of the route from src, else (NO_ROUTE or
-    EXHAUSTED, empty arrays)."""
+    Returns (FOUND, nodes, arrivals, departures) of the route from src, else (NO_ROUTE or EXHAUSTED, empty
+    arrays), and the store (grown where it filled up: pass that one on)."""
     top, accel, rate, yaw_accel = motion[0], motion[1], motion[2], motion[3]
     n = len(points)
     n_static = len(s_nbr)
@@ -429,7 +440,7 @@ def search(points: np.ndarray, s_ptr: np.ndarray, s_nbr: np.ndarray, o_ptr: np.n
     out_dur = [0.0 for _ in range(0)]
     out_head = [0.0 for _ in range(0)]
     out_cost = [0.0 for _ in range(0)]
-    s_head, s_seen, s_lo, s_hi, s_who, s_next = store
+    s_head, s_seen, s_lo, s_hi, s_who, s_next, s_size = store
     committed = len(traffic[0])
     live = traffic[6]
     o_head = np.full(len(o_nbr), -1, dtype=np.int64)  # this robot's own edges' windows, for this search only
@@ -496,12 +507,14 @@ def search(points: np.ndarray, s_ptr: np.ndarray, s_nbr: np.ndarray, o_ptr: np.n
                 lo, hi, who = edge_windows(traffic, points[node, 0], points[node, 1], points[nbr, 0],
                                            points[nbr, 1], top, accel, pieces, allowed, stamp, marks,
                                            s_seen[slot], False)
+                size = s_size[0]
+                s_lo, s_hi = _grown(s_lo, size + len(lo)), _grown(s_hi, size + len(lo))
+                s_who, s_next = _grown(s_who, size + len(lo)), _grown(s_next, size + len(lo))
                 for m in range(len(lo)):
-                    s_lo.append(lo[m])
-                    s_hi.append(hi[m])
-                    s_who.append(who[m])
-                    s_next.append(s_head[slot])
-                    s_head[slot] = len(s_lo) - 1
+                    s_lo[size], s_hi[size], s_who[size], s_next[size] = lo[m], hi[m], who[m], s_head[slot]
+                    s_head[slot] = size
+                    size += 1
+                s_size[0] = size
                 s_seen[slot] = committed
             elif slot >= n_static and not o_done[slot - n_static]:
                 marks += 1
@@ -593,7 +606,7 @@ def search(points: np.ndarray, s_ptr: np.ndarray, s_nbr: np.ndarray, o_ptr: np.n
             for q in range(m):
                 c = chain[m - 1 - q]
                 nodes[q], arrivals[q], departures[q] = vis_node[c], vis_arr[c], vis_dep[c]
-            return FOUND, nodes, arrivals, departures
+            return FOUND, nodes, arrivals, departures, (s_head, s_seen, s_lo, s_hi, s_who, s_next, s_size)
         if out_at[node] < 0:  # the drives out of node to nodes that reach the goal
             out_at[node] = len(out_nbr)
             for part in range(2):
@@ -640,4 +653,4 @@ def search(points: np.ndarray, s_ptr: np.ndarray, s_nbr: np.ndarray, o_ptr: np.n
         counter += 1
         heapq.heappush(heap, (f[rank[0]] - 1e-9, arrival, counter, _MOVE, pending, 0))
     code = EXHAUSTED if expansions >= max_expansions else NO_ROUTE
-    return code, empty_i, empty_f, empty_f
+    return code, empty_i, empty_f, empty_f, (s_head, s_seen, s_lo, s_hi, s_who, s_next, s_size)

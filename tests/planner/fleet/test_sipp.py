@@ -251,6 +251,8 @@ def test_the_compiled_search_arrives_as_early_as_a_plain_dijkstra_over_every_sta
         start, goal = (tuple(map(float, p)) for p in (ends if k % 2 else ends[::-1]))
         heading = float(rng.uniform(-math.pi, math.pi))
         sipp = rack_planner(traffic)
+        if seed == 0:  # a store with room for one window: the search grows it as it goes
+            sipp._store = kernel.window_store(len(sipp._links[1]), capacity=1)
         route = sipp.plan(start, goal, start_heading=heading)
         rm, src, dst = with_ends(sipp, start, goal)
         reference = plain_earliest_arrival(sipp, rm, src, dst, heading)
