@@ -17,7 +17,8 @@ a grid over them) and calls ``search`` here; everything a search does per state 
 The shared roadmap's departure windows are kept from one search to the next (window_store): a search solves a
 shared edge only against the pieces committed since it was last solved, and reads its windows without those
 of hidden robots (Traffic.hide), which stay stored for when they are shown again. Node safe intervals and the
-robot's own edges are solved afresh in each search, once, where it needs them. Compiled on first use and
+robot's own edges are solved afresh in each search, once, where it needs them; each edge's windows are merged
+once per search (union_windows), so a move's earliest departure is a binary search. Compiled on first use and
 cached on disk (``cache=True``), so later runs load it.
 """
 
@@ -340,20 +341,37 @@ def _grown(a: np.ndarray, need: int) -> np.ndarray:
 
 
 @njit(cache=True)
-def _stored_earliest(first: int, lo, hi, who, nxt, live: np.ndarray, t: float, latest: float) -> float:
-    """earliest_outside over the stored windows chained from first whose piece is live, or NaN."""
-    while True:
-        moved = False
-        w = first
-        while w >= 0:
-            if lo[w] < t < hi[w] and live[who[w]]:
-                t = hi[w]
-                moved = True
-            w = nxt[w]
-        if not moved:
-            return t if t <= latest else math.nan
-        if t > latest:
-            return math.nan
+def union_windows(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The union of open windows as disjoint open windows, sorted: overlapping windows merge, touching ones do
+    not (the instant between them is outside both). A connected union of open windows is one open window, so
+    a time lies in the union exactly when it lies in one of these, and the earliest time from t outside every
+    window is the end of the merged window holding t (or t)."""
+    order = np.argsort(lo, kind="mergesort")
+    out_lo, out_hi = np.empty(len(lo)), np.empty(len(lo))
+    m = -1
+    for k in order:
+        if m >= 0 and lo[k] < out_hi[m]:
+            out_hi[m] = max(out_hi[m], hi[k])
+        else:
+            m += 1
+            out_lo[m], out_hi[m] = lo[k], hi[k]
+    return out_lo[:m + 1], out_hi[:m + 1]
+
+
+@njit(cache=True)
+def _earliest(u_lo: list, u_hi: list, first: int, count: int, t: float, latest: float) -> float:
+    """The earliest time >= t and <= latest outside the merged windows u_lo/u_hi[first:first + count], or NaN
+    (a binary search for the last window starting before t)."""
+    a, b = first, first + count  # the last window with lo < t is at a - 1 once a == b
+    while a < b:
+        mid = (a + b) // 2
+        if u_lo[mid] < t:
+            a = mid + 1
+        else:
+            b = mid
+    if a > first and t < u_hi[a - 1]:
+        t = u_hi[a - 1]
+    return t if t <= latest else math.nan
 
 
 @njit(cache=True)
@@ -443,12 +461,11 @@ def search(points: np.ndarray, s_ptr: np.ndarray, s_nbr: np.ndarray, o_ptr: np.n
     s_head, s_seen, s_lo, s_hi, s_who, s_next, s_size = store
     committed = len(traffic[0])
     live = traffic[6]
-    o_head = np.full(len(o_nbr), -1, dtype=np.int64)  # this robot's own edges' windows, for this search only
-    o_done = np.zeros(len(o_nbr), dtype=np.bool_)
-    o_lo = [0.0 for _ in range(0)]
-    o_hi = [0.0 for _ in range(0)]
-    o_who = [0 for _ in range(0)]
-    o_next = [0 for _ in range(0)]
+    # per edge slot (shared, then own): the union of its live windows in this search (pool offsets)
+    u_at = np.full(n_static + len(o_nbr), -1, dtype=np.int64)
+    u_len = np.zeros(n_static + len(o_nbr), dtype=np.int64)
+    u_lo = [0.0 for _ in range(0)]
+    u_hi = [0.0 for _ in range(0)]
     # visits (closed states): node, parent visit, arrival, departure from the parent
     vis_node = [0 for _ in range(0)]
     vis_parent = [0 for _ in range(0)]
@@ -502,31 +519,41 @@ def search(points: np.ndarray, s_ptr: np.ndarray, s_nbr: np.ndarray, o_ptr: np.n
             ready = arrival + (turn_time(heading, out_head[e], rate, yaw_accel) if turning else 0.0)
             if ready > end:
                 continue
-            if slot < n_static and s_seen[slot] < committed:  # a shared edge: the pieces committed since
+            if u_at[slot] < 0:  # this edge's windows, first needed in this search
                 marks += 1
-                lo, hi, who = edge_windows(traffic, points[node, 0], points[node, 1], points[nbr, 0],
-                                           points[nbr, 1], top, accel, pieces, allowed, stamp, marks,
-                                           s_seen[slot], False)
-                size = s_size[0]
-                s_lo, s_hi = _grown(s_lo, size + len(lo)), _grown(s_hi, size + len(lo))
-                s_who, s_next = _grown(s_who, size + len(lo)), _grown(s_next, size + len(lo))
+                if slot < n_static:  # a shared edge: solved against the pieces committed since, then stored
+                    lo, hi, who = edge_windows(traffic, points[node, 0], points[node, 1], points[nbr, 0],
+                                               points[nbr, 1], top, accel, pieces, allowed, stamp, marks,
+                                               s_seen[slot], False)
+                    size = s_size[0]
+                    s_lo, s_hi = _grown(s_lo, size + len(lo)), _grown(s_hi, size + len(lo))
+                    s_who, s_next = _grown(s_who, size + len(lo)), _grown(s_next, size + len(lo))
+                    for m in range(len(lo)):
+                        s_lo[size], s_hi[size], s_who[size], s_next[size] = lo[m], hi[m], who[m], s_head[slot]
+                        s_head[slot] = size
+                        size += 1
+                    s_size[0] = size
+                    s_seen[slot] = committed
+                    count = 0
+                    w = s_head[slot]
+                    while w >= 0:
+                        count += live[s_who[w]]
+                        w = s_next[w]
+                    lo, hi = np.empty(count), np.empty(count)
+                    w, m = s_head[slot], 0
+                    while w >= 0:
+                        if live[s_who[w]]:
+                            lo[m], hi[m] = s_lo[w], s_hi[w]
+                            m += 1
+                        w = s_next[w]
+                else:  # one of this robot's own: live pieces only
+                    lo, hi, who = edge_windows(traffic, points[node, 0], points[node, 1], points[nbr, 0],
+                                               points[nbr, 1], top, accel, pieces, allowed, stamp, marks, 0, True)
+                lo, hi = union_windows(lo, hi)
+                u_at[slot], u_len[slot] = len(u_lo), len(lo)
                 for m in range(len(lo)):
-                    s_lo[size], s_hi[size], s_who[size], s_next[size] = lo[m], hi[m], who[m], s_head[slot]
-                    s_head[slot] = size
-                    size += 1
-                s_size[0] = size
-                s_seen[slot] = committed
-            elif slot >= n_static and not o_done[slot - n_static]:
-                marks += 1
-                lo, hi, who = edge_windows(traffic, points[node, 0], points[node, 1], points[nbr, 0],
-                                           points[nbr, 1], top, accel, pieces, allowed, stamp, marks, 0, True)
-                for m in range(len(lo)):
-                    o_lo.append(lo[m])
-                    o_hi.append(hi[m])
-                    o_who.append(who[m])
-                    o_next.append(o_head[slot - n_static])
-                    o_head[slot - n_static] = len(o_lo) - 1
-                o_done[slot - n_static] = True
+                    u_lo.append(lo[m])
+                    u_hi.append(hi[m])
             if iv_at[nbr] < 0:
                 marks += 1
                 _intervals(nbr, points, traffic, allowed, stamp, marks, iv_at, iv_len, iv_start, iv_end, iv_rec,
@@ -539,10 +566,7 @@ def search(points: np.ndarray, s_ptr: np.ndarray, s_nbr: np.ndarray, o_ptr: np.n
                 hi_d = min(end, e_ - duration)
                 if lo_d > hi_d or _is_closed(iv_at[nbr] + j, node, iv_closed, cl_prev, cl_next):
                     continue
-                if slot < n_static:
-                    lo_d = _stored_earliest(s_head[slot], s_lo, s_hi, s_who, s_next, live, lo_d, hi_d)
-                else:
-                    lo_d = _stored_earliest(o_head[slot - n_static], o_lo, o_hi, o_who, o_next, live, lo_d, hi_d)
+                lo_d = _earliest(u_lo, u_hi, u_at[slot], u_len[slot], lo_d, hi_d)
                 if math.isnan(lo_d):
                     continue
                 arr = lo_d + duration

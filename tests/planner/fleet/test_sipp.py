@@ -307,3 +307,26 @@ def test_the_kernels_drive_is_timed_like_the_schedules_run():
             assert pts.tolist() == [pytest.approx(p, abs=1e-12) for p in sched.points[:-1]]
             ends = pts + vel * durations[:, None]
             assert ends.tolist() == [pytest.approx(p, abs=1e-12) for p in sched.points[1:]]
+
+
+def test_the_earliest_time_outside_windows_read_from_their_union_is_the_iterative_one():
+    """The search reads an edge's windows merged (union_windows) with a binary search; the definition is the
+    iteration 'while t lies in a window, jump to its end'. Seeded windows on a coarse grid, so that many touch
+    (the instant between two touching open windows is outside both) or coincide."""
+    rng = np.random.default_rng(4)
+    for _ in range(400):
+        n = int(rng.integers(0, 9))
+        lo = rng.integers(0, 20, n) / 2.0
+        hi = lo + rng.integers(1, 6, n) / 2.0
+        u_lo, u_hi = kernel.union_windows(lo, hi)
+        assert np.all(u_lo[1:] >= u_hi[:-1]) and np.all(u_lo < u_hi)
+        for t in np.arange(-0.5, 14.0, 0.25):
+            latest = float(rng.uniform(t, t + 8.0))
+            expected = t
+            while any(a < expected < b for a, b in zip(lo, hi)):
+                expected = max(b for a, b in zip(lo, hi) if a < expected < b)
+            got = kernel._earliest(u_lo, u_hi, 0, len(u_lo), float(t), latest)  # arrays stand in for the pool
+            if expected <= latest:
+                assert got == expected
+            else:
+                assert math.isnan(got)
