@@ -21,20 +21,30 @@ from planner.scenarios import warehouse
 from planner.world import World
 
 
-def fleet_row(world: World, *, algorithm: str | None = None, improve_iterations: int | None = None) -> dict[str, Any]:
+def fleet_row(world: World, *, algorithm: str | None = None, improve_iterations: int | None = None,
+              repeat: int = 1) -> dict[str, Any]:
     """One printable benchmark row for a world: time, ratios over the lower bound (sum_vs_paths: over each robot
     alone on its planner path, the bound as first defined), conflicts found/resolved; improve_iterations
     overrides the world's schedule.improve_iterations (local search) when given. cpu_s is the process's CPU time
-[s]: on a shared machine the wall clock (time_s) also counts the other processes."""
+    [s]: on a shared machine the wall clock (time_s) also counts the other processes. With repeat > 1 the world
+    is planned that many times and time_s / cpu_s are the medians (the plans are the same: planning is
+    deterministic, which the row checks)."""
     if improve_iterations is not None:
         world = replace(world, schedule={**dict(world.schedule), "improve_iterations": improve_iterations})
-    started, cpu = time.perf_counter(), time.process_time()
-    try:
-        plan = plan_fleet(world, algorithm=algorithm)
-    except UnresolvableConflictError as exc:  # a figure too: how long it took to give up, and why
-        return {"world": world.name, "algorithm": algorithm or world.planner.algorithm, "robots": len(world.robots),
-                "time_s": round(time.perf_counter() - started, 3), "failed": str(exc)}
-    elapsed, cpu = time.perf_counter() - started, time.process_time() - cpu
+    walls, cpus, sums = [], [], set()
+    for _ in range(repeat):
+        started, cpu = time.perf_counter(), time.process_time()
+        try:
+            plan = plan_fleet(world, algorithm=algorithm)
+        except UnresolvableConflictError as exc:  # a figure too: how long it took to give up, and why
+            return {"world": world.name, "algorithm": algorithm or world.planner.algorithm,
+                    "robots": len(world.robots), "time_s": round(time.perf_counter() - started, 3),
+                    "cpu_s": round(time.process_time() - cpu, 3), "failed": str(exc)}
+        walls.append(time.perf_counter() - started)
+        cpus.append(time.process_time() - cpu)
+        sums.add(plan.metrics["sum_of_travel_times_s"])
+    assert len(sums) == 1, f"{world.name}: planning the same world twice gave different plans"
+    elapsed, cpu = float(np.median(walls)), float(np.median(cpus))
     m = plan.metrics
     settings = plan.schedule
     allowed = settings.allowed_distance(world.robot.radius)
@@ -80,17 +90,17 @@ def mapf_world(agents: int, *, mapf_dir: Path = MAPF_DIR) -> World:
 
 
 def mapf_benchmark(rows: list[dict[str, Any]] | None = None, *, sizes: Sequence[int] = (50, 100, 200),
-                   algorithm: str | None = None) -> list[dict[str, Any]]:
+                   algorithm: str | None = None, repeat: int = 1) -> list[dict[str, Any]]:
     """Benchmark rows for the MAPF warehouse's first N agents, for each N (the world's own planner: OCA)."""
     out = rows if rows is not None else []
     for n in sizes:
-        out.append(fleet_row(mapf_world(n), algorithm=algorithm))
+        out.append(fleet_row(mapf_world(n), algorithm=algorithm, repeat=repeat))
     return out
 
 
 def fleet_benchmark(rows: list[dict[str, Any]] | None = None, *, sizes: Sequence[int] = (10, 20, 50),
                     seeds: Sequence[int] = (0,), algorithm: str = "vg",
-                    improve_iterations: int | None = None) -> list[dict[str, Any]]:
+                    improve_iterations: int | None = None, repeat: int = 1) -> list[dict[str, Any]]:
     """Benchmark rows for generated warehouse fleets of each size and seed; appended to rows when given.
 
     improve_iterations: local-search iterations (None: the schedule default)."""
@@ -98,7 +108,7 @@ def fleet_benchmark(rows: list[dict[str, Any]] | None = None, *, sizes: Sequence
     for n in sizes:
         for seed in seeds:
             out.append(fleet_row(warehouse(n, seed=seed, algorithm=algorithm), algorithm=algorithm,
-                                 improve_iterations=improve_iterations))
+                                 improve_iterations=improve_iterations, repeat=repeat))
     return out
 
 
@@ -114,7 +124,9 @@ if __name__ == "__main__":  # pragma: no cover  (CLI entry point: prints)
     parser.add_argument("--improve-iterations", type=int, default=None,
                         help="local-search iterations (schedule.improve_iterations; default: "
                              f"{ScheduleSettings().improve_iterations}); 0: the prioritised pass only")
+    parser.add_argument("--repeat", type=int, default=1,
+                        help="plan each world this many times; time_s and cpu_s are the medians")
     args = parser.parse_args()
     rows = fleet_benchmark(sizes=args.sizes, seeds=args.seeds, algorithm=args.algorithm,
-                           improve_iterations=args.improve_iterations)
-    print(format_table(mapf_benchmark(rows, sizes=args.mapf)), end="")
+                           improve_iterations=args.improve_iterations, repeat=args.repeat)
+    print(format_table(mapf_benchmark(rows, sizes=args.mapf, repeat=args.repeat)), end="")

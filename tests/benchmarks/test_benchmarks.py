@@ -22,7 +22,7 @@ def test_fleet_benchmark_rows():
 
 
 def test_mapf_benchmark_rows_are_checked_plans():
-    (row,) = bench_fleet.mapf_benchmark(sizes=(4,))
+    (row,) = bench_fleet.mapf_benchmark(sizes=(4,), repeat=2)  # the medians of two runs of the same plan
     assert row["robots"] == 4 and row["algorithm"] == "oca"
     assert row["exact_conflicts"] == 0 and row["sampled_gap_m"] >= -1e-6  # conflict-free, checked by sampling
     assert row["sum_ratio"] >= 1.0 - 1e-9
