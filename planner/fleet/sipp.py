@@ -90,9 +90,12 @@ class SafeIntervalPlanner:
         free_ends = rm.cspace.points_free(ends)
         if not free_ends.all() and not legs:
             return None
-        src, dst = (rm.add_points(end[None, :], link=bool(ok))[0] for end, ok in zip(ends, free_ends.tolist()))
-        if extra is not None and len(extra):
-            rm.add_points(np.asarray(extra, dtype=float).reshape(-1, 2))
+        more = np.asarray(extra if extra is not None else (), dtype=float).reshape(-1, 2)
+        if free_ends.all():  # one visibility pass for the ends and the extra nodes (the ids come in that order)
+            src, dst = rm.add_points(np.concatenate([ends, more]))[:2]
+        else:
+            src, dst = (rm.add_points(end[None, :], link=bool(ok))[0] for end, ok in zip(ends, free_ends.tolist()))
+            rm.add_points(more)
         touched = set()  # shared nodes given links of this robot's (its legs may join two of them)
         for a, b in legs:
             ia, ib = (rm.add_points(np.asarray([p], dtype=float), link=rm.cspace.point_free(p))[0] for p in (a, b))
