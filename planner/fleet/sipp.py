@@ -11,8 +11,9 @@ interval is the earliest arrival over the roadmap given the committed robots.
 
 The search itself runs compiled (planner.fleet.sipp_kernel): the node safe intervals and the unsafe
 *departure windows* of each move are solved there in closed form against the committed pieces near the node
-or edge (a grid over the traffic), once per search, only where the search needs them. This module prepares a
-search (the robot's own nodes and links, the heuristic, the traffic's arrays) and turns the kernel's chain of
+or edge (a grid over the traffic), only where the search needs them; the shared roadmap's departure windows
+are kept from one search to the next and brought up to date with the pieces committed since. This module
+prepares a search (the robot's own nodes and links, the traffic's arrays), and turns the kernel's chain of
 visits into a TimedRoute. ``max_arrival`` bounds a search (states whose arrival plus heuristic exceed it are
 pruned).
 """
@@ -53,10 +54,10 @@ class TimedRoute:
 class SafeIntervalPlanner:
     """SIPP for one robot at a time against a growing Traffic, on one shared roadmap.
 
-    Node ids below ``static`` belong to the shared roadmap, whose drives are held as arrays (built once); a
-    robot's own extra nodes (start, goal, detours) and their links are added per search. The heuristic's
-    graph (fastest drive times) is built once; the traffic's pieces and their grid are rebuilt when robots
-    are committed, and which of them count (Traffic.hide) is read at every search.
+    Node ids below ``static`` belong to the shared roadmap, whose links are held as arrays (built once) with
+    the store of their departure windows; a robot's own extra nodes (start, goal, detours) and their links are
+    added per search. The traffic's pieces and their grid are rebuilt when robots are committed, and which of
+    them count (Traffic.hide) is read at every search.
     """
 
     def __init__(self, roadmap: Roadmap, traffic: Traffic, model: RobotModel, settings: ScheduleSettings):
