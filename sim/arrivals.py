@@ -17,10 +17,11 @@ it thinks it is).
   of the vertices before it (a leg shorter than the tolerance, a vertex never come near): its arrival is when
   that last rest began (not an earlier stop inside the goal's disc, such as the turn before a 4 cm last leg).
 
-One implementation for the fleet, vectorised over it: during a visit the closest approach and the times at
-rest are kept in arrays (one rule, :meth:`Arrivals._observe`, for one robot or all at once), and the
-per-robot rules of entering, handing over and leaving a place run in Python only on the steps where
-something can happen (leaving the visited place's disc, or coming within reach of the next place).
+One implementation for the fleet: during a visit the closest approach and the times at rest are kept in
+arrays, a block of steps is scanned robot by robot in compiled code (sim.arrivals_kernel: observing the visit
+and finding the first step where something can happen, leaving the visited place's disc or coming within reach
+of the next place), and the per-robot rules of entering, handing over and leaving a place run in Python only
+on those steps.
 """
 
 from __future__ import annotations
@@ -30,6 +31,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+
+from sim.arrivals_kernel import goal_watch, scan
 
 #: Path vertices closer than this [m] are measured as one place (twice the controller's 1 cm stop precision).
 MERGE_DISTANCE = 0.02
@@ -167,76 +170,25 @@ class Arrivals:
 
     def steps(self, times: np.ndarray, positions: np.ndarray, speeds: np.ndarray) -> None:
         """Feed a block of consecutive steps: times (k,) [s], centres (k, n, 2) [m], speeds (k, n) [m/s]; the
-        same as k calls of :meth:`step`, in one vectorised pass (the per-robot rules run only where they must)."""
-        dg = np.hypot(positions[..., 0] - self._goal_xy[:, 0], positions[..., 1] - self._goal_xy[:, 1])
-        resting = (dg <= self.tolerance) & (speeds < self.rest_speed)
-        # The goal watch after the block: since the start of the robot's last run of rest in its goal's disc.
-        moved = ~resting
-        calm = len(times) - 1 - np.argmax(moved[::-1], axis=0)  # the last step not at rest (when any)
-        began = np.where(moved.any(axis=0), times[np.minimum(calm + 1, len(times) - 1)],
-                         np.where(np.isnan(self._goal_rest), times[0], self._goal_rest))
-        self._goal_rest = np.where(resting[-1], began, np.nan)
+        same as k calls of :meth:`step`, in one compiled scan (the per-robot rules run only where they must)."""
+        goal_watch(times, positions, speeds, self._goal_xy, self._goal_rest, self.tolerance, self.rest_speed)
         self._block(times, positions, speeds, np.arange(positions.shape[1]))
 
     def _block(self, times: np.ndarray, xy: np.ndarray, speeds: np.ndarray, robots: np.ndarray) -> None:
         """The place rules over a block for the given robots (xy (k, n, 2) and speeds (k, n) hold all robots):
-        observe every robot up to its first event, run that event, then the rest of its block again."""
-        x, y = xy[:, robots, 0], xy[:, robots, 1]
-        dv = np.hypot(x - self._visit_xy[robots, 0], y - self._visit_xy[robots, 1])
-        nx, ny = self._next_xy[robots, 0], self._next_xy[robots, 1]
-        dn = np.hypot(x - nx, y - ny)
-        visiting = self._visiting[robots] != NO_VISIT
-        # The per-robot rules (_event) change something only on leaving the visited place's disc, on a handover
-        # to the next place or on crossing it; the same conditions here, vectorised, find the first such step.
-        sp = speeds[:, robots]
-        tol = self.tolerance
-        at_rest = np.logical_or.accumulate(visiting & (sp < self.rest_speed), axis=0)
-        rest_seen = at_rest | ~np.isnan(self._rest0[robots])
-        # once it has rested in the disc (before this step), a robot leaves it only LEAVE_MARGIN beyond it
-        rested_before = np.vstack([np.zeros((1, len(robots)), dtype=bool), at_rest[:-1]]) | ~np.isnan(
-            self._rest0[robots])
-        leave = tol + np.where(rested_before, LEAVE_MARGIN, 0.0)
-        here = np.where(visiting & (dv <= leave), dv, np.inf)
-        at_stop = visiting & self._visit_stop[robots]
-        passing = ~at_stop | (rest_seen & (sp >= self.rest_speed))
-        short = (sp < self.rest_speed) & self._next_stop[robots] & ~at_stop
-        handover = (dn <= tol) & (((dn < here) & passing) | short)
-        past = (x - nx) * (nx - self._prev_xy[robots, 0]) + (y - ny) * (ny - self._prev_xy[robots, 1]) >= 0.0
-        crossing = (dn <= self.radius) & past & passing
-        event = (visiting & (dv > leave)) | ((dn <= self._next_reach[robots]) & (handover | crossing))
+        observe every robot up to its first event (sim.arrivals_kernel.scan, the array rules below robot by
+        robot), run that event, then the rest of its block again."""
+        first = scan(times, xy, speeds, robots, self._visiting, self._goal, self._visit_xy, self._next_xy,
+                     self._prev_xy, self._visit_stop, self._next_stop, self._next_reach, self._best_d,
+                     self._best_t, self._rest0, self._rest1, self.tolerance, self.radius, self.rest_speed,
+                     LEAVE_MARGIN, NO_VISIT)
         k = len(times)
-        first = np.where(event.any(axis=0), np.argmax(event, axis=0), k)
-        rows = np.arange(k)[:, None]
-        observe = (rows < first) & visiting
-        # Parked at the goal (came to rest there): only a push off it matters, no more observing.
-        at_goal = self._at_goal()[robots]
-        parked = at_goal & ~np.isnan(self._rest0[robots])
-        observe[:, parked] = False
-        settling = observe & (at_goal & ~parked) & (sp < self.rest_speed)
-        settled = settling.any(axis=0)
-        observe &= ~(settled & (rows > np.argmax(settling, axis=0)))  # up to the step it came to rest
-        self._observe_block(robots, times, np.where(observe, dv, np.inf), observe & (sp < self.rest_speed))
         for c in np.flatnonzero(first < k):
             i, j = int(robots[c]), int(first[c])
             self._event(i, float(times[j]), float(xy[j, i, 0]), float(xy[j, i, 1]), float(speeds[j, i]))
             self._refresh(i)
             if j + 1 < k:
                 self._block(times[j + 1:], xy[j + 1:], speeds[j + 1:], np.array([i]))
-
-    def _observe_block(self, robots: np.ndarray, times: np.ndarray, dist: np.ndarray, rest: np.ndarray) -> None:
-        """:meth:`_observe` over a block: dist (k, m) [m] to the visited place (inf where not observed), rest
-        (k, m) where observed at rest; the first strict closest approach, the first and last rest."""
-        best = np.argmin(dist, axis=0)
-        d = dist[best, np.arange(len(robots))]
-        better = d < self._best_d[robots]
-        self._best_d[robots[better]] = d[better]
-        self._best_t[robots[better]] = times[best[better]]
-        rested = rest.any(axis=0)
-        first = times[np.argmax(rest, axis=0)]
-        last = times[len(times) - 1 - np.argmax(rest[::-1], axis=0)]
-        r = robots[rested]
-        self._rest0[r] = np.where(np.isnan(self._rest0[r]), first[rested], self._rest0[r])
-        self._rest1[r] = last[rested]
 
     def all_reached_goal(self) -> bool:
         """Every robot has come to rest at its goal (the visit may still be open)."""
