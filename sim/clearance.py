@@ -15,6 +15,16 @@ from __future__ import annotations
 import numpy as np
 import shapely
 
+from sim.monitor_kernel import box_distances
+
+#: Slack [m] over float rounding when a part of the obstacles is ruled out by its bounding box (a part whose box
+#: is this close to the best exact distance found is measured too).
+BOX_SLACK = 1e-9
+#: Obstacles are measured part by part when their parts fill at least this share of their bounding boxes
+#: (racks, crates); below it (a map's walls as one ring, long L-shapes) most boxes overlap most points and the
+#: whole union is measured at once, which is then cheaper.
+BOX_FILL = 0.7
+
 
 def wall_gaps(xy: np.ndarray, bounds: tuple[float, float, float, float], radius: float) -> np.ndarray:
     """Gap [m] from each footprint to the nearest wall of bounds (xmin, ymin, xmax, ymax) [m].
@@ -38,6 +48,45 @@ def obstacle_gaps(xy: np.ndarray, obstacles, radius: float) -> np.ndarray:
     flat = xy.reshape(-1, 2)
     gaps = shapely.distance(shapely.points(flat), obstacles) - radius
     return np.asarray(gaps, dtype=float).reshape(xy.shape[:-1])
+
+
+class Obstacles:
+    """The obstacles' union as its parts, for gaps equal to :func:`obstacle_gaps` to the bit at a fraction of
+    the cost: a point's distance to a union of polygons is the smallest of its distances to the parts (GEOS
+    measures the same segments either way), and a part whose bounding box lies farther than a distance already
+    found cannot be nearer. So each point is measured against the part with the nearest box, then against the
+    few parts whose boxes are nearer than that distance (instead of every segment of the union). Parts that fill
+    less than BOX_FILL of their boxes are not worth it: then the union is measured as obstacle_gaps does.
+
+    >>> from shapely.geometry import box
+    >>> field = Obstacles(shapely.union_all([box(3, -1, 4, 1), box(-5, 0, -4, 1)]))
+    >>> field.gaps(np.array([[0.0, 0.0], [3.0, 4.0], [3.5, 0.0]]), 0.5).tolist()
+    [2.5, 2.5, -0.5]
+    """
+
+    def __init__(self, union):
+        self.union = union
+        self.parts = shapely.get_parts(union)
+        self.boxes = np.asarray(shapely.bounds(self.parts), dtype=float).reshape(-1, 4)
+        box_area = float(((self.boxes[:, 2] - self.boxes[:, 0]) * (self.boxes[:, 3] - self.boxes[:, 1])).sum())
+        self.by_parts = float(shapely.area(self.parts).sum()) >= BOX_FILL * box_area
+        """Whether gaps are measured part by part (else against the whole union)."""
+
+    def gaps(self, xy: np.ndarray, radius: float) -> np.ndarray:
+        """Gap [m] from each footprint at xy (..., 2) [m] to the obstacles: obstacle_gaps(xy, union, radius)."""
+        xy = np.asarray(xy, dtype=float)
+        if not self.by_parts:
+            return obstacle_gaps(xy, self.union, radius)
+        flat = np.ascontiguousarray(xy.reshape(-1, 2))
+        points = shapely.points(flat)
+        lower, nearest = box_distances(flat, self.boxes)
+        best = shapely.distance(points, self.parts[nearest])
+        rows, cols = np.nonzero(lower < best[:, None] + BOX_SLACK)
+        other = cols != nearest[rows]
+        rows, cols = rows[other], cols[other]
+        if len(rows):
+            np.minimum.at(best, rows, shapely.distance(points[rows], self.parts[cols]))
+        return (np.asarray(best, dtype=float) - radius).reshape(xy.shape[:-1])
 
 
 def centre_distances(xy: np.ndarray) -> np.ndarray:

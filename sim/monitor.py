@@ -21,8 +21,9 @@ The monitor measures independently of the controller (it never asks the controll
   minus how far each robot has moved since (gaps are 1-Lipschitz in the positions), tried first fleet-wide
   (the smallest gaps minus the largest possible move: a few numpy calls settle most steps).
 * **Blocks**: the positions after each step are buffered, and the clearance, the contacts read and the
-  arrivals are evaluated ``block_steps`` steps at a time (one vectorised pass instead of one per step;
-  :meth:`Monitor.flush` evaluates what is buffered on demand). Every step is still evaluated, in order.
+  arrivals are evaluated ``block_steps`` steps at a time (one pass instead of one per step, the bounds and
+  the gate as compiled loops in sim.monitor_kernel; :meth:`Monitor.flush` evaluates what is buffered on
+  demand). Every step is still evaluated, in order.
 * **Arrivals**: every step's measured positions and speeds also go to :class:`sim.arrivals.Arrivals`,
   which times the visits to every path vertex.
 """
@@ -38,8 +39,9 @@ import pybullet as p
 import shapely
 
 from sim.arrivals import Arrivals
-from sim.clearance import centre_distances, obstacle_gaps, robot_gaps, robot_gaps_of, wall_gaps
+from sim.clearance import Obstacles, centre_distances, robot_gaps
 from sim.config import PhysicsConfig
+from sim.monitor_kernel import block_gaps, could_touch, nearest_robot_gaps, obstacle_bounds, step_lengths
 
 #: Physics steps the monitor buffers and evaluates together (the contact gate still runs after every step).
 BLOCK_STEPS = 16
@@ -93,9 +95,9 @@ class Monitor:
         self.scene = scene
         self.ground = scene.ground
         self.radius = world.robot.radius
-        self.bounds = world.bounds
+        self.bounds = tuple(float(v) for v in world.bounds)  # one compiled signature (sim.monitor_kernel)
         polygons = world.obstacle_polygons()
-        self.obstacles = shapely.union_all(polygons) if polygons else None
+        self.obstacles = Obstacles(shapely.union_all(polygons)) if polygons else None
         n = len(plans)
         self.arrivals = Arrivals(plans, tolerance=config.vertex_tolerance, radius=self.radius)
         self.min_obstacle_gap = np.full(n, np.inf)
@@ -106,6 +108,9 @@ class Monitor:
         self.touching: set[tuple[int, int]] = set()
         self.contact_reads = 0
         """Physics steps on which PyBullet's contact list was read (the others could not have a contact)."""
+        self.pre_test = True
+        """Whether the contact gate tries its fleet-wide pre-test before the per-robot bound (off: the bound alone
+        decides, on the very same steps; tests compare both)."""
         # The block buffered since the last evaluation: times [s], positions [m], contacts read after each step.
         self._t = np.zeros(block_steps)
         self._xyz = np.zeros((block_steps, n, 3))
@@ -120,6 +125,7 @@ class Monitor:
         # Where each robot's obstacle gap was last computed exactly, and that gap [m].
         self._exact_xy = np.zeros((n, 2))
         self._exact_gap = np.full(n, -np.inf)
+        self._no_exemption = np.zeros(n, dtype=bool)
 
     def step(self, t: float, positions: Sequence[Sequence[float]]) -> None:
         """Take the state after the physics step that ended at time t [s]: positions, one (x, y, z) [m] per robot.
@@ -132,31 +138,13 @@ class Monitor:
         flat[:] = np.fromiter(chain.from_iterable(positions), float, len(flat))  # ~2x faster than from tuples
         self._rows = j + 1
         margin = self.config.contact_check_margin
-        if margin < 0 or self._last is None or self._could_touch(self._xyz[j, :, :2], margin):
+        if margin < 0 or self._last is None or could_touch(self._xyz[j], self._last, self._last_gap,
+                                                           self._last_robot_gap, *self._floor, margin, SQRT2_UP,
+                                                           GATE_SLACK, self.pre_test):
             self.contact_reads += 1
             self._read[j] = self._contact_points()
         if self._rows == len(self._t) or self._last is None:  # the first step alone: the gate's reference
             self.flush()
-
-    def _could_touch(self, xy: np.ndarray, margin: float) -> bool:
-        """Whether the lower bound of :meth:`_nearest` is within margin [m] at positions xy.
-
-        First a fleet-wide pre-test, a few numpy calls: with every move at most ``far`` (SQRT2_UP times the
-        largest move along an axis) and every gap at least the fleet's smallest, every robot's bound is at
-        least ``min(gap, robot_gap - far) - far``. Only when that is not clear of margin is the per-robot bound
-        taken (the decision is the same, as the pre-test is below it).
-        """
-        moved = xy - self._last
-        far = SQRT2_UP * max(float(moved.max()), -float(moved.min()))
-        gap, robot_gap = self._floor
-        if min(gap, robot_gap - far) - far > margin + GATE_SLACK:
-            return False
-        return self._nearest(xy) <= margin
-
-    def _nearest(self, xy: np.ndarray) -> float:
-        """A lower bound [m] on the smallest gap at positions xy: the last evaluated gaps minus the moves since."""
-        moved = np.hypot(*(xy - self._last).T)
-        return float((np.minimum(self._last_gap, self._last_robot_gap - moved.max()) - moved).min())
 
     def _contact_points(self) -> list[tuple]:
         """The contacts PyBullet reports now that involve a robot and are not with the ground, robot first:
@@ -180,22 +168,21 @@ class Monitor:
         if not k:
             return
         xy = self._xyz[:k, :, :2]
-        last = xy[0] if self._last is None else self._last
-        steps = np.hypot(*np.moveaxis(np.diff(xy, axis=0, prepend=last[None]), -1, 0))  # (k, n) [m]
+        n = xy.shape[1]
+        steps = step_lengths(xy, xy[0] if self._last is None else self._last)  # (k, n) [m]
         self.distance += steps.sum(axis=0)
-        gap = wall_gaps(xy, self.bounds, self.radius)
-        if self.obstacles is not None:
-            gap = np.minimum(gap, self._obstacle_gaps(xy))
-        np.minimum(self.min_obstacle_gap, gap.min(axis=0), out=self.min_obstacle_gap)
+        obstacle = self._obstacle_gaps(xy) if self.obstacles is not None else None
+        gap = block_gaps(xy, self.bounds, self.radius, obstacle, self.min_obstacle_gap)
         distances = None
-        robot_gap = np.full(gap.shape, np.inf)
-        if xy.shape[1] > 1 and (self._last is None or self._exempt_pairs):  # every pair's distance is read
+        if n > 1 and (self._last is None or self._exempt_pairs):  # every pair's distance is read
             distances = centre_distances(xy)
             robot_gap = robot_gaps(distances, self.radius)
-        elif xy.shape[1] > 1:
-            robot_gap = self._robot_gaps(xy)
-        if xy.shape[1] > 1:
             np.minimum(self.min_robot_gap, robot_gap.min(axis=0), out=self.min_robot_gap)
+        elif n > 1:
+            robot_gap = nearest_robot_gaps(xy, self._last, self._last_robot_gap, self.min_robot_gap, self.radius,
+                                           ROBOT_GAP_SLACK)
+        else:
+            robot_gap = np.full(gap.shape, np.inf)
         self._contact_events(gap, distances)
         self.arrivals.steps(self._t[:k], xy, steps / self.config.dt)
         self._last = xy[-1].copy()
@@ -204,32 +191,13 @@ class Monitor:
         self._rows = 0
         self._read = {}
 
-    def _robot_gaps(self, xy: np.ndarray) -> np.ndarray:
-        """(k, n) gaps [m] to the nearest robot over a block: exact at the block's last step (the gate's
-        reference) and wherever the lower bound could come within ROBOT_GAP_SLACK of a robot's minimum; inf
-        elsewhere (those steps cannot set a minimum). The bound: a robot's gap at the last evaluated step minus
-        its move since and the largest move of any robot since (a pair's gap is 1-Lipschitz in both positions).
-        """
-        moved = np.hypot(*np.moveaxis(xy - self._last, -1, 0))  # (k, n) [m]
-        bound = self._last_robot_gap - moved - moved.max(axis=1, keepdims=True)
-        need = bound < self.min_robot_gap + ROBOT_GAP_SLACK
-        need[-1] = True
-        steps, robots = np.nonzero(need)
-        gap = np.full(bound.shape, np.inf)
-        gap[steps, robots] = robot_gaps_of(xy, steps, robots, self.radius)
-        return gap
-
     def _obstacle_gaps(self, xy: np.ndarray) -> np.ndarray:
         """(k, n) gaps [m] to the obstacles over a block: exact (shapely) for every step where the lower bound
         could set a robot's new minimum or end an exemption, and at the block's last step; the bound elsewhere."""
-        bound = self._exact_gap - np.hypot(*np.moveaxis(xy - self._exact_xy, -1, 0))
-        need = bound < self.min_obstacle_gap
-        if self._exempt_obstacle is None:
-            need[:] = True
-        else:
-            need |= self._exempt_obstacle
-        need[-1] = True
-        bound[need] = obstacle_gaps(xy[need], self.obstacles, self.radius)
+        bound, need = obstacle_bounds(xy, self._exact_xy, self._exact_gap, self.min_obstacle_gap,
+                                      self._no_exemption if self._exempt_obstacle is None else self._exempt_obstacle,
+                                      self._exempt_obstacle is None)
+        bound[need] = self.obstacles.gaps(xy[need], self.radius)
         self._exact_xy, self._exact_gap = xy[-1].copy(), bound[-1].copy()
         return bound
 

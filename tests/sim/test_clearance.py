@@ -10,9 +10,10 @@ from shapely.geometry import Point, box
 
 from planner.plan import RobotPlan
 from planner.world import world_from_dict
-from sim.clearance import centre_distances, obstacle_gaps, robot_gaps, robot_gaps_of, wall_gaps
+from sim.clearance import Obstacles, centre_distances, obstacle_gaps, robot_gaps, robot_gaps_of, wall_gaps
 from sim.config import PhysicsConfig
 from sim.monitor import Monitor
+from sim.monitor_kernel import box_distances
 from sim.scene import build_scene
 
 BOUNDS = (0.0, 0.0, 10.0, 6.0)
@@ -39,6 +40,26 @@ def test_gaps_of_a_block_equal_shapely_point_by_point():
             assert wall[j, i] == pytest.approx(here.distance(walls) - RADIUS, abs=1e-12)
             others = [here.distance(Point(xy[j, m])) for m in range(5) if m != i]
             assert robot[j, i] == pytest.approx(min(others) - 2 * RADIUS, abs=1e-12)
+
+
+@pytest.mark.parametrize("by_parts", [True, False])
+def test_gaps_part_by_part_equal_the_unions_to_the_bit(by_parts):
+    """Obstacles.gaps (nearest box's part, then the parts whose boxes are nearer) equals obstacle_gaps on the
+    union exactly, inside, outside and on the boundaries; measuring only the nearest box's part does not (the
+    L's box is nearest to points in its notch, whose nearest obstacle is the L's arm or the box)."""
+    rng = np.random.default_rng(9)
+    shapes = [shapely.Polygon(q) for q in OBSTACLES] + [box(4.5, 1.0, 5.0, 5.0), box(5.0, 2.0, 5.2, 2.2)]
+    union = shapely.union_all(shapes)
+    corners = shapely.get_coordinates(union)
+    xy = np.concatenate([rng.uniform([0, 0], [10, 6], (3000, 2)), corners,
+                         corners[rng.integers(0, len(corners), 3000)] + rng.normal(0, 0.02, (3000, 2))])
+    field = Obstacles(union)
+    assert field.by_parts and len(field.parts) == 3  # the touching boxes merge into one part
+    field.by_parts = by_parts
+    assert field.gaps(xy.reshape(-1, 3, 2), RADIUS).tolist() == obstacle_gaps(xy.reshape(-1, 3, 2), union,
+                                                                               RADIUS).tolist()
+    nearest_box_only = shapely.distance(shapely.points(xy), field.parts[box_distances(xy, field.boxes)[1]])
+    assert (nearest_box_only - RADIUS > obstacle_gaps(xy, union, RADIUS)).any()
 
 
 def test_robot_gaps_of_some_entries_equal_the_whole_table_to_the_bit():
@@ -94,7 +115,7 @@ def test_blocks_give_the_step_by_step_minimum_exactly(block):
         [a.vertex_times_s for a in monitors[1].arrivals.finish()]
 
 
-def test_the_gates_pre_test_reads_contacts_on_exactly_the_steps_the_bound_does(monkeypatch):
+def test_the_gates_pre_test_reads_contacts_on_exactly_the_steps_the_bound_does():
     """The fleet-wide pre-test only ever skips steps the per-robot lower bound skips: a monitor with it and
     one without read PyBullet's contacts on the very same steps (and some steps are read, some skipped)."""
     world = world_from_dict({"name": "c", "bounds": list(BOUNDS), "robot": {"radius": RADIUS},
@@ -110,9 +131,8 @@ def test_the_gates_pre_test_reads_contacts_on_exactly_the_steps_the_bound_does(m
     try:
         scene = build_scene(world, PhysicsConfig(), client=client)
         for name in read:
-            if name == "bound alone":
-                monkeypatch.setattr(Monitor, "_could_touch", lambda self, q, margin: self._nearest(q) <= margin)
             monitor = Monitor(world, plans, [-1, -2, -3, -4], scene, PhysicsConfig())
+            monitor.pre_test = name == "pre-test"
             for j in range(len(xy)):
                 before = monitor.contact_reads
                 monitor.step((j + 1) / 240, [(x, y, 0.1) for x, y in xy[j]])

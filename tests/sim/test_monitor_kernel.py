@@ -1,0 +1,190 @@
+"""The monitor's compiled gate and block bounds against the numpy expressions they replaced, to the bit, and
+negative controls: a bound weakened by a few millimetres misses a clearance minimum or a contact read."""
+
+from __future__ import annotations
+
+import numpy as np
+import pybullet as p
+import pytest
+import shapely
+
+import sim.monitor as monitor_module
+from planner.plan import RobotPlan
+from planner.world import world_from_dict
+from sim.clearance import centre_distances, obstacle_gaps, robot_gaps, robot_gaps_of, wall_gaps
+from sim.config import PhysicsConfig
+from sim.monitor import GATE_SLACK, ROBOT_GAP_SLACK, SQRT2_UP, Monitor
+from sim.monitor_kernel import block_gaps, could_touch, nearest_robot_gaps, obstacle_bounds, step_lengths
+from sim.scene import build_scene
+
+BOUNDS = (0.0, 0.0, 10.0, 6.0)
+RADIUS = 0.3
+OBSTACLES = [[[2, 1], [4, 1], [4, 2], [2, 2]], [[6, 3], [8, 3], [8, 5], [7, 5], [7, 4], [6, 4]]]  # a box and an L
+
+
+def block(rng, k, n, step=0.004):
+    """A (k, n, 2) random walk [m] and the positions (n, 2) it starts from, inside a (k, n, 3) buffer."""
+    start = rng.uniform([0.5, 0.5], [9.5, 5.5], (n, 2))
+    xy = start + np.cumsum(rng.uniform(-step, step, (k, n, 2)), axis=0)
+    xyz = np.zeros((k, n, 3))
+    xyz[..., :2] = xy
+    return xyz, start
+
+
+# -- the numpy expressions the kernels replaced (sim.monitor before them), verbatim ---------------------------
+
+def reference_could_touch(xy, last, last_gap, last_robot_gap, floor, margin):
+    moved = xy - last
+    far = SQRT2_UP * max(float(moved.max()), -float(moved.min()))
+    gap, robot_gap = floor
+    if min(gap, robot_gap - far) - far > margin + GATE_SLACK:
+        return False
+    moved = np.hypot(*(xy - last).T)
+    return float((np.minimum(last_gap, last_robot_gap - moved.max()) - moved).min()) <= margin
+
+
+def reference_robot_gaps(xy, last, last_robot_gap, min_robot_gap):
+    moved = np.hypot(*np.moveaxis(xy - last, -1, 0))
+    bound = last_robot_gap - moved - moved.max(axis=1, keepdims=True)
+    need = bound < min_robot_gap + ROBOT_GAP_SLACK
+    need[-1] = True
+    steps, robots = np.nonzero(need)
+    gap = np.full(bound.shape, np.inf)
+    gap[steps, robots] = robot_gaps_of(xy, steps, robots, RADIUS)
+    return gap
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_the_kernels_equal_the_array_expressions_to_the_bit(seed):
+    rng = np.random.default_rng(seed)
+    k, n = 16, 1 + seed * 3
+    xyz, last = block(rng, k, n)
+    xy = xyz[..., :2]
+    union = shapely.union_all([shapely.Polygon(q) for q in OBSTACLES])
+    # how far each robot moved in each step
+    want = np.hypot(*np.moveaxis(np.diff(xy, axis=0, prepend=last[None]), -1, 0))
+    assert step_lengths(xy, last).tolist() == want.tolist()
+    # the obstacle bound and where the exact gap is needed
+    exact_xy = last + rng.uniform(-0.01, 0.01, last.shape)
+    exact_gap = obstacle_gaps(exact_xy, union, RADIUS)
+    min_gap = exact_gap + rng.uniform(-0.02, 0.01, n)
+    exempt = rng.random(n) < 0.2
+    bound, need = obstacle_bounds(xy, exact_xy, exact_gap, min_gap, exempt, False)
+    want_bound = exact_gap - np.hypot(*np.moveaxis(xy - exact_xy, -1, 0))
+    want_need = (want_bound < min_gap) | exempt
+    want_need[-1] = True
+    assert bound.tolist() == want_bound.tolist() and need.tolist() == want_need.tolist()
+    assert obstacle_bounds(xy, exact_xy, exact_gap, min_gap, exempt, True)[1].all()
+    # the gaps to walls and obstacles, and the minima
+    obstacle = obstacle_gaps(xy, union, RADIUS)
+    lowest = np.full(n, 0.4)
+    gap = block_gaps(xy, BOUNDS, RADIUS, obstacle, lowest)
+    want_gap = np.minimum(wall_gaps(xy, BOUNDS, RADIUS), obstacle)
+    assert gap.tolist() == want_gap.tolist()
+    assert lowest.tolist() == np.minimum(0.4, want_gap.min(axis=0)).tolist()
+    assert block_gaps(xy, BOUNDS, RADIUS, None, np.full(n, np.inf)).tolist() == wall_gaps(xy, BOUNDS, RADIUS).tolist()
+    # the nearest-robot gaps where the bound needs them
+    last_robot_gap = robot_gaps(centre_distances(last), RADIUS)
+    min_robot = last_robot_gap + rng.uniform(-0.01, 0.002, n)
+    lowered = min_robot.copy()
+    got = nearest_robot_gaps(xy, last, last_robot_gap, lowered, RADIUS, ROBOT_GAP_SLACK)
+    want_robot = reference_robot_gaps(xy, last, last_robot_gap, min_robot)
+    assert got.tolist() == want_robot.tolist()
+    assert lowered.tolist() == np.minimum(min_robot, want_robot.min(axis=0)).tolist()
+    # the contact gate, with and without its pre-test, at every step of the block and several margins
+    last_gap = np.minimum(obstacle_gaps(last, union, RADIUS), wall_gaps(last, BOUNDS, RADIUS))
+    floor = (float(last_gap.min()), float(last_robot_gap.min()))
+    for margin in (0.0, 0.02, 0.1, 0.5):
+        for j in range(k):
+            want_touch = reference_could_touch(xy[j], last, last_gap, last_robot_gap, floor, margin)
+            for pre in (True, False):
+                assert could_touch(xyz[j], last, last_gap, last_robot_gap, *floor, margin, SQRT2_UP, GATE_SLACK,
+                                   pre) == want_touch
+
+
+def fleet_world(n):
+    return world_from_dict({"name": "c", "bounds": list(BOUNDS), "robot": {"radius": RADIUS},
+                            "robots": [{"id": f"r{i}", "start": [1 + i, 0.5], "goal": [1 + i, 5.5]} for i in range(n)],
+                            "obstacles": [{"id": f"o{k}", "polygon": q} for k, q in enumerate(OBSTACLES)]})
+
+
+def run_monitor(world, xy):
+    """A monitor fed the walk xy (steps, n, 2) [m]: it after the last flush, and the steps it read contacts on."""
+    plans = [RobotPlan(r.id, (r.start, r.goal), (0.0, 10.0), 0.0) for r in world.robots]
+    client = p.connect(p.DIRECT)
+    try:
+        scene = build_scene(world, PhysicsConfig(), client=client)
+        monitor = Monitor(world, plans, [-1 - i for i in range(len(plans))], scene, PhysicsConfig())
+        read = []
+        for j in range(len(xy)):
+            before = monitor.contact_reads
+            monitor.step((j + 1) / 240, [(x, y, 0.1) for x, y in xy[j]])
+            if monitor.contact_reads > before:
+                read.append(j)
+        monitor.flush()
+    finally:
+        p.disconnect(client)
+    return monitor, read
+
+
+def there_and_back(rng, start, target, steps=393):
+    """To target and back: the closest approach at step steps - 1, in the middle of a 16-step block (the
+    block's last step is always exact, so a minimum there would be found whatever the bound)."""
+    xy = walk_towards(rng, np.array(start, dtype=float), np.array(target, dtype=float), steps)
+    return np.concatenate([xy, xy[-2::-1]])
+
+
+def walk_towards(rng, start, target, steps):
+    """Robots walking from start (n, 2) straight to target (n, 2) [m] in steps, with a little noise."""
+    f = np.linspace(0.0, 1.0, steps)[:, None, None]
+    return start + f * (target - start) + rng.uniform(-0.0005, 0.0005, (steps, len(start), 2))
+
+
+def test_a_weakened_obstacle_bound_misses_the_clearance_minimum(monkeypatch):
+    """Negative control: the bound raised by 5 mm (a wrong Lipschitz step) claims steps cannot set a minimum
+    that do, and the minimum is missed; the true bound finds it exactly."""
+    rng = np.random.default_rng(2)
+    xy = there_and_back(rng, [[3.0, 0.5], [5.0, 3.0]], [[3.0, 0.68], [5.0, 3.0]])  # to 2 cm of the box and back
+    world = fleet_world(2)
+    union = shapely.union_all([shapely.Polygon(q) for q in OBSTACLES])
+    expected = np.minimum(obstacle_gaps(xy, union, RADIUS), wall_gaps(xy, BOUNDS, RADIUS)).min(axis=0)
+    assert run_monitor(world, xy)[0].min_obstacle_gap.tolist() == expected.tolist()
+    real = obstacle_bounds
+
+    def weakened(xy, exact_xy, exact_gap, min_gap, exempt, every):
+        bound, need = real(xy, exact_xy, exact_gap, min_gap, exempt, every)
+        bound = bound + 0.005
+        need = need & ((bound < min_gap) | exempt | every)
+        need[-1] = True
+        return bound, need
+
+    monkeypatch.setattr(monitor_module, "obstacle_bounds", weakened)
+    assert run_monitor(world, xy)[0].min_obstacle_gap[0] > expected[0]
+
+
+def test_a_weakened_robot_gap_bound_misses_the_robot_minimum(monkeypatch):
+    """Negative control: a slack of -5 cm (the bound trusted 5 cm beyond what it proves) misses the two robots'
+    closest approach."""
+    rng = np.random.default_rng(4)
+    xy = there_and_back(rng, [[5.0, 3.0], [6.5, 3.0]], [[5.0, 3.0], [5.65, 3.0]])
+    world = fleet_world(2)
+    expected = robot_gaps(centre_distances(xy), RADIUS).min(axis=0)
+    assert run_monitor(world, xy)[0].min_robot_gap.tolist() == expected.tolist()
+    monkeypatch.setattr(monitor_module, "ROBOT_GAP_SLACK", -0.05)
+    assert run_monitor(world, xy)[0].min_robot_gap[0] > expected[0]
+
+
+def test_a_weakened_contact_gate_skips_steps_where_bodies_are_within_the_margin(monkeypatch):
+    """Negative control: the gate's margin taken 1 cm smaller than the check margin skips steps on which a
+    robot is within contact_check_margin of the box (where a contact may exist and must be read)."""
+    rng = np.random.default_rng(6)
+    xy = walk_towards(rng, np.array([[3.0, 0.4], [5.0, 3.0]]), np.array([[3.0, 0.7], [5.0, 3.0]]), 300)
+    world = fleet_world(2)
+    union = shapely.union_all([shapely.Polygon(q) for q in OBSTACLES])
+    gaps = np.minimum(obstacle_gaps(xy, union, RADIUS), wall_gaps(xy, BOUNDS, RADIUS)).min(axis=1)
+    within = set(np.flatnonzero(gaps <= PhysicsConfig().contact_check_margin).tolist())
+    assert len(within) > 10
+    assert within <= set(run_monitor(world, xy)[1])
+    real = could_touch
+    monkeypatch.setattr(monitor_module, "could_touch", lambda *a: real(*a[:6], a[6] - 0.01, *a[7:]))
+    assert not within <= set(run_monitor(world, xy)[1])
