@@ -354,17 +354,24 @@ class ExecutionGate:
         limits = [self.hold_time(i) for i in range(len(self.clock))]
         holds: list[float | None] = []
         self.time += dt
+        free = math.isinf(self.max_acceleration)
         for i, limit in enumerate(limits):
             old = self.clock[i]
-            rate = self._rate(i, old, limit, dt)
-            # never behind where the robot is: the ideal robot sets the pace, not a bound on a robot that did better
-            # (its speed is left as it was: a robot's centimetre past a hold point is no speed to restart with)
-            new = max(old, min(old + dt, limit, max(old + rate * dt, self.schedules[i].time_at(self.progress[i]))))
-            if new >= limit and not self.schedules[i].at_rest(limit):
-                self._speed[i] = 0.0  # stopped at a hold point mid-drive: the ideal robot starts again from rest
             held = 0.0  # the part of dt the clock stood at the hold point
-            if new >= limit:
-                held = dt - (new - old) / rate if rate > 0 else dt
+            if limit == math.inf and (free or self._speed[i] == math.inf):
+                # nothing to wait for and on the plan: _rate is 1 and leaves the speed at inf, so the clock below
+                # is old + dt (no hold point to reach), computed without the schedule look-ups
+                new = old + dt
+            else:
+                rate = self._rate(i, old, limit, dt)
+                # never behind where the robot is: the ideal robot sets the pace, not a bound on a robot that did
+                # better (its speed is left as it was: a robot's centimetre past a hold point is no speed to
+                # restart with)
+                new = max(old, min(old + dt, limit, max(old + rate * dt, self.schedules[i].time_at(self.progress[i]))))
+                if new >= limit and not self.schedules[i].at_rest(limit):
+                    self._speed[i] = 0.0  # stopped at a hold point mid-drive: the ideal robot starts again from rest
+                if new >= limit:
+                    held = dt - (new - old) / rate if rate > 0 else dt
             lost = dt - (new - old)
             if lost > TIME_EPS:
                 before = self.time - dt - old
