@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 import shapely
 
-from sim.monitor_kernel import box_distances
+from sim.monitor_kernel import box_candidates, box_distances
 
 #: Slack [m] over float rounding when a part of the obstacles is ruled out by its bounding box (a part whose box
 #: is this close to the best exact distance found is measured too).
@@ -81,9 +81,7 @@ class Obstacles:
         points = shapely.points(flat)
         lower, nearest = box_distances(flat, self.boxes)
         best = shapely.distance(points, self.parts[nearest])
-        rows, cols = np.nonzero(lower < best[:, None] + BOX_SLACK)
-        other = cols != nearest[rows]
-        rows, cols = rows[other], cols[other]
+        rows, cols = box_candidates(lower, nearest, best, BOX_SLACK)
         if len(rows):
             np.minimum.at(best, rows, shapely.distance(points[rows], self.parts[cols]))
         return (np.asarray(best, dtype=float) - radius).reshape(xy.shape[:-1])

@@ -142,3 +142,23 @@ def box_distances(xy, boxes):
             if d < best:
                 best, nearest[q] = d, b
     return out, nearest
+
+
+@njit(cache=True)
+def box_candidates(lower, nearest, best, slack):
+    """The (point, box) pairs of lower (N, m) [m] nearer than best[point] + slack [m], other than the point's
+    nearest box: the parts still to measure, as row and column indices."""
+    count = 0
+    for q in range(lower.shape[0]):
+        for b in range(lower.shape[1]):
+            if lower[q, b] < best[q] + slack and b != nearest[q]:
+                count += 1
+    rows = np.empty(count, dtype=np.int64)
+    cols = np.empty(count, dtype=np.int64)
+    c = 0
+    for q in range(lower.shape[0]):
+        for b in range(lower.shape[1]):
+            if lower[q, b] < best[q] + slack and b != nearest[q]:
+                rows[c], cols[c] = q, b
+                c += 1
+    return rows, cols
