@@ -5,6 +5,9 @@ wall (the world's bounds), to the obstacles (shapely's distance to their union) 
 distance minus two radii). Positions come as ``(..., n, 2)`` arrays [m]: one step ``(n, 2)`` or a block of
 steps ``(k, n, 2)``; every gap is returned with the same leading shape, ``(..., n)``.
 
+:class:`Obstacles` gives the obstacle gaps of :func:`obstacle_gaps` to the bit, measuring each point against
+the few parts of the union its bounding boxes leave (one concern: the same distance, found cheaper).
+
 Each gap is 1-Lipschitz in the robot's position (a robot that moved d [m] has a gap changed by at most d, and a
 pair's gap by at most the sum of both moves), which is what lets the monitor bound the gaps between exact
 evaluations.

@@ -354,13 +354,10 @@ class ExecutionGate:
         limits = [self.hold_time(i) for i in range(len(self.clock))]
         holds: list[float | None] = []
         self.time += dt
-        free = math.isinf(self.max_acceleration)
         for i, limit in enumerate(limits):
             old = self.clock[i]
             held = 0.0  # the part of dt the clock stood at the hold point
-            if limit == math.inf and (free or self._speed[i] == math.inf):
-                # nothing to wait for and on the plan: _rate is 1 and leaves the speed at inf, so the clock below
-                # is old + dt (no hold point to reach), computed without the schedule look-ups
+            if self._runs_on(i, limit):
                 new = old + dt
             else:
                 rate = self._rate(i, old, limit, dt)
@@ -384,6 +381,13 @@ class ExecutionGate:
             self.holding[i] = held > TIME_EPS
             holds.append(None if math.isinf(limit) else self.schedules[i].arc(limit))
         return holds
+
+    def _runs_on(self, i: int, limit: float) -> bool:
+        """Whether robot i's clock simply runs on by dt: no hold point ahead (limit inf) and on the plan. Then
+        _rate is 1 and leaves the ideal robot's speed at inf, and the clock :meth:`advance` would compute is
+        old + dt (min(old + dt, inf, max(old + dt, anything)), never below old), so the schedule look-ups are
+        skipped."""
+        return limit == math.inf and (math.isinf(self.max_acceleration) or self._speed[i] == math.inf)
 
     def _rate(self, i: int, clock: float, limit: float, dt: float) -> float:
         """How fast [s/s] robot i's clock may run over the next dt [s]: 1 on the plan; below 1 while the ideal

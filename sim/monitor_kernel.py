@@ -1,5 +1,5 @@
 """The monitor's per-step contact gate and per-block gap bounds, compiled with numba (one loop, not ~10 small
-numpy calls each).
+numpy calls each), and the bounding-box distances sim.clearance.Obstacles prunes the obstacles' parts with.
 
 sim.monitor decides after every physics step whether PyBullet's contact list must be read, and evaluates a
 block of steps at a time: how far each robot moved, the lower bounds that say where the exact obstacle gap

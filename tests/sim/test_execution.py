@@ -84,13 +84,13 @@ def test_every_pair_of_robots_whose_plans_come_close_is_ordered(fleets, name):
     assert checked > 100  # the fleets do share space
 
 
-def kinematic_run(plan, graph, faults, *, dt=0.05, max_acceleration=math.inf):
+def kinematic_run(plan, graph, faults, *, dt=0.05, max_acceleration=math.inf, gate_class=ExecutionGate):
     """Robots that track their schedule clock perfectly, except that a stalled robot stops and afterwards
     catches up at twice the plan's pace; the gate (graph, its clocks stopping and
     starting at max_acceleration [m/s^2]) or no gate (None) sets the clocks. Returns the
     positions over time and the gate."""
     n = len(plan.robots)
-    gate = ExecutionGate(plan.robots, graph, max_acceleration=max_acceleration, min_speed=0.05)
+    gate = gate_class(plan.robots, graph, max_acceleration=max_acceleration, min_speed=0.05)
     phys = [0.0] * n  # the plan time each robot has physically reached
     horizon = max(r.arrival_time for r in plan.robots) + sum(f.duration_s for f in faults) + 30.0
     index = {r.id: k for k, r in enumerate(plan.robots)}
@@ -151,6 +151,29 @@ def test_seeded_random_stalls_never_bring_robots_together_under_adg(fleets, max_
         faults = random_stalls(3, [r.id for r in plan.robots], makespan, seed=seed)
         trace, _ = kinematic_run(plan, graph, faults, max_acceleration=max_acceleration)
         assert min_gap(trace) >= distance - GRAZE_TOLERANCE - 0.05, (seed, faults)
+
+
+class EveryClockRated(ExecutionGate):
+    """The gate without its shortcut for free robots: every clock through _rate and the schedule look-ups."""
+
+    def _runs_on(self, i, limit):
+        return False
+
+
+@pytest.mark.parametrize("max_acceleration", [math.inf, 1.0])
+def test_the_shortcut_for_free_robots_gives_the_very_same_clocks(fleets, max_acceleration):
+    plan, _, graph = fleets["random-20"]
+    makespan = max(r.arrival_time for r in plan.robots)
+    faults = random_stalls(3, [r.id for r in plan.robots], makespan, seed=1)
+    _, fast = kinematic_run(plan, graph, faults, max_acceleration=max_acceleration)
+    _, rated = kinematic_run(plan, graph, faults, max_acceleration=max_acceleration, gate_class=EveryClockRated)
+    assert fast.clock == rated.clock and fast.held_s == rated.held_s and fast._history == rated._history
+    assert max(fast.held_s) > 0.0  # somebody was held (clocks that never stop would test little)
+    # negative control: a shortcut that wrongly calls every robot free drives one past a hold point (the run's
+    # invariant fails)
+    wrong = type("AlwaysFree", (ExecutionGate,), {"_runs_on": lambda self, i, limit: True})
+    with pytest.raises(AssertionError):
+        kinematic_run(plan, graph, faults, max_acceleration=max_acceleration, gate_class=wrong)
 
 
 def test_without_faults_adg_holds_nobody_long(fleets):
