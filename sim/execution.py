@@ -356,15 +356,19 @@ class ExecutionGate:
         self.time += dt
         for i, limit in enumerate(limits):
             old = self.clock[i]
-            rate = self._rate(i, old, limit, dt)
-            # never behind where the robot is: the ideal robot sets the pace, not a bound on a robot that did better
-            # (its speed is left as it was: a robot's centimetre past a hold point is no speed to restart with)
-            new = max(old, min(old + dt, limit, max(old + rate * dt, self.schedules[i].time_at(self.progress[i]))))
-            if new >= limit and not self.schedules[i].at_rest(limit):
-                self._speed[i] = 0.0  # stopped at a hold point mid-drive: the ideal robot starts again from rest
             held = 0.0  # the part of dt the clock stood at the hold point
-            if new >= limit:
-                held = dt - (new - old) / rate if rate > 0 else dt
+            if self._runs_on(i, limit):
+                new = old + dt
+            else:
+                rate = self._rate(i, old, limit, dt)
+                # never behind where the robot is: the ideal robot sets the pace, not a bound on a robot that did
+                # better (its speed is left as it was: a robot's centimetre past a hold point is no speed to
+                # restart with)
+                new = max(old, min(old + dt, limit, max(old + rate * dt, self.schedules[i].time_at(self.progress[i]))))
+                if new >= limit and not self.schedules[i].at_rest(limit):
+                    self._speed[i] = 0.0  # stopped at a hold point mid-drive: the ideal robot starts again from rest
+                if new >= limit:
+                    held = dt - (new - old) / rate if rate > 0 else dt
             lost = dt - (new - old)
             if lost > TIME_EPS:
                 before = self.time - dt - old
@@ -377,6 +381,13 @@ class ExecutionGate:
             self.holding[i] = held > TIME_EPS
             holds.append(None if math.isinf(limit) else self.schedules[i].arc(limit))
         return holds
+
+    def _runs_on(self, i: int, limit: float) -> bool:
+        """Whether robot i's clock simply runs on by dt: no hold point ahead (limit inf) and on the plan. Then
+        _rate is 1 and leaves the ideal robot's speed at inf, and the clock :meth:`advance` would compute is
+        old + dt (min(old + dt, inf, max(old + dt, anything)), never below old), so the schedule look-ups are
+        skipped."""
+        return limit == math.inf and (math.isinf(self.max_acceleration) or self._speed[i] == math.inf)
 
     def _rate(self, i: int, clock: float, limit: float, dt: float) -> float:
         """How fast [s/s] robot i's clock may run over the next dt [s]: 1 on the plan; below 1 while the ideal
