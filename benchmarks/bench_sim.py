@@ -1,10 +1,11 @@
 """Benchmark: real-time factor without video for warehouse fleets of 8, 20 and 50 robots, and the render cost per frame.
 
     python benchmarks/bench_sim.py [--sizes 8 20 50] [--seed 1] [--algorithm oca] [--frames 40] [--size WxH]
-                                   [--render-robots 50]
+                                   [--render-robots 50] [--mapf 100]
 
 The fleets are planner.scenarios.warehouse fleets (racks in rows, random starts and goals), planned with
-planner.fleet.plan_fleet (not timed here), then simulated headless. The real-time factor is simulated
+planner.fleet.plan_fleet (not timed here), then simulated headless; --mapf N adds the vendored MAPF warehouse
+with the first N agents of its scenario (bench_fleet.mapf_world, OCA). reached counts the robots at their goals. The real-time factor is simulated
 seconds per wall-clock second of the simulation alone; CPU seconds are shown too, since on a shared
 machine the wall clock also counts other processes. step_s is the wall time inside PyBullet's stepSimulation
 and wall_vs_step the run's wall time over it (1.0: the loop costs nothing beyond the physics). The render cost
@@ -23,10 +24,12 @@ from pathlib import Path
 
 import numpy as np
 import pybullet as p
+from bench_fleet import mapf_world
 from text_tables import format_table
 
 from planner.fleet import plan_fleet
 from planner.scenarios import warehouse
+from planner.world import World
 from sim.config import VIEWS, PhysicsConfig, RenderConfig, SimConfig
 from sim.recorder import Recorder
 from sim.render import VideoRenderer
@@ -38,7 +41,11 @@ from sim.simulation import simulate, start_pose
 
 def fleet_row(n: int, *, seed: int, algorithm: str) -> dict:
     """Plan and simulate one generated warehouse fleet without video."""
-    world = warehouse(n, seed=seed, algorithm=algorithm)
+    return world_row(warehouse(n, seed=seed, algorithm=algorithm))
+
+
+def world_row(world: World) -> dict:
+    """Plan (with the world's planner) and simulate one world's fleet without video; the row's figures."""
     started = time.perf_counter()
     plan = plan_fleet(world)
     planned = time.perf_counter() - started
@@ -46,11 +53,13 @@ def fleet_row(n: int, *, seed: int, algorithm: str) -> dict:
     result = simulate(world, plan)
     cpu = time.process_time() - cpu
     verdict = "pass" if result.passed else "FAIL: " + "; ".join(result.failures[:2])
-    return {"robots": n, "plan_s": planned, "sim_s": result.sim_time_s, "wall_s": result.wall_time_s,
-            "cpu_s": cpu, "rtf": result.real_time_factor, "step_s": result.physics_time_s,
+    return {"world": world.name, "robots": len(world.robots), "plan_s": planned, "sim_s": result.sim_time_s,
+            "wall_s": result.wall_time_s, "cpu_s": cpu, "rtf": result.real_time_factor,
+            "step_s": result.physics_time_s,
             "wall_vs_step": result.wall_time_s / result.physics_time_s if result.physics_time_s > 0 else float("inf"),
             "cpu_rtf": result.sim_time_s / cpu if cpu > 0 else float("inf"),
             "max_dev_s": max((r.max_arrival_deviation_s or 0.0) for r in result.robots),
+            "reached": sum(1 for r in result.robots if r.reached),
             "contacts": result.robot_obstacle_contacts + result.robot_robot_contacts, "verdict": verdict}
 
 
@@ -98,6 +107,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--size", default=f"{defaults.width}x{defaults.height}",
                     help="frame size WxH (default the video's)")
     ap.add_argument("--render-robots", type=int, default=50, help="fleet size of the render cost (default 50)")
+    ap.add_argument("--mapf", type=int, nargs="*", default=[],
+                    help="also the first N agents of the vendored MAPF warehouse scenario (OCA), for each N given")
     args = ap.parse_args(argv)
     try:
         width, height = parse_size(args.size)
@@ -109,6 +120,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     for n in args.sizes:
         rows.append(fleet_row(n, seed=args.seed, algorithm=args.algorithm))
         print(f"simulated {n} robots", file=sys.stderr, flush=True)
+    for n in args.mapf:
+        rows.append(world_row(mapf_world(n)))
+        print(f"simulated {n} MAPF agents", file=sys.stderr, flush=True)
     print(format_table(rows, "Real-time factor without video (rtf: simulated s per wall s; cpu_rtf: per CPU s)"))
     costs = [render_cost(args.render_robots, seed=args.seed, algorithm=args.algorithm, frames=args.frames,
                          config=render) for render in renders]
