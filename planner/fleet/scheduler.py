@@ -335,17 +335,16 @@ class FleetScheduler:
                                     detour_nodes(goals, self.allowed)])
             route = None
             # most clearance first (OCA keeps D_s; an end inside the inflation joins by its planner leg, which is
-            # free at radius + tracking margin unless the end itself is closer); less only where that finds no
-            # route at all, not where it finds none within max_arrival (the local search's bound)
+            # free at radius + tracking margin unless the end itself is closer); less only where that finds nothing
             for roadmap in self._roadmaps_in_order():
                 if id(roadmap) not in planners:
                     planners[id(roadmap)] = SafeIntervalPlanner(roadmap, traffic, self.model, self.settings)
-                planner = planners[id(roadmap)]
-                route = planner.plan(task.start, task.goal, start_heading=task.start_heading, extra=extra,
-                                     legs=self._legs(roadmap, motion), max_wait=self.settings.max_wait,
-                                     max_arrival=max_arrival, max_expansions=max_expansions, weight=weight)
-                if route is not None or planner.bounded:
-                    break  # a route; or one only later than max_arrival: not worth less clearance
+                route = planners[id(roadmap)].plan(task.start, task.goal, start_heading=task.start_heading,
+                                                   extra=extra, legs=self._legs(roadmap, motion),
+                                                   max_wait=self.settings.max_wait, max_arrival=max_arrival,
+                                                   max_expansions=max_expansions, weight=weight)
+                if route is not None:
+                    break
         if route is None:
             return None
         return motion_of_route(route, motion)

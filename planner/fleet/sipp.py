@@ -73,9 +73,6 @@ class SafeIntervalPlanner:
                                    model.max_angular_acceleration], dtype=float)
         self._pieces_seen = -1
         self._pieces: tuple = ()
-        self.bounded = False
-        """Whether the last plan() found no route only because of its max_arrival: a route arriving later
-        exists, or could (a state was pruned by the bound)."""
 
     def plan(self, start: Point2, goal: Point2, *, start_heading: float | None, extra: np.ndarray | None = None,
              legs: Sequence[tuple[Point2, Point2]] = (), max_wait: float = math.inf, max_arrival: float = math.inf,
@@ -89,7 +86,6 @@ class SafeIntervalPlanner:
         max_wait [s]: routes that wait longer in total are pruned; weight w >= 1: the heap orders states by
         arrival + w x heuristic (weighted A*), so the route found arrives at most w times the earliest.
         """
-        self.bounded = False
         rm = self.roadmap.copy()
         ends = np.asarray([start, goal], dtype=float)
         free_ends = rm.cspace.points_free(ends)
@@ -162,24 +158,17 @@ class SafeIntervalPlanner:
         if not start_iv or start_iv[0][0] > 0.0:
             return None
         goal_iv = self.safe_intervals_at(rm.points[dst])
-        if not goal_iv or math.isfinite(goal_iv[-1][1]):
-            return None  # the goal is never clear for good (a committed robot parks too close)
-        if goal_iv[-1][0] > max_arrival + 1e-9:
-            self.bounded = True  # not clear for good in time
-            return None
+        if not goal_iv or math.isfinite(goal_iv[-1][1]) or goal_iv[-1][0] > max_arrival + 1e-9:
+            return None  # the goal is never clear for good (a committed robot parks too close), or not in time
         links = self._links_of(rm, touched)
         h = self._heuristic(rm, dst, links)  # after the checks above: a hopeless search costs no Dijkstra
-        if not math.isfinite(h[src]):
-            return None
-        if h[src] > max_arrival + 1e-9:
-            self.bounded = True
+        if not h[src] <= max_arrival + 1e-9:
             return None
         heading = math.nan if start_heading is None else float(start_heading)
         code, nodes, arrivals, departures, self._store = kernel.search(
             rm.points, *links, h, src, dst, heading, self._traffic(), self.allowed,
             self._motion, self.settings.ramp_pieces, self.settings.turn_in_place, float(max_wait),
             float(max_arrival), int(max_expansions), float(weight), self._store)
-        self.bounded = code == kernel.BOUNDED
         if code != kernel.FOUND:
             return None
         return self._route(rm, nodes.tolist(), arrivals.tolist(), departures.tolist(), start_heading)

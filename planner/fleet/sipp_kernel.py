@@ -30,9 +30,8 @@ import math
 import numpy as np
 from numba import njit
 
-#: Result codes of search: a route; none at all; none within max_arrival (a state was pruned by it); none
-#: within max_expansions.
-FOUND, NO_ROUTE, BOUNDED, EXHAUSTED = 0, 1, 2, 3
+#: Result codes of search.
+FOUND, NO_ROUTE, EXHAUSTED = 0, 1, 2
 
 _STATE, _MOVE = 0, 1
 
@@ -438,8 +437,8 @@ def search(points: np.ndarray, s_ptr: np.ndarray, s_nbr: np.ndarray, o_ptr: np.n
     reached); start_heading [rad] or NaN; traffic: (p0, p1, v, t0, t1, moving, live, x0, y0, cell, nx, ny,
     ptr, items), the pieces and their grid; motion: (max speed, max acceleration, max yaw rate, max yaw
     acceleration); store: window_store(len(s_nbr)), the shared edges' windows, brought up to date here.
-    Returns (FOUND, nodes, arrivals, departures) of the route from src, else (NO_ROUTE, BOUNDED or EXHAUSTED,
-    empty arrays), and the store (grown where it filled up: pass that one on)."""
+    Returns (FOUND, nodes, arrivals, departures) of the route from src, else (NO_ROUTE or EXHAUSTED, empty
+    arrays), and the store (grown where it filled up: pass that one on)."""
     top, accel, rate, yaw_accel = motion[0], motion[1], motion[2], motion[3]
     n = len(points)
     n_static = len(s_nbr)
@@ -506,7 +505,6 @@ def search(points: np.ndarray, s_ptr: np.ndarray, s_nbr: np.ndarray, o_ptr: np.n
     st_dep.append(0.0)
     heap = [(weight * h[src], 0.0, counter, _STATE, 0, 0)]
     expansions = 0
-    bounded = False
     while len(heap) and expansions < max_expansions:
         f_top, arrival, _, kind, idx, k = heapq.heappop(heap)
         if kind == _MOVE:
@@ -573,10 +571,7 @@ def search(points: np.ndarray, s_ptr: np.ndarray, s_nbr: np.ndarray, o_ptr: np.n
                     continue
                 arr = lo_d + duration
                 mv = pd_moved[idx] + (ready - arrival) + duration
-                if arr + h[nbr] > max_arrival + 1e-9:
-                    bounded = True
-                    continue
-                if arr - mv > max_wait + 1e-9:
+                if arr - mv > max_wait + 1e-9 or arr + h[nbr] > max_arrival + 1e-9:
                     continue
                 st_node.append(nbr)
                 st_iv.append(j)
@@ -661,7 +656,6 @@ def search(points: np.ndarray, s_ptr: np.ndarray, s_nbr: np.ndarray, o_ptr: np.n
             ready = arrival + (turn_time(heading, out_head[a0 + m], rate, yaw_accel) if turning else 0.0)
             f[m] = ready + out_cost[a0 + m]
             ok[m] = ready <= end + 1e-9 and f[m] <= max_arrival + 1e-9
-            bounded |= ready <= end + 1e-9 and not ok[m]
             if weight != 1.0:
                 f[m] += (weight - 1.0) * h[out_nbr[a0 + m]]
         rank = np.nonzero(ok)[0]
@@ -682,5 +676,5 @@ def search(points: np.ndarray, s_ptr: np.ndarray, s_nbr: np.ndarray, o_ptr: np.n
             f_pool.append(f[m])
         counter += 1
         heapq.heappush(heap, (f[rank[0]] - 1e-9, arrival, counter, _MOVE, pending, 0))
-    code = EXHAUSTED if expansions >= max_expansions else BOUNDED if bounded else NO_ROUTE
+    code = EXHAUSTED if expansions >= max_expansions else NO_ROUTE
     return code, empty_i, empty_f, empty_f, (s_head, s_seen, s_lo, s_hi, s_who, s_next, s_size)

@@ -330,19 +330,3 @@ def test_the_earliest_time_outside_windows_read_from_their_union_is_the_iterativ
                 assert got == expected
             else:
                 assert math.isnan(got)
-
-
-def test_a_search_says_when_it_failed_only_because_of_its_bound():
-    # the scheduler trades clearance for a route only where none exists at all, not where none arrives in time
-    sipp = rack_planner()
-    route = sipp.plan((1.0, 3.0), (10.2, 3.0), start_heading=0.0)
-    assert route is not None and not sipp.bounded
-    assert sipp.plan((1.0, 3.0), (10.2, 3.0), start_heading=0.0, max_arrival=route.arrival - 0.5) is None
-    assert sipp.bounded
-    assert sipp.plan((1.0, 3.0), (10.2, 3.0), start_heading=0.0, max_arrival=route.arrival + 1e-6) == route
-    assert not sipp.bounded
-    traffic = Traffic(0.7)  # a robot parked for good on the goal: no route at all, whatever the bound
-    traffic.add(RobotPlan("p", ((10.2, 3.2),), (0.0,), 0.0))
-    blocked = rack_planner(traffic)
-    assert blocked.plan((1.0, 3.0), (10.2, 3.0), start_heading=0.0, max_arrival=1000.0) is None
-    assert not blocked.bounded
