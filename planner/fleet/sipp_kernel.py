@@ -56,7 +56,8 @@ def turn_time(a: float, b: float, rate: float, accel: float) -> float:
 
 @njit(cache=True)
 def _negative(a: float, b: float, c: float, top: float) -> tuple[float, float, bool]:
-    """Where a x^2 + b x + c < 0 within [0, top] (planner.fleet.windows.negative_interval, one element)."""
+    """Where a x^2 + b x + c < 0 within [0, top]: (x1, x2, nonempty), between the distinct roots; empty where
+    a <= 0."""
     if a <= 0.0:
         return 0.0, 0.0, False
     disc = b * b - 4.0 * a * c
@@ -70,7 +71,7 @@ def _negative(a: float, b: float, c: float, top: float) -> tuple[float, float, b
 def standing(px: float, py: float, qx: float, qy: float, vx: float, vy: float, t0: float, t1: float,
              moving: bool, allowed: float) -> tuple[float, float]:
     """The open window (lo, hi) [s] when a robot standing at p is closer than allowed to the piece at
-    q + v (t - t0) over [t0, t1]; empty where lo >= hi (planner.fleet.windows.standing_windows)."""
+    q + v (t - t0) over [t0, t1] (standing: v = 0, ends may be infinite); empty where lo >= hi."""
     fx, fy = qx - px, qy - py
     c = fx * fx + fy * fy - allowed * allowed
     if not moving:
@@ -89,7 +90,9 @@ def departure(ax: float, ay: float, wx: float, wy: float, s0: float, h: float, q
               vy: float, t0: float, t1: float, moving: bool, allowed: float) -> tuple[float, float]:
     """Departure times d [s] (one open window, empty where lo >= hi) for which my piece, at a + w x for
     x = s - s0 in [0, h] (s: time since departure), runs closer than allowed to theirs at q + v y for
-    y = t - t0 in [0, t1 - t0] (planner.fleet.windows.departure_windows, one pair)."""
+    y = t - t0 in [0, t1 - t0] (standing: v = 0, ends may be infinite): d = t0 - s0 + (y - x) over the
+    convex set where the centres are too close, whose extremes lie on the (x, y) rectangle's sides or at the
+    ellipse's two extreme points."""
     r2 = allowed * allowed
     ex, ey = ax - qx, ay - qy
     if not moving:
@@ -209,7 +212,7 @@ def _near(traffic, ax: float, ay: float, bx: float, by: float, reach: float, sta
 @njit(cache=True)
 def safe_intervals(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The complement over [0, inf) of open windows (any order, may overlap; touching ones merge): starts
-    and ends [s] of the safe intervals (planner.fleet.windows.safe_intervals)."""
+    and ends [s] of the safe intervals."""
     order = np.argsort(lo)
     starts, ends = np.empty(len(lo) + 1), np.empty(len(lo) + 1)
     starts[0] = 0.0
