@@ -5,12 +5,13 @@
 
 The fleets are planner.scenarios.warehouse fleets (racks in rows, random starts and goals), planned with
 planner.fleet.plan_fleet (not timed here), then simulated headless; --mapf N adds the vendored MAPF warehouse
-with the first N agents of its scenario (bench_fleet.mapf_world, OCA). reached counts the robots at their goals. The real-time factor is simulated
-seconds per wall-clock second of the simulation alone; CPU seconds are shown too, since on a shared
-machine the wall clock also counts other processes. step_s is the wall time inside PyBullet's stepSimulation
-and wall_vs_step the run's wall time over it (1.0: the loop costs nothing beyond the physics). The render cost
-is the wall time of one video frame at the given size with the --render-robots fleet in view, for each view
-(top: OpenCV drawing; 3d: TinyRenderer camera), once for drawing alone and once with the mp4 encoding.
+with the first N agents of its scenario (bench_fleet.mapf_world, OCA). reached counts the robots at their
+goals. The real-time factor is simulated seconds per wall-clock second of the simulation alone; CPU seconds
+are shown too, since on a shared machine the wall clock also counts other processes. step_s is the wall time
+inside PyBullet's stepSimulation and wall_vs_step the run's wall time over it (1.0: the loop costs nothing
+beyond the physics). The render cost is the wall time of one video frame at the given size with the
+--render-robots fleet in view, for each view (top: OpenCV drawing; 3d: TinyRenderer camera), once for drawing
+alone and once with the mp4 encoding.
 """
 
 from __future__ import annotations
