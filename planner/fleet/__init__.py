@@ -5,13 +5,14 @@ lone schedules' conflicts (conflicts), orders the fleet (order: the ``schedule.p
 shortest lone travel time first, ties by world order, then adjusted so that a robot whose start lies on
 another's path goes first and one whose goal lies on another's path goes last), fits the robots one by one
 around the ones already committed (scheduler: the prioritised pass; safe-interval path planning on the
-visibility roadmap in sipp, its compiled core sipp_kernel and roadmap; a wait repair in repair) and improves
-the conflict-free fleet by a local search (improve) for ``schedule.improve_iterations`` iterations. Iteration
-counts, not the clock, decide, so the same input gives the same plan.
+visibility roadmap in sipp, its compiled core sipp_kernel + window_kernel and roadmap; a wait repair in
+repair) and improves the conflict-free fleet by a local search (improve) for ``schedule.improve_iterations``
+iterations. Iteration counts, not the clock, decide, so the same input gives the same plan.
 
 Submodules never import this package, and among them imports point one way: schedule, windows, roadmap and
-order use no other fleet module, nor does sipp_kernel (numba); conflicts uses windows; traffic uses conflicts;
-sipp builds on those and sipp_kernel; repair uses traffic; scheduler uses sipp and repair; improve uses scheduler.
+order use no other fleet module, nor does window_kernel (numba); sipp_kernel uses window_kernel; conflicts
+uses windows; traffic uses conflicts; sipp builds on those and the two kernels; repair uses traffic;
+scheduler uses sipp and repair; improve uses scheduler.
 """
 
 from __future__ import annotations

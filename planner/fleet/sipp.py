@@ -9,13 +9,13 @@ robot may wait at a node only inside a safe interval. The search is A* on arriva
 heuristic (fastest roadmap time to the goal), so the first goal state popped in the goal's last (endless) safe
 interval is the earliest arrival over the roadmap given the committed robots.
 
-The search itself runs compiled (planner.fleet.sipp_kernel): the node safe intervals and the unsafe
-*departure windows* of each move are solved there in closed form against the committed pieces near the node
-or edge (a grid over the traffic), only where the search needs them; the shared roadmap's departure windows
-are kept from one search to the next and brought up to date with the pieces committed since. This module
-prepares a search (the robot's own nodes and links, the traffic's arrays), and turns the kernel's chain of
-visits into a TimedRoute. ``max_arrival`` bounds a search (states whose arrival plus heuristic exceed it are
-pruned).
+The search itself runs compiled (planner.fleet.sipp_kernel, on planner.fleet.window_kernel): the node safe
+intervals and the unsafe *departure windows* of each move are solved there in closed form against the
+committed pieces near the node or edge (a grid over the traffic), only where the search needs them; the shared
+roadmap's departure windows are kept from one search to the next and brought up to date with the pieces
+committed since. This module prepares a search (the robot's own nodes and links, the traffic's arrays), and
+turns the kernel's chain of visits into a TimedRoute. ``max_arrival`` bounds a search (states whose arrival
+plus heuristic exceed it are pruned).
 """
 
 from __future__ import annotations
@@ -27,6 +27,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 import planner.fleet.sipp_kernel as kernel
+import planner.fleet.window_kernel as windows
 from planner.fleet.conflicts import PieceState
 from planner.fleet.roadmap import Roadmap
 from planner.fleet.schedule import ScheduleSettings, turn_duration, wrap_angle
@@ -115,8 +116,8 @@ class SafeIntervalPlanner:
         robot (by the allowed distance plus SAFETY_SLACK)."""
         traffic = self._traffic()
         stamp = np.zeros(len(traffic[0]), dtype=np.int64)
-        lo, hi = kernel.node_windows(traffic, float(point[0]), float(point[1]), self.allowed, stamp, 1)
-        starts, ends = kernel.safe_intervals(lo, hi)
+        lo, hi = windows.node_windows(traffic, float(point[0]), float(point[1]), self.allowed, stamp, 1)
+        starts, ends = windows.safe_intervals(lo, hi)
         return list(zip(starts.tolist(), ends.tolist()))
 
     def departure_windows(self, a: Point2, b: Point2) -> tuple[np.ndarray, np.ndarray]:
@@ -124,7 +125,7 @@ class SafeIntervalPlanner:
         counted committed robot (may overlap; only those ending after 0)."""
         traffic = self._traffic()
         stamp = np.zeros(len(traffic[0]), dtype=np.int64)
-        lo, hi, _ = kernel.edge_windows(traffic, float(a[0]), float(a[1]), float(b[0]), float(b[1]),
+        lo, hi, _ = windows.edge_windows(traffic, float(a[0]), float(a[1]), float(b[0]), float(b[1]),
                                         self.model.max_speed, self.model.max_acceleration,
                                         self.settings.ramp_pieces, self.allowed, stamp, 1)
         return lo, hi
@@ -135,7 +136,7 @@ class SafeIntervalPlanner:
         pieces = self.traffic.pieces
         if self._pieces_seen != len(pieces):
             p0, p1 = (np.ascontiguousarray(x, dtype=float).reshape(-1, 2) for x in (pieces.p0, pieces.p1))
-            grid = kernel.build_grid(p0, p1, GRID_CELL)
+            grid = windows.build_grid(p0, p1, GRID_CELL)
             self._pieces = (p0, p1, np.ascontiguousarray(pieces.v, dtype=float).reshape(-1, 2),
                             np.ascontiguousarray(pieces.t0, dtype=float), np.ascontiguousarray(pieces.t1, dtype=float),
                             pieces.state == PieceState.MOVING, *grid)

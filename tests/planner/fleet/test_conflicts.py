@@ -12,8 +12,8 @@ from planner.fleet.conflicts import PieceState, find_conflicts, vertex_conflicts
 from planner.fleet.roadmap import Roadmap
 from planner.fleet.schedule import ScheduleSettings
 from planner.fleet.sipp import SafeIntervalPlanner
-from planner.fleet.sipp_kernel import departure, safe_intervals, standing
 from planner.fleet.traffic import Traffic
+from planner.fleet.window_kernel import departure, safe_intervals, standing
 from planner.fleet.windows import merge_windows
 from planner.geometry import ConfigurationSpace
 from planner.plan import RobotPlan, conflict_to_dict

@@ -11,6 +11,7 @@ import pytest
 import shapely
 
 import planner.fleet.sipp_kernel as kernel
+import planner.fleet.window_kernel as windows
 from planner.fleet.roadmap import Roadmap
 from planner.fleet.schedule import (
     ScheduleSettings,
@@ -277,7 +278,7 @@ def test_the_traffic_grid_finds_every_live_piece_near_a_segment_once():
     p0 = rng.uniform(0, 30, size=(300, 2))
     p1 = p0 + rng.normal(0, 4, size=(300, 2)) * (rng.random((300, 1)) < 0.7)  # some standing (p1 = p0)
     live = rng.random(300) < 0.8
-    x0, y0, nx, ny, ptr, items = kernel.build_grid(p0, p1, 1.5)
+    x0, y0, nx, ny, ptr, items = windows.build_grid(p0, p1, 1.5)
     traffic = (p0, p1, np.zeros_like(p0), np.zeros(300), np.ones(300), np.ones(300, dtype=bool), live,
                x0, y0, 1.5, nx, ny, ptr, items)
     pieces = shapely.linestrings(np.stack([p0, p1], axis=1))
@@ -287,7 +288,7 @@ def test_the_traffic_grid_finds_every_live_piece_near_a_segment_once():
         a = rng.uniform(-2, 32, 2)
         b = a if mark % 5 == 0 else a + rng.normal(0, 6, 2)
         query = shapely.points(a) if mark % 5 == 0 else shapely.linestrings([a, b])
-        found = list(kernel._near(traffic, *a, *b, 0.7, stamp, mark))
+        found = list(windows._near(traffic, *a, *b, 0.7, stamp, mark))
         assert len(found) == len(set(found)) and all(live[found])
         near = np.nonzero(live & (shapely.distance(pieces, query) <= 0.7))[0]
         assert set(near.tolist()) <= set(found)
@@ -301,7 +302,7 @@ def test_the_kernels_drive_is_timed_like_the_schedules_run():
             settings = ScheduleSettings(ramp_pieces=pieces)
             a, b = (1.0, 2.0), (1.0 + 0.6 * length, 2.0 + 0.8 * length)
             sched = timed_path([a, b], MODEL, settings, start_heading=math.atan2(0.8, 0.6))
-            pts, vel, starts, durations = kernel.drive_pieces(*a, *b, MODEL.max_speed, MODEL.max_acceleration, pieces)
+            pts, vel, starts, durations = windows.drive_pieces(*a, *b, MODEL.max_speed, MODEL.max_acceleration, pieces)
             assert starts.tolist() == pytest.approx(list(sched.times[:-1]), abs=1e-12)
             assert (starts + durations).tolist() == pytest.approx(list(sched.times[1:]), abs=1e-12)
             assert pts.tolist() == [pytest.approx(p, abs=1e-12) for p in sched.points[:-1]]
@@ -318,7 +319,7 @@ def test_the_earliest_time_outside_windows_read_from_their_union_is_the_iterativ
         n = int(rng.integers(0, 9))
         lo = rng.integers(0, 20, n) / 2.0
         hi = lo + rng.integers(1, 6, n) / 2.0
-        u_lo, u_hi = kernel.union_windows(lo, hi)
+        u_lo, u_hi = windows.union_windows(lo, hi)
         assert np.all(u_lo[1:] >= u_hi[:-1]) and np.all(u_lo < u_hi)
         for t in np.arange(-0.5, 14.0, 0.25):
             latest = float(rng.uniform(t, t + 8.0))
