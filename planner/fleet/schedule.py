@@ -135,16 +135,6 @@ def profile_duration(distance: float, top: float, accel: float) -> float:
     return 2.0 * math.sqrt(distance / accel)
 
 
-def profile_durations(distance: np.ndarray, top: float, accel: float) -> np.ndarray:
-    """profile_duration for an array of distances (the search's vectorised turn times).
-
-    >>> profile_durations(np.array([10.0, 0.25, 0.0]), 1.0, 1.0).tolist()
-    [11.0, 1.0, 0.0]
-    """
-    d = np.maximum(np.asarray(distance, dtype=float), 0.0)
-    return np.where(d >= top * top / accel, d / top + top / accel, 2.0 * np.sqrt(d / accel))
-
-
 def profile_time_at(s: float, distance: float, top: float, accel: float) -> float:
     """When [s] the rest-to-rest profile over distance has covered s (0 <= s <= distance).
 

@@ -67,24 +67,18 @@ class Baseline(NamedTuple):
     obstacles: Sequence[int]
 
 
-def offset_waypoints(cs: ConfigurationSpace, p: np.ndarray, q: np.ndarray, k: int,
-                     delta: float) -> list[tuple[np.ndarray, np.ndarray]]:
-    """Eq. (1) for obstacle k crossed by baseline p -> q: [(in, out)] pairs of waypoints, one per usable side.
+def waypoints_around(cs: ConfigurationSpace, baselines: Sequence[Baseline],
+                     delta: float) -> list[list[list[tuple[np.ndarray, np.ndarray]]]]:
+    """Eq. (1) for every obstacle of every baseline: per baseline, per obstacle crossed by baseline p -> q, the
+    [(in, out)] pairs of waypoints, one per usable side.
 
     u = entry/exit point on the baseline, u' = u +/- (m + delta) n, with n the baseline's unit normal and
     m the largest distance from the baseline of the obstacle's vertices on that side. Where u' is not free
     (inside another obstacle or beyond the walls), it moves along the same normal ray to the nearest free
     stretch (``nearest_free_on_ray``): it stays on the paper's perpendicular, as close to m + delta as the
-    free space allows. A side with no free stretch is dropped. See waypoints_around for many at once.
-    """
-    return waypoints_around(cs, [Baseline(np.asarray(p, dtype=float), np.asarray(q, dtype=float), [k])], delta)[0][0]
-
-
-def waypoints_around(cs: ConfigurationSpace, baselines: Sequence[Baseline],
-                     delta: float) -> list[list[list[tuple[np.ndarray, np.ndarray]]]]:
-    """offset_waypoints for every obstacle of every baseline (per baseline, per obstacle: the pairs), with one
-    batch of vectorised shapely calls for all of them: the baselines' pieces on the obstacles, the candidates'
-    free test, the rays along which the blocked candidates move (CA refines all blocked links of a round)."""
+    free space allows. A side with no free stretch is dropped. One batch of vectorised shapely calls serves
+    all of them: the baselines' pieces on the obstacles, the candidates' free test, the rays along which the
+    blocked candidates move (CA refines all blocked links of a round)."""
     jobs = []  # (baseline, position on it, obstacle) of every obstacle on a baseline of non-zero length
     lines, frames = [], []  # per baseline: its line, its unit direction e and normal n
     for b, (p, q, obstacles) in enumerate(baselines):

@@ -17,7 +17,6 @@ from planner.fleet.schedule import (
     ScheduleSettings,
     move_duration,
     profile_duration,
-    profile_durations,
     timed_path,
     turn_duration,
     wrap_angle,
@@ -159,13 +158,6 @@ def test_a_robot_parked_on_the_line_until_t_makes_the_search_wait_exactly_for_it
                         start_heading=0.0)
     if sooner.duration < sched.duration - 1e-6:
         assert traffic.conflicts(RobotPlan("m", sooner.points, sooner.times, 10.0))
-
-
-def test_vectorised_profile_matches_the_scalar_one():
-    d = np.concatenate([np.linspace(0.0, 3.0, 301), [10.0, 0.25]])
-    for top, accel in ((1.0, 1.0), (2.0, 4.0), (0.5, 2.0)):
-        assert profile_durations(d, top, accel).tolist() == pytest.approx(
-            [profile_duration(float(x), top, accel) for x in d], abs=1e-12)
 
 
 @pytest.mark.parametrize("weight", [1.25, 2.0])
