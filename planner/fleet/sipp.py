@@ -114,7 +114,10 @@ class SafeIntervalPlanner:
     def safe_intervals_at(self, point: Point2) -> list[tuple[float, float]]:
         """The safe intervals [s] of a robot standing at point: when it is clear of every counted committed
         robot (by the allowed distance plus SAFETY_SLACK)."""
-        traffic = self._traffic()
+        return self._intervals_at(self._traffic(), point)
+
+    def _intervals_at(self, traffic: tuple, point: Point2) -> list[tuple[float, float]]:
+        """safe_intervals_at on the traffic as _traffic gives it (read once per search)."""
         stamp = np.zeros(len(traffic[0]), dtype=np.int64)
         lo, hi = windows.node_windows(traffic, float(point[0]), float(point[1]), self.allowed, stamp, 1)
         starts, ends = windows.safe_intervals(lo, hi)
@@ -155,10 +158,11 @@ class SafeIntervalPlanner:
                 max_arrival: float = math.inf, max_expansions: int = MAX_EXPANSIONS, weight: float = 1.0,
                 touched: set[int] = frozenset()) -> TimedRoute | None:
         """Check the ends, then run the compiled A* (planner.fleet.sipp_kernel.search) and read its route."""
-        start_iv = self.safe_intervals_at(rm.points[src])
+        traffic = self._traffic()
+        start_iv = self._intervals_at(traffic, rm.points[src])
         if not start_iv or start_iv[0][0] > 0.0:
             return None
-        goal_iv = self.safe_intervals_at(rm.points[dst])
+        goal_iv = self._intervals_at(traffic, rm.points[dst])
         if not goal_iv or math.isfinite(goal_iv[-1][1]) or goal_iv[-1][0] > max_arrival + 1e-9:
             return None  # the goal is never clear for good (a committed robot parks too close), or not in time
         links = self._links_of(rm, touched)
@@ -167,7 +171,7 @@ class SafeIntervalPlanner:
             return None
         heading = math.nan if start_heading is None else float(start_heading)
         code, nodes, arrivals, departures, self._store = kernel.search(
-            rm.points, *links, h, src, dst, heading, self._traffic(), self.allowed,
+            rm.points, *links, h, src, dst, heading, traffic, self.allowed,
             self._motion, self.settings.ramp_pieces, self.settings.turn_in_place, float(max_wait),
             float(max_arrival), int(max_expansions), float(weight), self._store)
         if code != kernel.FOUND:
