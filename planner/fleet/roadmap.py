@@ -28,6 +28,10 @@ class Roadmap:
         self.cspace = cspace
         self.points = points
         self.adjacency = adjacency
+        self._keys: dict[tuple[float, float], int] | None = None  # rounded point -> id (built on first use)
+        self._base_keys: dict[tuple[float, float], int] = {}  # a copy's: the original's, read-only
+        self._borrowed = 0  # a copy's: its first nodes' neighbour dicts are the original's until it links them
+        self.owned: set[int] = set()  # a copy's borrowed nodes given links of its own (their dicts are copies)
 
     @classmethod
     def build(cls, cspace: ConfigurationSpace, graph: Any = None) -> Roadmap:
@@ -71,15 +75,21 @@ class Roadmap:
             return []
         if link:
             new = new[self.cspace.points_free(new)]
-        existing = {(round(x, 9), round(y, 9)): k for k, (x, y) in enumerate(self.points.tolist())}
+        if self._keys is None:
+            self._keys = {(round(x, 9), round(y, 9)): k
+                          for k, (x, y) in enumerate(self.points[len(self._base_keys):].tolist(), len(self._base_keys))}
+        existing, base = self._keys, self._base_keys
         ids: list[int] = []
         fresh: list[list[float]] = []
         for p in new.tolist():
             key = (round(p[0], 9), round(p[1], 9))
-            if key not in existing:
-                existing[key] = len(self.points) + len(fresh)
+            k = base.get(key)
+            if k is None:
+                k = existing.get(key)
+            if k is None:
+                k = existing[key] = len(self.points) + len(fresh)
                 fresh.append(p)
-            ids.append(existing[key])
+            ids.append(k)
         if not fresh:
             return ids
         start = len(self.points)
@@ -97,9 +107,18 @@ class Roadmap:
         lengths = np.linalg.norm(self.points[a_idx] - self.points[b_idx], axis=1)
         for a, b, w in zip(a_idx.tolist(), b_idx.tolist(), lengths.tolist()):
             if w > 0:
-                self.adjacency[a][b] = w
-                self.adjacency[b][a] = w
+                self.link(a, b, w)
         return ids
+
+    def link(self, a: int, b: int, w: float) -> None:
+        """Link nodes a and b at length w [m] (a copy first copies a borrowed node's neighbour dict)."""
+        adjacency = self.adjacency
+        for n in (a, b):
+            if n < self._borrowed and n not in self.owned:
+                adjacency[n] = dict(adjacency[n])
+                self.owned.add(n)
+        adjacency[a][b] = w
+        adjacency[b][a] = w
 
     def add_straight_runs(self) -> None:
         """Link the two ends of every chain of collinear edges directly (the straight run is free: it is the chain).
@@ -125,11 +144,20 @@ class Roadmap:
                     continue
                 a, b = np.asarray(new).T
                 for (x, y), w in zip(new, np.linalg.norm(points[a] - points[b], axis=1).tolist()):
-                    adjacency[x][y] = adjacency[y][x] = w
+                    self.link(x, y, w)
                 changed = True
 
     def copy(self) -> Roadmap:
-        return Roadmap(self.cspace, self.points.copy(), [dict(a) for a in self.adjacency])
+        """A copy to extend (add_points, link) without changing this roadmap: it shares this one's neighbour dicts
+        and point ids until it links a node (copy on write), so copying costs O(nodes) pointers, not O(links).
+        This roadmap must not change while the copy is in use."""
+        out = Roadmap(self.cspace, self.points.copy(), list(self.adjacency))
+        if self._keys is None:
+            self._keys = {(round(x, 9), round(y, 9)): k for k, (x, y) in enumerate(self.points.tolist())}
+        out._base_keys = {**self._base_keys, **self._keys} if self._base_keys else self._keys
+        out._keys = {}
+        out._borrowed = len(self)
+        return out
 
 
 def opposite_neighbours(points: np.ndarray, v: int, nbrs: list[int], fresh: int = 0) -> tuple[np.ndarray, np.ndarray]:

@@ -103,7 +103,7 @@ class SafeIntervalPlanner:
             ia, ib = (rm.add_points(np.asarray([p], dtype=float), link=rm.cspace.point_free(p))[0] for p in (a, b))
             w = math.dist(a, b)
             if ia != ib and w > 0:
-                rm.adjacency[ia][ib] = rm.adjacency[ib][ia] = w
+                rm.link(ia, ib, w)
                 touched.update(n for n in (ia, ib) if n < self.static)
         route = self._search(rm, src, dst, start_heading, max_wait, max_arrival, max_expansions, weight, touched)
         if route is not None:  # the exact start and goal, not a roadmap node within 1e-9 m of them

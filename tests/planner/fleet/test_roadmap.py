@@ -71,3 +71,32 @@ def test_straight_runs_of_a_warehouse_roadmap_are_the_every_pair_sweeps():
     assert [list(a.items()) for a in got.adjacency] == [list(a.items()) for a in want]
     assert [list(a.items()) for a in Roadmap.build(cs).adjacency] == [list(a.items()) for a in want]
     assert sum(map(len, want)) > 1.5 * sum(map(len, base.adjacency))
+
+
+class _DeepCopy(Roadmap):
+    def copy(self) -> Roadmap:  # the reference: every neighbour dict copied up front
+        return Roadmap(self.cspace, self.points.copy(), [dict(a) for a in self.adjacency])
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_a_copy_extends_like_a_deep_copy_and_leaves_the_original_alone(seed):
+    """Copy on write: points added to a copy (some already in the roadmap, some twice) and links made on it
+    give the links and ids of a deep copy, and the original's links, points and ids stay as they were."""
+    rng = np.random.default_rng(seed)
+    racks = [box(3 + 6 * c, 2 + 2.5 * r, 8 + 6 * c, 3 + 2.5 * r) for r in range(3) for c in range(3)]
+    cs = ConfigurationSpace.build((0, 0, 24, 11), racks, 0.3)
+    original = Roadmap.build(cs)
+    before = ([list(a.items()) for a in original.adjacency], original.points.copy())
+    reference = _DeepCopy(cs, original.points, original.adjacency).copy()
+    new = np.concatenate([rng.uniform((0.5, 0.5), (23.5, 10.5), (12, 2)), original.points[[0, 5]]])
+    new = np.concatenate([new, new[:3]])
+    copies = []
+    for rm in (original.copy(), reference):
+        ids = rm.add_points(new)
+        rm.link(ids[0], 3, 9.0)
+        copies.append((ids, [list(a.items()) for a in rm.adjacency], rm.points))
+    assert copies[0][0] == copies[1][0] and copies[0][1] == copies[1][1]
+    np.testing.assert_array_equal(copies[0][2], copies[1][2])
+    assert [list(a.items()) for a in original.adjacency] == before[0]
+    np.testing.assert_array_equal(original.points, before[1])
+    assert original.add_points(new[:1], link=False) == [len(before[1])]  # the copy's points are not the original's
