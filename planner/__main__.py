@@ -10,6 +10,7 @@ from collections.abc import Sequence
 
 from planner import load_world
 from planner.errors import PlanningError, WorldError
+from planner.forked import default_jobs
 from planner.paths import PathResult, make_planner
 from planner.world import ALGORITHMS, World
 
@@ -67,7 +68,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         results = {}
         for algorithm in algorithms:
             planner = make_planner(world, algorithm)
-            results[algorithm] = planner.plan_all()
+            results[algorithm] = planner.plan_all(jobs=default_jobs())
         print(table(world, results))
         for algorithm in algorithms:
             total = sum(r.length for r in results[algorithm])

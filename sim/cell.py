@@ -141,7 +141,7 @@ def simulate_cell(cell: Cell, out: str | Path) -> dict[str, Any]:
     world = cell_world(cell)
     sim_config(world)  # a sim section the simulator rejects fails here, before the planning time is spent
     plan_started = time.perf_counter()
-    plan = plan_world(world, cell.algorithm)
+    plan = plan_world(world, cell.algorithm, jobs=1)  # a sweep runs its cells side by side: one process each
     plan_time = time.perf_counter() - plan_started
     faults = fault_specs(cell, [r.id for r in world.robots], float(plan.metrics.get("makespan_s", 0.0)))
     if faults:

@@ -35,9 +35,10 @@ class UsageError(TestbedError):
     """A command-line value is unusable."""
 
 
-def plan_world(world, algorithm: str) -> FleetPlan:
-    """The conflict-free timed fleet plan (planner.plan_fleet); the simulator never plans by itself."""
-    return plan_fleet(world, algorithm=algorithm)
+def plan_world(world, algorithm: str, *, jobs: int | None = None) -> FleetPlan:
+    """The conflict-free timed fleet plan (planner.plan_fleet, its lone paths in jobs processes, default
+    PLANNER_JOBS or every core); the simulator never plans by itself."""
+    return plan_fleet(world, algorithm=algorithm, jobs=jobs)
 
 
 def output_stem(world_name: str, algorithm: str, seed: int, execution: str = "adg",

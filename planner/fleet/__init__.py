@@ -26,6 +26,7 @@ from planner.fleet.improve import improve
 from planner.fleet.order import precedence_order, priority_order
 from planner.fleet.schedule import ScheduleSettings, schedule_settings
 from planner.fleet.scheduler import FleetScheduler, Motion, UnresolvableConflictError
+from planner.forked import default_jobs
 from planner.paths import make_planner
 from planner.plan import FleetPlan, RobotPlan
 from planner.world import World
@@ -33,16 +34,20 @@ from planner.world import World
 __all__ = ["UnresolvableConflictError", "fleet_metrics", "plan_fleet"]
 
 
-def plan_fleet(world: World, *, algorithm: str | None = None, resolve: bool = True) -> FleetPlan:
+def plan_fleet(world: World, *, algorithm: str | None = None, resolve: bool = True,
+               jobs: int | None = None) -> FleetPlan:
     """Plan every robot with make_planner(world, algorithm), schedule it, and (resolve=True) separate the fleet.
 
     With resolve=False the lone schedules are returned as they are, with FleetPlan.conflicts listing their
-    conflicts. Raises WorldError for a bad "schedule" section, NoPathError, UnresolvableConflictError.
+    conflicts. jobs: processes the robots' lone paths are planned in (default planner.forked.default_jobs());
+    the plan is the same for any jobs. Raises WorldError for a bad "schedule" section or PLANNER_JOBS,
+    NoPathError, UnresolvableConflictError.
     """
     settings = schedule_settings(world)
+    jobs = default_jobs() if jobs is None else jobs
     started = time.perf_counter()
     planner = make_planner(world, algorithm)
-    results = {task.id: planner.plan(task.id, task.start, task.goal) for task in world.robots}
+    results = {r.robot_id: r for r in planner.plan_all(jobs=jobs)}
     planned = time.perf_counter()
     scheduler = FleetScheduler(world, settings, cspace=planner.cspace, graph=getattr(planner, "graph", None))
     base = {rid: Motion.straight(r.path) for rid, r in results.items()}

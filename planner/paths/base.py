@@ -9,8 +9,9 @@ from dataclasses import dataclass
 from typing import ClassVar
 
 from planner.errors import NoPathError
+from planner.forked import map_forked
 from planner.geometry import ConfigurationSpace, Point2
-from planner.world import World
+from planner.world import RobotTask, World
 
 
 @dataclass(frozen=True)
@@ -67,9 +68,14 @@ class Planner(ABC):
     def plan(self, robot_id: str, start: Point2, goal: Point2) -> PathResult:
         """A collision-free path; raises NoPathError when there is none."""
 
-    def plan_all(self) -> list[PathResult]:
-        """Paths for every robot of the world, in the world's order."""
-        return [self.plan(r.id, r.start, r.goal) for r in self.world.robots]
+    def plan_all(self, *, jobs: int = 1) -> list[PathResult]:
+        """Paths for every robot of the world, in the world's order; jobs > 1 plans them in that many processes
+        (planner.forked: forked after the build, so each shares it), with the same results and the same first
+        NoPathError."""
+        return map_forked(self._plan_task, self.world.robots, jobs)
+
+    def _plan_task(self, task: RobotTask) -> PathResult:
+        return self.plan(task.id, task.start, task.goal)
 
     @property
     @abstractmethod

@@ -1,0 +1,112 @@
+"""planner.forked: work spread over forked processes gives what one process gives, fails as one process fails."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from planner.errors import NoPathError, WorldError
+from planner.fleet import plan_fleet
+from planner.forked import JOBS_VARIABLE, MIN_ITEMS_PER_JOB, default_jobs, map_forked
+from planner.paths import make_planner
+from planner.scenarios import box, robot, warehouse
+from planner.world import world_from_dict
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def _square_and_pid(x: int) -> tuple[int, int]:
+    return x * x, os.getpid()
+
+
+@pytest.mark.parametrize("jobs", [1, 2, 3])
+def test_the_results_come_back_in_order_from_more_than_one_process(jobs):
+    items = list(range(MIN_ITEMS_PER_JOB * 3 + 1))
+    got = map_forked(_square_and_pid, items, jobs)
+    assert [v for v, _ in got] == [x * x for x in items]
+    pids = {pid for _, pid in got}
+    assert len(pids) == jobs and os.getpid() in pids  # really forked (and the parent took its share)
+
+
+def test_too_few_items_stay_in_this_process():
+    got = map_forked(_square_and_pid, list(range(MIN_ITEMS_PER_JOB + 1)), 2)
+    assert {pid for _, pid in got} == {os.getpid()}
+
+
+def _fails_at_odd_and_at_six(x: int) -> int:
+    if x in (3, 6):
+        raise ValueError(f"item {x}")
+    return x
+
+
+def test_the_first_failing_item_raises_even_when_a_child_met_it():
+    # jobs 2: item 3 is the child's, item 6 the parent's; one process raises at item 3
+    with pytest.raises(ValueError, match="item 3"):
+        map_forked(_fails_at_odd_and_at_six, list(range(12)), 2)
+
+
+def _dies_in_a_child(parent: int):
+    def fn(x: int) -> int:
+        if os.getpid() != parent:
+            os._exit(3)  # killed mid-share: sends nothing
+        return -x
+    return fn
+
+
+def test_a_child_that_dies_has_its_share_done_here():
+    items = list(range(12))
+    assert map_forked(_dies_in_a_child(os.getpid()), items, 2) == [-x for x in items]
+
+
+def test_planner_jobs_from_the_environment(monkeypatch):
+    monkeypatch.setenv(JOBS_VARIABLE, "2")
+    assert default_jobs() == 2
+    for bad in ("0", "-1", "two", ""):
+        monkeypatch.setenv(JOBS_VARIABLE, bad)
+        with pytest.raises(WorldError, match=f"{JOBS_VARIABLE}: must be a positive integer, got {bad!r}"):
+            default_jobs()
+
+
+def test_a_bad_planner_jobs_is_exit_code_2_with_one_message():
+    env = {**os.environ, JOBS_VARIABLE: "many"}
+    proc = subprocess.run([sys.executable, "-m", "planner", str(ROOT / "worlds" / "paper.json")], capture_output=True,
+                          text=True, cwd=ROOT, timeout=120, env=env)
+    assert proc.returncode == 2
+    assert proc.stderr.strip() == f"error: environment: {JOBS_VARIABLE}: must be a positive integer, got 'many'"
+    assert "Traceback" not in proc.stderr + proc.stdout
+
+
+@pytest.mark.parametrize("algorithm", ["oca", "ca", "vg"])
+def test_paths_planned_in_two_processes_are_the_ones_one_process_plans(algorithm):
+    world = warehouse(20, seed=1, algorithm=algorithm)
+    one, two = (make_planner(world).plan_all(jobs=jobs) for jobs in (1, 2))
+    strip = [(r.robot_id, r.path, r.length, r.fell_back, r.graph_nodes, r.clearance_m, r.note) for r in one]
+    assert strip == [(r.robot_id, r.path, r.length, r.fell_back, r.graph_nodes, r.clearance_m, r.note) for r in two]
+
+
+def test_a_fleet_planned_with_two_jobs_is_the_same_plan():
+    world = warehouse(20, seed=2, algorithm="oca")
+    one, two = plan_fleet(world, jobs=1), plan_fleet(world, jobs=2)
+    assert [(r.id, r.path, r.times) for r in one.robots] == [(r.id, r.path, r.times) for r in two.robots]
+
+
+def test_the_first_robot_without_a_path_is_named_as_in_one_process():
+    # 20 robots crossing an empty hall; with 2 jobs robot 5 is the child's, robot 14 the parent's
+    robots = [robot(f"r{k:02d}", (2.0 + 2.0 * k, 2.0), (2.0 + 2.0 * k, 12.0)) for k in range(20)]
+    walls = [(0, 0.8, 1.8, 0.2), (0, -0.8, 1.8, 0.2), (0.8, 0, 0.2, 1.8), (-0.8, 0.65, 0.2, 0.5),
+             (-0.8, -0.65, 0.2, 0.5)]
+    obstacles = [box(f"cage{k}-{i}", 2.0 + 2.0 * k + dx, 12.0 + dy, w, h)  # walled in, the way in 0.8 m wide:
+                 for k in (5, 14) for i, (dx, dy, w, h) in enumerate(walls)]  # too narrow for 0.6 m clearance
+    world = world_from_dict({"bounds": [0, 0, 42, 16], "obstacles": obstacles, "robots": robots,
+                             "planner": {"algorithm": "oca", "safety_distance": 0.3,
+                                         "adaptive_safety_distance": False}})
+    errors = []
+    for jobs in (1, 2):
+        with pytest.raises(NoPathError) as info:
+            make_planner(world).plan_all(jobs=jobs)
+        errors.append(str(info.value))
+    assert errors[0] == errors[1] and "r05" in errors[0]
