@@ -39,7 +39,7 @@ def plan_fleet(world: World, *, algorithm: str | None = None, resolve: bool = Tr
     """Plan every robot with make_planner(world, algorithm), schedule it, and (resolve=True) separate the fleet.
 
     With resolve=False the lone schedules are returned as they are, with FleetPlan.conflicts listing their
-    conflicts. jobs: processes the robots' lone paths are planned in (default planner.forked.default_jobs());
+    conflicts. jobs: processes the robots' lone paths and lower bounds are planned in (default planner.forked.default_jobs());
     the plan is the same for any jobs. Raises WorldError for a bad "schedule" section or PLANNER_JOBS,
     NoPathError, UnresolvableConflictError.
     """
@@ -53,7 +53,7 @@ def plan_fleet(world: World, *, algorithm: str | None = None, resolve: bool = Tr
     base = {rid: Motion.straight(r.path) for rid, r in results.items()}
     lone = {rid: scheduler.schedule(rid, m) for rid, m in base.items()}
     lone_plans = [scheduler.robot_plan(rid, base[rid], lone[rid]) for rid in scheduler.ids]
-    lower = scheduler.lower_bounds(base, {rid: s.duration for rid, s in lone.items()})
+    lower = scheduler.lower_bounds(base, {rid: s.duration for rid, s in lone.items()}, jobs=jobs)
     found = find_conflicts(lone_plans, world.robot.radius, settings.margin,
                            vertex_window=settings.window(world.robot))
     continuous = [c for c in found if c.kind != "vertex"]

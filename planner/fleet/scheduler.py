@@ -32,6 +32,7 @@ from planner.fleet.roadmap import Roadmap, detour_nodes
 from planner.fleet.schedule import Schedule, ScheduleSettings, timed_path
 from planner.fleet.sipp import MAX_EXPANSIONS, SafeIntervalPlanner, TimedRoute
 from planner.fleet.traffic import Traffic
+from planner.forked import map_forked
 from planner.geometry import ConfigurationSpace, Point2, path_length
 from planner.plan import Conflict, RobotPlan
 from planner.world import RobotTask, World
@@ -138,14 +139,20 @@ class FleetScheduler:
         return RobotPlan(id=rid, path=sched.points, times=sched.times, length=path_length(motion.path),
                          start_heading=self.tasks[rid].start_heading, extras=data)
 
-    def lower_bounds(self, base: dict[str, Motion], lone: dict[str, float]) -> LowerBounds:
+    def lower_bounds(self, base: dict[str, Motion], lone: dict[str, float], *, jobs: int = 1) -> LowerBounds:
         """Each robot alone [s]: the faster of its planner path (lone [s]) and its fastest route on the roadmap
-        (which may turn less than the shortest path)."""
+        (which may turn less than the shortest path). The searches are independent: jobs > 1 runs them in that
+        many processes (planner.forked), forked once the roadmap they search is built."""
         empty = Traffic(self.allowed)
         planners: Planners = {}
+        if jobs > 1 and self.settings.corrections:
+            roadmap = next(self._roadmaps_in_order())  # built before forking: shared, not built per process
+            planners[id(roadmap)] = SafeIntervalPlanner(roadmap, empty, self.model, self.settings)
+        found_of = dict(zip(self.ids, map_forked(lambda rid: self._sipp(rid, base[rid], empty, planners, weight=1.0),
+                                                 self.ids, jobs)))
         travel_time, fastest = {}, {}
         for rid in self.ids:
-            found = self._sipp(rid, base[rid], empty, planners, weight=1.0)
+            found = found_of[rid]
             alone = self.schedule(rid, found).duration if found is not None else math.inf
             fastest[rid] = found if found is not None and alone <= lone[rid] else base[rid]
             travel_time[rid] = float(min(lone[rid], alone))

@@ -92,6 +92,7 @@ def test_a_fleet_planned_with_two_jobs_is_the_same_plan():
     world = warehouse(20, seed=2, algorithm="oca")
     one, two = plan_fleet(world, jobs=1), plan_fleet(world, jobs=2)
     assert [(r.id, r.path, r.times) for r in one.robots] == [(r.id, r.path, r.times) for r in two.robots]
+    assert [r.extras["lower_bound_s"] for r in one.robots] == [r.extras["lower_bound_s"] for r in two.robots]
 
 
 def test_the_first_robot_without_a_path_is_named_as_in_one_process():
