@@ -39,17 +39,20 @@ def plan_fleet(world: World, *, algorithm: str | None = None, resolve: bool = Tr
     """Plan every robot with make_planner(world, algorithm), schedule it, and (resolve=True) separate the fleet.
 
     With resolve=False the lone schedules are returned as they are, with FleetPlan.conflicts listing their
-    conflicts. jobs: processes the robots' lone paths and lower bounds are planned in (default planner.forked.default_jobs());
-    the plan is the same for any jobs. Raises WorldError for a bad "schedule" section or PLANNER_JOBS,
-    NoPathError, UnresolvableConflictError.
+    conflicts. jobs: processes the robots' lone paths and lower bounds are planned in (default
+    planner.forked.default_jobs()); the plan is the same for any jobs. Raises WorldError for a bad "schedule"
+    section or PLANNER_JOBS, NoPathError, UnresolvableConflictError.
     """
     settings = schedule_settings(world)
     jobs = default_jobs() if jobs is None else jobs
     started = time.perf_counter()
     planner = make_planner(world, algorithm)
+    # the roadmap's visibility graph, when the planner has one (VG; OCA builds it here): before the lone paths,
+    # so the processes planning them share it for their fallbacks
+    graph = getattr(planner, "graph", None) if settings.corrections else None
     results = {r.robot_id: r for r in planner.plan_all(jobs=jobs)}
     planned = time.perf_counter()
-    scheduler = FleetScheduler(world, settings, cspace=planner.cspace, graph=getattr(planner, "graph", None))
+    scheduler = FleetScheduler(world, settings, cspace=planner.cspace, graph=graph)
     base = {rid: Motion.straight(r.path) for rid, r in results.items()}
     lone = {rid: scheduler.schedule(rid, m) for rid, m in base.items()}
     lone_plans = [scheduler.robot_plan(rid, base[rid], lone[rid]) for rid in scheduler.ids]

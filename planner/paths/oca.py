@@ -66,6 +66,17 @@ class OCAPlanner(Planner):
     def cspace(self) -> ConfigurationSpace:
         return self._main
 
+    @property
+    def graph(self) -> VisibilityGraph:
+        """The visibility graph of cspace (D_s kept), built on first use: the fallback where CA finds no path,
+        and the fleet's roadmap (planner.fleet.roadmap builds on it rather than building it again)."""
+        return self._graph_at(max(self.world.planner.safety_distance, self._margin))
+
+    def _graph_at(self, safety: float) -> VisibilityGraph:
+        if safety not in self._graphs:
+            self._graphs[safety] = VisibilityGraph(self._space(safety))
+        return self._graphs[safety]
+
     def _space(self, safety: float) -> ConfigurationSpace:
         if safety not in self._spaces:
             self._spaces[safety] = ConfigurationSpace.build(
@@ -165,9 +176,7 @@ class OCAPlanner(Planner):
         nodes, edges = roadmap.nodes, roadmap.edges
         considered = len({i for k in roadmap.considered for i in cs.members[k]})
         if fell_back:
-            if safety not in self._graphs:
-                self._graphs[safety] = VisibilityGraph(cs)
-            route = self._graphs[safety].query(s_in, g_in)
+            route = self._graph_at(safety).query(s_in, g_in)
             if route is None:  # connected() said yes; the free-region test and the graph must agree
                 raise NoPathError(robot_id,
                                   "inconsistent free space: connected, but the visibility graph found no path")
