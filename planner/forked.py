@@ -3,14 +3,15 @@ pickled but the results.
 
 map_forked(fn, items, jobs) calls fn on every item and returns the results in the items' order. With jobs > 1
 (and where the platform can fork) jobs - 1 child processes are forked: each inherits everything built so far
-(a planner's configuration space, its indexes and graphs: no rebuilding, no pickling of them) and takes every
-jobs-th item, the parent takes the first share. A child sends back only its results (pickled). The results
-are the same as one process gives: fn must not depend on state that an earlier item leaves behind other
-than caches (a child's caches are its own).
+(a planner's configuration space, its indexes and graphs: no rebuilding, no pickling of them); every process,
+the parent too, takes the next item not taken yet, one at a time, until none is left (so a few long items,
+placed first, are shared out evenly with many short ones). A child sends back only its results (pickled).
+The results are the same as one process gives: fn must not depend on state that an earlier item leaves
+behind other than caches (a child's caches are its own).
 
 An item whose call raises in a child is called again in the parent, so its exception is raised here, the
 same one a single process raises, and in the items' order (the first failing item's). A child that dies
-(killed, out of memory) has its share done in the parent.
+(killed, out of memory) has the items it took done in the parent.
 
 default_jobs() is the cores this process may run on, or PLANNER_JOBS from the environment (a positive
 integer; 1 plans in this process only, as a sweep's workers do).
@@ -70,27 +71,27 @@ def map_forked(fn: Callable[[T], R], items: Sequence[T], jobs: int) -> list[R]:
     if jobs <= 1 or "fork" not in multiprocessing.get_all_start_methods():
         return [fn(item) for item in items]
     context = multiprocessing.get_context("fork")
+    taken = context.Value("l", 0)  # the next item to take, shared: each process takes one at a time
     children = []
+    results: list[Any] = [_MISSING] * len(items)
     try:
-        for k in range(1, jobs):
+        for _ in range(1, jobs):
             receive, send = context.Pipe(duplex=False)
-            child = context.Process(target=_share, args=(fn, items, k, jobs, send), daemon=True)
+            child = context.Process(target=_share, args=(fn, items, taken, send), daemon=True)
             child.start()
             send.close()
-            children.append((k, child, receive))
-        results: list[Any] = [_MISSING] * len(items)
-        for i in range(0, len(items), jobs):
-            results[i] = _call(fn, items[i])
-        for k, _, receive in children:
+            children.append((child, receive))
+        for i, result in _work(fn, items, taken):
+            results[i] = result
+        for _, receive in children:
             try:
                 share = pickle.loads(receive.recv_bytes())
-            except (EOFError, OSError, pickle.UnpicklingError):  # the child died: its share is done here
+            except (EOFError, OSError, pickle.UnpicklingError):  # the child died: its items are done here
                 share = []
-            for i, (done, result) in zip(range(k, len(items), jobs), share):
-                if done:
-                    results[i] = result
+            for i, result in share:
+                results[i] = result
     finally:
-        for _, child, receive in children:
+        for child, receive in children:
             receive.close()
             child.join(timeout=10)
             if child.is_alive():  # pragma: no cover - a child that hangs after sending
@@ -99,19 +100,24 @@ def map_forked(fn: Callable[[T], R], items: Sequence[T], jobs: int) -> list[R]:
     return [fn(item) if result is _MISSING else result for item, result in zip(items, results)]
 
 
-def _call(fn: Callable[[T], R], item: T) -> Any:
-    """fn(item), or _MISSING where it raises (the parent calls it again to raise it in order)."""
-    try:
-        return fn(item)
-    except Exception:
-        return _MISSING
+def _work(fn: Callable[[T], R], items: Sequence[T], taken: Any) -> list[tuple[int, Any]]:
+    """Take items one at a time until none is left: [(index, fn(item))], leaving out those that raised."""
+    done = []
+    while True:
+        with taken.get_lock():
+            i = taken.value
+            taken.value = i + 1
+        if i >= len(items):
+            return done
+        try:
+            done.append((i, fn(items[i])))
+        except Exception:  # called again in the parent, in order, to raise there
+            pass
 
 
-def _share(fn: Callable[[T], R], items: Sequence[T], k: int, jobs: int, send: Any) -> None:
-    """A child's work: every jobs-th item from k, sent back pickled as (done, result) pairs."""
-    out = [_call(fn, items[i]) for i in range(k, len(items), jobs)]
+def _share(fn: Callable[[T], R], items: Sequence[T], taken: Any, send: Any) -> None:
+    """A child's work: the items it takes, sent back pickled as (index, result) pairs."""
     try:
-        send.send_bytes(pickle.dumps([(r is not _MISSING, None if r is _MISSING else r) for r in out],
-                                     protocol=pickle.HIGHEST_PROTOCOL))
+        send.send_bytes(pickle.dumps(_work(fn, items, taken), protocol=pickle.HIGHEST_PROTOCOL))
     finally:
         send.close()

@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -20,6 +21,7 @@ ROOT = Path(__file__).resolve().parents[2]
 
 
 def _square_and_pid(x: int) -> tuple[int, int]:
+    time.sleep(0.05)  # long enough for every process to take items
     return x * x, os.getpid()
 
 
@@ -33,7 +35,7 @@ def test_the_results_come_back_in_order_from_more_than_one_process(jobs):
 
 
 def test_too_few_items_stay_in_this_process():
-    got = map_forked(_square_and_pid, list(range(MIN_ITEMS_PER_JOB + 1)), 2)
+    got = map_forked(_square_and_pid, list(range(2 * MIN_ITEMS_PER_JOB - 1)), 2)
     assert {pid for _, pid in got} == {os.getpid()}
 
 
@@ -44,7 +46,7 @@ def _fails_at_odd_and_at_six(x: int) -> int:
 
 
 def test_the_first_failing_item_raises_even_when_a_child_met_it():
-    # jobs 2: item 3 is the child's, item 6 the parent's; one process raises at item 3
+    # whichever process meets item 3 or 6, one process raises at item 3
     with pytest.raises(ValueError, match="item 3"):
         map_forked(_fails_at_odd_and_at_six, list(range(12)), 2)
 
@@ -96,7 +98,7 @@ def test_a_fleet_planned_with_two_jobs_is_the_same_plan():
 
 
 def test_the_first_robot_without_a_path_is_named_as_in_one_process():
-    # 20 robots crossing an empty hall; with 2 jobs robot 5 is the child's, robot 14 the parent's
+    # 20 robots crossing an empty hall, robots 5 and 14 without a path: whichever process meets them, r05 is named
     robots = [robot(f"r{k:02d}", (2.0 + 2.0 * k, 2.0), (2.0 + 2.0 * k, 12.0)) for k in range(20)]
     walls = [(0, 0.8, 1.8, 0.2), (0, -0.8, 1.8, 0.2), (0.8, 0, 0.2, 1.8), (-0.8, 0.65, 0.2, 0.5),
              (-0.8, -0.65, 0.2, 0.5)]
