@@ -65,10 +65,22 @@ def default_jobs() -> int:
         return os.cpu_count() or 1
 
 
+def processes(items: int, jobs: int) -> int:
+    """How many processes map_forked uses for that many items: jobs, fewer where the items are few
+    (MIN_ITEMS_PER_JOB each at least), 1 where the platform cannot fork.
+
+    >>> processes(100, 2), processes(7, 2), processes(8, 2), processes(100, 1)
+    (2, 1, 2, 1)
+    """
+    if "fork" not in multiprocessing.get_all_start_methods():  # pragma: no cover - not on Linux or macOS
+        return 1
+    return max(1, min(jobs, items // MIN_ITEMS_PER_JOB))
+
+
 def map_forked(fn: Callable[[T], R], items: Sequence[T], jobs: int) -> list[R]:
     """[fn(item) for item in items], the items spread over jobs processes (see the module docstring)."""
-    jobs = min(jobs, len(items) // MIN_ITEMS_PER_JOB)
-    if jobs <= 1 or "fork" not in multiprocessing.get_all_start_methods():
+    jobs = processes(len(items), jobs)
+    if jobs <= 1:
         return [fn(item) for item in items]
     context = multiprocessing.get_context("fork")
     taken = context.Value("l", 0)  # the next item to take, shared: each process takes one at a time

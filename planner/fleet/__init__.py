@@ -26,7 +26,7 @@ from planner.fleet.improve import improve
 from planner.fleet.order import precedence_order, priority_order
 from planner.fleet.schedule import ScheduleSettings, schedule_settings
 from planner.fleet.scheduler import FleetScheduler, Motion, UnresolvableConflictError
-from planner.forked import default_jobs
+from planner.forked import default_jobs, map_forked, processes
 from planner.paths import make_planner
 from planner.plan import FleetPlan, RobotPlan
 from planner.world import World
@@ -50,9 +50,16 @@ def plan_fleet(world: World, *, algorithm: str | None = None, resolve: bool = Tr
     # the roadmap's visibility graph, when the planner has one (VG; OCA builds it here): before the lone paths,
     # so the processes planning them share it for their fallbacks
     graph = getattr(planner, "graph", None) if settings.corrections else None
-    results = {r.robot_id: r for r in planner.plan_all(jobs=jobs)}
-    planned = time.perf_counter()
     scheduler = FleetScheduler(world, settings, cspace=planner.cspace, graph=graph)
+    rungs = []  # where the lone paths are planned in several processes, the search roadmaps are built beside them
+    if settings.corrections and resolve and processes(len(world.robots), jobs) > 1:
+        rungs = list(range(len(scheduler.ladder())))
+    tasks = [*rungs, *world.robots]  # the long builds first: taken first, so the processes end together
+    done = map_forked(lambda task: scheduler.build_roadmap(task) if isinstance(task, int) else
+                      planner.plan(task.id, task.start, task.goal), tasks, jobs)
+    scheduler.adopt_roadmaps(dict(zip(rungs, done)))
+    results = {r.robot_id: r for r in done[len(rungs):]}
+    planned = time.perf_counter()
     base = {rid: Motion.straight(r.path) for rid, r in results.items()}
     lone = {rid: scheduler.schedule(rid, m) for rid, m in base.items()}
     lone_plans = [scheduler.robot_plan(rid, base[rid], lone[rid]) for rid in scheduler.ids]

@@ -122,7 +122,6 @@ class FleetScheduler:
         self.allowed = settings.allowed_distance(world.robot.radius)
         self._cspace = cspace
         self._graph = graph
-        self._roadmap_spaces: list[ConfigurationSpace] = []
         self._roadmap_order: list[Roadmap | None] = []
 
     # -- schedules --------------------------------------------------------------------------------------------
@@ -279,28 +278,45 @@ class FleetScheduler:
 
     # -- safe-interval path planning ---------------------------------------------------------------------------
 
+    def ladder(self) -> list[float]:
+        """The clearances [m] of the roadmaps to search, most first (see _roadmaps_in_order)."""
+        radius, margin = self.model.radius, self.model.tracking_margin
+        top = self._cspace.clearance if self._cspace is not None else radius + margin
+        floor = radius + margin if top >= radius + margin - 1e-9 else top
+        out = [top] if self._cspace is not None else []
+        for clearance in ((top + floor) / 2, (top + 3 * floor) / 4, floor):
+            if all(abs(c - clearance) > 1e-9 for c in out):
+                out.append(clearance)
+        return out
+
+    def build_roadmap(self, k: int) -> Roadmap:
+        """The roadmap at the k-th clearance of the ladder, built (on the planner's own space and graph at its
+        clearance). plan_fleet builds them in other processes too, and hands them over by adopt_roadmaps."""
+        if k == 0 and self._cspace is not None:
+            return Roadmap.build(self._cspace, self._graph)
+        return Roadmap.build(self._space(self.ladder()[k]))
+
+    def adopt_roadmaps(self, built: dict[int, Roadmap]) -> None:
+        """Use these roadmaps (ladder index -> build_roadmap's result) instead of building them."""
+        if not self._roadmap_order:
+            self._roadmap_order = [None] * len(self.ladder())
+        for k, roadmap in built.items():
+            self._roadmap_order[k] = roadmap
+
     def _roadmaps_in_order(self) -> Iterator[Roadmap]:
         """Roadmaps to search, most clearance first: the planner's own (OCA: radius + D_s), then, where that is
         more than radius + tracking margin, one halfway down to it and one a quarter of the way, then radius +
-        tracking margin itself. Built once, on first use.
+        tracking margin itself (ladder). Each is built on first use (build_roadmap) unless adopted.
 
         A fleet may need the extra room of a smaller clearance (passing a robot parked in an aisle), but a route
         at the bare radius grazes obstacles in physics (pure pursuit tracks to a few centimetres), so no
         correction goes below radius + robot.tracking_margin. A planner that plans at the bare radius (VG, CA
         asked for explicitly, as in the paper) is searched on its own roadmap only."""
         if not self._roadmap_order:
-            radius, margin = self.model.radius, self.model.tracking_margin
-            spaces = [self._cspace] if self._cspace is not None else []
-            top = self._cspace.clearance if self._cspace is not None else radius + margin
-            floor = radius + margin if top >= radius + margin - 1e-9 else top
-            for clearance in ((top + floor) / 2, (top + 3 * floor) / 4, floor):
-                if all(abs(cs.clearance - clearance) > 1e-9 for cs in spaces):
-                    spaces.append(self._space(clearance))
-            self._roadmap_spaces = spaces
-            self._roadmap_order = [None] * len(spaces)
-        for k, cs in enumerate(self._roadmap_spaces):
+            self._roadmap_order = [None] * len(self.ladder())
+        for k in range(len(self._roadmap_order)):
             if self._roadmap_order[k] is None:
-                self._roadmap_order[k] = Roadmap.build(cs, self._graph if cs is self._cspace else None)
+                self._roadmap_order[k] = self.build_roadmap(k)
             yield self._roadmap_order[k]
 
     def _space(self, clearance: float) -> ConfigurationSpace:
