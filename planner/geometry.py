@@ -88,6 +88,23 @@ def parts_array(geometries: np.ndarray, index: np.ndarray, kind: str) -> tuple[n
     return np.concatenate(pieces), np.concatenate(pieces_of)
 
 
+def _convex_ring(polygon: Polygon) -> np.ndarray | None:
+    """The polygon's exterior ring (closed, counter-clockwise) when it is convex without holes, else None.
+
+    >>> _convex_ring(box(0, 0, 2, 1)).shape, _convex_ring(Polygon([(0, 0), (2, 0), (1, 0.5), (2, 1), (0, 1)]))
+    ((5, 2), None)
+    """
+    if polygon.interiors or polygon.is_empty:
+        return None
+    ring = np.asarray(polygon.exterior.coords, dtype=float)
+    if not polygon.exterior.is_ccw:
+        ring = ring[::-1]
+    e = np.diff(ring, axis=0)
+    turn = e[:, 0] * np.roll(e[:, 1], -1) - e[:, 1] * np.roll(e[:, 0], -1)
+    scale = np.hypot(e[:, 0], e[:, 1]) * np.roll(np.hypot(e[:, 0], e[:, 1]), -1)
+    return ring if bool(np.all(turn >= -1e-12 * scale)) else None
+
+
 @dataclass(frozen=True, eq=False)
 class ConfigurationSpace:
     """Obstacles grown by ``clearance`` and merged, the free region, and a vectorised visibility predicate."""
@@ -260,37 +277,82 @@ class ConfigurationSpace:
         (t_min, t_max) of every line piece it shares with a merged obstacle whose interior it enters.
 
         A ray that only runs along an obstacle (or touches it) is not cut by it; pieces that are points are left
-        out. One batch of vectorised shapely calls for all rays; t is each piece vertex's (x - origin) @ direction.
+        out. One spatial query for all rays, then the pieces of every (ray, obstacle) pair it finds (cut_pieces).
         """
         o = np.asarray(origins, dtype=float).reshape(-1, 2)
         d = np.asarray(directions, dtype=float).reshape(-1, 2)
         spans: list[list[tuple[float, float]]] = [[] for _ in range(len(o))]
         if not len(o) or not len(self._blockers):
             return spans
-        rays = shapely.linestrings(np.stack([o, o + d * np.asarray(lengths, dtype=float).reshape(-1, 1)], axis=1))
+        lengths = np.asarray(lengths, dtype=float).reshape(-1)
+        rays = shapely.linestrings(np.stack([o, o + d * lengths[:, None]], axis=1))
         ray_of, blocker = self._tree.query(rays, predicate="intersects")
         pairs = np.unique(ray_of * len(self.obstacles) + self._owners[blocker])  # by ray, then obstacle
         ray_of, obstacle = np.divmod(pairs, len(self.obstacles))
-        pieces, ray_of = parts_array(shapely.intersection(self.obstacle_array[obstacle], rays[ray_of]), ray_of,
-                                     "LineString")
-        if not len(pieces):
-            return spans
-        order = np.argsort(ray_of, kind="stable")
-        pieces, ray_of = pieces[order], ray_of[order]
-        coords, vertex_of = shapely.get_coordinates(pieces, return_index=True)
-        first = np.searchsorted(vertex_of, np.arange(len(pieces)))  # each piece's first coordinate row
-        ray_starts = np.flatnonzero(np.diff(ray_of, prepend=-1))  # each hit ray's first piece
-        hit = ray_of[ray_starts].tolist()
-        row_starts = first[ray_starts]
-        t = np.empty(len(coords))
-        # one matmul per ray, not an elementwise sum for all: BLAS rounds an (n >= 2, 2) @ (2,) product in its own
-        # way (fused multiply-add), and as every piece has >= 2 vertices this is the rounding of a matmul per piece
-        for r, r0, r1 in zip(hit, row_starts.tolist(), np.append(row_starts[1:], len(coords)).tolist()):
-            t[r0:r1] = (coords[r0:r1] - o[r]) @ d[r]
-        lows, highs = np.minimum.reduceat(t, first).tolist(), np.maximum.reduceat(t, first).tolist()
-        for r, p0, p1 in zip(hit, ray_starts.tolist(), np.append(ray_starts[1:], len(pieces)).tolist()):
-            spans[r] = sorted(zip(lows[p0:p1], highs[p0:p1]))
+        pair, lows, highs = self.cut_pieces(o[ray_of], d[ray_of], lengths[ray_of], obstacle)
+        for r, t0, t1 in zip(ray_of[pair].tolist(), lows.tolist(), highs.tolist()):
+            spans[r].append((t0, t1))
+        for r in set(ray_of[pair].tolist()):
+            spans[r].sort()
         return spans
+
+    def cut_pieces(self, origins: np.ndarray, directions: np.ndarray, lengths: np.ndarray,
+                   obstacles: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The pieces that segment i, origins[i] + t directions[i] for 0 <= t <= lengths[i] (unit directions),
+        shares with the closed merged obstacle obstacles[i], which it must enter (not only run along a side, as
+        obstacles_crossed and blocking find them): (i, t_min, t_max) per piece, pieces that are points left out.
+
+        A convex obstacle (most are: grown boxes) is cut in closed form against the half-planes of its sides
+        (Cyrus-Beck), all pairs at once; any other by shapely's intersection, t being each piece vertex's
+        (x - origin) @ direction. Both agree to rounding (tested against shapely on every kind of crossing).
+        """
+        o = np.asarray(origins, dtype=float).reshape(-1, 2)
+        d = np.asarray(directions, dtype=float).reshape(-1, 2)
+        length = np.asarray(lengths, dtype=float).reshape(-1)
+        k = np.asarray(obstacles, dtype=np.int64).reshape(-1)
+        corner, normal = self._convex_sides
+        convex = np.nonzero(self._is_convex[k])[0]
+        # side j of obstacle k bounds the closed half-plane normal . (x - corner) <= 0: t * den <= num
+        num = np.einsum("psc,psc->ps", normal[k[convex]], corner[k[convex]] - o[convex, None, :])
+        den = np.einsum("psc,pc->ps", normal[k[convex]], d[convex])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            bound = num / den
+        low = np.max(np.where(den < 0, bound, -np.inf), axis=1, initial=0.0)
+        high = np.min(np.where(den > 0, bound, np.inf), axis=1, initial=np.inf)
+        high = np.minimum(high, length[convex])
+        inside = ~np.any((den == 0) & (num < 0), axis=1) & (high > low)
+        pair, t0, t1 = [convex[inside]], [low[inside]], [high[inside]]
+        other = np.nonzero(~self._is_convex[k])[0]
+        if len(other):
+            lines = shapely.linestrings(np.stack([o[other], o[other] + d[other] * length[other, None]], axis=1))
+            pieces, of = parts_array(shapely.intersection(self.obstacle_array[k[other]], lines), other, "LineString")
+            if len(pieces):
+                coords, vertex_of = shapely.get_coordinates(pieces, return_index=True)
+                t = np.einsum("vc,vc->v", coords - o[of[vertex_of]], d[of[vertex_of]])
+                first = np.searchsorted(vertex_of, np.arange(len(pieces)))
+                pair.append(of), t0.append(np.minimum.reduceat(t, first)), t1.append(np.maximum.reduceat(t, first))
+        return np.concatenate(pair), np.concatenate(t0), np.concatenate(t1)
+
+    @cached_property
+    def _is_convex(self) -> np.ndarray:
+        """Which merged obstacles are convex polygons without holes (every turn of the ring one way or straight)."""
+        return np.asarray([_convex_ring(p) is not None for p in self.obstacles], dtype=bool)
+
+    @cached_property
+    def _convex_sides(self) -> tuple[np.ndarray, np.ndarray]:
+        """For every merged obstacle, padded to the most sides of a convex one: each side's first corner and its
+        outward normal, (obstacles, sides, 2) each; zero normals (no constraint) for padding and non-convex ones."""
+        rings = [_convex_ring(p) for p in self.obstacles]
+        sides = max((len(r) - 1 for r in rings if r is not None), default=1)
+        corner = np.zeros((len(rings), sides, 2))
+        normal = np.zeros((len(rings), sides, 2))
+        for k, ring in enumerate(rings):
+            if ring is None:
+                continue
+            e = np.diff(ring, axis=0)
+            corner[k, :len(e)] = ring[:-1]
+            normal[k, :len(e)] = np.stack([e[:, 1], -e[:, 0]], axis=1)  # outward for a counter-clockwise ring
+        return corner, normal
 
     @cached_property
     def obstacle_array(self) -> np.ndarray:

@@ -28,8 +28,6 @@ from typing import NamedTuple
 
 import networkx as nx
 import numpy as np
-import shapely
-from shapely.geometry import LineString
 
 from planner.errors import NoPathError
 from planner.geometry import ConfigurationSpace, Point2, path_length
@@ -76,34 +74,37 @@ def waypoints_around(cs: ConfigurationSpace, baselines: Sequence[Baseline],
     m the largest distance from the baseline of the obstacle's vertices on that side. Where u' is not free
     (inside another obstacle or beyond the walls), it moves along the same normal ray to the nearest free
     stretch (``nearest_free_on_ray``): it stays on the paper's perpendicular, as close to m + delta as the
-    free space allows. A side with no free stretch is dropped. One batch of vectorised shapely calls serves
+    free space allows. A side with no free stretch is dropped. One batch of vectorised calls serves
     all of them: the baselines' pieces on the obstacles, the candidates' free test, the rays along which the
     blocked candidates move (CA refines all blocked links of a round)."""
     jobs = []  # (baseline, position on it, obstacle) of every obstacle on a baseline of non-zero length
-    lines, frames = [], []  # per baseline: its line, its unit direction e and normal n
+    lengths, frames = [], []  # per baseline: its length, its unit direction e and normal n
     for b, (p, q, obstacles) in enumerate(baselines):
         d = q - p
         length = float(np.hypot(*d))
+        lengths.append(length)
         if length == 0.0:
-            lines.append(None), frames.append(None)
+            frames.append(None)
             continue
         e = d / length
         frames.append((e, np.array([-e[1], e[0]])))
-        lines.append(LineString([tuple(p), tuple(q)]))
         jobs.extend((b, j, k) for j, k in enumerate(obstacles))
     out = [[[] for _ in obstacles] for _, _, obstacles in baselines]
     if not jobs:
         return out
-    pieces = shapely.intersection(cs.obstacle_array[[k for _, _, k in jobs]],
-                                  np.asarray([lines[b] for b, _, _ in jobs], dtype=object))
+    of_job = [b for b, _, _ in jobs]
+    job, lows, highs = cs.cut_pieces([baselines[b].start for b in of_job], [frames[b][0] for b in of_job],
+                                     [lengths[b] for b in of_job], [k for _, _, k in jobs])
+    entry, exit_ = np.full(len(jobs), np.inf), np.full(len(jobs), -np.inf)  # the extent of the pieces on each
+    np.minimum.at(entry, job, lows)
+    np.maximum.at(exit_, job, highs)
     flat = []  # (job, side, u, target, normal): the four candidates u + side * target * n of each crossed obstacle
-    for job, ((b, _, k), piece) in enumerate(zip(jobs, pieces)):
-        if piece.is_empty:
+    for job, ((b, _, k), t_in, t_out) in enumerate(zip(jobs, entry.tolist(), exit_.tolist())):
+        if t_in > t_out:  # no piece: it only touches the baseline
             continue
         p = baselines[b].start
         e, n = frames[b]
-        t = (shapely.get_coordinates(piece) - p) @ e
-        u_in, u_out = p + e * t.min(), p + e * t.max()
+        u_in, u_out = p + e * t_in, p + e * t_out
         across = (cs.obstacle_vertices[k] - p) @ n  # exterior and holes
         for side in (1.0, -1.0):
             target = max(0.0, float((across * side).max())) + delta

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import shapely
+import shapely.affinity
 from shapely.geometry import LineString, Point, Polygon, box
 
 from planner import load_world
@@ -528,15 +529,22 @@ def _spans_one_ray(cs, origin, direction, length):
     return sorted(spans)
 
 
+def _same_spans(got, want, tol=1e-9) -> bool:
+    """Per ray the same number of spans, each end within tol [m] (the closed-form cut rounds its own way)."""
+    return len(got) == len(want) and all(
+        len(g) == len(w) and (not g or np.allclose(np.asarray(g), np.asarray(w), rtol=0, atol=tol))
+        for g, w in zip(got, want))
+
+
 @pytest.mark.parametrize("seed", range(4))
-def test_ray_spans_of_a_batch_are_each_ray_cut_on_its_own_bit_for_bit(seed):
+def test_ray_spans_of_a_batch_are_each_ray_cut_on_its_own_by_shapely(seed):
     rng = np.random.default_rng(seed)
     cs = ConfigurationSpace.build((0, 0, 60, 40), _box_field(rng), 0.3)
     rays = list(_random_rays(rng, cs, 300))
     got = cs.ray_spans(np.array([o for o, _, _ in rays]), np.array([d for _, d, _ in rays]),
                        np.array([n for _, _, n in rays]))
     want = [_spans_one_ray(cs, o, d, n) for o, d, n in rays]
-    assert got == want
+    assert _same_spans(got, want)
     assert sum(map(bool, want)) > 150 and sum(len(w) > 1 for w in want) > 50  # most rays are cut, many twice
 
 
@@ -572,7 +580,7 @@ def _offset_waypoints_one_obstacle(cs, p, q, k, delta):
 
 
 @pytest.mark.parametrize("seed", range(3))
-def test_waypoints_around_many_baselines_are_each_obstacle_on_its_own_bit_for_bit(seed):
+def test_waypoints_around_many_baselines_are_each_obstacle_on_its_own(seed):
     # a dense field, so that many candidates fall inside another obstacle and move along their rays
     rng = np.random.default_rng(seed)
     cs = ConfigurationSpace.build((0, 0, 60, 40), _box_field(rng, count=120), 0.3)
@@ -581,6 +589,54 @@ def test_waypoints_around_many_baselines_are_each_obstacle_on_its_own_bit_for_bi
     got = waypoints_around(cs, baselines, 0.1)
     want = [[_offset_waypoints_one_obstacle(cs, p, q, k, 0.1) for k in ks] for p, q, ks in baselines]
     flat = lambda pairs: [np.concatenate(pair).tolist() for per in pairs for pair in per]  # noqa: E731
-    assert [flat(g) for g in got] == [flat(w) for w in want]
+    assert _same_spans([flat(g) for g in got], [flat(w) for w in want])  # the closed-form cut rounds its own way
     assert [[len(x) for x in g] for g in got] == [[len(x) for x in w] for w in want]
     assert sum(len(flat(w)) for w in want) > 200
+
+
+def _mixed_field(rng):
+    """Boxes, rotated rectangles, triangles, L-shapes (not convex) and frames with a hole, some overlapping."""
+    shapes = []
+    for _ in range(50):
+        x, y = rng.uniform((2, 2), (55, 35))
+        kind = rng.integers(5)
+        if kind == 0:
+            shapes.append(box(x, y, x + rng.uniform(0.3, 4), y + rng.uniform(0.3, 4)))
+        elif kind == 1:
+            shapes.append(shapely.affinity.rotate(box(x, y, x + 3, y + 1), float(rng.uniform(0, 180))))
+        elif kind == 2:
+            shapes.append(Polygon(rng.uniform((x, y), (x + 4, y + 4), (3, 2))).convex_hull)
+        elif kind == 3:
+            shapes.append(Polygon([(x, y), (x + 4, y), (x + 4, y + 1), (x + 1, y + 1), (x + 1, y + 3), (x, y + 3)]))
+        else:
+            shapes.append(Polygon(box(x, y, x + 4, y + 4).exterior, [box(x + 1, y + 1, x + 3, y + 3).exterior.coords]))
+    return [s for s in shapes if s.is_valid and s.area > 0.05]
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_cut_pieces_are_shapelys_intersection_for_convex_and_other_obstacles(seed):
+    # the closed-form cut of convex obstacles (Cyrus-Beck) and shapely's for the rest, against shapely's
+    # intersection pair by pair: segments from random points and from corners (along sides, through corners)
+    rng = np.random.default_rng(seed)
+    cs = ConfigurationSpace.build((0, 0, 60, 40), _mixed_field(rng), 0.3)
+    rays = list(_random_rays(rng, cs, 400))
+    o = np.array([r[0] for r in rays])
+    d = np.array([r[1] for r in rays])
+    n = np.array([r[2] for r in rays])
+    # the callers' pairs: segments entering an obstacle's interior (one only running along a side is not cut)
+    entered = [cs.obstacles_crossed(LineString([tuple(p), tuple(p + v * m)])) for p, v, m in rays]
+    pairs = np.array([(i, k) for i, ks in enumerate(entered) for k in ks])
+    got_pair, lows, highs = cs.cut_pieces(o[pairs[:, 0]], d[pairs[:, 0]], n[pairs[:, 0]], pairs[:, 1])
+    got = [[] for _ in pairs]
+    for j, t0, t1 in zip(got_pair.tolist(), lows.tolist(), highs.tolist()):
+        got[j].append((t0, t1))
+    want = []
+    for i, k in pairs.tolist():
+        line = LineString([tuple(o[i]), tuple(o[i] + d[i] * n[i])])
+        pieces = [(np.asarray(piece.coords) - o[i]) @ d[i] for piece in parts(cs.obstacles[k].intersection(line),
+                                                                            "LineString")]
+        want.append(sorted((float(t.min()), float(t.max())) for t in pieces))
+    assert _same_spans([sorted(g) for g in got], want)
+    convex = cs._is_convex[pairs[:, 1]]
+    assert convex.sum() > 40 and (~convex).sum() > 40  # both ways of cutting are exercised
+    assert sum(len(w) > 1 for w in want) > 5  # non-convex obstacles cut some segments twice
