@@ -18,6 +18,10 @@ import numpy as np
 from planner.geometry import ConfigurationSpace, Point2, polygon_parts
 from planner.paths.visibility import VisibilityGraph
 
+#: Half-width [rad] of the angle window in which add_straight_runs looks for opposite directions (the exact test,
+#: on unit vectors, then decides; a direction within 1e-9 of opposite lies well inside it).
+RUN_ANGLE = 1e-6
+
 
 class Roadmap:
     """The visibility roadmap searched in time: the reduced visibility graph, every free-region vertex (waiting
@@ -123,29 +127,45 @@ class Roadmap:
     def add_straight_runs(self) -> None:
         """Link the two ends of every chain of collinear edges directly (the straight run is free: it is the chain).
 
-        Sweeps over the nodes until a sweep links nothing: at each node, every two neighbours in opposite
-        directions on one line are linked (ordered by their places in its adjacency). Edges are only ever added,
-        so a pair once looked at stays linked: a node is looked at again only for the pairs with a neighbour it
-        gained since. The edges, their weights and their order are those of looking at every pair each sweep.
+        Until nothing changes: at each node, every two neighbours in opposite directions on one line (unit
+        directions with |cross| < 1e-9 and dot < -1 + 1e-9) are linked. The links this gives do not depend on the
+        order the nodes are looked at in (linking only adds links), so all nodes are looked at together, one
+        round per length of chain: a round pairs only the links made in the round before with every link at
+        their node, whose directions come sorted by angle so that each finds its opposites by a binary search.
+        (The searches' neighbour order is sorted by id, so the order of the links in adjacency is irrelevant.)
         """
         points, adjacency = self.points, self.adjacency
-        paired = [0] * len(points)  # per node: how many of its first neighbours were paired up already
-        changed = True
-        while changed:
-            changed = False
-            for v in range(len(points)):
-                if len(adjacency[v]) == paired[v]:
-                    continue
-                nbrs = list(adjacency[v])
-                xs, ys = opposite_neighbours(points, v, nbrs, paired[v])
-                paired[v] = len(nbrs)
-                new = [(x, y) for x, y in zip(xs.tolist(), ys.tolist()) if y not in adjacency[x]]
-                if not new:
-                    continue
-                a, b = np.asarray(new).T
-                for (x, y), w in zip(new, np.linalg.norm(points[a] - points[b], axis=1).tolist()):
-                    self.link(x, y, w)
-                changed = True
+        src = np.fromiter((v for v in range(len(points)) for _ in adjacency[v]), dtype=np.int64)
+        dst = np.fromiter((x for v in range(len(points)) for x in adjacency[v]), dtype=np.int64)
+        fresh = np.arange(len(src))  # the directed links to pair up in this round
+        while len(fresh):
+            d = points[dst] - points[src]
+            u = d / np.linalg.norm(d, axis=1)[:, None]
+            angle = np.mod(np.arctan2(u[:, 1], u[:, 0]), 2 * math.pi)
+            order = np.lexsort((angle, src))
+            key = src[order] * 8.0 + angle[order]  # by node, then angle in [0, 2 pi)
+            q = np.repeat(fresh, 3)
+            target = np.mod(angle[fresh] + math.pi, 2 * math.pi)  # the opposite direction, and its 2 pi twins
+            target = (target[:, None] + np.array([0.0, -2 * math.pi, 2 * math.pi])[None, :]).ravel()
+            lo = np.searchsorted(key, src[q] * 8.0 + target - RUN_ANGLE)
+            hi = np.searchsorted(key, src[q] * 8.0 + target + RUN_ANGLE, side="right")
+            count = np.maximum(hi - lo, 0)
+            q = np.repeat(q, count)
+            r = order[np.repeat(lo, count) + np.arange(int(count.sum())) - np.repeat(np.cumsum(count) - count, count)]
+            cross = u[q, 0] * u[r, 1] - u[q, 1] * u[r, 0]
+            dot = u[q, 0] * u[r, 0] + u[q, 1] * u[r, 1]
+            keep = (np.abs(cross) < 1e-9) & (dot < -1 + 1e-9) & (src[q] == src[r]) & (dst[q] != dst[r])
+            x, y = np.minimum(dst[q], dst[r])[keep], np.maximum(dst[q], dst[r])[keep]
+            pairs = np.unique(x * len(points) + y)
+            ends = (v.tolist() for v in np.divmod(pairs, len(points)))
+            new = [(a, b) for a, b in zip(*ends) if b not in adjacency[a]]
+            if not new:
+                return
+            a, b = np.asarray(new).T
+            for (x_, y_), w in zip(new, np.linalg.norm(points[a] - points[b], axis=1).tolist()):
+                self.link(x_, y_, w)
+            fresh = np.arange(len(src), len(src) + 2 * len(new))
+            src, dst = np.concatenate([src, a, b]), np.concatenate([dst, b, a])
 
     def copy(self) -> Roadmap:
         """A copy to extend (add_points, link) without changing this roadmap: it shares this one's neighbour dicts
@@ -158,29 +178,6 @@ class Roadmap:
         out._keys = {}
         out._borrowed = len(self)
         return out
-
-
-def opposite_neighbours(points: np.ndarray, v: int, nbrs: list[int], fresh: int = 0) -> tuple[np.ndarray, np.ndarray]:
-    """The pairs (x, y), x < y, of neighbours nbrs of node v that lie on one line through v on opposite sides of it
-    (unit directions with |cross| < 1e-9 and dot < -1 + 1e-9), at least one of them from nbrs[fresh:]; ordered by
-    (place of x, place of y) in nbrs.
-
-    >>> pts = np.array([[0.0, 0.0], [1.0, 0.0], [-2.0, 0.0], [0.0, 3.0], [0.0, -1.0], [2.0, 0.0], [-1.0, -1e-10]])
-    >>> [xs.tolist() for xs in opposite_neighbours(pts, 0, [5, 2, 3, 1, 4, 6])]
-    [[5, 2, 3, 1, 1], [6, 5, 4, 2, 6]]
-    >>> [xs.tolist() for xs in opposite_neighbours(pts, 0, [5, 2, 3, 1, 4, 6], fresh=4)]
-    [[5, 3, 1], [6, 4, 6]]
-    """
-    ids = np.asarray(nbrs, dtype=int)
-    d = points[ids] - points[v]
-    u = d / np.linalg.norm(d, axis=1)[:, None]
-    cross = u[:, None, 0] * u[None, :, 1] - u[:, None, 1] * u[None, :, 0]
-    dot = u @ u.T
-    opposite = (np.abs(cross) < 1e-9) & (dot < -1 + 1e-9) & (ids[:, None] < ids[None, :])
-    if fresh:
-        opposite[:fresh, :fresh] = False
-    i, j = np.nonzero(opposite)
-    return ids[i], ids[j]
 
 
 def free_region_vertices(cspace: ConfigurationSpace) -> np.ndarray:

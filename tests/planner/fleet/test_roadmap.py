@@ -1,4 +1,5 @@
-"""Roadmap.add_straight_runs against the straightforward sweep it replaces: every pair of every node, every sweep."""
+"""Roadmap.add_straight_runs against the straightforward sweep it replaces (every pair of every node, every sweep):
+the same links with the same weights (their order in adjacency is not used: the search sorts neighbours by id)."""
 
 from __future__ import annotations
 
@@ -45,13 +46,13 @@ def _grid_roadmap(rng: np.random.Generator) -> tuple[np.ndarray, list[dict[int, 
 
 
 @pytest.mark.parametrize("seed", range(5))
-def test_straight_runs_are_the_every_pair_sweeps_edges_weights_and_order(seed):
+def test_straight_runs_are_the_every_pair_sweeps_edges_and_weights(seed):
     points, adjacency = _grid_roadmap(np.random.default_rng(seed))
     want = [dict(a) for a in adjacency]
     _straight_runs_every_pair(points, want)
     roadmap = Roadmap(ConfigurationSpace.build((-1, -1, 13, 5), [], 0.1), points, [dict(a) for a in adjacency])
     roadmap.add_straight_runs()
-    assert [list(a.items()) for a in roadmap.adjacency] == [list(a.items()) for a in want]
+    assert roadmap.adjacency == want
     assert sum(map(len, want)) > 1.3 * sum(map(len, adjacency))  # many runs were added
 
 
@@ -68,8 +69,8 @@ def test_straight_runs_of_a_warehouse_roadmap_are_the_every_pair_sweeps():
     _straight_runs_every_pair(base.points, want)
     got = Roadmap(cs, base.points, [dict(a) for a in base.adjacency])
     got.add_straight_runs()
-    assert [list(a.items()) for a in got.adjacency] == [list(a.items()) for a in want]
-    assert [list(a.items()) for a in Roadmap.build(cs).adjacency] == [list(a.items()) for a in want]
+    assert got.adjacency == want
+    assert Roadmap.build(cs).adjacency == want
     assert sum(map(len, want)) > 1.5 * sum(map(len, base.adjacency))
 
 
@@ -100,3 +101,18 @@ def test_a_copy_extends_like_a_deep_copy_and_leaves_the_original_alone(seed):
     assert [list(a.items()) for a in original.adjacency] == before[0]
     np.testing.assert_array_equal(original.points, before[1])
     assert original.add_points(new[:1], link=False) == [len(before[1])]  # the copy's points are not the original's
+
+
+def test_straight_runs_find_opposites_across_the_angle_zero():
+    # one direction just below angle 2 pi (y -1e-12), its opposite at pi: a chain y - v - x along the x axis,
+    # and another along the y axis as a control
+    points = np.array([[0.0, 0.0], [2.0, -1e-12], [-1.5, 0.0], [0.0, 1.0], [0.0, -3.0], [1.0, 1.0]])
+    adjacency: list[dict[int, float]] = [{} for _ in points]
+    for a, b in ((0, 1), (0, 2), (0, 3), (0, 4), (0, 5)):
+        adjacency[a][b] = adjacency[b][a] = float(np.linalg.norm(points[a] - points[b]))
+    want = [dict(a) for a in adjacency]
+    _straight_runs_every_pair(points, want)
+    assert 2 in want[1] and 4 in want[3] and 5 not in want[2]
+    roadmap = Roadmap(ConfigurationSpace.build((-5, -5, 5, 5), [], 0.1), points, adjacency)
+    roadmap.add_straight_runs()
+    assert roadmap.adjacency == want
