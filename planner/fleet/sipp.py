@@ -130,7 +130,7 @@ class SafeIntervalPlanner:
         stamp = np.zeros(len(traffic[0]), dtype=np.int64)
         lo, hi, _ = windows.edge_windows(traffic, float(a[0]), float(a[1]), float(b[0]), float(b[1]),
                                         self.model.max_speed, self.model.max_acceleration,
-                                        self.settings.ramp_pieces, self.allowed, stamp, 1)
+                                        self.settings.ramp_pieces, self.allowed, stamp, 1, 0, True)
         return lo, hi
 
     def _traffic(self) -> tuple:

@@ -57,7 +57,8 @@ def _grown(a: np.ndarray, need: int) -> np.ndarray:
     if need <= len(a):
         return a
     out = np.empty(max(2 * len(a), need), dtype=a.dtype)
-    out[:len(a)] = a
+    for k in range(len(a)):  # a loop, not out[:len(a)] = a: no broadcasting (and its error paths) to compile
+        out[k] = a[k]
     return out
 
 
@@ -224,10 +225,12 @@ def search(points: np.ndarray, s_ptr: np.ndarray, s_nbr: np.ndarray, o_ptr: np.n
                 continue
             if u_at[slot] < 0:  # this edge's windows, first needed in this search
                 marks += 1
-                if slot < n_static:  # a shared edge: solved against the pieces committed since, then stored
-                    lo, hi, who = edge_windows(traffic, points[node, 0], points[node, 1], points[nbr, 0],
-                                               points[nbr, 1], top, accel, pieces, allowed, stamp, marks,
-                                               s_seen[slot], False)
+                shared = slot < n_static  # shared: solved against the pieces committed since, all, then stored;
+                # the robot's own: against the live pieces (one call site, arguments typed alike: one compilation)
+                lo, hi, who = edge_windows(traffic, points[node, 0], points[node, 1], points[nbr, 0], points[nbr, 1],
+                                           top, accel, pieces, allowed, stamp, marks, s_seen[slot] if shared else 0,
+                                           not shared)
+                if shared:
                     size = s_size[0]
                     s_lo, s_hi = _grown(s_lo, size + len(lo)), _grown(s_hi, size + len(lo))
                     s_who, s_next = _grown(s_who, size + len(lo)), _grown(s_next, size + len(lo))
@@ -249,9 +252,6 @@ def search(points: np.ndarray, s_ptr: np.ndarray, s_nbr: np.ndarray, o_ptr: np.n
                             lo[m], hi[m] = s_lo[w], s_hi[w]
                             m += 1
                         w = s_next[w]
-                else:  # one of this robot's own: live pieces only
-                    lo, hi, who = edge_windows(traffic, points[node, 0], points[node, 1], points[nbr, 0],
-                                               points[nbr, 1], top, accel, pieces, allowed, stamp, marks, 0, True)
                 lo, hi = union_windows(lo, hi)
                 u_at[slot], u_len[slot] = len(u_lo), len(lo)
                 for m in range(len(lo)):

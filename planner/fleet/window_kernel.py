@@ -158,7 +158,7 @@ def build_grid(p0: np.ndarray, p1: np.ndarray, cell: float) -> tuple[float, floa
 
 @njit(cache=True)
 def _near(traffic, ax: float, ay: float, bx: float, by: float, reach: float, stamp: np.ndarray, mark: int,
-          first: int = 0, only_live: bool = True) -> list[int]:
+          first: int, only_live: bool) -> list[int]:
     """The pieces numbered from first (live ones only, or all) listed in cells within reach [m] of the segment
     a - b, each once (stamp, mark). A cell lists its pieces in ascending order, so it is read from its end."""
     p0, p1, v, t0, t1, moving, live, x0, y0, cell, nx, ny, ptr, items = traffic
@@ -192,7 +192,7 @@ def _near(traffic, ax: float, ay: float, bx: float, by: float, reach: float, sta
 def safe_intervals(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The complement over [0, inf) of open windows (any order, may overlap; touching ones merge): starts
     and ends [s] of the safe intervals."""
-    order = np.argsort(lo)
+    order = np.argsort(lo, kind="mergesort")  # the one sort the kernels compile (any order of ties merges alike)
     starts, ends = np.empty(len(lo) + 1), np.empty(len(lo) + 1)
     starts[0] = 0.0
     m = 0  # merged windows ending after 0
@@ -217,7 +217,7 @@ def node_windows(traffic, px: float, py: float, allowed: float, stamp: np.ndarra
                  mark: int) -> tuple[np.ndarray, np.ndarray]:
     """Open windows [s] when a robot standing at p is closer than allowed to a live piece (non-empty ones)."""
     p0, p1, v, t0, t1, moving, live, x0, y0, cell, nx, ny, ptr, items = traffic
-    found = _near(traffic, px, py, px, py, allowed, stamp, mark)
+    found = _near(traffic, px, py, px, py, allowed, stamp, mark, np.int64(0), np.bool_(True))  # not literals:
     lo, hi = np.empty(len(found)), np.empty(len(found))
     m = 0
     for piece in found:
@@ -271,8 +271,8 @@ def drive_pieces(ax: float, ay: float, bx: float, by: float, top: float, accel: 
 
 @njit(cache=True)
 def edge_windows(traffic, ax: float, ay: float, bx: float, by: float, top: float, accel: float, pieces: int,
-                 allowed: float, stamp: np.ndarray, mark: int, first: int = 0,
-                 only_live: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                 allowed: float, stamp: np.ndarray, mark: int, first: int,
+                 only_live: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Open windows (lo, hi) of departure times [s] at which the drive a -> b runs into a piece numbered from
     first (live ones only, or all), and the piece of each (non-empty windows ending after 0; may overlap)."""
     p0, p1, v, t0, t1, moving, live, x0, y0, cell, nx, ny, ptr, items = traffic

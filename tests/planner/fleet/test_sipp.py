@@ -280,7 +280,7 @@ def test_the_traffic_grid_finds_every_live_piece_near_a_segment_once():
         a = rng.uniform(-2, 32, 2)
         b = a if mark % 5 == 0 else a + rng.normal(0, 6, 2)
         query = shapely.points(a) if mark % 5 == 0 else shapely.linestrings([a, b])
-        found = list(windows._near(traffic, *a, *b, 0.7, stamp, mark))
+        found = list(windows._near(traffic, *a, *b, 0.7, stamp, mark, 0, True))
         assert len(found) == len(set(found)) and all(live[found])
         near = np.nonzero(live & (shapely.distance(pieces, query) <= 0.7))[0]
         assert set(near.tolist()) <= set(found)
