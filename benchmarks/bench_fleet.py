@@ -4,6 +4,7 @@ warehouse scenario, planned and separated, against the lower bound; each plan al
 from __future__ import annotations
 
 import math
+import resource
 import time
 from collections.abc import Sequence
 from dataclasses import replace
@@ -16,6 +17,7 @@ from text_tables import format_table
 from planner.fleet import UnresolvableConflictError, plan_fleet
 from planner.fleet.conflicts import find_conflicts
 from planner.fleet.schedule import ScheduleSettings
+from planner.forked import default_jobs, processes
 from planner.maps.convert import ImportSettings, convert_map
 from planner.scenarios import warehouse
 from planner.world import World
@@ -25,23 +27,25 @@ def fleet_row(world: World, *, algorithm: str | None = None, improve_iterations:
               repeat: int = 1) -> dict[str, Any]:
     """One printable benchmark row for a world: time, ratios over the lower bound (sum_vs_paths: over each robot
     alone on its planner path, the bound as first defined), conflicts found/resolved; improve_iterations
-    overrides the world's schedule.improve_iterations (local search) when given. cpu_s is the process's CPU time
-    [s]: on a shared machine the wall clock (time_s) also counts the other processes. With repeat > 1 the world
-    is planned that many times and time_s / cpu_s are the medians (the plans are the same: planning is
+    overrides the world's schedule.improve_iterations (local search) when given. cpu_s is the CPU time [s] of
+    this process and the processes it forked (jobs: how many planned the lone paths, planner.forked): on a
+    shared machine the wall clock (time_s) also counts the other processes. With repeat > 1 the world is
+    planned that many times and time_s / cpu_s are the medians (the plans are the same: planning is
     deterministic, which the row checks)."""
     if improve_iterations is not None:
         world = replace(world, schedule={**dict(world.schedule), "improve_iterations": improve_iterations})
     walls, cpus, sums = [], [], set()
+    jobs = processes(len(world.robots), default_jobs())
     for _ in range(repeat):
-        started, cpu = time.perf_counter(), time.process_time()
+        started, cpu = time.perf_counter(), _cpu()
         try:
             plan = plan_fleet(world, algorithm=algorithm)
         except UnresolvableConflictError as exc:  # a figure too: how long it took to give up, and why
             return {"world": world.name, "algorithm": algorithm or world.planner.algorithm,
                     "robots": len(world.robots), "time_s": round(time.perf_counter() - started, 3),
-                    "cpu_s": round(time.process_time() - cpu, 3), "failed": str(exc)}
+                    "cpu_s": round(_cpu() - cpu, 3), "jobs": jobs, "failed": str(exc)}
         walls.append(time.perf_counter() - started)
-        cpus.append(time.process_time() - cpu)
+        cpus.append(_cpu() - cpu)
         sums.add(plan.metrics["sum_of_travel_times_s"])
     assert len(sums) == 1, f"{world.name}: planning the same world twice gave different plans"
     elapsed, cpu = float(np.median(walls)), float(np.median(cpus))
@@ -50,7 +54,7 @@ def fleet_row(world: World, *, algorithm: str | None = None, improve_iterations:
     allowed = settings.allowed_distance(world.robot.radius)
     return {
         "world": world.name, "algorithm": plan.algorithm, "robots": m["robots"],
-        "time_s": round(elapsed, 3), "cpu_s": round(cpu, 3), "paths_s": round(m["planning_time_s"], 3),
+        "time_s": round(elapsed, 3), "cpu_s": round(cpu, 3), "jobs": jobs, "paths_s": round(m["planning_time_s"], 3),
         "schedule_s": round(m["scheduling_time_s"], 3),
         "sum_ratio": round(m["sum_ratio"], 4),
         "sum_vs_paths": (round(m["sum_of_travel_times_s"] / m["planner_path_sum_s"], 4)
@@ -63,6 +67,12 @@ def fleet_row(world: World, *, algorithm: str | None = None, improve_iterations:
         "exact_conflicts": len(find_conflicts(plan.robots, world.robot.radius, settings.margin)),
         "sampled_gap_m": round(sampled_min_distance(plan.robots) - allowed, 4),
     }
+
+
+def _cpu() -> float:
+    """CPU time [s] of this process and of its children that have ended (the forked planners)."""
+    children = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return time.process_time() + children.ru_utime + children.ru_stime
 
 
 def sampled_min_distance(robots, dt: float = 0.01) -> float:

@@ -18,6 +18,7 @@ def test_fleet_benchmark_rows():
     (row,) = bench_fleet.fleet_benchmark(sizes=(10,), seeds=(2,))
     assert row["robots"] == 10 and row["algorithm"] == "vg"
     assert set(row) >= {"time_s", "sum_ratio", "makespan_ratio", "conflicts_found", "waiting_s", "corrections"}
+    assert row["jobs"] == bench_fleet.processes(10, bench_fleet.default_jobs())  # the processes the paths took
     assert row["sum_ratio"] >= 1.0 - 1e-9  # the lower bound is a bound
 
 
