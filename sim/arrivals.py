@@ -160,7 +160,12 @@ class Arrivals:
         self._arrived = np.zeros(n, dtype=bool)
         # The goal watch: the goal itself (the path's last vertex) and since when the robot rests in its disc.
         self._goal_xy = np.asarray([plan.path[-1] for plan in plans], dtype=float).reshape(n, 2)
+        self.goal_xy = self._goal_xy
+        """(n, 2) each robot's goal [m] (its path's last vertex: the goal watch's centre)."""
+        self.goal_place_xy = np.array([pl.xy[-1] for pl in self.places], dtype=float).reshape(n, 2)
+        """(n, 2) each robot's goal place [m] (the first vertex of the goal's group: the visit's centre)."""
         self._goal_rest = np.full(n, np.nan)
+        self._resting: np.ndarray | None = None  # resting_on_goal() since the last block (None: not taken yet)
         for i in range(n):
             self._refresh(i)
 
@@ -173,6 +178,7 @@ class Arrivals:
         same as k calls of :meth:`step`, in one compiled scan (the per-robot rules run only where they must)."""
         goal_watch(times, positions, speeds, self._goal_xy, self._goal_rest, self.tolerance, self.rest_speed)
         self._block(times, positions, speeds, np.arange(positions.shape[1]))
+        self._resting = None
 
     def _block(self, times: np.ndarray, xy: np.ndarray, speeds: np.ndarray, robots: np.ndarray) -> None:
         """The place rules over a block for the given robots (xy (k, n, 2) and speeds (k, n) hold all robots):
@@ -189,6 +195,19 @@ class Arrivals:
             self._refresh(i)
             if j + 1 < k:
                 self._block(times[j + 1:], xy[j + 1:], speeds[j + 1:], np.array([i]))
+
+    def resting_on_goal(self) -> np.ndarray:
+        """(n,) which robots, at the last step fed, visit their goal, have rested in its place and rest in the
+        goal's disc: nothing but leaving the disc (of the place or of the goal) or moving again can happen to
+        them in the tracker."""
+        if self._resting is None:
+            self._resting = self._at_goal() & ~np.isnan(self._rest0) & ~np.isnan(self._goal_rest)
+        return self._resting
+
+    @property
+    def goal_rest_s(self) -> np.ndarray:
+        """(n,) since when [s] each robot rests in its goal's disc at the last step fed (NaN: it does not)."""
+        return self._goal_rest
 
     def all_reached_goal(self) -> bool:
         """Every robot has come to rest at its goal (the visit may still be open)."""

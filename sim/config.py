@@ -76,6 +76,14 @@ class PhysicsConfig:
     wall or another robot (footprint distance); farther apart, no contact is possible. Negative: read every step."""
     max_contact_events: int = 10
     """How many contact events metrics.json keeps in full (all are counted)."""
+    adaptive_observation: bool = True
+    """Read a robot's pose only at the control steps while nothing can happen to it before its next read (no
+    contact, no new clearance minimum, no arrival event: sim.monitor's bound); robots near something are read
+    every physics step. False: every robot on every physics step."""
+    observation_speed_factor: float = 1.5
+    """The adaptive observation's speed bound between two reads: this factor times the larger of the robot's
+    max_speed and its speed measured at the last read [m/s]; at least 1. A read that finds a robot farther than
+    the bound lets it move fails the run."""
 
     def __post_init__(self) -> None:
         for name in ("physics_hz", "control_hz", "solver_iterations", "max_contact_events"):
@@ -87,6 +95,9 @@ class PhysicsConfig:
         if self.time_limit_s is not None:
             _check("time_limit_s", self.time_limit_s)
         check_number(self.contact_check_margin, where="contact_check_margin")
+        if not isinstance(self.adaptive_observation, bool):
+            raise FieldError("adaptive_observation", f"must be true or false, got {self.adaptive_observation!r}")
+        check_number(self.observation_speed_factor, where="observation_speed_factor", minimum=1.0)
         check_number(self.contact_distance, where="contact_distance")
         if self.physics_hz % self.control_hz:
             raise FieldError("control_hz",

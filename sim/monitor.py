@@ -26,6 +26,19 @@ The monitor measures independently of the controller (it never asks the controll
   demand). Every step is still evaluated, in order.
 * **Arrivals**: every step's measured positions and speeds also go to :class:`sim.arrivals.Arrivals`,
   which times the visits to every path vertex.
+* **Adaptive observation** (``adaptive_observation``): every robot is read at every control step (its
+  controller needs the pose); in between, only the robots in :attr:`Monitor.watch`. At each control step a
+  robot is left unread until the next one when, even if it moved ``observation_speed_factor`` x the larger of
+  its max_speed and its measured speed the whole time (and every other robot by its own bound), no gap of it
+  could come within ``contact_check_margin`` or reach its minimum so far, no robot pair involving it could
+  reach either robot's minimum, and it could not come within reach of any place of its path (the arrival
+  tracker's discs and crossings, with the leave margin). An unread robot's last read position stands in its
+  buffer rows: those rows give the same minima, contact reads and arrival events as every step's reads (its
+  real and held gaps both stay above the minima, and nothing of the arrival tracker happens far from the
+  places), and the contact gate counts its possible move since. What changes is ``distance_travelled_m``, the
+  sum of chords between reads instead of every step's move (shorter by the path's wiggle between control
+  steps). At every control step an unread robot's move is checked against its bound; a robot found farther
+  fails the run (sim.simulation), since the bound's conclusions would not hold.
 """
 
 from __future__ import annotations
@@ -38,10 +51,18 @@ import numpy as np
 import pybullet as p
 import shapely
 
-from sim.arrivals import Arrivals
+from sim.arrivals import LEAVE_MARGIN, REST_SPEED, Arrivals
 from sim.clearance import Obstacles, centre_distances, robot_gaps
 from sim.config import PhysicsConfig
-from sim.monitor_kernel import block_gaps, could_touch, nearest_robot_gaps, obstacle_bounds, step_lengths
+from sim.monitor_kernel import (
+    block_gaps,
+    could_touch,
+    nearest_robot_gaps,
+    next_reads,
+    obstacle_bounds,
+    step_lengths,
+    take,
+)
 
 #: Physics steps the monitor buffers and evaluates together (the contact gate still runs after every step).
 BLOCK_STEPS = 16
@@ -53,6 +74,28 @@ GATE_SLACK = 1e-9
 #: Slack [m] of the robot-gap bound over float rounding: a step whose bound comes this close to a robot's
 #: minimum gets its exact gap.
 ROBOT_GAP_SLACK = 1e-9
+#: Slack [m] of the adaptive observation's bounds over float rounding (and of its move check).
+WATCH_SLACK = 1e-9
+#: The speed bound [m/s] of a parked robot left unread (half the arrival tracker's rest speed); it qualifies
+#: only while both its measured speed and its wheel targets are below half of this, and once it has rested on its
+#: goal for PARK_SETTLE_S.
+PARKED_SPEED = REST_SPEED / 2
+#: How long [s] a robot must have rested on its goal before it may be left unread: a robot that has just come to
+#: rest still settles (in the 20-robot benchmark fleet up to 0.018 m/s in its first second at rest, below
+#: 0.0025 m/s in the second, below 0.0004 m/s after).
+PARK_SETTLE_S = 1.0
+
+
+@dataclass(frozen=True)
+class BoundExceeded:
+    """An unread robot found farther from its last read than the adaptive observation's speed bound allows."""
+
+    time_s: float
+    robot: str
+    moved_m: float
+    """How far [m] it moved since its last read."""
+    bound_m: float
+    """How far [m] the bound let it move."""
 
 
 @dataclass(frozen=True)
@@ -83,7 +126,8 @@ class Monitor:
     """Contacts, clearance and distance for a fleet, and its arrival tracking, fed after every physics step."""
 
     def __init__(self, world, plans, robot_bodies: Sequence[int], scene, config: PhysicsConfig, *,
-                 block_steps: int = BLOCK_STEPS):
+                 block_steps: int = BLOCK_STEPS, max_speed: float | None = None):
+        """max_speed [m/s]: the adaptive observation's speed floor (default: the world's robot max_speed)."""
         self.config = config
         self.client = scene.client
         self.body_to_robot = {body: plan.id for body, plan in zip(robot_bodies, plans)}
@@ -126,25 +170,86 @@ class Monitor:
         self._exact_xy = np.zeros((n, 2))
         self._exact_gap = np.full(n, -np.inf)
         self._no_exemption = np.zeros(n, dtype=bool)
+        # Adaptive observation: each robot's latest read position [m] and its time [s], the speed bound [m/s]
+        # until its next read, the robots left unread until the next control step and where they were left.
+        self.adaptive = bool(config.adaptive_observation)
+        self.watch: np.ndarray | None = None
+        """The robots to read after the next physics step unless it is a control step (None: all of them)."""
+        self.reads = 0
+        """Robot poses read (the robot-steps of the run, less the ones the adaptive observation left out)."""
+        self.exceeded: list[BoundExceeded] = []
+        self._now = np.zeros((n, 3))
+        self._previous = np.zeros((n, 2))  # each robot's position at its read before the latest, and its time [s]
+        self._previous_t = np.full(n, -np.inf)
+        self._everyone = np.arange(n)
+        self._read_t = np.zeros(n)
+        self._read_ts = np.zeros((block_steps, n))  # each buffered step's read times [s]
+        self._last_read_ts = np.zeros(n)
+        self._floor_speed = float(world.robot.max_speed if max_speed is None else max_speed)
+        self._bound = np.full(n, config.observation_speed_factor * self._floor_speed)
+        self._unread = np.zeros(n, dtype=bool)
+        self._left_xy = np.zeros((n, 2))
+        self._ids = [plan.id for plan in plans]
+        self.commanded = np.zeros(n)
+        """Each robot's wheel targets as a ground speed [m/s] (the larger wheel's), set by the simulation at each
+        control step: what PyBullet is told to drive, not what the controller believes (default 0)."""
+        # Every place of each robot's path (the arrival tracker's), flat, and where each robot's begin.
+        places = self.arrivals.places
+        self._places = np.concatenate([pl.xy for pl in places]).reshape(-1, 2)
+        self._offsets = np.cumsum([0] + [len(pl.xy) for pl in places])
+        tol = config.vertex_tolerance
+        self._reach = max(tol + LEAVE_MARGIN, self.radius)
 
-    def step(self, t: float, positions: Sequence[Sequence[float]]) -> None:
-        """Take the state after the physics step that ended at time t [s]: positions, one (x, y, z) [m] per robot.
+    def step(self, t: float, positions: Sequence[Sequence[float]], read: np.ndarray | None = None) -> None:
+        """Take the state after the physics step that ended at time t [s]: positions, one (x, y, z) [m] per robot,
+        or per robot of read (indices; the others were not read and keep their last read position).
 
-        Reads PyBullet's contacts now when some body could touch; evaluates when the block is full.
+        Reads PyBullet's contacts now when some body could touch; evaluates when the block is full; at a control
+        step with every robot read, decides :attr:`watch`.
         """
         j = self._rows
         self._t[j] = t
-        flat = self._flat[j]
-        flat[:] = np.fromiter(chain.from_iterable(positions), float, len(flat))  # ~2x faster than from tuples
+        now = self._now
+        cfg = self.config
+        deciding = read is None and self.adaptive and round(t * cfg.physics_hz) % cfg.steps_per_control == 0
+        read = self._everyone if read is None else read
+        # one flat fromiter: ~2x faster than from the tuples
+        take(np.fromiter(chain.from_iterable(positions), float, 3 * len(read)), read, now, self._previous,
+             self._previous_t, self._read_t, t, self._xyz[j], self._read_ts[j])
+        self.reads += len(read)
         self._rows = j + 1
         margin = self.config.contact_check_margin
-        if margin < 0 or self._last is None or could_touch(self._xyz[j], self._last, self._last_gap,
-                                                           self._last_robot_gap, *self._floor, margin, SQRT2_UP,
-                                                           GATE_SLACK, self.pre_test):
+        if margin < 0 or self._last is None or could_touch(now, self._last, self._last_gap, self._last_robot_gap,
+                                                           *self._floor, margin, SQRT2_UP, GATE_SLACK, self.pre_test,
+                                                           self._bound, self._read_t, t):
             self.contact_reads += 1
             self._read[j] = self._contact_points()
         if self._rows == len(self._t) or self._last is None:  # the first step alone: the gate's reference
             self.flush()
+        if deciding:
+            self._observe_next(t)
+
+    def _observe_next(self, t: float) -> None:
+        """At a control step, every robot just read: check the unread robots' moves against their bounds, then
+        decide which robots the steps up to the next control step must read (:attr:`watch`;
+        sim.monitor_kernel.next_reads)."""
+        cfg = self.config
+        exempt = self._no_exemption if self._exempt_obstacle is None else self._exempt_obstacle
+        tracker = self.arrivals
+        moved, allowed, beyond, watch, _ = next_reads(
+            self._now, self._previous, self._previous_t, t, self._unread, self._left_xy, self._bound,
+            cfg.steps_per_control * cfg.dt, cfg.observation_speed_factor, self._floor_speed, self.commanded,
+            tracker.resting_on_goal(), tracker.goal_rest_s, t - PARK_SETTLE_S, tracker.goal_xy,
+            tracker.goal_place_xy, cfg.vertex_tolerance, PARKED_SPEED, self.bounds, self.radius, self._exact_xy,
+            self._exact_gap, self.obstacles is not None, self.min_obstacle_gap, self.min_robot_gap,
+            max(cfg.contact_check_margin, 0.0), self._places, self._offsets, self._reach, exempt,
+            self._last is None or bool(self._exempt_pairs) or bool(self.exceeded), WATCH_SLACK)
+        if beyond.any():
+            for i in np.flatnonzero(beyond):
+                self.exceeded.append(BoundExceeded(t, self._ids[i], float(moved[i]), float(allowed[i])))
+            self._unread[:] = False
+            watch = self._everyone
+        self.watch = watch if len(watch) < len(self._now) else None
 
     def _contact_points(self) -> list[tuple]:
         """The contacts PyBullet reports now that involve a robot and are not with the ground, robot first:
@@ -184,12 +289,21 @@ class Monitor:
         else:
             robot_gap = np.full(gap.shape, np.inf)
         self._contact_events(gap, distances)
-        self.arrivals.steps(self._t[:k], xy, steps / self.config.dt)
+        self.arrivals.steps(self._t[:k], xy, steps / (self.config.dt * self._read_steps(k)))
         self._last = xy[-1].copy()
         self._last_gap, self._last_robot_gap = gap[-1].copy(), robot_gap[-1].copy()
         self._floor = (float(self._last_gap.min()), float(self._last_robot_gap.min()))
         self._rows = 0
         self._read = {}
+
+    def _read_steps(self, k: int) -> np.ndarray:
+        """(k, n) over the block: how many physics steps each robot's move spans (1 where it was read on the step
+        before, or not read now: it did not move in the buffer), so that move / (dt x that) is its speed [m/s]
+        (a read after unread steps: the mean speed since the last read). All ones with every step read."""
+        times = self._read_ts[:k]
+        spans = np.rint(np.diff(times, axis=0, prepend=self._last_read_ts[None]) * self.config.physics_hz)
+        self._last_read_ts = times[-1].copy()
+        return np.maximum(spans, 1.0)
 
     def _obstacle_gaps(self, xy: np.ndarray) -> np.ndarray:
         """(k, n) gaps [m] to the obstacles over a block: exact (shapely) for every step where the lower bound

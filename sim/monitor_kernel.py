@@ -19,32 +19,143 @@ from numba import njit
 
 @njit(cache=True)
 def could_touch(xyz, last, last_gap, last_robot_gap, floor_gap, floor_robot_gap, margin, sqrt2_up, slack,
-                pre_test):
-    """Whether some gap could be within margin [m] at positions xyz (n, 3) [m]: the lower bound of the last
-    evaluated gaps (last_gap, last_robot_gap at positions last (n, 2)) minus the moves since. First the
-    fleet-wide pre-test (the smallest gaps floor_gap, floor_robot_gap minus sqrt2_up times the largest move along
-    an axis; skipped unless pre_test), then the per-robot bound. The pre-test lies below the bound (slack [m]
+                pre_test, speed_bound, read_t, t):
+    """Whether some gap could be within margin [m] at time t [s]: the lower bound of the last evaluated gaps
+    (last_gap, last_robot_gap at positions last (n, 2)) minus the moves since. xyz (n, 3) [m] holds each robot's
+    position at its last read, at time read_t (n,) [s]; a robot not read at t may be up to speed_bound (n,) [m/s]
+    times t - read_t farther (0 for a robot read at t). First the fleet-wide pre-test (the smallest gaps
+    floor_gap, floor_robot_gap minus sqrt2_up times the largest move along an axis plus the largest of those
+    distances; skipped unless pre_test), then the per-robot bound. The pre-test lies below the bound (slack [m]
     covers the rounding), so it decides nothing the bound would not."""
     n = last.shape[0]
     hi = -math.inf
     lo = math.inf
+    unseen = 0.0
     for i in range(n):
         for a in range(2):
             d = xyz[i, a] - last[i, a]
             hi = max(hi, d)
             lo = min(lo, d)
-    far = sqrt2_up * max(hi, -lo)
+        unseen = max(unseen, speed_bound[i] * (t - read_t[i]))
+    far = sqrt2_up * max(hi, -lo) + unseen
     if pre_test and min(floor_gap, floor_robot_gap - far) - far > margin + slack:
         return False
     largest = -math.inf
     moved = np.empty(n)
     for i in range(n):
-        moved[i] = np.hypot(xyz[i, 0] - last[i, 0], xyz[i, 1] - last[i, 1])
+        moved[i] = np.hypot(xyz[i, 0] - last[i, 0], xyz[i, 1] - last[i, 1]) + speed_bound[i] * (t - read_t[i])
         largest = max(largest, moved[i])
     bound = math.inf
     for i in range(n):
         bound = min(bound, min(last_gap[i], last_robot_gap[i] - largest) - moved[i])
     return bound <= margin
+
+
+@njit(cache=True)
+def unwatched(xy, bounds, radius, exact_xy, exact_gap, obstacles, min_gap, min_robot_gap, speed_bound, horizon,
+              margin, places, offsets, reach, exempt, parked, slack):
+    """Which robots need no read for the next horizon [s] (sim.monitor's adaptive observation), from every
+    robot's position xy (n, 2) [m] now: robot i may move speed_bound[i] * horizon [m] before its next read, and
+    is left unread only if, even so, its gap to the walls of bounds and to the obstacles (the last exact gap
+    exact_gap at exact_xy minus the move from there; obstacles False: none) stays above both its minimum so far
+    min_gap and margin [m], its gap to every other robot (which may move by its own bound) above both robots'
+    minima min_robot_gap and margin, and its distance to every place of its path (places[offsets[i]:offsets[i +
+    1]] (m, 2) [m]) above reach [m]; never an exempt robot. A parked robot (parked (n,), one the arrival tracker
+    keeps parked on its goal within its bound) is held to margin alone: its own minima are not kept (a robot
+    near it keeps its own), and its places are the tracker's business. slack [m] covers the rounding."""
+    n = xy.shape[0]
+    xmin, ymin, xmax, ymax = bounds
+    free = np.empty(n, dtype=np.bool_)
+    for i in range(n):
+        x, y = xy[i, 0], xy[i, 1]
+        move = speed_bound[i] * horizon
+        g = min(min(x - xmin, xmax - x), min(y - ymin, ymax - y)) - radius
+        if obstacles:
+            g = min(g, exact_gap[i] - np.hypot(x - exact_xy[i, 0], y - exact_xy[i, 1]))
+        ok = not exempt[i] and g - move > max(-math.inf if parked[i] else min_gap[i], margin) + slack
+        q = offsets[i + 1] if parked[i] else offsets[i]
+        while ok and q < offsets[i + 1]:
+            ok = np.hypot(x - places[q, 0], y - places[q, 1]) - move > reach + slack
+            q += 1
+        free[i] = ok
+    for i in range(n):
+        for o in range(i + 1, n):
+            if not (free[i] or free[o]):
+                continue
+            d = np.hypot(xy[i, 0] - xy[o, 0], xy[i, 1] - xy[o, 1]) - 2.0 * radius
+            own = -math.inf if parked[i] else min_robot_gap[i]
+            other = -math.inf if parked[o] else min_robot_gap[o]
+            need = max(max(own, other), margin) + slack
+            if not d - (speed_bound[i] + speed_bound[o]) * horizon > need:
+                free[i] = False
+                free[o] = False
+    return free
+
+
+@njit(cache=True)
+def take(values, read, now, previous, previous_t, read_t, t, xyz_row, read_ts_row):
+    """Store the positions values (3 m,) (x, y, z [m] per robot) of the robots read (m,) at time t [s] in now
+    (n, 3) [m] and their read times read_t (n,) [s], the positions and times they replace in previous (n, 2) [m]
+    and previous_t (n,) [s]; then copy now and read_t into the buffer's rows xyz_row (n, 3) and read_ts_row
+    (n,)."""
+    for c in range(read.shape[0]):
+        i = read[c]
+        previous[i, 0] = now[i, 0]
+        previous[i, 1] = now[i, 1]
+        previous_t[i] = read_t[i]
+    for c in range(read.shape[0]):
+        i = read[c]
+        now[i, 0] = values[3 * c]
+        now[i, 1] = values[3 * c + 1]
+        now[i, 2] = values[3 * c + 2]
+        read_t[i] = t
+    xyz_row[:, :] = now
+    read_ts_row[:] = read_t
+
+
+@njit(cache=True)
+def next_reads(xyz, previous, previous_t, t, unread, left_xy, bound, horizon, factor, floor_speed, commanded,
+               resting, resting_since, settled, goal_xy, goal_place, tolerance, parked_speed, bounds, radius,
+               exact_xy, exact_gap,
+               obstacles, min_gap, min_robot_gap, margin, places, offsets, reach, exempt, forced, slack):
+    """The adaptive observation's decision at a control step, every robot just read at xyz (n, 3) [m].
+
+    First the check: how far each robot left unread since the last control step (unread (n,), then at left_xy
+    (n, 2) [m]) moved, and whether that is beyond its bound (n,) [m/s] times horizon [s] (+ slack [m]). Then
+    each robot's speed since its previous read (at previous (n, 2) [m] at time previous_t (n,) [s]; now is t
+    [s]), and which robots are parked: resting (n,) on their goal for the arrival tracker, measured
+    speed and wheel targets commanded (n,) [m/s] both below parked_speed / 2, and within tolerance [m] of the
+    goal_xy (n, 2) and its place goal_place (n, 2) with parked_speed x horizon to spare. The new bounds (bound,
+    in place): parked_speed for a parked robot, else factor x the larger of floor_speed and the measured speed
+    [m/s]; unread (in place) becomes the robots unwatched leaves unread (none when forced is set), left_xy (in
+    place) the positions. Returns (moved (n,) [m], allowed (n,) [m]: what the old bound let it move, beyond
+    (n,), watch: the robots to read, parked (n,))."""
+    n = xyz.shape[0]
+    xy = xyz[:, :2]
+    moved = np.zeros(n)
+    allowed = np.zeros(n)
+    beyond = np.zeros(n, dtype=np.bool_)
+    parked = np.zeros(n, dtype=np.bool_)
+    spare = parked_speed * horizon + slack
+    for i in range(n):
+        if unread[i]:
+            moved[i] = np.hypot(xy[i, 0] - left_xy[i, 0], xy[i, 1] - left_xy[i, 1])
+            allowed[i] = bound[i] * horizon
+            beyond[i] = moved[i] > allowed[i] + slack
+        span = t - previous_t[i]
+        speed = np.hypot(xy[i, 0] - previous[i, 0], xy[i, 1] - previous[i, 1]) / span if span > 0 else 0.0
+        inside = tolerance - spare
+        parked[i] = (resting[i] and resting_since[i] <= settled and speed < parked_speed / 2
+                     and commanded[i] < parked_speed / 2
+                     and np.hypot(xy[i, 0] - goal_xy[i, 0], xy[i, 1] - goal_xy[i, 1]) < inside
+                     and np.hypot(xy[i, 0] - goal_place[i, 0], xy[i, 1] - goal_place[i, 1]) < inside)
+        bound[i] = parked_speed if parked[i] else factor * max(speed, floor_speed)
+    free = unwatched(xy, bounds, radius, exact_xy, exact_gap, obstacles, min_gap, min_robot_gap, bound, horizon,
+                     margin, places, offsets, reach, exempt, parked, slack)
+    for i in range(n):
+        unread[i] = free[i] and not forced
+        left_xy[i, 0], left_xy[i, 1] = xy[i, 0], xy[i, 1]
+    return moved, allowed, beyond, np.flatnonzero(~unread), parked
 
 
 @njit(cache=True)

@@ -101,6 +101,9 @@ class SimResult:
     """The 10 Hz record of every robot (sim.recorder), when simulate was asked to record."""
     physics_time_s: float = 0.0
     """Wall time [s] spent inside PyBullet's stepSimulation (the rest of wall_time_s is ours)."""
+    pose_reads: int = 0
+    """Robot poses the monitor read (robots x physics steps with every step read; fewer under the adaptive
+    observation, sim.monitor)."""
 
     @property
     def passed(self) -> bool:
@@ -239,6 +242,7 @@ def simulate(world, plan: FleetPlan, *, config: SimConfig | None = None, seed: i
         for fault in faults:
             by_robot[index[fault.robot]].append(fault)
         speed = [c.speed for c in controllers]
+        commanded, wheel_radius = monitor.commanded, world.robot.wheel_radius  # the wheel targets [m/s]
         slipping = [False] * len(robots)
 
         def observe(t: float, states: list):
@@ -252,6 +256,8 @@ def simulate(world, plan: FleetPlan, *, config: SimConfig | None = None, seed: i
 
         perf_counter, step_simulation = time.perf_counter, p.stepSimulation
         states = read_states()
+        watch: np.ndarray | None = None  # the robots read between control steps (None: all)
+        watched: list[int] | None = None  # their bodies
         all_done = False
         step = 0
         t = 0.0
@@ -282,13 +288,17 @@ def simulate(world, plan: FleetPlan, *, config: SimConfig | None = None, seed: i
                     if active and any(f.kind == "stall" for f in active):
                         ctrl.v = ctrl.omega = 0.0  # the wheels are held at zero: the robot stands
                         robot.drive(0.0, 0.0)
+                        commanded[i] = 0.0
                     else:
                         robot.drive(cmd.left, cmd.right)
+                        commanded[i] = max(abs(cmd.left), abs(cmd.right)) * wheel_radius
                 all_done = all(c.done for c in controllers)
             # -- observation (sim.recorder): the video frame and the 10 Hz record ------------------------
             frame_due = renderer is not None and t >= next_frame - dt / 2
             record_due = record and recorder.due(t, dt)
             if frame_due or record_due:
+                if watch is not None:  # some poses were left unread: the frame and the record show all
+                    states = read_states()
                 seen = observe(t, states)
                 if record_due:
                     recorder.record(seen)
@@ -300,8 +310,14 @@ def simulate(world, plan: FleetPlan, *, config: SimConfig | None = None, seed: i
             physics += perf_counter() - tick
             step += 1
             t = step * dt
-            states = read_states()
-            monitor.step(t, [pos for pos, _ in states])
+            if watch is None or step % steps_per_control == 0:
+                states = read_states()
+                monitor.step(t, [pos for pos, _ in states])
+                if monitor.watch is not watch:
+                    watch = monitor.watch
+                    watched = None if watch is None else [bodies[i] for i in watch]
+            else:  # the robots nothing can happen to before the next control step stay unread (sim.monitor)
+                monitor.step(t, [get_pose(body, client)[0] for body in watched], watch)
             if progress is not None and step % progress_every == 0:
                 progress(t)
             if all_done:  # the arrivals must be up to date to end on the very step the last robot came to rest
@@ -309,6 +325,8 @@ def simulate(world, plan: FleetPlan, *, config: SimConfig | None = None, seed: i
                 if monitor.arrivals.all_reached_goal():
                     break
         monitor.flush()
+        if watch is not None:
+            states = read_states()
         poses = positions(states)
         if record and recorder.due(t, dt):  # the final state, when it falls on the record's clock
             recorder.record(observe(t, states))
@@ -364,6 +382,10 @@ def _result(world, plan: FleetPlan, monitor: Monitor, poses: np.ndarray, sim_tim
                                 f"{rplan.arrival_time:.2f} s + faults {late_by:.2f} s + tolerance {tolerance:g} s")
         elif deviation is not None and deviation > tolerance:
             failures.append(f"robot {rplan.id}: arrival deviation {deviation:.2f} s exceeds {tolerance:g} s")
+    for x in monitor.exceeded[:3]:
+        failures.append(f"robot {x.robot} moved {x.moved_m * 1e3:.3f} mm between two reads by {x.time_s:.3f} s, "
+                        f"more than the adaptive observation's bound {x.bound_m * 1e3:.3f} mm: the checks cannot be "
+                        f"trusted (set sim.adaptive_observation to false)")
     for kind, label in (("robot_obstacle", "robot-obstacle"), ("robot_robot", "robot-robot")):
         if monitor.counts[kind]:
             failures.append(f"{monitor.counts[kind]} {label} contact event(s)")
@@ -372,4 +394,5 @@ def _result(world, plan: FleetPlan, monitor: Monitor, poses: np.ndarray, sim_tim
         robot_obstacle_contacts=monitor.counts["robot_obstacle"], robot_robot_contacts=monitor.counts["robot_robot"],
         contact_events=tuple(e.to_dict() for e in monitor.events), failures=tuple(failures),
         arrival_tolerance_s=tolerance, time_limit_s=limit, frames=frames, video=video,
-        execution=cfg.execution.execution, faults=faults, graph=graph, physics_time_s=physics_s)
+        execution=cfg.execution.execution, faults=faults, graph=graph, physics_time_s=physics_s,
+        pose_reads=monitor.reads)

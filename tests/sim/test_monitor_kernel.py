@@ -97,9 +97,19 @@ def test_the_kernels_equal_the_array_expressions_to_the_bit(seed):
     for margin in (0.0, 0.02, 0.1, 0.5):
         for j in range(k):
             want_touch = reference_could_touch(xy[j], last, last_gap, last_robot_gap, floor, margin)
+            for pre in (True, False):  # every robot read at t: nothing unseen, the very decisions
+                assert could_touch(xyz[j], last, last_gap, last_robot_gap, *floor, margin, SQRT2_UP, GATE_SLACK,
+                                   pre, np.full(n, 1.5), np.full(n, 0.5), 0.5) == want_touch
+    # robots unread for a while: the gate adds what each may have moved since its read, bound x elapsed time
+    speed_bound, read_t, t = rng.uniform(1.0, 2.0, n), 0.5 - rng.integers(0, 8, n) / 240, 0.5
+    unseen = speed_bound * (t - read_t)
+    for margin in (0.0, 0.02, 0.1, 0.5):
+        for j in range(k):
+            moved = np.hypot(*(xy[j] - last).T) + unseen
+            want_touch = float((np.minimum(last_gap, last_robot_gap - moved.max()) - moved).min()) <= margin
             for pre in (True, False):
                 assert could_touch(xyz[j], last, last_gap, last_robot_gap, *floor, margin, SQRT2_UP, GATE_SLACK,
-                                   pre) == want_touch
+                                   pre, speed_bound, read_t, t) == want_touch
 
 
 def fleet_world(n):
