@@ -4,14 +4,15 @@
                                    [--render-robots 50] [--mapf 100]
 
 The fleets are planner.scenarios.warehouse fleets (racks in rows, random starts and goals), planned with
-planner.fleet.plan_fleet (not timed here), then simulated headless; --mapf N adds the vendored MAPF warehouse
-with the first N agents of its scenario (bench_fleet.mapf_world, OCA). reached counts the robots at their
-goals. The real-time factor is simulated seconds per wall-clock second of the simulation alone; CPU seconds
-are shown too, since on a shared machine the wall clock also counts other processes. step_s is the wall time
-inside PyBullet's stepSimulation and wall_vs_step the run's wall time over it (1.0: the loop costs nothing
-beyond the physics). The render cost is the wall time of one video frame at the given size with the
---render-robots fleet in view, for each view (top: OpenCV drawing; 3d: TinyRenderer camera), once for drawing
-alone and once with the mp4 encoding.
+planner.fleet.plan_fleet (not timed here), then simulated headless; --mapf N adds the vendored MAPF warehouse with
+the first N agents of its scenario (bench_fleet.mapf_world, OCA). reached counts the robots at their goals. The
+real-time factor is simulated seconds per wall-clock second of the simulation alone; CPU seconds are shown too,
+since on a shared machine the wall clock also counts other processes. step_s is the wall time inside PyBullet's
+stepSimulation and wall_vs_step the run's wall time over it (1.0: the loop costs nothing beyond the physics); reads
+is the share of robot-steps whose pose was read (1.0: every robot on every physics step; less under the adaptive
+observation, sim.monitor). The render cost is the wall time of one video frame at the given size with the
+--render-robots fleet in view, for each view (top: OpenCV drawing; 3d: TinyRenderer camera), once for drawing alone
+and once with the mp4 encoding.
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ from text_tables import format_table
 from planner.fleet import plan_fleet
 from planner.scenarios import warehouse
 from planner.world import World
-from sim.config import VIEWS, PhysicsConfig, RenderConfig, SimConfig
+from sim.config import VIEWS, PhysicsConfig, RenderConfig, SimConfig, sim_config
 from sim.recorder import Recorder
 from sim.render import VideoRenderer
 from sim.robot import Robot
@@ -54,11 +55,13 @@ def world_row(world: World) -> dict:
     result = simulate(world, plan)
     cpu = time.process_time() - cpu
     verdict = "pass" if result.passed else "FAIL: " + "; ".join(result.failures[:2])
+    hz = sim_config(world).physics.physics_hz
     return {"world": world.name, "robots": len(world.robots), "plan_s": planned, "sim_s": result.sim_time_s,
             "wall_s": result.wall_time_s, "cpu_s": cpu, "rtf": result.real_time_factor,
             "step_s": result.physics_time_s,
             "wall_vs_step": result.wall_time_s / result.physics_time_s if result.physics_time_s > 0 else float("inf"),
             "cpu_rtf": result.sim_time_s / cpu if cpu > 0 else float("inf"),
+            "reads": result.pose_reads / (len(result.robots) * round(result.sim_time_s * hz)),
             "max_dev_s": max((r.max_arrival_deviation_s or 0.0) for r in result.robots),
             "reached": sum(1 for r in result.robots if r.reached),
             "contacts": result.robot_obstacle_contacts + result.robot_robot_contacts, "verdict": verdict}
