@@ -57,7 +57,7 @@ class ScheduleSettings:
     """Local-search budget (large neighbourhood search, MAPF-LNS style) after the prioritised pass: groups of
     robots re-planned in another order, each change kept only when the sum of travel times drops. An
     iteration count, not a wall-clock budget, so the same input gives the same plan (0: off)."""
-    search_weight: float = 1.0
+    search_weight: float = 1.05
     """Weight w on the safe-interval search's heuristic (weighted A*): each robot's searched arrival is at most w
     times the earliest one around the committed robots (1: the earliest). A larger w expands far fewer states
     where a robot must wait long. The lower bounds are always searched with w = 1."""
