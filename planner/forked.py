@@ -77,11 +77,22 @@ def processes(items: int, jobs: int) -> int:
     return max(1, min(jobs, items // MIN_ITEMS_PER_JOB))
 
 
-def map_forked(fn: Callable[[T], R], items: Sequence[T], jobs: int) -> list[R]:
-    """[fn(item) for item in items], the items spread over jobs processes (see the module docstring)."""
+def map_forked(fn: Callable[[T], R], items: Sequence[T], jobs: int, *, warm: int = 0) -> list[R]:
+    """[fn(item) for item in items], the items spread over jobs processes (see the module docstring).
+
+    warm: how many of the first items this process does before it forks, so that what they compile or load
+    on first use (numba kernels) is the children's too, not compiled again in each."""
     jobs = processes(len(items), jobs)
     if jobs <= 1:
         return [fn(item) for item in items]
+    warm = min(warm, len(items))
+    first = [_call(fn, item) for item in items[:warm]]
+    rest = _map_forked(fn, items[warm:], jobs) if len(items) > warm else []
+    return [fn(item) if result is _MISSING else result for item, result in zip(items, first + rest)]
+
+
+def _map_forked(fn: Callable[[T], R], items: Sequence[T], jobs: int) -> list[Any]:
+    """map_forked's work over jobs processes: the results, _MISSING for the items that raised or were lost."""
     context = multiprocessing.get_context("fork")
     taken = context.Value("l", 0)  # the next item to take, shared: each process takes one at a time
     children = []
@@ -108,8 +119,15 @@ def map_forked(fn: Callable[[T], R], items: Sequence[T], jobs: int) -> list[R]:
             child.join(timeout=10)
             if child.is_alive():  # pragma: no cover - a child that hangs after sending
                 child.kill()
-    # an item that raised (or was not done) is called here, in order: the first failure raises as it would alone
-    return [fn(item) if result is _MISSING else result for item, result in zip(items, results)]
+    return results  # an item that raised (or was lost) is called again by map_forked, in order
+
+
+def _call(fn: Callable[[T], R], item: T) -> Any:
+    """fn(item), or _MISSING where it raises (map_forked calls it again, in order, to raise it there)."""
+    try:
+        return fn(item)
+    except Exception:
+        return _MISSING
 
 
 def _work(fn: Callable[[T], R], items: Sequence[T], taken: Any) -> list[tuple[int, Any]]:

@@ -148,7 +148,7 @@ class FleetScheduler:
             roadmap = next(self._roadmaps_in_order())  # built before forking: shared, not built per process
             planners[id(roadmap)] = SafeIntervalPlanner(roadmap, empty, self.model, self.settings)
         found_of = dict(zip(self.ids, map_forked(lambda rid: self._sipp(rid, base[rid], empty, planners, weight=1.0),
-                                                 self.ids, jobs)))
+                                                 self.ids, jobs, warm=1)))  # the first compiles the search
         travel_time, fastest = {}, {}
         for rid in self.ids:
             found = found_of[rid]

@@ -34,6 +34,15 @@ def test_the_results_come_back_in_order_from_more_than_one_process(jobs):
     assert len(pids) == jobs and os.getpid() in pids  # really forked (and the parent took its share)
 
 
+def test_warm_items_are_done_here_before_forking():
+    items = list(range(MIN_ITEMS_PER_JOB * 3))
+    got = map_forked(_square_and_pid, items, 2, warm=2)
+    assert [v for v, _ in got] == [x * x for x in items]
+    assert [pid for _, pid in got[:2]] == [os.getpid()] * 2 and len({pid for _, pid in got}) == 2
+    with pytest.raises(ValueError, match="item 3"):  # failures still raise in the items' order
+        map_forked(_fails_at_odd_and_at_six, list(range(12)), 2, warm=5)
+
+
 def test_too_few_items_stay_in_this_process():
     got = map_forked(_square_and_pid, list(range(2 * MIN_ITEMS_PER_JOB - 1)), 2)
     assert {pid for _, pid in got} == {os.getpid()}
