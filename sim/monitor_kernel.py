@@ -109,8 +109,9 @@ def take(values, read, now, previous, previous_t, read_t, t, xyz_row, read_ts_ro
         now[i, 1] = values[3 * c + 1]
         now[i, 2] = values[3 * c + 2]
         read_t[i] = t
-    xyz_row[:, :] = now
-    read_ts_row[:] = read_t
+    for i in range(now.shape[0]):  # loops, not slice assignments: no broadcasting (and its error paths) to compile
+        xyz_row[i, 0], xyz_row[i, 1], xyz_row[i, 2] = now[i, 0], now[i, 1], now[i, 2]
+        read_ts_row[i] = read_t[i]
 
 
 @njit(cache=True)
