@@ -24,6 +24,7 @@ from typing import Any
 from planner.fleet.conflicts import find_conflicts
 from planner.fleet.improve import improve
 from planner.fleet.order import precedence_order, priority_order
+from planner.fleet.pbs import separate
 from planner.fleet.schedule import ScheduleSettings, schedule_settings
 from planner.fleet.scheduler import FleetScheduler, Motion, UnresolvableConflictError
 from planner.paths import make_planner
@@ -54,11 +55,11 @@ def plan_fleet(world: World, *, algorithm: str | None = None, resolve: bool = Tr
     continuous = [c for c in found if c.kind != "vertex"]
     order = priority_order(world, {rid: s.duration for rid, s in lone.items()}, settings.priority)
     order = precedence_order(world, {rid: m.path for rid, m in base.items()}, order, scheduler.allowed)
-    motions, orders_tried, iterations, improvements, kept_starts = base, 0, 0, 0, False
+    motions, orders_tried, iterations, improvements, kept_starts, search_nodes = base, 0, 0, 0, False, 0
     if resolve:
-        resolved = scheduler.resolve(base, order, lower.fastest)
+        resolved = separate(scheduler, base, order, lower.fastest)
         motions, orders_tried, order = resolved.motions, resolved.orders_tried, resolved.order
-        kept_starts = resolved.kept_starts
+        kept_starts, search_nodes = resolved.kept_starts, resolved.search_nodes
         if settings.improve_iterations > 0:
             improved = improve(scheduler, base, resolved, lower)
             motions, order = improved.motions, improved.order
@@ -92,6 +93,7 @@ def plan_fleet(world: World, *, algorithm: str | None = None, resolve: bool = Tr
         "priority_order": list(order),
         "priority_orders_tried": orders_tried,
         "starts_kept": kept_starts,
+        "priority_search_nodes": search_nodes,
         "improve_iterations": iterations,
         "improvements": improvements,
         "build_time_s": float(planner.build_time_s),

@@ -49,6 +49,9 @@ class ScheduleSettings:
     """Total waiting [s] one robot may accumulate by delays before its path is corrected instead."""
     max_orders: int = 6
     """Priority orders tried (the rule's order, then each stuck robot moved to the front) before giving up."""
+    max_search_nodes: int = 1000
+    """Node budget of the priority-based search (planner.fleet.pbs) that separates a fleet no order of the
+    prioritised pass does (0: off, the pass's UnresolvableConflictError stands). A count, not a clock."""
     corrections: bool = True
     """Allow path correction (safe-interval search on the roadmap) where waiting cannot separate two robots."""
     wait_tolerance: float = 0.001
@@ -74,6 +77,7 @@ class ScheduleSettings:
             raise ValueError(f"priority: must be one of {', '.join(PRIORITY_RULES)}, got {self.priority!r}")
         check_number(self.max_wait, where="max_wait", minimum=0.0)
         check_number(self.max_orders, where="max_orders", minimum=1, integer=True)
+        check_number(self.max_search_nodes, where="max_search_nodes", minimum=0, maximum=100000, integer=True)
         check_number(self.wait_tolerance, where="wait_tolerance", minimum=1e-6, maximum=1.0)
         check_number(self.improve_iterations, where="improve_iterations", minimum=0, maximum=10000, integer=True)
         check_number(self.search_weight, where="search_weight", minimum=1.0, maximum=10.0)

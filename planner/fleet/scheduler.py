@@ -49,10 +49,13 @@ class UnresolvableConflictError(PlanningError):
     "robots 'a' and 'b' cannot be separated: they start 0.620 m apart"
     """
 
-    def __init__(self, robots: Sequence[str], problem: str, conflict: Conflict | None = None):
+    def __init__(self, robots: Sequence[str], problem: str, conflict: Conflict | None = None, *,
+                 orders_tried: int = 0):
         self.robots = tuple(robots)
         self.problem = problem
         self.conflict = conflict
+        self.orders_tried = orders_tried
+        """Priority orders the pass tried before giving up (0: the fleet failed up front)."""
         names = " and ".join(f"'{r}'" for r in self.robots)
         super().__init__(f"robots {names} cannot be separated: {problem}")
 
@@ -98,6 +101,8 @@ class Resolved:
     planners: Planners
     kept_starts: bool = False
     """Whether the pass kept the starts of the robots not fitted yet (see FleetScheduler._run)."""
+    search_nodes: int = 0
+    """Nodes the priority-based search generated (planner.fleet.pbs; 0: the prioritised pass separated it)."""
 
 
 @dataclass(frozen=True)
@@ -188,7 +193,7 @@ class FleetScheduler:
                     order = fresh[0]
         assert last is not None
         raise UnresolvableConflictError((last.robot, last.other), f"{last.why} (after {len(tried)} priority orders)",
-                                        last.conflict)
+                                        last.conflict, orders_tried=len(tried))
 
     def _check_ends(self) -> None:
         """Robots that start or end closer than allowed can never be separated: say so up front."""

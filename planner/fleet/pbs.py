@@ -1,0 +1,348 @@
+"""Priority-based search (PBS, Ma, Harabor, Stuckey, Li and Koenig, AAAI 2019) for the robots the prioritised
+pass cannot fit: a depth-first search over partial priority orders of a group of robots.
+
+A robot parked at its goal in a 1.6 m aisle closes it for good, so a dense fleet is an ordering puzzle: who
+leaves its start first, who parks last. When no order of the prioritised pass (planner.fleet.scheduler)
+separates the fleet, ``repair`` fits every robot it can in the given order (keeping the starts of the robots
+not fitted yet, as the pass's second pass does) and sets the others aside; then,
+for each robot set aside, a PBS runs over a *group*: that robot and the fitted robots its fastest lone motion
+runs into (more when it cannot be fitted even around the rest), every other robot (the background) kept as it
+is and above the whole group.
+
+A search node holds a set of priority pairs among the group (a directed acyclic graph, networkx: an edge a -> b
+means b keeps clear of a) and a motion per group robot consistent with it: each keeps clear of the background
+and of every group robot above it (its ancestors), and of no other. The root has no pairs: each robot's motion
+from the pass, the one set aside fitted around the background alone. Expanding a node picks its earliest
+conflict between two group robots a and b (neither above the other) and makes both children, a before b and b
+before a; a child plans the robot that now yields again (FleetScheduler.fit: the pass's safe-interval search,
+robots parked at their goals for good) and then, in topological order, every robot below it whose motion now
+conflicts with one above it. A child whose re-planning fails, or whose pair would close a cycle, is pruned. The
+children are searched depth first, the smaller sum of travel times first; the first node without conflicts
+separates the group. With the paper's root (every robot on its lone path, no background) the same search on a
+100-robot warehouse starts from some 400 conflicts and does not finish within thousands of nodes; the pass
+leaves a handful of robots, each with a small group.
+
+The search is bounded by the nodes it generates (``schedule.max_search_nodes``, over all groups), never by the
+clock: the same input gives the same plan.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, replace
+
+import networkx as nx
+import numpy as np
+import shapely
+
+from planner.fleet.conflicts import Pieces, closest_approach, conflicts_from, piece_arrays
+from planner.fleet.scheduler import FleetScheduler, Motion, Planners, Resolved, Stuck, UnresolvableConflictError
+from planner.fleet.traffic import Traffic
+from planner.plan import Conflict, RobotPlan
+
+log = logging.getLogger(__name__)
+
+#: Largest group one search re-plans (the robot set aside and the robots that block it).
+MAX_GROUP = 24
+#: Background robots added to a group whose search failed (those that blocked its pruned children most often).
+GROW = 3
+
+
+class SearchExhausted(Exception):
+    """A priority search found no conflict-free node within its node budget (or its tree ran out)."""
+
+    def __init__(self, nodes: int, conflict: Conflict | None, why: str):
+        super().__init__(why)
+        self.nodes, self.conflict, self.why = nodes, conflict, why
+
+
+@dataclass(frozen=True)
+class PriorityNode:
+    """One node of the search: its priority pairs, each group robot's motion (an id into PrioritySearch's
+    motions) and the conflicts left (each robot pair's earliest one) with the group's sum of travel times [s]."""
+
+    above: nx.DiGraph
+    """Priority pairs: an edge a -> b means b keeps clear of a (never changed once the node is made)."""
+    motion: dict[str, int]
+    conflicts: dict[frozenset[str], Conflict]
+    cost: float
+    depth: int
+
+
+class PrioritySearch:
+    """One priority-based search over a group of robots, around a fixed background: every motion planned so far
+    (by motion id) with its plan, its linear pieces and swept segments (for the conflict checks)."""
+
+    def __init__(self, scheduler: FleetScheduler, base: dict[str, Motion], fastest: dict[str, Motion],
+                 group: Sequence[str], start: dict[str, Motion], background: Sequence[RobotPlan]):
+        self.scheduler = scheduler
+        self.base = base
+        self.fastest = fastest
+        self.rank = {rid: k for k, rid in enumerate(group)}
+        self.start = start
+        self.background = list(background)
+        self.allowed = scheduler.allowed
+        self.motions: list[Motion] = []
+        self.plans: list[RobotPlan] = []
+        self._pieces: list[Pieces] = []
+        self._segments: list[np.ndarray] = []
+        self._boxes: list[tuple[float, float, float, float]] = []
+        self.traffic = Traffic(self.allowed)
+        for plan in self.background:
+            self.traffic.add(plan)
+        self._slots: list[int] = []  # each motion id's index in traffic
+        self.planners: Planners = {}
+        self.nodes = 0
+        self.last: Conflict | None = None
+        self.blockers: dict[str, int] = {}
+        """Background robots that blocked a pruned child's re-planning, with how often (to grow the group)."""
+
+    # -- the search ---------------------------------------------------------------------------------------------
+
+    def run(self, max_nodes: int) -> PriorityNode:
+        """The first conflict-free node, depth first; raises SearchExhausted after max_nodes nodes (the root
+        counts) or when every branch is pruned."""
+        stack = [self._root()]
+        while stack and self.nodes < max_nodes:
+            node = stack.pop()
+            if not node.conflicts:
+                return node
+            self.last = self._pick(node)
+            children = []
+            for high, low in ((self.last.robot_a, self.last.robot_b), (self.last.robot_b, self.last.robot_a)):
+                child = self._child(node, high, low) if self.nodes < max_nodes else None
+                if child is not None:
+                    children.append(child)
+            children.sort(key=lambda c: (c.cost, len(c.conflicts)), reverse=True)  # the cheaper one popped first
+            stack.extend(children)
+        for node in reversed(stack):  # the budget ran out with a conflict-free node just made
+            if not node.conflicts:
+                return node
+        last = self.last
+        why = (f"{last.kind} conflict at ({last.place[0]:.2f}, {last.place[1]:.2f}) from t = {last.t_start:.2f} s"
+               if last is not None else "no conflict-free priority order")
+        raise SearchExhausted(self.nodes, last, why + ("" if stack else ", every branch pruned"))
+
+    def motions_of(self, node: PriorityNode) -> dict[str, Motion]:
+        return {rid: self.motions[mid] for rid, mid in node.motion.items()}
+
+    def order_of(self, node: PriorityNode) -> list[str]:
+        """The group in an order consistent with the node's pairs, ties by the group's order."""
+        return list(nx.lexicographical_topological_sort(node.above, key=lambda r: self.rank[r]))
+
+    # -- nodes --------------------------------------------------------------------------------------------------
+
+    def _root(self) -> PriorityNode:
+        self.nodes += 1
+        above = nx.DiGraph()
+        above.add_nodes_from(self.rank)
+        motion = {rid: self._commit(rid, self.start[rid]) for rid in self.rank}
+        conflicts: dict[frozenset[str], Conflict] = {}
+        for rid in self.rank:
+            self._update_conflicts(conflicts, rid, motion)
+        return PriorityNode(above=above, motion=motion, conflicts=conflicts, cost=self._cost(motion), depth=0)
+
+    def _child(self, node: PriorityNode, high: str, low: str) -> PriorityNode | None:
+        """node with high before low, low (and every robot below it that now conflicts with one above it)
+        planned again; None when the pair closes a cycle or a robot cannot be fitted."""
+        if nx.has_path(node.above, low, high):
+            return None
+        self.nodes += 1
+        above = node.above.copy()
+        above.add_edge(high, low)
+        below = nx.descendants(above, low) | {low}
+        motion = dict(node.motion)
+        conflicts = dict(node.conflicts)
+        for rid in nx.lexicographical_topological_sort(above.subgraph(below), key=lambda r: self.rank[r]):
+            ancestors = sorted(nx.ancestors(above, rid), key=lambda r: self.rank[r])
+            if rid != low and not any(frozenset((rid, a)) in conflicts for a in ancestors):
+                continue
+            try:
+                fitted = self.scheduler.fit(rid, self.base[rid], self._traffic(motion[a] for a in ancestors),
+                                            self.planners, fastest=self.fastest.get(rid))
+            except Stuck as stuck:
+                log.debug("priority search: %s before %s: %s cannot be fitted (%s)", high, low, rid, stuck.why)
+                if stuck.other not in self.rank:
+                    self.blockers[stuck.other] = self.blockers.get(stuck.other, 0) + 1
+                return None
+            motion[rid] = self._commit(rid, fitted)
+            self._update_conflicts(conflicts, rid, motion)
+        return PriorityNode(above=above, motion=motion, conflicts=conflicts, cost=self._cost(motion),
+                            depth=node.depth + 1)
+
+    def _pick(self, node: PriorityNode) -> Conflict:
+        """The conflict to branch on: the earliest, ties by the robots' ranks in the group."""
+        def key(c: Conflict) -> tuple[float, int, int]:
+            ranks = sorted((self.rank[c.robot_a], self.rank[c.robot_b]))
+            return (c.t_start, ranks[0], ranks[1])
+        return min(node.conflicts.values(), key=key)
+
+    # -- motions and their checks ---------------------------------------------------------------------------------
+
+    def _commit(self, rid: str, motion: Motion) -> int:
+        """A new motion id for rid's motion, its plan, pieces, swept segments and box kept for the checks."""
+        plan = self.scheduler.robot_plan(rid, motion)
+        pieces = piece_arrays(plan.path, plan.times, -1)
+        self.motions.append(motion)
+        self.plans.append(plan)
+        self._pieces.append(pieces)
+        self._segments.append(pieces.geometries())
+        lo, hi = np.minimum(pieces.p0, pieces.p1).min(axis=0), np.maximum(pieces.p0, pieces.p1).max(axis=0)
+        self._boxes.append((float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])))
+        self._slots.append(self.traffic.add(plan))
+        return len(self.motions) - 1
+
+    def _traffic(self, mids: Iterable[int]) -> Traffic:
+        """The search's traffic counting the background and exactly these motions (motion ids): every motion is
+        committed to it once and the others hidden (Traffic.hide), so the search's window caches stay valid."""
+        keep = {self._slots[mid] for mid in mids}
+        group = set(self._slots)
+        self.traffic.show(list(self.traffic.hidden))
+        self.traffic.hide(sorted(group - keep))
+        return self.traffic
+
+    def _update_conflicts(self, conflicts: dict[frozenset[str], Conflict], rid: str, motion: dict[str, int]) -> None:
+        """conflicts with rid's entries replaced by those of its motion (motion[rid]) with the other robots'."""
+        for pair in [p for p in conflicts if rid in p]:
+            del conflicts[pair]
+        for c in self._conflicts_of(rid, motion):
+            pair = frozenset((c.robot_a, c.robot_b))
+            if pair not in conflicts or c.t_start < conflicts[pair].t_start:
+                conflicts[pair] = c
+
+    def _conflicts_of(self, rid: str, motion: dict[str, int]) -> list[Conflict]:
+        """The exact conflicts (planner.fleet.conflicts) of rid's motion with the other group robots' whose
+        swept box comes within the allowed distance of its own."""
+        mine_id = motion[rid]
+        x0, y0, x1, y1 = self._boxes[mine_id]
+        pad = self.allowed
+        others = [(r, mid) for r, mid in motion.items() if r != rid and self._boxes[mid][0] <= x1 + pad
+                  and x0 <= self._boxes[mid][2] + pad and self._boxes[mid][1] <= y1 + pad
+                  and y0 <= self._boxes[mid][3] + pad]
+        if not others:
+            return []
+        mine = self._pieces[mine_id]
+        theirs = Pieces.concat([replace(self._pieces[mid], robot=np.full(len(self._pieces[mid]), k))
+                                for k, (_, mid) in enumerate(others)])
+        j, i = shapely.STRtree(self._segments[mine_id]).query(
+            np.concatenate([self._segments[mid] for _, mid in others]), predicate="dwithin", distance=self.allowed)
+        overlap = np.maximum(mine.t0[i], theirs.t0[j]) < np.minimum(mine.t1[i], theirs.t1[j])
+        i, j = i[overlap], j[overlap]
+        ids = [r for r, _ in others] + [rid]  # mine has robot index -1: the last name
+        return conflicts_from(mine, theirs, closest_approach(mine, theirs, i, j, self.allowed), ids, self.allowed)
+
+    def _cost(self, motion: dict[str, int]) -> float:
+        return float(sum(self.plans[mid].times[-1] for mid in motion.values()))
+
+
+def separate(scheduler: FleetScheduler, base: dict[str, Motion], order: Sequence[str],
+             fastest: dict[str, Motion] | None = None) -> Resolved:
+    """The prioritised pass (FleetScheduler.resolve, both passes); where it fails and schedule.max_search_nodes
+    > 0, the priority-based repair (repair). Raises UnresolvableConflictError."""
+    try:
+        return scheduler.resolve(base, order, fastest)
+    except UnresolvableConflictError as exc:
+        if scheduler.settings.max_search_nodes == 0 or exc.orders_tried == 0:
+            raise  # off, or the fleet fails up front (ends closer than allowed)
+        log.info("the prioritised pass failed (%s); priority-based search", exc)
+        return repair(scheduler, base, order, fastest or {}, max_nodes=scheduler.settings.max_search_nodes,
+                      orders_tried=exc.orders_tried)
+
+
+def repair(scheduler: FleetScheduler, base: dict[str, Motion], order: Sequence[str], fastest: dict[str, Motion],
+           *, max_nodes: int, orders_tried: int = 0) -> Resolved:
+    """Conflict-free motions for every robot: the prioritised pass in order, each robot it cannot fit then
+    separated by a priority search over its group (see the module docstring), max_nodes nodes over all groups.
+
+    orders_tried: the prioritised pass's orders before this (reported in Resolved). Raises
+    UnresolvableConflictError naming the robot set aside and the robot of the last conflict."""
+    motions: dict[str, Motion] = {}
+    plans: dict[str, RobotPlan] = {}
+    traffic = Traffic(scheduler.allowed)
+    planners: Planners = {}
+    aside: list[str] = []
+    tasks = scheduler.tasks
+    waiting = {rid: traffic.add(scheduler.robot_plan(rid, Motion.straight([tasks[rid].start]))) for rid in order}
+    for rid in order:  # the pass keeping the starts (FleetScheduler._run), a robot that does not fit set aside
+        traffic.hide([waiting.pop(rid)])
+        let = [w for r, w in waiting.items() if math.dist(tasks[r].start, tasks[rid].goal) < scheduler.allowed]
+        traffic.hide(let)
+        try:
+            motions[rid] = scheduler.fit(rid, base[rid], traffic, planners, fastest=fastest.get(rid))
+        except Stuck:
+            aside.append(rid)
+            traffic.show(let)
+            continue
+        plans[rid] = scheduler.robot_plan(rid, motions[rid])
+        traffic.add(plans[rid])
+        traffic.show(let)
+    log.info("priority search: the pass fits %d robots, sets %s aside", len(motions), aside)
+    rank = {rid: k for k, rid in enumerate(order)}
+    planned = [rid for rid in order if rid in motions]  # the order in which the motions were last planned
+    nodes = 0
+    for rid in aside:
+        group, start = _group(scheduler, base, fastest, rid, motions, plans, rank)
+        while True:
+            background = [plans[r] for r in planned if r not in group]
+            search = PrioritySearch(scheduler, base, fastest, group, start, background)
+            try:
+                node = search.run(max_nodes - nodes)
+                nodes += search.nodes
+                break
+            except SearchExhausted as exc:
+                nodes += exc.nodes
+                grow = sorted(search.blockers, key=lambda r: (-search.blockers[r], rank[r]))
+                grow = grow[:max(0, min(GROW, MAX_GROUP - len(group)))]
+                if not grow or nodes >= max_nodes:
+                    c = exc.conflict
+                    other = next((r for r in (c.robot_a, c.robot_b) if r != rid), rid) if c else group[-1]
+                    raise UnresolvableConflictError(
+                        (rid, other), f"{exc.why} (after {orders_tried} priority orders and {nodes} priority "
+                                      f"search nodes, a group of {len(group)})", c) from None
+                log.info("priority search: %s: group of %d failed, adding %s", rid, len(group), grow)
+                group = sorted([*group, *grow], key=lambda r: rank[r])
+                start.update({r: motions[r] for r in grow})
+        log.info("priority search: %s separated in a group of %d after %d nodes", rid, len(group), search.nodes)
+        motions.update(search.motions_of(node))
+        plans.update({r: scheduler.robot_plan(r, motions[r]) for r in group})
+        planned = [r for r in planned if r not in group] + search.order_of(node)
+    final = Traffic(scheduler.allowed)
+    for rid in planned:
+        final.add(plans[rid])
+    return Resolved(motions={rid: motions[rid] for rid in planned}, order=planned, orders_tried=orders_tried,
+                    traffic=final, planners={}, search_nodes=nodes)
+
+
+def _group(scheduler: FleetScheduler, base: dict[str, Motion], fastest: dict[str, Motion], rid: str,
+           motions: dict[str, Motion], plans: dict[str, RobotPlan],
+           rank: dict[str, int]) -> tuple[list[str], dict[str, Motion]]:
+    """The group of a robot set aside, and its root motions: the robot and the fitted robots (plans) its fastest
+    lone motion runs into, and, while it cannot be fitted around the rest, the robot that blocks it; each
+    fitted robot on its motion (motions, plans), the robot itself fitted around the rest (its lone motion when
+    it never fits)."""
+    lone = fastest.get(rid, base[rid])
+    everyone = Traffic(scheduler.allowed)
+    for plan in plans.values():
+        everyone.add(plan)
+    group = {rid}
+    for c in everyone.conflicts(scheduler.robot_plan(rid, lone)):
+        if len(group) < MAX_GROUP:
+            group.add(c.robot_b if c.robot_a == rid else c.robot_a)
+    start: dict[str, Motion] = {}
+    while True:
+        rest = Traffic(scheduler.allowed)
+        for r, plan in plans.items():
+            if r not in group:
+                rest.add(plan)
+        try:
+            start[rid] = scheduler.fit(rid, base[rid], rest, {}, fastest=fastest.get(rid))
+            break
+        except Stuck as stuck:
+            if stuck.other in group or stuck.other not in plans or len(group) >= MAX_GROUP:
+                start[rid] = lone
+                break
+            group.add(stuck.other)
+    start.update({r: motions[r] for r in group if r != rid})
+    return sorted(group, key=lambda r: rank[r]), start

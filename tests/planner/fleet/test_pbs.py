@@ -1,0 +1,139 @@
+"""Priority-based search: the search on a hand-checkable pair, a seeded fleet no order of the prioritised pass
+separates (checked exactly and by independent sampling) with its negative controls, determinism, the setting."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from planner.errors import WorldError
+from planner.fleet import UnresolvableConflictError, plan_fleet
+from planner.fleet.conflicts import find_conflicts
+from planner.fleet.pbs import PrioritySearch
+from planner.fleet.schedule import ScheduleSettings, schedule_settings
+from planner.fleet.scheduler import FleetScheduler, Motion
+from planner.scenarios import warehouse
+from planner.world import world_from_dict
+
+#: A seeded fleet that both passes of the prioritised pass (12 orders) fail to separate and the search does.
+HARD = (80, 1)
+
+
+def sampled_gap(robots, dt: float = 0.01) -> float:
+    """Independent check: the smallest centre distance [m] of any pair sampled every dt [s] until all are
+    parked (+1 s), each at its start before its first time and at its goal after its last."""
+    end = max(r.times[-1] for r in robots) + 1.0
+    t = np.arange(0.0, end + dt, dt)
+    pos = np.stack([np.stack([np.interp(t, r.times, [p[0] for p in r.path]),
+                              np.interp(t, r.times, [p[1] for p in r.path])], axis=1) for r in robots])
+    return min(float(np.linalg.norm(pos[i + 1:] - pos[i][None], axis=2).min()) for i in range(len(robots) - 1))
+
+
+def with_schedule(world, **schedule):
+    return replace(world, schedule={**dict(world.schedule), **schedule})
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# The search itself, on two robots crossing at (5, 5) at t = 5 s
+
+
+def crossing():
+    world = world_from_dict({"name": "cross", "bounds": [0, 0, 10, 10], "obstacles": [], "robots": [
+        {"id": "a", "start": [0.5, 5], "goal": [9.5, 5]}, {"id": "b", "start": [5, 0.5], "goal": [5, 9.5]}]})
+    scheduler = FleetScheduler(world, ScheduleSettings())
+    base = {"a": Motion.straight([(0.5, 5), (9.5, 5)]), "b": Motion.straight([(5, 0.5), (5, 9.5)])}
+    return scheduler, base
+
+
+def test_the_search_branches_on_the_one_conflict_and_takes_the_cheaper_child():
+    scheduler, base = crossing()
+    search = PrioritySearch(scheduler, base, {}, ["a", "b"], dict(base), [])
+    node = search.run(10)
+    # the root (one crossing conflict) and both children: a before b (b waits) and b before a (a waits); equal
+    # sums of travel times (the same wait, 0.7 sqrt(2) s), so the tie goes to fewer conflicts, then the first made
+    assert search.nodes == 3
+    assert not node.conflicts and list(node.above.edges) == [("a", "b")]
+    motions = search.motions_of(node)
+    assert motions["a"] == base["a"]
+    wait = sum(motions["b"].waits)
+    assert 0.7 * math.sqrt(2) <= wait <= 0.7 * math.sqrt(2) + 0.001
+    plans = [scheduler.robot_plan(r, m) for r, m in motions.items()]
+    assert find_conflicts(plans, 0.3, 0.1) == []
+    assert node.cost == pytest.approx(20.0 + wait)
+
+
+def test_the_search_prunes_a_child_whose_pair_closes_a_cycle_and_stops_at_its_budget():
+    scheduler, base = crossing()
+    search = PrioritySearch(scheduler, base, {}, ["a", "b"], dict(base), [])
+    with pytest.raises(Exception) as err:
+        search.run(1)  # the root only: its conflict stays
+    assert type(err.value).__name__ == "SearchExhausted" and err.value.nodes == 1
+    root = PrioritySearch(scheduler, base, {}, ["a", "b"], dict(base), [])._root()
+    root.above.add_edge("b", "a")  # b already before a: a before b would close a cycle
+    search2 = PrioritySearch(scheduler, base, {}, ["a", "b"], dict(base), [])
+    assert search2._child(root, "a", "b") is None and search2.nodes == 0
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# A seeded fleet the prioritised pass cannot separate
+
+
+@pytest.fixture(scope="module")
+def hard_world():
+    n, seed = HARD
+    return warehouse(n, seed=seed)
+
+
+@pytest.fixture(scope="module")
+def hard_plan(hard_world):
+    return plan_fleet(hard_world, algorithm="vg")
+
+
+def test_a_fleet_no_priority_order_separates_is_separated_by_the_search(hard_world, hard_plan):
+    settings = schedule_settings(hard_world)
+    m = hard_plan.metrics
+    assert m["priority_orders_tried"] == 2 * settings.max_orders  # both passes of the prioritised pass failed
+    assert 0 < m["priority_search_nodes"] <= settings.max_search_nodes
+    allowed = settings.allowed_distance(hard_world.robot.radius)
+    assert find_conflicts(hard_plan.robots, hard_world.robot.radius, settings.margin) == []
+    assert sampled_gap(hard_plan.robots) >= allowed - 1e-6
+    tasks = {t.id: t for t in hard_world.robots}
+    for r in hard_plan.robots:
+        assert r.path[0] == tasks[r.id].start and r.path[-1] == tasks[r.id].goal
+        assert all(b >= a for a, b in zip(r.times, r.times[1:]))
+    assert m["sum_ratio"] >= 1.0 - 1e-9
+
+
+def test_without_the_search_or_with_a_budget_of_one_node_the_same_fleet_fails(hard_world):
+    for nodes in (0, 1):
+        with pytest.raises(UnresolvableConflictError) as err:
+            plan_fleet(with_schedule(hard_world, max_search_nodes=nodes), algorithm="vg")
+        assert len(err.value.robots) == 2
+
+
+def test_the_search_gives_the_same_plan_twice(hard_world, hard_plan):
+    again = plan_fleet(hard_world, algorithm="vg")
+    assert [(r.id, r.path, r.times) for r in again.robots] == [(r.id, r.path, r.times) for r in hard_plan.robots]
+    assert again.metrics["priority_search_nodes"] == hard_plan.metrics["priority_search_nodes"]
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# The setting
+
+
+@pytest.mark.parametrize("value, problem", [(-1, "must be an integer from 0 to 100000, got -1"),
+                                            (2.5, "must be an integer from 0 to 100000, got 2.5"),
+                                            (100001, "must be an integer from 0 to 100000, got 100001"),
+                                            (True, "must be an integer from 0 to 100000, got true")])
+def test_a_bad_node_budget_names_the_field(value, problem):
+    world = world_from_dict({"bounds": [0, 0, 4, 4], "obstacles": [], "robots": [
+        {"id": "a", "start": [1, 1], "goal": [3, 3]}], "schedule": {"max_search_nodes": value}})
+    with pytest.raises(WorldError) as err:
+        schedule_settings(world)
+    assert str(err.value).endswith(f"schedule.max_search_nodes: {problem}")
+    with pytest.raises(ValueError, match="^max_search_nodes: "):
+        ScheduleSettings(max_search_nodes=value)
+    assert ScheduleSettings().max_search_nodes == 1000 and ScheduleSettings(max_search_nodes=0).max_search_nodes == 0
