@@ -18,7 +18,9 @@ before a; a child plans the robot that now yields again (FleetScheduler.fit: the
 robots parked at their goals for good) and then, in topological order, every robot below it whose motion now
 conflicts with one above it. A child whose re-planning fails, or whose pair would close a cycle, is pruned. The
 children are searched depth first, the smaller sum of travel times first; the first node without conflicts
-separates the group. With the paper's root (every robot on its lone path, no background) the same search on a
+separates the group. A group whose tree is pruned empty grows by the background robots that blocked its
+re-plannings (GROW at a time, up to MAX_GROUP), or is searched once more with the robot set aside starting on a
+motion that keeps clear of the group's starts. With the paper's root (every robot on its lone path, no background) the same search on a
 100-robot warehouse starts from some 400 conflicts and does not finish within thousands of nodes; the pass
 leaves a handful of robots, each with a small group.
 
@@ -284,6 +286,7 @@ def repair(scheduler: FleetScheduler, base: dict[str, Motion], order: Sequence[s
     nodes = 0
     for rid in aside:
         group, start = _group(scheduler, base, fastest, rid, motions, plans, rank)
+        kept = False
         while True:
             background = [plans[r] for r in planned if r not in group]
             search = PrioritySearch(scheduler, base, fastest, group, start, background)
@@ -295,6 +298,17 @@ def repair(scheduler: FleetScheduler, base: dict[str, Motion], order: Sequence[s
                 nodes += exc.nodes
                 grow = sorted(search.blockers, key=lambda r: (-search.blockers[r], rank[r]))
                 grow = grow[:max(0, min(GROW, MAX_GROUP - len(group)))]
+                if not grow and not kept and nodes < max_nodes:
+                    # the group alone cannot order itself: once more, the robot set aside starting on a motion
+                    # that keeps clear of the group's starts (they can leave before it comes)
+                    kept = True
+                    around = _kept_starts_fit(scheduler, base, fastest, rid, group,
+                                              [plans[r] for r in planned if r not in group])
+                    if around is not None:
+                        log.info("priority search: %s: group of %d failed, again keeping its starts", rid,
+                                 len(group))
+                        start[rid] = around
+                        continue
                 if not grow or nodes >= max_nodes:
                     c = exc.conflict
                     other = next((r for r in (c.robot_a, c.robot_b) if r != rid), rid) if c else group[-1]
@@ -304,6 +318,7 @@ def repair(scheduler: FleetScheduler, base: dict[str, Motion], order: Sequence[s
                 log.info("priority search: %s: group of %d failed, adding %s", rid, len(group), grow)
                 group = sorted([*group, *grow], key=lambda r: rank[r])
                 start.update({r: motions[r] for r in grow})
+                kept = False
         log.info("priority search: %s separated in a group of %d after %d nodes", rid, len(group), search.nodes)
         motions.update(search.motions_of(node))
         plans.update({r: scheduler.robot_plan(r, motions[r]) for r in group})
@@ -313,6 +328,22 @@ def repair(scheduler: FleetScheduler, base: dict[str, Motion], order: Sequence[s
         final.add(plans[rid])
     return Resolved(motions={rid: motions[rid] for rid in planned}, order=planned, orders_tried=orders_tried,
                     traffic=final, planners={}, search_nodes=nodes)
+
+
+def _kept_starts_fit(scheduler: FleetScheduler, base: dict[str, Motion], fastest: dict[str, Motion], rid: str,
+                     group: Sequence[str], background: Sequence[RobotPlan]) -> Motion | None:
+    """rid's motion around the background and the starts of the rest of its group, standing there for good
+    (None when there is none)."""
+    traffic = Traffic(scheduler.allowed)
+    for plan in background:
+        traffic.add(plan)
+    for r in group:
+        if r != rid:
+            traffic.add(scheduler.robot_plan(r, Motion.straight([scheduler.tasks[r].start])))
+    try:
+        return scheduler.fit(rid, base[rid], traffic, {}, fastest=fastest.get(rid))
+    except Stuck:
+        return None
 
 
 def _group(scheduler: FleetScheduler, base: dict[str, Motion], fastest: dict[str, Motion], rid: str,

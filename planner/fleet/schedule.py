@@ -49,7 +49,7 @@ class ScheduleSettings:
     """Total waiting [s] one robot may accumulate by delays before its path is corrected instead."""
     max_orders: int = 6
     """Priority orders tried (the rule's order, then each stuck robot moved to the front) before giving up."""
-    max_search_nodes: int = 1000
+    max_search_nodes: int = 500
     """Node budget of the priority-based search (planner.fleet.pbs) that separates a fleet no order of the
     prioritised pass does (0: off, the pass's UnresolvableConflictError stands). A count, not a clock."""
     corrections: bool = True

@@ -136,4 +136,4 @@ def test_a_bad_node_budget_names_the_field(value, problem):
     assert str(err.value).endswith(f"schedule.max_search_nodes: {problem}")
     with pytest.raises(ValueError, match="^max_search_nodes: "):
         ScheduleSettings(max_search_nodes=value)
-    assert ScheduleSettings().max_search_nodes == 1000 and ScheduleSettings(max_search_nodes=0).max_search_nodes == 0
+    assert ScheduleSettings().max_search_nodes == 500 and ScheduleSettings(max_search_nodes=0).max_search_nodes == 0
