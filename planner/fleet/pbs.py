@@ -20,9 +20,9 @@ conflicts with one above it. A child whose re-planning fails, or whose pair woul
 children are searched depth first, the smaller sum of travel times first; the first node without conflicts
 separates the group. A group whose tree is pruned empty grows by the background robots that blocked its
 re-plannings (GROW at a time, up to MAX_GROUP), or is searched once more with the robot set aside starting on a
-motion that keeps clear of the group's starts. With the paper's root (every robot on its lone path, no background) the same search on a
-100-robot warehouse starts from some 400 conflicts and does not finish within thousands of nodes; the pass
-leaves a handful of robots, each with a small group.
+motion that keeps clear of the group's starts. With the paper's root (every robot on its lone path, no
+background) the same search on a 100-robot warehouse starts from some 400 conflicts and does not finish within
+thousands of nodes; the pass leaves a handful of robots, each with a small group.
 
 The search is bounded by the nodes it generates (``schedule.max_search_nodes``, over all groups), never by the
 clock: the same input gives the same plan.
