@@ -58,7 +58,7 @@ def fleet_row(world: World, *, algorithm: str | None = None, improve_iterations:
         "makespan_ratio": round(m["makespan_ratio"], 4),
         "conflicts_found": m["conflicts_found"], "conflicts_resolved": m["conflicts_resolved"],
         "waiting_s": round(m["total_waiting_s"], 2), "corrections": m["corrections"],
-        "orders": m["priority_orders_tried"],
+        "orders": m["priority_orders_tried"], "pbs_nodes": m["priority_search_nodes"],
         "lns": f'{m["improvements"]}/{m["improve_iterations"]}',
         "exact_conflicts": len(find_conflicts(plan.robots, world.robot.radius, settings.margin)),
         "sampled_gap_m": round(sampled_min_distance(plan.robots) - allowed, 4),
