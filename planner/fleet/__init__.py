@@ -6,13 +6,14 @@ shortest lone travel time first, ties by world order, then adjusted so that a ro
 another's path goes first and one whose goal lies on another's path goes last), fits the robots one by one
 around the ones already committed (scheduler: the prioritised pass; safe-interval path planning on the
 visibility roadmap in sipp, its compiled core sipp_kernel + window_kernel and roadmap; a wait repair in
-repair) and improves the conflict-free fleet by a local search (improve) for ``schedule.improve_iterations``
+repair; where no order of the pass separates the fleet, a priority-based search over the robots it cannot fit,
+pbs) and improves the conflict-free fleet by a local search (improve) for ``schedule.improve_iterations``
 iterations. Iteration counts, not the clock, decide, so the same input gives the same plan.
 
 Submodules never import this package, and among them imports point one way: schedule, windows, roadmap and
 order use no other fleet module, nor does window_kernel (numba); sipp_kernel uses window_kernel; conflicts
 uses windows; traffic uses conflicts; sipp builds on those and the two kernels; repair uses traffic;
-scheduler uses sipp and repair; improve uses scheduler.
+scheduler uses sipp and repair; pbs and improve use scheduler.
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ from typing import Any
 from planner.fleet.conflicts import find_conflicts
 from planner.fleet.improve import improve
 from planner.fleet.order import precedence_order, priority_order
+from planner.fleet.pbs import separate
 from planner.fleet.schedule import ScheduleSettings, schedule_settings
 from planner.fleet.scheduler import FleetScheduler, Motion, UnresolvableConflictError
 from planner.forked import default_jobs, map_forked, processes
@@ -69,11 +71,11 @@ def plan_fleet(world: World, *, algorithm: str | None = None, resolve: bool = Tr
     continuous = [c for c in found if c.kind != "vertex"]
     order = priority_order(world, {rid: s.duration for rid, s in lone.items()}, settings.priority)
     order = precedence_order(world, {rid: m.path for rid, m in base.items()}, order, scheduler.allowed)
-    motions, orders_tried, iterations, improvements, kept_starts = base, 0, 0, 0, False
+    motions, orders_tried, iterations, improvements, kept_starts, search_nodes = base, 0, 0, 0, False, 0
     if resolve:
-        resolved = scheduler.resolve(base, order, lower.fastest)
+        resolved = separate(scheduler, base, order, lower.fastest)
         motions, orders_tried, order = resolved.motions, resolved.orders_tried, resolved.order
-        kept_starts = resolved.kept_starts
+        kept_starts, search_nodes = resolved.kept_starts, resolved.search_nodes
         if settings.improve_iterations > 0:
             improved = improve(scheduler, base, resolved, lower)
             motions, order = improved.motions, improved.order
@@ -107,6 +109,7 @@ def plan_fleet(world: World, *, algorithm: str | None = None, resolve: bool = Tr
         "priority_order": list(order),
         "priority_orders_tried": orders_tried,
         "starts_kept": kept_starts,
+        "priority_search_nodes": search_nodes,
         "improve_iterations": iterations,
         "improvements": improvements,
         "build_time_s": float(planner.build_time_s),
