@@ -1,6 +1,7 @@
 """Fleet planning: a path per robot, its schedule, and a conflict-free fleet by safe-interval path planning.
 
-plan_fleet is the entry point. It plans every robot's path (planner.paths), times it (schedule), finds the
+plan_fleet is the entry point. It plans every robot's path (planner.paths; in as many processes as there are
+cores, planner.forked, with the search roadmaps built beside them), times it (schedule), finds the
 lone schedules' conflicts (conflicts), orders the fleet (order: the ``schedule.priority`` rule, default
 shortest lone travel time first, ties by world order, then adjusted so that a robot whose start lies on
 another's path goes first and one whose goal lies on another's path goes last), fits the robots one by one
