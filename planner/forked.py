@@ -146,8 +146,14 @@ def _work(fn: Callable[[T], R], items: Sequence[T], taken: Any) -> list[tuple[in
 
 
 def _share(fn: Callable[[T], R], items: Sequence[T], taken: Any, send: Any) -> None:
-    """A child's work: the items it takes, sent back pickled as (index, result) pairs."""
+    """A child's work: the items it takes, sent back pickled as (index, result) pairs (none where a result
+    cannot be pickled: the parent does them, and no traceback is printed from here)."""
+    done = _work(fn, items, taken)
     try:
-        send.send_bytes(pickle.dumps(_work(fn, items, taken), protocol=pickle.HIGHEST_PROTOCOL))
+        data = pickle.dumps(done, protocol=pickle.HIGHEST_PROTOCOL)
+    except Exception:
+        data = pickle.dumps([], protocol=pickle.HIGHEST_PROTOCOL)
+    try:
+        send.send_bytes(data)
     finally:
         send.close()

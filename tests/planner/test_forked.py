@@ -73,6 +73,23 @@ def test_a_child_that_dies_has_its_share_done_here():
     assert map_forked(_dies_in_a_child(os.getpid()), items, 2) == [-x for x in items]
 
 
+UNPICKLABLE = """
+import os, time
+from planner.forked import map_forked
+parent = os.getpid()
+def fn(x):
+    time.sleep(0.02)
+    return x if os.getpid() == parent else (lambda: x)  # a lambda cannot be pickled back
+print(map_forked(fn, list(range(12)), 2) == list(range(12)))
+"""
+
+
+def test_a_result_that_cannot_come_back_is_done_here_without_a_traceback():
+    proc = subprocess.run([sys.executable, "-c", UNPICKLABLE], capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert proc.returncode == 0 and proc.stdout.strip() == "True"
+    assert "Traceback" not in proc.stderr, proc.stderr
+
+
 def test_planner_jobs_from_the_environment(monkeypatch):
     monkeypatch.setenv(JOBS_VARIABLE, "2")
     assert default_jobs() == 2
