@@ -139,10 +139,9 @@ def _work(fn: Callable[[T], R], items: Sequence[T], taken: Any) -> list[tuple[in
             taken.value = i + 1
         if i >= len(items):
             return done
-        try:
-            done.append((i, fn(items[i])))
-        except Exception:  # called again in the parent, in order, to raise there
-            pass
+        result = _call(fn, items[i])
+        if result is not _MISSING:  # one that raised is called again by map_forked, in order, to raise there
+            done.append((i, result))
 
 
 def _share(fn: Callable[[T], R], items: Sequence[T], taken: Any, send: Any) -> None:

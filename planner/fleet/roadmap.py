@@ -79,10 +79,7 @@ class Roadmap:
             return []
         if link:
             new = new[self.cspace.points_free(new)]
-        if self._keys is None:
-            self._keys = {(round(x, 9), round(y, 9)): k
-                          for k, (x, y) in enumerate(self.points[len(self._base_keys):].tolist(), len(self._base_keys))}
-        existing, base = self._keys, self._base_keys
+        existing, base = self._id_table(), self._base_keys
         ids: list[int] = []
         fresh: list[list[float]] = []
         for p in new.tolist():
@@ -113,6 +110,13 @@ class Roadmap:
             if w > 0:
                 self.link(a, b, w)
         return ids
+
+    def _id_table(self) -> dict[tuple[float, float], int]:
+        """Point (rounded to 1e-9 m) -> id for this roadmap's own points, built on first use (a copy starts with an
+        empty one: its original's are in _base_keys)."""
+        if self._keys is None:
+            self._keys = {(round(x, 9), round(y, 9)): k for k, (x, y) in enumerate(self.points.tolist())}
+        return self._keys
 
     def link(self, a: int, b: int, w: float) -> None:
         """Link nodes a and b at length w [m] (a copy first copies a borrowed node's neighbour dict)."""
@@ -172,9 +176,8 @@ class Roadmap:
         and point ids until it links a node (copy on write), so copying costs O(nodes) pointers, not O(links).
         This roadmap must not change while the copy is in use."""
         out = Roadmap(self.cspace, self.points.copy(), list(self.adjacency))
-        if self._keys is None:
-            self._keys = {(round(x, 9), round(y, 9)): k for k, (x, y) in enumerate(self.points.tolist())}
-        out._base_keys = {**self._base_keys, **self._keys} if self._base_keys else self._keys
+        own = self._id_table()
+        out._base_keys = {**self._base_keys, **own} if self._base_keys else own
         out._keys = {}
         out._borrowed = len(self)
         return out
