@@ -13,6 +13,12 @@ An item whose call raises in a child is called again in the parent, so its excep
 same one a single process raises, and in the items' order (the first failing item's). A child that dies
 (killed, out of memory) has the items it took done in the parent.
 
+in_background(fn, items, jobs) starts the same work in one forked child while this process goes on: its
+Pending result hands item i over when asked (get(i) waits for that item only; the child sends each result as
+it is done). Where there is no second process (jobs 1, no fork) get(i) calls fn(items[i]) here, on first
+asking, and only then. The same failure rules hold: an item that raised in the child, or was lost with it,
+is called again here.
+
 default_jobs() is the cores this process may run on, or PLANNER_JOBS from the environment (a positive
 integer; 1 plans in this process only, as a sweep's workers do).
 """
@@ -23,7 +29,7 @@ import multiprocessing
 import os
 import pickle
 from collections.abc import Callable, Sequence
-from typing import Any, TypeVar
+from typing import Any, Generic, TypeVar
 
 from planner.errors import WorldError
 
@@ -154,5 +160,79 @@ def _share(fn: Callable[[T], R], items: Sequence[T], taken: Any, send: Any) -> N
         data = pickle.dumps([], protocol=pickle.HIGHEST_PROTOCOL)
     try:
         send.send_bytes(data)
+    finally:
+        send.close()
+
+
+class Pending(Generic[T, R]):
+    """fn over items, done in a forked child started by in_background (or here, on first asking, without
+    one). get(i) is fn(items[i]); close() (or leaving a with block) stops a child still at work."""
+
+    def __init__(self, fn: Callable[[T], R], items: Sequence[T], child: Any = None, receive: Any = None):
+        self._fn, self._items = fn, items
+        self._child, self._receive = child, receive
+        self._pid = os.getpid()
+        self._results: dict[int, Any] = {}
+        self._open = receive is not None
+
+    def get(self, i: int) -> R:
+        """fn(items[i]): the child's result once it has sent it (waiting for it, not for the rest), else (no
+        child, a child that died, an item that raised there, another process asking) called here."""
+        while i not in self._results and self._open and os.getpid() == self._pid:
+            try:
+                k, result = pickle.loads(self._receive.recv_bytes())
+            except (EOFError, OSError, pickle.UnpicklingError):  # the child is done or died: the rest here
+                self._open = False
+                break
+            self._results[k] = result
+        result = self._results.get(i, _MISSING)
+        if result is _MISSING:
+            result = self._results[i] = self._fn(self._items[i])  # raises here as in one process
+        return result
+
+    def close(self) -> None:
+        """Stop the child (its remaining items are never needed) and close the pipe."""
+        if self._child is not None and os.getpid() == self._pid:
+            self._receive.close()
+            if self._child.is_alive():
+                self._child.kill()
+            self._child.join()
+            self._child, self._open = None, False
+
+    def __enter__(self) -> Pending[T, R]:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def in_background(fn: Callable[[T], R], items: Sequence[T], jobs: int) -> Pending[T, R]:
+    """fn over items in one forked child while this process goes on (see the module docstring); with jobs 1,
+    where the platform cannot fork, or without items, nothing is started and Pending.get calls fn here."""
+    if jobs <= 1 or not items or "fork" not in multiprocessing.get_all_start_methods():
+        return Pending(fn, items)
+    context = multiprocessing.get_context("fork")
+    receive, send = context.Pipe(duplex=False)
+    child = context.Process(target=_send_each, args=(fn, items, send), daemon=True)
+    child.start()
+    send.close()
+    return Pending(fn, items, child, receive)
+
+
+def _send_each(fn: Callable[[T], R], items: Sequence[T], send: Any) -> None:
+    """A background child's work: each item's (index, result) sent pickled as soon as it is done; an item
+    that raises, or whose result cannot be pickled, is left out (the parent calls it again)."""
+    try:
+        for i, item in enumerate(items):
+            result = _call(fn, item)
+            if result is _MISSING:
+                continue
+            try:
+                data = pickle.dumps((i, result), protocol=pickle.HIGHEST_PROTOCOL)
+            except Exception:
+                continue
+            send.send_bytes(data)
+    except (BrokenPipeError, OSError):  # the parent closed the pipe: nothing is needed any more
+        pass
     finally:
         send.close()

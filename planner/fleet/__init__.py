@@ -1,12 +1,12 @@
 """Fleet planning: a path per robot, its schedule, and a conflict-free fleet by safe-interval path planning.
 
 plan_fleet is the entry point. It plans every robot's path (planner.paths; in as many processes as there are
-cores, planner.forked, with the search roadmaps built beside them), times it (schedule), finds the
-lone schedules' conflicts (conflicts), orders the fleet (order: the ``schedule.priority`` rule, default
-shortest lone travel time first, ties by world order, then adjusted so that a robot whose start lies on
-another's path goes first and one whose goal lies on another's path goes last), fits the robots one by one
-around the ones already committed (scheduler: the prioritised pass; safe-interval path planning on the
-visibility roadmap in sipp, its compiled core sipp_kernel + window_kernel and roadmap; a wait repair in
+cores, planner.forked, with the search roadmap built beside them and its lower-clearance rungs in the background),
+times it (schedule), finds the lone schedules' conflicts (conflicts), orders the fleet (order: the
+``schedule.priority`` rule, default shortest lone travel time first, ties by world order, then adjusted so that a
+robot whose start lies on another's path goes first and one whose goal lies on another's path goes last), fits the
+robots one by one around the ones already committed (scheduler: the prioritised pass; safe-interval path planning
+on the visibility roadmap in sipp, its compiled core sipp_kernel + window_kernel and roadmap; a wait repair in
 repair; where no order of the pass separates the fleet, a priority-based search over the robots it cannot fit,
 pbs) and improves the conflict-free fleet by a local search (improve) for ``schedule.improve_iterations``
 iterations. Iteration counts, not the clock, decide, so the same input gives the same plan.
@@ -29,7 +29,7 @@ from planner.fleet.order import precedence_order, priority_order
 from planner.fleet.pbs import separate
 from planner.fleet.schedule import ScheduleSettings, schedule_settings
 from planner.fleet.scheduler import FleetScheduler, Motion, UnresolvableConflictError
-from planner.forked import default_jobs, map_forked, processes
+from planner.forked import default_jobs, in_background, map_forked, processes
 from planner.paths import make_planner
 from planner.plan import FleetPlan, RobotPlan
 from planner.world import World
@@ -54,33 +54,38 @@ def plan_fleet(world: World, *, algorithm: str | None = None, resolve: bool = Tr
     # so the processes planning them share it for their fallbacks
     graph = getattr(planner, "graph", None) if settings.corrections else None
     scheduler = FleetScheduler(world, settings, cspace=planner.cspace, graph=graph)
-    rungs = []  # where the lone paths are planned in several processes, the search roadmaps are built beside them
+    # where the lone paths are planned in several processes, the planner's own roadmap is built beside them and
+    # the ladder's lower rungs in another process while this one goes on (they serve only the searches that
+    # fail on the rungs above, late in the pass if at all)
+    rungs = []
     if settings.corrections and resolve and processes(len(world.robots), jobs) > 1:
         rungs = list(range(len(scheduler.ladder())))
-    tasks = [*rungs, *world.robots]  # the long builds first: taken first, so the processes end together
+    tasks = [*rungs[:1], *world.robots]
     done = map_forked(lambda task: scheduler.build_roadmap(task) if isinstance(task, int) else
                       planner.plan(task.id, task.start, task.goal), tasks, jobs)
-    scheduler.adopt_roadmaps(dict(zip(rungs, done)))
-    results = {r.robot_id: r for r in done[len(rungs):]}
+    results = {r.robot_id: r for r in done[len(rungs[:1]):]}
     planned = time.perf_counter()
     base = {rid: Motion.straight(r.path) for rid, r in results.items()}
     lone = {rid: scheduler.schedule(rid, m) for rid, m in base.items()}
     lone_plans = [scheduler.robot_plan(rid, base[rid], lone[rid]) for rid in scheduler.ids]
-    lower = scheduler.lower_bounds(base, {rid: s.duration for rid, s in lone.items()}, jobs=jobs)
-    found = find_conflicts(lone_plans, world.robot.radius, settings.margin,
-                           vertex_window=settings.window(world.robot))
-    continuous = [c for c in found if c.kind != "vertex"]
-    order = priority_order(world, {rid: s.duration for rid, s in lone.items()}, settings.priority)
-    order = precedence_order(world, {rid: m.path for rid, m in base.items()}, order, scheduler.allowed)
-    motions, orders_tried, iterations, improvements, kept_starts, search_nodes = base, 0, 0, 0, False, 0
-    if resolve:
-        resolved = separate(scheduler, base, order, lower.fastest)
-        motions, orders_tried, order = resolved.motions, resolved.orders_tried, resolved.order
-        kept_starts, search_nodes = resolved.kept_starts, resolved.search_nodes
-        if settings.improve_iterations > 0:
-            improved = improve(scheduler, base, resolved, lower)
-            motions, order = improved.motions, improved.order
-            iterations, improvements = improved.iterations, improved.improvements
+    with in_background(scheduler.build_roadmap, rungs[1:], jobs) as lower_rungs:
+        scheduler.adopt_roadmaps(dict(zip(rungs[:1], done)),
+                                 later=(lambda k: lower_rungs.get(k - 1)) if rungs else None)
+        lower = scheduler.lower_bounds(base, {rid: s.duration for rid, s in lone.items()}, jobs=jobs)
+        found = find_conflicts(lone_plans, world.robot.radius, settings.margin,
+                               vertex_window=settings.window(world.robot))
+        continuous = [c for c in found if c.kind != "vertex"]
+        order = priority_order(world, {rid: s.duration for rid, s in lone.items()}, settings.priority)
+        order = precedence_order(world, {rid: m.path for rid, m in base.items()}, order, scheduler.allowed)
+        motions, orders_tried, iterations, improvements, kept_starts, search_nodes = base, 0, 0, 0, False, 0
+        if resolve:
+            resolved = separate(scheduler, base, order, lower.fastest)
+            motions, orders_tried, order = resolved.motions, resolved.orders_tried, resolved.order
+            kept_starts, search_nodes = resolved.kept_starts, resolved.search_nodes
+            if settings.improve_iterations > 0:
+                improved = improve(scheduler, base, resolved, lower)
+                motions, order = improved.motions, improved.order
+                iterations, improvements = improved.iterations, improved.improvements
     finished = time.perf_counter()
 
     robots = []

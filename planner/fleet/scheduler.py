@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import logging
 import math
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -128,6 +128,7 @@ class FleetScheduler:
         self._cspace = cspace
         self._graph = graph
         self._roadmap_order: list[Roadmap | None] = []
+        self._later: Callable[[int], Roadmap] = self.build_roadmap
 
     # -- schedules --------------------------------------------------------------------------------------------
 
@@ -301,17 +302,22 @@ class FleetScheduler:
             return Roadmap.build(self._cspace, self._graph)
         return Roadmap.build(self._space(self.ladder()[k]))
 
-    def adopt_roadmaps(self, built: dict[int, Roadmap]) -> None:
-        """Use these roadmaps (ladder index -> build_roadmap's result) instead of building them."""
+    def adopt_roadmaps(self, built: dict[int, Roadmap], *, later: Callable[[int], Roadmap] | None = None) -> None:
+        """Use these roadmaps (ladder index -> build_roadmap's result) instead of building them; later, when
+        given, is asked for each of the others on its first use instead of build_roadmap (e.g. a Pending
+        result of planner.forked.in_background building them in another process)."""
         if not self._roadmap_order:
             self._roadmap_order = [None] * len(self.ladder())
         for k, roadmap in built.items():
             self._roadmap_order[k] = roadmap
+        if later is not None:
+            self._later = later
 
     def _roadmaps_in_order(self) -> Iterator[Roadmap]:
         """Roadmaps to search, most clearance first: the planner's own (OCA: radius + D_s), then, where that is
         more than radius + tracking margin, one halfway down to it and one a quarter of the way, then radius +
-        tracking margin itself (ladder). Each is built on first use (build_roadmap) unless adopted.
+        tracking margin itself (ladder). Each is built on first use (build_roadmap, or adopt_roadmaps' later)
+        unless adopted.
 
         A fleet may need the extra room of a smaller clearance (passing a robot parked in an aisle), but a route
         at the bare radius grazes obstacles in physics (pure pursuit tracks to a few centimetres), so no
@@ -321,7 +327,7 @@ class FleetScheduler:
             self._roadmap_order = [None] * len(self.ladder())
         for k in range(len(self._roadmap_order)):
             if self._roadmap_order[k] is None:
-                self._roadmap_order[k] = self.build_roadmap(k)
+                self._roadmap_order[k] = self._later(k)
             yield self._roadmap_order[k]
 
     def _space(self, clearance: float) -> ConfigurationSpace:

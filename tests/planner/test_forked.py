@@ -12,7 +12,8 @@ import pytest
 
 from planner.errors import NoPathError, WorldError
 from planner.fleet import plan_fleet
-from planner.forked import JOBS_VARIABLE, MIN_ITEMS_PER_JOB, default_jobs, map_forked
+from planner.fleet.scheduler import FleetScheduler
+from planner.forked import JOBS_VARIABLE, MIN_ITEMS_PER_JOB, default_jobs, in_background, map_forked
 from planner.paths import make_planner
 from planner.scenarios import box, robot, warehouse
 from planner.world import world_from_dict
@@ -121,6 +122,66 @@ def test_a_fleet_planned_with_two_jobs_is_the_same_plan():
     one, two = plan_fleet(world, jobs=1), plan_fleet(world, jobs=2)
     assert [(r.id, r.path, r.times) for r in one.robots] == [(r.id, r.path, r.times) for r in two.robots]
     assert [r.extras["lower_bound_s"] for r in one.robots] == [r.extras["lower_bound_s"] for r in two.robots]
+
+
+def _square_then_hang_at(last: int):
+    def fn(x: int) -> tuple[int, int]:
+        if x == last:
+            time.sleep(30)  # still at work when the parent asks for the others, and when it closes
+        return x * x, os.getpid()
+    return fn
+
+
+def test_a_background_result_is_handed_over_as_soon_as_it_is_done():
+    # the child is still at the last item when the first two are asked for: get waits for its item only
+    with in_background(_square_then_hang_at(2), [0, 1, 2], 2) as pending:
+        assert pending.get(1)[0] == 1 and pending.get(0)[0] == 0
+        assert pending.get(0)[1] == pending.get(1)[1] != os.getpid()  # done in the child
+        child = pending._child
+        assert child.is_alive()  # busy with item 2
+    assert not child.is_alive()  # closing stopped it: nothing waits for its last item
+
+
+def test_without_a_second_process_only_the_items_asked_for_are_done_here():
+    calls = []
+
+    def fn(x: int) -> int:
+        calls.append(x)
+        return -x
+
+    pending = in_background(fn, [0, 1, 2, 3], 1)
+    assert pending.get(2) == -2 and pending.get(2) == -2 and pending.get(0) == 0
+    assert calls == [2, 0]  # on first asking, once, in this process
+    assert in_background(fn, [], 2).get  # no items: nothing started
+
+
+def test_background_failures_raise_here_and_a_dead_child_has_its_items_done_here():
+    with in_background(_fails_at_odd_and_at_six, [2, 3, 4], 2) as pending:
+        assert pending.get(2) == 4
+        with pytest.raises(ValueError, match="item 3"):  # raised in the child: called again here, raised here
+            pending.get(1)
+    with in_background(_dies_in_a_child(os.getpid()), [1, 2, 3], 2) as pending:
+        assert [pending.get(i) for i in range(3)] == [-1, -2, -3]
+
+
+def test_a_fleet_builds_its_lower_rungs_in_the_background_and_plans_the_same(monkeypatch):
+    # an OCA fleet whose searches need a lower-clearance rung: the same plan with one process and with two,
+    # the rungs below the first built in another process only with two
+    built: list[tuple[int, int]] = []
+    build = FleetScheduler.build_roadmap
+
+    def recorded(self, k):
+        built.append((k, os.getpid()))
+        return build(self, k)
+
+    monkeypatch.setattr(FleetScheduler, "build_roadmap", recorded)
+    world = warehouse(20, seed=1, algorithm="oca")
+    one = plan_fleet(world, jobs=1)
+    assert [k for k, _ in built] == [0, 1, 2, 3] and {pid for _, pid in built} == {os.getpid()}
+    built.clear()
+    two = plan_fleet(world, jobs=2)
+    assert [(r.id, r.path, r.times) for r in one.robots] == [(r.id, r.path, r.times) for r in two.robots]
+    assert {k for k, _ in built} <= {0}  # rung 0 here or in a lone-path child (unrecorded); never a lower one here
 
 
 def test_the_first_robot_without_a_path_is_named_as_in_one_process():
