@@ -17,6 +17,7 @@ import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, replace
+from itertools import chain
 from pathlib import Path
 
 import numpy as np
@@ -26,9 +27,11 @@ from planner.plan import FleetPlan, RobotPlan
 from sim.config import SimConfig, sim_config
 from sim.execution import DependencyGraph, ExecutionGate, build_dependency_graph
 from sim.faults import Fault, fault_allowance
+from sim.fleet_control import FleetGate, FleetPursuit
 from sim.kinematics import yaw_of
 from sim.monitor import Monitor
-from sim.pure_pursuit import DriveLimits, PurePursuit
+from sim.pure_pursuit import DriveLimits
+from sim.pursuit_kernel import poses_of
 from sim.recorder import Recorder, Recording
 from sim.robot import Robot
 
@@ -204,7 +207,6 @@ def simulate(world, plan: FleetPlan, *, config: SimConfig | None = None, seed: i
         from sim.scene import build_scene  # local: keeps `import sim.simulation` light for the CLI's --help
         scene = build_scene(world, phys, client=client)
         robots: list[Robot] = []
-        controllers: list[PurePursuit] = []
         limits = DriveLimits.from_robot(world.robot)
         for i, rplan in enumerate(plan.robots):
             x, y, yaw = start_pose(rplan)
@@ -212,7 +214,7 @@ def simulate(world, plan: FleetPlan, *, config: SimConfig | None = None, seed: i
                 x, y = (float(v) for v in np.array([x, y]) + rng.normal(0.0, phys.start_position_noise, 2))
             robots.append(Robot.spawn(rplan.id, world.robot, (x, y, yaw), client=client, index=i,
                                       wheel_friction=phys.wheel_friction, caster_friction=phys.caster_friction))
-            controllers.append(PurePursuit(rplan.path, rplan.times, limits=limits, config=cfg.controller))
+        fleet = FleetPursuit.from_plans(plan.robots, limits=limits, config=cfg.controller)
         monitor = Monitor(world, plan.robots, [r.body for r in robots], scene, phys)
         if video is not None:
             from sim.render import VideoRenderer
@@ -224,8 +226,8 @@ def simulate(world, plan: FleetPlan, *, config: SimConfig | None = None, seed: i
         if record or renderer is not None:
             recorder = Recorder(world, plan.robots, tolerance_s=phys.arrival_tolerance_s,
                                 allowance_s=allowance(world, faults))
-        modes = ["wait"] * len(plan.robots)
-        faulted = [""] * len(plan.robots)
+        n = len(plan.robots)
+        faulted = [""] * n
 
         bodies = [r.body for r in robots]
         get_pose = p.getBasePositionAndOrientation
@@ -235,24 +237,27 @@ def simulate(world, plan: FleetPlan, *, config: SimConfig | None = None, seed: i
             passed positionally: a keyword costs ~15% of the call)."""
             return [get_pose(body, client) for body in bodies]
 
-        gate = ExecutionGate(plan.robots, graph, max_acceleration=limits.max_acceleration,
-                             min_speed=cfg.controller.min_speed)
+        gate = FleetGate(plan.robots, graph, max_acceleration=limits.max_acceleration,
+                         min_speed=cfg.controller.min_speed)
         index = {r.id: k for k, r in enumerate(plan.robots)}
         by_robot: list[list[Fault]] = [[] for _ in plan.robots]
         for fault in faults:
             by_robot[index[fault.robot]].append(fault)
-        speed = [c.speed for c in controllers]
+        with_faults = [i for i in range(n) if by_robot[i]]  # a robot without keeps its speed, friction and label
+        speed = fleet.speed.copy()
         commanded, wheel_radius = monitor.commanded, world.robot.wheel_radius  # the wheel targets [m/s]
-        slipping = [False] * len(robots)
+        slipping = [False] * n
+        poses = np.zeros((n, 3))  # at each control step: every robot's (x [m], y [m], yaw [rad])
+        no_holds = np.full(n, math.nan)
+        drives = [r.drive for r in robots]
 
         def observe(t: float, states: list):
             monitor.flush()  # the counts and events up to now
             pose = [(pos[0], pos[1], yaw_of(orn)) for pos, orn in states]
             speeds = [math.hypot(*p.getBaseVelocity(body, physicsClientId=client)[0][:2]) for body in bodies]
-            return recorder.observe(t, pose, speeds, modes=modes, holding=gate.holding, faults=faulted,
-                                    progress=[c.progress(q[:2]) for c, q in zip(controllers, pose)],
-                                    planned=[c.reference(t) for c in controllers], counts=monitor.counts,
-                                    events=monitor.events)
+            return recorder.observe(t, pose, speeds, modes=fleet.modes(), holding=gate.holding, faults=faulted,
+                                    progress=fleet.progress(np.array(pose).reshape(-1, 3)).tolist(),
+                                    planned=fleet.reference(t), counts=monitor.counts, events=monitor.events)
 
         perf_counter, step_simulation = time.perf_counter, p.stepSimulation
         states = read_states()
@@ -264,35 +269,35 @@ def simulate(world, plan: FleetPlan, *, config: SimConfig | None = None, seed: i
         physics = 0.0
         while step < max_steps:
             t = step * dt
-            if step % steps_per_control == 0:
-                xy_yaw = [(pos[0], pos[1], yaw_of(orn)) for pos, orn in states]
+            if step % steps_per_control == 0:  # the fleet's control step (sim.fleet_control)
+                poses_of(np.fromiter(chain.from_iterable(chain.from_iterable(states)), float, 7 * n).reshape(n, 7),
+                         poses)
                 if graph is None:
-                    gate.clock = [t] * len(robots)
-                    holds: list[float | None] = [None] * len(robots)
+                    gate.clock = clock = np.full(n, t)
+                    holds = no_holds
                 else:
-                    holds = gate.advance(control_dt if step else 0.0,
-                                         [c.progress(q) for c, q in zip(controllers, xy_yaw)])
-                clock = gate.clock
-                for i, (robot, ctrl) in enumerate(zip(robots, controllers)):
-                    active = [f for f in by_robot[i] if f.active(t)] if by_robot[i] else None
-                    if active is not None:  # a robot without faults keeps its speed, friction and "" label
-                        faulted[i] = "+".join(f.kind for f in active)
-                        slow = [f.value for f in active if f.kind == "slow"]
-                        ctrl.speed = speed[i] * min(slow, default=1.0)
-                        slip = [f.value for f in active if f.kind == "slip"]
-                        if bool(slip) != slipping[i]:
-                            robot.set_wheel_friction(slip[0] if slip else phys.wheel_friction)
-                            slipping[i] = bool(slip)
-                    cmd = ctrl.update(xy_yaw[i], clock[i], control_dt, hold_s=holds[i])
-                    modes[i] = cmd.mode
-                    if active and any(f.kind == "stall" for f in active):
-                        ctrl.v = ctrl.omega = 0.0  # the wheels are held at zero: the robot stands
-                        robot.drive(0.0, 0.0)
-                        commanded[i] = 0.0
-                    else:
-                        robot.drive(cmd.left, cmd.right)
-                        commanded[i] = max(abs(cmd.left), abs(cmd.right)) * wheel_radius
-                all_done = all(c.done for c in controllers)
+                    holds = gate.advance_fleet(control_dt if step else 0.0, fleet.progress(poses))
+                    clock = gate.clock
+                stalled = []
+                for i in with_faults:
+                    active = [f for f in by_robot[i] if f.active(t)]
+                    faulted[i] = "+".join(f.kind for f in active)
+                    slow = [f.value for f in active if f.kind == "slow"]
+                    fleet.speed[i] = speed[i] * min(slow, default=1.0)
+                    slip = [f.value for f in active if f.kind == "slip"]
+                    if bool(slip) != slipping[i]:
+                        robots[i].set_wheel_friction(slip[0] if slip else phys.wheel_friction)
+                        slipping[i] = bool(slip)
+                    if any(f.kind == "stall" for f in active):
+                        stalled.append(i)
+                fleet.update(poses, clock, control_dt, holds)
+                left, right = fleet.left, fleet.right
+                np.multiply(np.maximum(np.abs(left), np.abs(right)), wheel_radius, out=commanded)
+                for i in stalled:  # the wheels are held at zero: the robot stands
+                    fleet.v[i] = fleet.omega[i] = left[i] = right[i] = commanded[i] = 0.0
+                for drive, lw, rw in zip(drives, left.tolist(), right.tolist()):
+                    drive(lw, rw)
+                all_done = fleet.all_done
             # -- observation (sim.recorder): the video frame and the 10 Hz record ------------------------
             frame_due = renderer is not None and t >= next_frame - dt / 2
             record_due = record and recorder.due(t, dt)
