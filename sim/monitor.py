@@ -13,7 +13,8 @@ The monitor measures independently of the controller (it never asks the controll
   the obstacles is the distance from its centre to the nearest obstacle or wall minus the radius, and
   between two robots the centre distance minus two radii (``sim.clearance``). The minimum is exact over
   every physics step: the exact obstacle distance (shapely) is computed for the steps where a lower bound
-  (the last exact gap minus how far the robot has moved from there) could set a new minimum, and the
+  (the last exact gap minus how far the robot has moved from there; where that is not enough, the distance to
+  the nearest bounding box of the obstacles' parts, less BOX_SLACK) could set a new minimum, and the
   nearest-robot gap likewise (the last gap minus the robot's move and the fleet's largest move since).
 * Contacts are read from PyBullet on every step where some gap could be within ``contact_check_margin``;
   on the other steps no contact is geometrically possible (the bodies are farther apart than any tilt can
@@ -52,10 +53,11 @@ import pybullet as p
 import shapely
 
 from sim.arrivals import LEAVE_MARGIN, REST_SPEED, Arrivals
-from sim.clearance import Obstacles, centre_distances, robot_gaps
+from sim.clearance import BOX_SLACK, Obstacles, centre_distances, robot_gaps
 from sim.config import PhysicsConfig
 from sim.monitor_kernel import (
     block_gaps,
+    box_screen,
     could_touch,
     nearest_robot_gaps,
     next_reads,
@@ -155,6 +157,10 @@ class Monitor:
         self.pre_test = True
         """Whether the contact gate tries its fleet-wide pre-test before the per-robot bound (off: the bound alone
         decides, on the very same steps; tests compare both)."""
+        self.box_screen = True
+        """Whether a step the obstacle bound cannot rule out is first tried against the obstacles' bounding boxes
+        (sim.monitor_kernel.box_screen) before shapely measures it (off: shapely measures every such step; the same
+        minima either way, tests compare both)."""
         # The block buffered since the last evaluation: times [s], positions [m], contacts read after each step.
         self._t = np.zeros(block_steps)
         self._xyz = np.zeros((block_steps, n, 3))
@@ -311,6 +317,9 @@ class Monitor:
         bound, need = obstacle_bounds(xy, self._exact_xy, self._exact_gap, self.min_obstacle_gap,
                                       self._no_exemption if self._exempt_obstacle is None else self._exempt_obstacle,
                                       self._exempt_obstacle is None)
+        if self._exempt_obstacle is not None and self.box_screen:
+            box_screen(xy, bound, need, self.obstacles.boxes, self.radius, self.min_obstacle_gap,
+                       self._exempt_obstacle, BOX_SLACK)
         bound[need] = self.obstacles.gaps(xy[need], self.radius)
         self._exact_xy, self._exact_gap = xy[-1].copy(), bound[-1].copy()
         return bound

@@ -191,6 +191,35 @@ def obstacle_bounds(xy, exact_xy, exact_gap, min_gap, exempt, every):
 
 
 @njit(cache=True)
+def box_screen(xy, bound, need, boxes, radius, min_gap, exempt, slack):
+    """Where obstacle_bounds asks for the exact obstacle gap at a step of the block xy (k, n, 2) [m] other than
+    its last, for a robot not exempt: a second lower bound, the distance to the nearest of the obstacle parts'
+    bounding boxes (m, 4) (xmin, ymin, xmax, ymax) [m] minus radius and slack [m] (a part lies inside its box;
+    slack covers GEOS's rounding). Where that is not below the robot's minimum min_gap (n,) [m], the step cannot
+    set a new one: need (k, n) is cleared and bound (k, n) raised to it, in place (never below the minimum, so
+    the minima come out the same). Returns how many steps were cleared."""
+    k, n, m = xy.shape[0], xy.shape[1], boxes.shape[0]
+    cleared = 0
+    for j in range(k - 1):
+        for i in range(n):
+            if not need[j, i] or exempt[i]:
+                continue
+            x, y = xy[j, i, 0], xy[j, i, 1]
+            lowest = math.inf
+            for b in range(m):
+                dx = max(boxes[b, 0] - x, 0.0, x - boxes[b, 2])
+                dy = max(boxes[b, 1] - y, 0.0, y - boxes[b, 3])
+                lowest = min(lowest, np.hypot(dx, dy) - radius - slack)
+                if lowest < min_gap[i]:
+                    break
+            if lowest >= min_gap[i]:
+                need[j, i] = False
+                bound[j, i] = max(bound[j, i], lowest)
+                cleared += 1
+    return cleared
+
+
+@njit(cache=True)
 def block_gaps(xy, bounds, radius, obstacle, min_gap):
     """(k, n) gaps [m] to the walls of bounds (xmin, ymin, xmax, ymax) [m] and to obstacle (k, n) [m] (exact or
     a bound that cannot set a minimum; None: no obstacles), the smaller of both; min_gap (n,) lowered in place."""

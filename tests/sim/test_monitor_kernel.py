@@ -14,7 +14,14 @@ from planner.world import world_from_dict
 from sim.clearance import centre_distances, obstacle_gaps, robot_gaps, robot_gaps_of, wall_gaps
 from sim.config import PhysicsConfig
 from sim.monitor import GATE_SLACK, ROBOT_GAP_SLACK, SQRT2_UP, Monitor
-from sim.monitor_kernel import block_gaps, could_touch, nearest_robot_gaps, obstacle_bounds, step_lengths
+from sim.monitor_kernel import (
+    block_gaps,
+    box_screen,
+    could_touch,
+    nearest_robot_gaps,
+    obstacle_bounds,
+    step_lengths,
+)
 from sim.scene import build_scene
 
 BOUNDS = (0.0, 0.0, 10.0, 6.0)
@@ -118,13 +125,15 @@ def fleet_world(n):
                             "obstacles": [{"id": f"o{k}", "polygon": q} for k, q in enumerate(OBSTACLES)]})
 
 
-def run_monitor(world, xy):
-    """A monitor fed the walk xy (steps, n, 2) [m]: it after the last flush, and the steps it read contacts on."""
+def run_monitor(world, xy, *, screen=True):
+    """A monitor fed the walk xy (steps, n, 2) [m]: it after the last flush, and the steps it read contacts on
+    (screen: whether it tries the obstacles' boxes before measuring a step exactly, Monitor.box_screen)."""
     plans = [RobotPlan(r.id, (r.start, r.goal), (0.0, 10.0), 0.0) for r in world.robots]
     client = p.connect(p.DIRECT)
     try:
         scene = build_scene(world, PhysicsConfig(), client=client)
         monitor = Monitor(world, plans, [-1 - i for i in range(len(plans))], scene, PhysicsConfig())
+        monitor.box_screen = screen
         read = []
         for j in range(len(xy)):
             before = monitor.contact_reads
@@ -198,3 +207,69 @@ def test_a_weakened_contact_gate_skips_steps_where_bodies_are_within_the_margin(
     real = could_touch
     monkeypatch.setattr(monitor_module, "could_touch", lambda *a: real(*a[:6], a[6] - 0.01, *a[7:]))
     assert not within <= set(run_monitor(world, xy)[1])
+
+
+def test_the_box_screen_clears_only_steps_no_box_lets_set_a_minimum():
+    """Robot 0 is 2 m from the only box (a gap of at least 1.75 m with radius 0.25): its minimum 1.7 m cannot be
+    beaten, so its exact gaps are not needed, except at the block's last step; robot 1, 0.5 m from it, can beat
+    its 0.3 m. A minimum of 1.75 m is within the slack of the box bound: kept. An exempt robot keeps them all."""
+    boxes = np.array([[0.0, 0.0, 1.0, 1.0]])
+    xy = np.tile(np.array([[3.0, 0.5], [1.5, 0.5]]), (3, 1, 1))
+    bound, need = np.zeros((3, 2)), np.ones((3, 2), dtype=bool)
+    assert box_screen(xy, bound, need, boxes, 0.25, np.array([1.7, 0.3]), np.zeros(2, dtype=bool), 1e-9) == 2
+    assert need.tolist() == [[False, True], [False, True], [True, True]]
+    assert bound.tolist() == [[1.75 - 1e-9, 0.0], [1.75 - 1e-9, 0.0], [0.0, 0.0]]
+    need = np.ones((3, 2), dtype=bool)
+    assert box_screen(xy, np.zeros((3, 2)), need, boxes, 0.25, np.array([1.75, 0.3]), np.zeros(2, dtype=bool),
+                      1e-9) == 0
+    need = np.ones((3, 2), dtype=bool)
+    assert box_screen(xy, np.zeros((3, 2)), need, boxes, 0.25, np.array([1.7, 0.3]), np.array([True, False]),
+                      1e-9) == 0 and need.all()
+
+
+def screened(monkeypatch):
+    """Count the steps the box screen clears."""
+    cleared = [0]
+    real = box_screen
+
+    def counting(*args):
+        cleared[0] += real(*args)
+        return cleared[0]
+
+    monkeypatch.setattr(monitor_module, "box_screen", counting)
+    return cleared
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_the_box_screen_gives_the_same_monitor(monkeypatch, seed):
+    """Robots walking to within millimetres of the box and the L and back, and wandering: with the screen and
+    without, the same minima, distances, contact reads and arrivals, to the bit; and the screen did clear steps."""
+    rng = np.random.default_rng(seed)
+    world = fleet_world(3)
+    approach = there_and_back(rng, [[3.0, 0.5], [5.0, 3.0], [6.5, 5.6]], [[3.0, 0.695], [5.0, 3.0], [6.5, 4.31]])
+    wander = np.array([[3.0, 0.6], [5.5, 3.5], [7.5, 5.4]]) + np.cumsum(rng.uniform(-0.003, 0.003, (200, 3, 2)), axis=0)
+    xy = np.concatenate([approach, wander])
+    cleared = screened(monkeypatch)
+    on, read_on = run_monitor(world, xy)
+    by_screen = cleared[0]
+    off, read_off = run_monitor(world, xy, screen=False)
+    assert by_screen > 50 and cleared[0] == by_screen  # it cleared steps, and none with it off
+    assert on.min_obstacle_gap.tolist() == off.min_obstacle_gap.tolist()
+    assert on.min_robot_gap.tolist() == off.min_robot_gap.tolist() and on.distance.tolist() == off.distance.tolist()
+    assert read_on == read_off and on.arrivals.finish() == off.arrivals.finish()
+    union = shapely.union_all([shapely.Polygon(q) for q in OBSTACLES])
+    expected = np.minimum(obstacle_gaps(xy, union, RADIUS), wall_gaps(xy, BOUNDS, RADIUS)).min(axis=0)
+    assert on.min_obstacle_gap.tolist() == expected.tolist()
+
+
+def test_a_box_screen_without_its_slack_misses_the_clearance_minimum(monkeypatch):
+    """Negative control: the box bound trusted 5 mm beyond what it proves clears the steps of the closest
+    approach (in the middle of a block), and the minimum is missed."""
+    rng = np.random.default_rng(2)
+    xy = there_and_back(rng, [[3.0, 0.5], [5.0, 3.0]], [[3.0, 0.68], [5.0, 3.0]])
+    world = fleet_world(2)
+    union = shapely.union_all([shapely.Polygon(q) for q in OBSTACLES])
+    expected = np.minimum(obstacle_gaps(xy, union, RADIUS), wall_gaps(xy, BOUNDS, RADIUS)).min(axis=0)
+    assert run_monitor(world, xy)[0].min_obstacle_gap.tolist() == expected.tolist()
+    monkeypatch.setattr(monitor_module, "BOX_SLACK", -0.005)
+    assert run_monitor(world, xy)[0].min_obstacle_gap[0] > expected[0]
