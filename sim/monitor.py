@@ -57,6 +57,7 @@ from sim.clearance import BOX_SLACK, Obstacles, centre_distances, robot_gaps
 from sim.config import PhysicsConfig
 from sim.monitor_kernel import (
     block_gaps,
+    block_speeds,
     box_screen,
     could_touch,
     nearest_robot_gaps,
@@ -295,21 +296,14 @@ class Monitor:
         else:
             robot_gap = np.full(gap.shape, np.inf)
         self._contact_events(gap, distances)
-        self.arrivals.steps(self._t[:k], xy, steps / (self.config.dt * self._read_steps(k)))
+        speeds = block_speeds(steps, self._read_ts[:k], self._last_read_ts, float(self.config.physics_hz),
+                              self.config.dt)
+        self.arrivals.steps(self._t[:k], xy, speeds)
         self._last = xy[-1].copy()
         self._last_gap, self._last_robot_gap = gap[-1].copy(), robot_gap[-1].copy()
         self._floor = (float(self._last_gap.min()), float(self._last_robot_gap.min()))
         self._rows = 0
         self._read = {}
-
-    def _read_steps(self, k: int) -> np.ndarray:
-        """(k, n) over the block: how many physics steps each robot's move spans (1 where it was read on the step
-        before, or not read now: it did not move in the buffer), so that move / (dt x that) is its speed [m/s]
-        (a read after unread steps: the mean speed since the last read). All ones with every step read."""
-        times = self._read_ts[:k]
-        spans = np.rint(np.diff(times, axis=0, prepend=self._last_read_ts[None]) * self.config.physics_hz)
-        self._last_read_ts = times[-1].copy()
-        return np.maximum(spans, 1.0)
 
     def _obstacle_gaps(self, xy: np.ndarray) -> np.ndarray:
         """(k, n) gaps [m] to the obstacles over a block: exact (shapely) for every step where the lower bound

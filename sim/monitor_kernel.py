@@ -174,6 +174,24 @@ def step_lengths(xy, last):
 
 
 @njit(cache=True)
+def block_speeds(steps, read_ts, last_read_ts, physics_hz, dt):
+    """(k, n) speeds [m/s] over a block from the moves steps (k, n) [m] (step_lengths): each move over the physics
+    steps it spans, max(1, rint(hz x the time since the robot's read before)) [s] with read times read_ts (k, n)
+    [s] and last_read_ts (n,) [s] before the block (set to the block's last row, in place); the arrays
+    ``steps / (dt * np.maximum(np.rint(np.diff(read_ts, axis=0, prepend=last[None]) * hz), 1.0))`` to the bit."""
+    k, n = steps.shape[0], steps.shape[1]
+    out = np.empty((k, n))
+    for i in range(n):
+        before = last_read_ts[i]
+        for j in range(k):
+            span = max(np.rint((read_ts[j, i] - before) * physics_hz), 1.0)
+            out[j, i] = steps[j, i] / (dt * span)
+            before = read_ts[j, i]
+        last_read_ts[i] = before
+    return out
+
+
+@njit(cache=True)
 def obstacle_bounds(xy, exact_xy, exact_gap, min_gap, exempt, every):
     """(k, n) lower bounds [m] on the obstacle gaps over a block (the last exact gap minus the move from where
     it was taken) and (k, n) where the exact gap is needed: where the bound is below the robot's minimum so

@@ -16,6 +16,7 @@ from sim.config import PhysicsConfig
 from sim.monitor import GATE_SLACK, ROBOT_GAP_SLACK, SQRT2_UP, Monitor
 from sim.monitor_kernel import (
     block_gaps,
+    block_speeds,
     box_screen,
     could_touch,
     nearest_robot_gaps,
@@ -207,6 +208,25 @@ def test_a_weakened_contact_gate_skips_steps_where_bodies_are_within_the_margin(
     real = could_touch
     monkeypatch.setattr(monitor_module, "could_touch", lambda *a: real(*a[:6], a[6] - 0.01, *a[7:]))
     assert not within <= set(run_monitor(world, xy)[1])
+
+
+def test_block_speeds_equal_the_array_expression_to_the_bit():
+    """Moves over the physics steps they span: robots read on some steps only (their read time repeats), each
+    read after unread steps a mean speed since the read before."""
+    rng = np.random.default_rng(8)
+    k, n, hz = 16, 7, 240
+    steps = rng.uniform(0.0, 0.004, (k, n))
+    t = 5.0 + np.arange(1, k + 1) / hz
+    last = 5.0 - rng.integers(0, 8, n) / hz
+    read = rng.random((k, n)) < 0.4
+    read_ts = np.empty((k, n))
+    for j in range(k):
+        read_ts[j] = np.where(read[j], t[j], read_ts[j - 1] if j else last)
+    want = steps / (PhysicsConfig().dt * np.maximum(np.rint(np.diff(read_ts, axis=0, prepend=last[None]) * hz), 1.0))
+    before = last.copy()
+    assert block_speeds(steps, read_ts, before, float(hz), PhysicsConfig().dt).tolist() == want.tolist()
+    assert before.tolist() == read_ts[-1].tolist()
+    assert not read.all() and read.any()  # both kinds of step were compared
 
 
 def test_the_box_screen_clears_only_steps_no_box_lets_set_a_minimum():
