@@ -1,7 +1,8 @@
 """The simulation loop: one PyBullet client, 240 Hz fixed steps, control at a divisor rate, checks every step.
 
 ``simulate(world, plan)`` builds the scene and the robots, follows the plan's timed paths with one
-pure-pursuit controller per robot, monitors every physics step, optionally renders a video, and returns a
+pure-pursuit controller per robot (all of them, and the execution gate, stepped as one compiled call per control
+step: sim.fleet_control), monitors every physics step, optionally renders a video, and returns a
 :class:`SimResult`. It never plans: the paths and times come from ``planner`` as a FleetPlan.
 
 Execution (``sim.execution``): under ``adg`` (the default) each controller follows its robot's schedule clock,
