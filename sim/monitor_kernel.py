@@ -174,6 +174,24 @@ def step_lengths(xy, last):
 
 
 @njit(cache=True)
+def block_speeds(steps, read_ts, last_read_ts, physics_hz, dt):
+    """(k, n) speeds [m/s] over a block from the moves steps (k, n) [m] (step_lengths): each move over the physics
+    steps it spans, max(1, rint(hz x the time since the robot's read before)) [s] with read times read_ts (k, n)
+    [s] and last_read_ts (n,) [s] before the block (set to the block's last row, in place); the arrays
+    ``steps / (dt * np.maximum(np.rint(np.diff(read_ts, axis=0, prepend=last[None]) * hz), 1.0))`` to the bit."""
+    k, n = steps.shape[0], steps.shape[1]
+    out = np.empty((k, n))
+    for i in range(n):
+        before = last_read_ts[i]
+        for j in range(k):
+            span = max(np.rint((read_ts[j, i] - before) * physics_hz), 1.0)
+            out[j, i] = steps[j, i] / (dt * span)
+            before = read_ts[j, i]
+        last_read_ts[i] = before
+    return out
+
+
+@njit(cache=True)
 def obstacle_bounds(xy, exact_xy, exact_gap, min_gap, exempt, every):
     """(k, n) lower bounds [m] on the obstacle gaps over a block (the last exact gap minus the move from where
     it was taken) and (k, n) where the exact gap is needed: where the bound is below the robot's minimum so
@@ -188,6 +206,35 @@ def obstacle_bounds(xy, exact_xy, exact_gap, min_gap, exempt, every):
             bound[j, i] = b
             need[j, i] = every or b < min_gap[i] or exempt[i] or j == k - 1
     return bound, need
+
+
+@njit(cache=True)
+def box_screen(xy, bound, need, boxes, radius, min_gap, exempt, slack):
+    """Where obstacle_bounds asks for the exact obstacle gap at a step of the block xy (k, n, 2) [m] other than
+    its last, for a robot not exempt: a second lower bound, the distance to the nearest of the obstacle parts'
+    bounding boxes (m, 4) (xmin, ymin, xmax, ymax) [m] minus radius and slack [m] (a part lies inside its box;
+    slack covers GEOS's rounding). Where that is not below the robot's minimum min_gap (n,) [m], the step cannot
+    set a new one: need (k, n) is cleared and bound (k, n) raised to it, in place (never below the minimum, so
+    the minima come out the same). Returns how many steps were cleared."""
+    k, n, m = xy.shape[0], xy.shape[1], boxes.shape[0]
+    cleared = 0
+    for j in range(k - 1):
+        for i in range(n):
+            if not need[j, i] or exempt[i]:
+                continue
+            x, y = xy[j, i, 0], xy[j, i, 1]
+            lowest = math.inf
+            for b in range(m):
+                dx = max(boxes[b, 0] - x, 0.0, x - boxes[b, 2])
+                dy = max(boxes[b, 1] - y, 0.0, y - boxes[b, 3])
+                lowest = min(lowest, np.hypot(dx, dy) - radius - slack)
+                if lowest < min_gap[i]:
+                    break
+            if lowest >= min_gap[i]:
+                need[j, i] = False
+                bound[j, i] = max(bound[j, i], lowest)
+                cleared += 1
+    return cleared
 
 
 @njit(cache=True)
