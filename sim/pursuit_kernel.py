@@ -67,34 +67,26 @@ def _two_product_lo(x, y):
 
 
 @njit(cache=True)
+def _add_product(csum, frac1, frac2, x, y):
+    """One term of vector_norm's compensated sum: csum + x * y, its rounding errors gathered in frac1, frac2."""
+    hi = x * y
+    lo = _two_product_lo(x, y)
+    s = csum + hi
+    frac2 += (csum - s) + hi
+    frac1 += lo
+    return s, frac1, frac2
+
+
+@njit(cache=True)
 def _norm2(a, b, m):
     """CPython's vector_norm for two finite non-negative coordinates a, b with maximum m > 0, m normal."""
     e = math.frexp(m)[1]
     scale = math.ldexp(1.0, -e)
-    csum = 1.0
-    frac1 = 0.0
-    frac2 = 0.0
-    x = a * scale
-    hi = x * x
-    lo = _two_product_lo(x, x)
-    s = csum + hi
-    frac2 += (csum - s) + hi
-    csum = s
-    frac1 += lo
-    x = b * scale
-    hi = x * x
-    lo = _two_product_lo(x, x)
-    s = csum + hi
-    frac2 += (csum - s) + hi
-    csum = s
-    frac1 += lo
+    x, y = a * scale, b * scale
+    csum, frac1, frac2 = _add_product(1.0, 0.0, 0.0, x, x)
+    csum, frac1, frac2 = _add_product(csum, frac1, frac2, y, y)
     h = math.sqrt(csum - 1.0 + (frac1 + frac2))
-    hi = -h * h
-    lo = _two_product_lo(-h, h)
-    s = csum + hi
-    frac2 += (csum - s) + hi
-    csum = s
-    frac1 += lo
+    csum, frac1, frac2 = _add_product(csum, frac1, frac2, -h, h)  # the correction step
     x = csum - 1.0 + (frac1 + frac2)
     h += x / (2.0 * h)
     return h / scale

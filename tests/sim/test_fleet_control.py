@@ -15,7 +15,6 @@ import pytest
 from numba import njit
 
 from planner import plan_fleet
-from planner.fleet.schedule import ScheduleSettings, timed_path
 from planner.plan import RobotPlan
 from planner.scenarios import warehouse
 from planner.world import RobotModel
@@ -62,33 +61,7 @@ def test_py_min_and_max_keep_pythons_choice_on_a_tie():
     assert py_min(2.0, 1.0) == 1.0 and py_max(1.0, 2.0) == 2.0
 
 
-def paths(seed: int, count: int) -> list[tuple[list, list]]:
-    """count random timed paths: a random polyline (some corners sharp, some vertices repeated as waits, some
-    hops of millimetres), timed by the planner's schedule, with a few late departures (waits)."""
-    rng = random.Random(seed)
-    out = []
-    for _ in range(count):
-        pts = [(rng.uniform(-1, 1), rng.uniform(-1, 1))]
-        for _ in range(rng.randint(0, 6)):
-            x, y = pts[-1]
-            a = rng.uniform(-math.pi, math.pi)
-            d = rng.choice([0.0, 0.005, rng.uniform(0.2, 3.0)])
-            pts.append((x + d * math.cos(a), y + d * math.sin(a)))
-        s = timed_path(pts, MODEL, ScheduleSettings(), start_heading=rng.uniform(-math.pi, math.pi))
-        times = list(s.times)
-        for k in range(1, len(times)):
-            if rng.random() < 0.2:
-                shift = rng.uniform(0.5, 2.0)
-                times[k:] = [t + shift for t in times[k:]]
-        out.append((list(s.points), times))
-    return out
-
-
-def state(c: PurePursuit) -> tuple:
-    return (c.target, c.done, c.rotating, c.v, c.omega, c.speed, tuple(c.reached_at))
-
-
-def assert_same(fleet: FleetPursuit, refs: list[PurePursuit], commands: list) -> None:
+def assert_same(fleet: FleetPursuit, refs: list[PurePursuit], commands: list, state) -> None:
     modes = fleet.modes()
     for i, (ref, cmd) in enumerate(zip(refs, commands)):
         assert (fleet.v[i], fleet.omega[i], fleet.left[i], fleet.right[i], modes[i]) == tuple(cmd), i
@@ -100,12 +73,12 @@ CONFIGS = [ControllerConfig(), ControllerConfig(lookahead_distance=0.2, rotate_i
 
 
 @pytest.mark.parametrize("config", CONFIGS, ids=["default", "tight", "slow"])
-def test_random_poses_give_the_reference_commands(config):
+def test_random_poses_give_the_reference_commands(config, timed_paths, state):
     """A fleet of 30 random paths; at each of 150 steps every robot gets a random pose near its path, its own
     random schedule time, hold point (or none), speed limit (a slow-down) and a stall (v, omega zeroed after the
     update), one dt for all: commands, modes, progress, planned progress and every piece of state equal."""
     rng = random.Random(11)
-    plans = paths(4, 30)
+    plans = timed_paths(4, 30, min_hops=0)
     refs = [PurePursuit(p, t, limits=LIMITS, config=config) for p, t in plans]
     fleet = FleetPursuit([PurePursuit(p, t, limits=LIMITS, config=config) for p, t in plans])
     clock = [0.0] * len(refs)
@@ -122,7 +95,7 @@ def test_random_poses_give_the_reference_commands(config):
         assert fleet.progress(pose_array).tolist() == [r.progress(q[:2]) for r, q in zip(refs, poses)]
         commands = [r.update(q, c, dt, hold_s=h) for r, q, c, h in zip(refs, poses, clock, holds)]
         fleet.update(pose_array, np.array(clock), dt, np.array([math.nan if h is None else h for h in holds]))
-        assert_same(fleet, refs, commands)
+        assert_same(fleet, refs, commands, state)
         for i in range(len(refs)):
             if rng.random() < 0.1:  # a stall, as the simulation applies it
                 refs[i].v = refs[i].omega = 0.0
@@ -131,12 +104,12 @@ def test_random_poses_give_the_reference_commands(config):
         assert fleet.reference(t) == [r.reference(t) for r in refs]
 
 
-def test_closed_loop_gives_the_reference_commands():
+def test_closed_loop_gives_the_reference_commands(timed_paths, state):
     """The fleet driven to its goals on the exact unicycle, each robot with a slow spell, a hold point, a stall and
     its clock held for a while: every command equal at every step, every mode seen, the final approach and the
     parking included."""
     rng = random.Random(3)
-    plans = paths(2, 25)
+    plans = timed_paths(2, 25, min_hops=0)
     n = len(plans)
     refs = [PurePursuit(p, t, limits=LIMITS) for p, t in plans]
     fleet = FleetPursuit.from_plans([RobotPlan(str(i), p, t, t[-1]) for i, (p, t) in enumerate(plans)],
@@ -156,7 +129,7 @@ def test_closed_loop_gives_the_reference_commands():
             clock[i] += 0.0 if s[6] <= t < s[7] else DT
         commands = [r.update(q, c, DT, hold_s=h) for r, q, c, h in zip(refs, poses, clock, holds)]
         fleet.update(np.array(poses), np.array(clock), DT, np.array([math.nan if h is None else h for h in holds]))
-        assert_same(fleet, refs, commands)
+        assert_same(fleet, refs, commands, state)
         for i in range(n):
             modes.add(commands[i].mode)
             v, omega = commands[i].v, commands[i].omega
@@ -169,10 +142,10 @@ def test_closed_loop_gives_the_reference_commands():
     assert modes == set(MODES)  # every branch was compared
 
 
-def test_a_one_ulp_change_is_seen():
+def test_a_one_ulp_change_is_seen(timed_paths):
     """Negative control: poses one ulp off in x change some commands of the random-pose fleet (the comparisons
     above would see a kernel that rounds once differently)."""
-    plans = paths(4, 30)
+    plans = timed_paths(4, 30, min_hops=0)
     refs = [PurePursuit(p, t, limits=LIMITS) for p, t in plans]
     fleet = FleetPursuit([PurePursuit(p, t, limits=LIMITS) for p, t in plans])
     rng = random.Random(1)

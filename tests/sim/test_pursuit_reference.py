@@ -16,7 +16,6 @@ from collections.abc import Sequence
 import numpy as np
 import pytest
 
-from planner.fleet.schedule import ScheduleSettings, timed_path
 from planner.world import RobotModel
 from sim.arrivals import vertex_groups
 from sim.config import ControllerConfig
@@ -223,40 +222,15 @@ class ReferencePursuit:
         return Command(self.v, self.omega, left, right, mode)
 
 
-def state(c) -> tuple:
-    return (c.target, c.done, c.rotating, c.v, c.omega, c.speed, tuple(c.reached_at))
-
-
-def paths(seed: int, count: int) -> list[tuple[list, list]]:
-    """count random timed paths: a random polyline (some corners sharp, some vertices repeated as waits)."""
-    rng = random.Random(seed)
-    out = []
-    for _ in range(count):
-        pts = [(rng.uniform(-1, 1), rng.uniform(-1, 1))]
-        for _ in range(rng.randint(1, 6)):
-            x, y = pts[-1]
-            a = rng.uniform(-math.pi, math.pi)
-            d = rng.choice([0.0, 0.005, rng.uniform(0.2, 3.0)])
-            pts.append((x + d * math.cos(a), y + d * math.sin(a)))
-        s = timed_path(pts, MODEL, ScheduleSettings(), start_heading=rng.uniform(-math.pi, math.pi))
-        times = list(s.times)
-        for k in range(1, len(times)):  # a few late departures: waits
-            if rng.random() < 0.2:
-                shift = rng.uniform(0.5, 2.0)
-                times[k:] = [t + shift for t in times[k:]]
-        out.append((list(s.points), times))
-    return out
-
-
 CONFIGS = [ControllerConfig(), ControllerConfig(lookahead_distance=0.2, rotate_in_place_angle=0.3, min_speed=0.1),
            ControllerConfig(desired_linear_velocity=0.6, max_angular_velocity=1.0)]
 
 
 @pytest.mark.parametrize("config", CONFIGS, ids=["default", "tight", "slow"])
-def test_random_poses_give_the_reference_commands(config):
+def test_random_poses_give_the_reference_commands(config, timed_paths, state):
     """Poses scattered around the path at random times, with random hold points, speed limits and dt."""
     rng = random.Random(7)
-    for path, times in paths(1, 40):
+    for path, times in timed_paths(1, 40):
         new = PurePursuit(path, times, limits=LIMITS, config=config)
         ref = ReferencePursuit(path, times, limits=LIMITS, config=config)
         t = 0.0
@@ -276,12 +250,12 @@ def test_random_poses_give_the_reference_commands(config):
             assert new.reference(t) == ref.reference(t)
 
 
-def test_closed_loop_gives_the_reference_commands():
+def test_closed_loop_gives_the_reference_commands(timed_paths, state):
     """Each path driven to its goal on the exact unicycle (with a 'slow' spell and a hold point on the way):
     every command equal, including the modes and the final parking."""
     rng = random.Random(3)
     modes = set()
-    for path, times in paths(2, 25):
+    for path, times in timed_paths(2, 25):
         new = PurePursuit(path, times, limits=LIMITS)
         ref = ReferencePursuit(path, times, limits=LIMITS)
         pose = (float(path[0][0]) + 0.01, float(path[0][1]) - 0.01, rng.uniform(-math.pi, math.pi))
