@@ -302,8 +302,8 @@ class PurePursuit:
         limit_s = arc[stop] if hold_s is None else min(arc[stop], hold_s)
         if hold_s is not None and not holding and hold_s - s <= STOP_PRECISION:
             return self._command(self._push(x, y, cos, sin, self._point_at(hold_s)), 0.0, dt, "held")
-        if holding:  # face the way out while waiting
-            lx, ly = self._point_at(min(arc[g] + cfg.lookahead_distance, arc[-1]))
+        if holding:  # face the way out while waiting: the next run's way, no further than its stop
+            lx, ly = self._point_at(min(arc[g] + cfg.lookahead_distance, arc[self._stop_from[g + 1]]))
         else:
             lx, ly = self._point_at(min(s + cfg.lookahead_distance, max(limit_s, s)))
         # pursuit_curvature(pose, look), inlined

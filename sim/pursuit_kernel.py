@@ -263,7 +263,6 @@ def pursuit_update(poses, clock, holds, dt, speed, target, v, omega, rotating, d
             mode[i] = DONE
             continue
         g = target[i]
-        last = arc[o + m - 1]
         stop_g = stop_from[o + g]
         s = _progress(x, y, o, g, points, arc)
         holding = not math.isnan(reached_at[o + g])
@@ -275,8 +274,8 @@ def pursuit_update(poses, clock, holds, dt, speed, target, v, omega, rotating, d
             _command(i, _push(x, y, cos, sin, px, py, params), 0.0, dt, v, omega, left, right, params)
             mode[i] = HELD
             continue
-        if holding:
-            lx, ly = _point_at(py_min(arc[o + g] + lookahead, last), o, m, points, arc)
+        if holding:  # the next run's way, no further than its stop
+            lx, ly = _point_at(py_min(arc[o + g] + lookahead, arc[o + stop_from[o + g + 1]]), o, m, points, arc)
         else:
             lx, ly = _point_at(py_min(s + lookahead, py_max(limit_s, s)), o, m, points, arc)
         dx, dy = lx - x, ly - y

@@ -14,6 +14,7 @@ from planner.world import RobotModel
 from sim.config import ControllerConfig
 from sim.kinematics import body_to_wheels, integrate_unicycle, rate_limit, saturate_wheels, wheels_to_body
 from sim.pure_pursuit import (
+    STOP_PRECISION,
     DriveLimits,
     PurePursuit,
     braking_speed,
@@ -171,6 +172,26 @@ def test_waits_until_the_planned_departure():
     assert x[t < 5.5].max() <= 2.0 + 0.011
     assert x[(t > 3.5) & (t < 5.5)].min() >= 2.0 - 0.011
     assert trace["controller"].done
+
+
+def test_a_wait_before_a_short_run_faces_the_run_not_past_its_stop():
+    # 2 m east, a 2 s wait at (2, 0), then a 0.2 m run at 135 deg (shorter than the 0.35 m lookahead) to a sharp
+    # corner and 1 m east. Waiting, the robot turns to the run (not to a point past its stop, 48 deg off), so it
+    # leaves on time facing the run and reaches the corner on time (the lookahead past the stop: it leaves
+    # 0.8 s late, turning again, and reaches the corner 0.63 s late)
+    corner = (2.0 + 0.2 * math.cos(math.radians(135)), 0.2 * math.sin(math.radians(135)))
+    s = timed_path([(0.0, 0.0), (2.0, 0.0), corner, (corner[0] + 1.0, corner[1])], MODEL, ScheduleSettings(),
+                   waits=[0.0, 2.0, 0.0, 0.0])
+    departure = s.times[s.points.index((2.0, 0.0)) + 1]
+    trace = drive(list(s.points), list(s.times))
+    left = next((t, pose) for t, pose in zip(trace["t"], trace["pose"])
+                if t > 3.0 and math.dist(pose[:2], (2.0, 0.0)) > STOP_PRECISION)
+    assert departure <= left[0] <= departure + 0.25
+    assert abs(math.degrees(left[1][2]) - 135.0) < 3.0
+    ctrl = trace["controller"]
+    k = ctrl.points.index(corner)
+    assert abs(ctrl.reached_at[k] - ctrl.t_arrive[k]) < 0.3
+    assert ctrl.done
 
 
 def test_never_reaches_a_vertex_early_and_catches_up_when_late():

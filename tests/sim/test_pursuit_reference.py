@@ -175,8 +175,11 @@ class ReferencePursuit:
             return self._command(self._hold(pose, self._point_at(hold_s)), 0.0, dt, "held")
         look = self._point_at(min(s + cfg.lookahead_distance, max(limit_s, s)))
         if holding:
-            # Face the way out while waiting.
-            look = self._point_at(min(self.arc[g] + cfg.lookahead_distance, self.arc[-1]))
+            # Face the way out while waiting: the next run's way, no further than its stop.
+            nxt = g + 1
+            while not self.stop[nxt]:
+                nxt += 1
+            look = self._point_at(min(self.arc[g] + cfg.lookahead_distance, self.arc[nxt]))
         alpha, _, kappa = pursuit_curvature(pose, look)
 
         # Speed limits: schedule tracking, arrive-not-early caps, braking to the next stop, curvature.
