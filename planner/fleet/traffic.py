@@ -5,6 +5,12 @@ The fleet is planned one robot at a time; every motion committed so far is held 
 new robot (conflicts) and the safe-interval search's window caches (planner.fleet.sipp) read it. The local
 search takes committed robots out again (hide) and puts them back (show) without re-indexing: their pieces
 stay, so windows cached against them stay valid, but no check counts them.
+
+Committing is incremental: each trajectory's pieces and swept segments are made once, and the STRtree covers
+the pieces up to some point, the ones committed since (at most a quarter of all, or TAIL) sitting in a second,
+small tree; the big one is built again over all only when the second outgrows that. (The priority search,
+planner.fleet.pbs, commits hundreds of motions into one traffic and checks one after each: a tree built
+again over every piece at each check cost it seconds.)
 """
 
 from __future__ import annotations
@@ -17,6 +23,10 @@ import shapely
 from planner.fleet.conflicts import Pieces, candidate_pairs, closest_approach, conflicts_from, piece_arrays
 from planner.plan import Conflict, RobotPlan
 
+#: Pieces committed since the big STRtree was built that a second, small tree holds (or a quarter of all pieces,
+#: when more) before the big one is built again over all.
+TAIL = 256
+
 
 class Traffic:
     """Committed robots' trajectories, indexed once, for checking one more robot against all of them."""
@@ -26,21 +36,22 @@ class Traffic:
         self.ids: list[str] = []
         self._parts: list[Pieces] = []
         self._pieces: Pieces | None = None
-        self._tree: shapely.STRtree | None = None
+        self._joined = 0  # parts in _pieces
+        self._segments = np.empty(0, dtype=object)  # swept segment of each piece in _pieces
+        self._tree: shapely.STRtree | None = None  # over the pieces before _indexed
+        self._indexed = 0
+        self._tail: shapely.STRtree | None = None  # over the pieces from _indexed to _tail_to
+        self._tail_to = 0
         self.hidden: set[int] = set()
         """Indices (into ids) of committed trajectories taken out again (the local search re-plans them): their
         pieces stay indexed, so windows cached against them stay valid, but no check counts them."""
         self._dead = np.zeros(0, dtype=bool)
-        self._envelopes: tuple[np.ndarray, np.ndarray] | None = None
 
     def add(self, plan: RobotPlan) -> int:
         """Commit one more trajectory; its index (into ids)."""
         self._parts.append(piece_arrays(plan.path, plan.times, len(self.ids)))
         self.ids.append(plan.id)
         self._dead = np.append(self._dead, False)
-        self._pieces = None
-        self._tree = None
-        self._envelopes = None
         return len(self.ids) - 1
 
     def hide(self, indices: Iterable[int]) -> None:
@@ -61,25 +72,24 @@ class Traffic:
 
     @property
     def pieces(self) -> Pieces:
-        """Every committed piece, hidden robots' included (robot index = position in ids)."""
-        if self._pieces is None:
-            self._pieces = Pieces.concat(self._parts)
-            self._tree = shapely.STRtree(self._pieces.geometries()) if len(self._pieces) else None
+        """Every committed piece, hidden robots' included (robot index = position in ids), in commit order."""
+        if self._pieces is None or self._joined < len(self._parts):
+            new = Pieces.concat(self._parts[self._joined:])
+            self._pieces = new if self._pieces is None else Pieces.concat([self._pieces, new])
+            self._segments = np.concatenate([self._segments, new.geometries()])
+            self._joined = len(self._parts)
         return self._pieces
 
-    @property
-    def envelopes(self) -> tuple[np.ndarray, np.ndarray]:
-        """Lower and upper corners (n, 2) [m] of every committed piece's swept segment (built with the pieces)."""
-        if self._envelopes is None or len(self._envelopes[0]) != len(self.pieces):
-            pieces = self.pieces
-            self._envelopes = (np.minimum(pieces.p0, pieces.p1), np.maximum(pieces.p0, pieces.p1))
-        return self._envelopes
-
-    @property
-    def tree(self) -> shapely.STRtree | None:
-        """STRtree over the committed pieces' swept segments (indices into pieces); None while empty."""
-        _ = self.pieces  # builds the tree with the pieces
-        return self._tree
+    def _trees(self) -> list[tuple[shapely.STRtree, int, int]]:
+        """The STRtrees over every committed piece's swept segment, each with the pieces it holds (from, to)."""
+        n = len(self.pieces)
+        if n - self._indexed > max(TAIL, n // 4):
+            self._tree, self._indexed = shapely.STRtree(self._segments), n
+        if self._tail_to != n:
+            self._tail = shapely.STRtree(self._segments[self._indexed:]) if n > self._indexed else None
+            self._tail_to = n
+        return [(tree, a, b) for tree, a, b in ((self._tree, 0, self._indexed), (self._tail, self._indexed, n))
+                if tree is not None]
 
     def conflicts(self, plan: RobotPlan, *, only: str | None = None) -> list[Conflict]:
         """Conflicts of plan with the committed robots (or with robot only), sorted by start time."""
@@ -87,10 +97,21 @@ class Traffic:
         if not len(theirs):
             return []
         mine = piece_arrays(plan.path, plan.times, -1)
-        i, j = candidate_pairs(mine, theirs, self.allowed, tree=self._tree)
+        found_i, found_j = [], []
+        for tree, a, b in self._trees():
+            i, j = candidate_pairs(mine, _slice(theirs, a, b), self.allowed, tree=tree)
+            found_i.append(i)
+            found_j.append(j + a)
+        i, j = np.concatenate(found_i), np.concatenate(found_j)
         keep = self.live(theirs.robot[j])
         if only is not None:
             keep &= np.asarray([self.ids[r] == only for r in theirs.robot[j].tolist()], dtype=bool)
         i, j = i[keep], j[keep]
         ids = [*self.ids, plan.id]  # the new robot has index -1, i.e. the last name
         return conflicts_from(mine, theirs, closest_approach(mine, theirs, i, j, self.allowed), ids, self.allowed)
+
+
+def _slice(pieces: Pieces, a: int, b: int) -> Pieces:
+    """Pieces a to b (views)."""
+    return Pieces(pieces.robot[a:b], pieces.t0[a:b], pieces.t1[a:b], pieces.p0[a:b], pieces.p1[a:b],
+                  pieces.v[a:b], pieces.state[a:b])
