@@ -24,8 +24,10 @@ motion that keeps clear of the group's starts. With the paper's root (every robo
 background) the same search on a 100-robot warehouse starts from some 400 conflicts and does not finish within
 thousands of nodes; the pass leaves a handful of robots, each with a small group.
 
-The search is bounded by the nodes it generates (``schedule.max_search_nodes``, over all groups), never by the
-clock: the same input gives the same plan.
+The search is bounded by the nodes it generates, never by the clock (the same input gives the same plan):
+``schedule.max_search_nodes`` over all groups, NODES_PER_ROBOT times its size for one search of a group, and
+NODES_PER_ASIDE for all the searches for one robot set aside, so a fleet that cannot be separated fails on
+the first robot no search of its growing group orders, not after the whole budget on ever larger groups.
 """
 
 from __future__ import annotations
@@ -50,6 +52,15 @@ log = logging.getLogger(__name__)
 MAX_GROUP = 24
 #: Background robots added to a group whose search failed (those that blocked its pruned children most often).
 GROW = 3
+#: Nodes one search of a group may generate, per robot of the group. The searches that separate a group dive
+#: (about two nodes per conflict resolved, hardly any backtracking): on the generated 100-robot warehouses
+#: (seeds 0-2, 30 separated groups of 3 to 16) none took more than 4.7 per robot; a search past this many
+#: backtracks in a group it will not order, so the group grows (or the fleet fails) instead.
+NODES_PER_ROBOT = 8
+#: Nodes all the searches for one robot set aside may generate (its group growing); then the fleet fails. There
+#: the robots separated took at most 75 (failed searches of their group included); the one that failed
+#: (seed 0, r49) took the rest of the budget, minutes of searching, growing to 18 robots.
+NODES_PER_ASIDE = 150
 
 
 class SearchExhausted(Exception):
@@ -287,18 +298,21 @@ def repair(scheduler: FleetScheduler, base: dict[str, Motion], order: Sequence[s
     for rid in aside:
         group, start = _group(scheduler, base, fastest, rid, motions, plans, rank)
         kept = False
+        spent = 0  # nodes of the searches for rid
         while True:
             background = [plans[r] for r in planned if r not in group]
             search = PrioritySearch(scheduler, base, fastest, group, start, background)
             try:
-                node = search.run(max_nodes - nodes)
+                node = search.run(min(max_nodes - nodes, NODES_PER_ROBOT * len(group), NODES_PER_ASIDE - spent))
                 nodes += search.nodes
                 break
             except SearchExhausted as exc:
                 nodes += exc.nodes
+                spent += exc.nodes
                 grow = sorted(search.blockers, key=lambda r: (-search.blockers[r], rank[r]))
                 grow = grow[:max(0, min(GROW, MAX_GROUP - len(group)))]
-                if not grow and not kept and nodes < max_nodes:
+                left = nodes < max_nodes and spent < NODES_PER_ASIDE
+                if not grow and not kept and left:
                     # the group alone cannot order itself: once more, the robot set aside starting on a motion
                     # that keeps clear of the group's starts (they can leave before it comes)
                     kept = True
@@ -309,12 +323,13 @@ def repair(scheduler: FleetScheduler, base: dict[str, Motion], order: Sequence[s
                                  len(group))
                         start[rid] = around
                         continue
-                if not grow or nodes >= max_nodes:
+                if not grow or not left:
                     c = exc.conflict
                     other = next((r for r in (c.robot_a, c.robot_b) if r != rid), rid) if c else group[-1]
                     raise UnresolvableConflictError(
                         (rid, other), f"{exc.why} (after {orders_tried} priority orders and {nodes} priority "
-                                      f"search nodes, a group of {len(group)})", c) from None
+                                      f"search nodes, {spent} of them for {rid}, a group of {len(group)})",
+                        c) from None
                 log.info("priority search: %s: group of %d failed, adding %s", rid, len(group), grow)
                 group = sorted([*group, *grow], key=lambda r: rank[r])
                 start.update({r: motions[r] for r in grow})

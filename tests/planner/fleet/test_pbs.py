@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from planner.errors import WorldError
-from planner.fleet import UnresolvableConflictError, plan_fleet
+from planner.fleet import UnresolvableConflictError, pbs, plan_fleet
 from planner.fleet.conflicts import find_conflicts
 from planner.fleet.pbs import PrioritySearch
 from planner.fleet.schedule import ScheduleSettings, schedule_settings
@@ -112,6 +112,28 @@ def test_without_the_search_or_with_a_budget_of_one_node_the_same_fleet_fails(ha
         with pytest.raises(UnresolvableConflictError) as err:
             plan_fleet(with_schedule(hard_world, max_search_nodes=nodes), algorithm="vg")
         assert len(err.value.robots) == 2
+
+
+def test_the_searches_for_one_robot_set_aside_stop_at_their_own_budget(hard_world, monkeypatch):
+    # the pass sets r57, r25, r78, r15, r70 aside; r57's group (6 robots) separates after 11 nodes. With two
+    # nodes per robot set aside its first search makes the root and one child and stops, and the fleet fails
+    # on r57, far from the budget over all groups (schedule.max_search_nodes, 500)
+    monkeypatch.setattr(pbs, "NODES_PER_ASIDE", 2)
+    with pytest.raises(UnresolvableConflictError) as err:
+        plan_fleet(hard_world, algorithm="vg")
+    assert err.value.robots[0] == "r57"
+    assert "(after 12 priority orders and 2 priority search nodes, 2 of them for r57, a group of 6)" in str(err.value)
+
+
+def test_a_group_search_stops_at_its_nodes_per_robot(hard_world, hard_plan, monkeypatch):
+    # by default every group separates (87 nodes in all, at most 21 for one robot set aside); with one node
+    # per group robot r57's group of 6 stops at 6 nodes and grows by one robot (7 nodes), then is searched
+    # again keeping its starts (7 nodes) and the fleet fails: 6 + 7 + 7 = 20 nodes, all for r57
+    assert hard_plan.metrics["priority_search_nodes"] == 87
+    monkeypatch.setattr(pbs, "NODES_PER_ROBOT", 1)
+    with pytest.raises(UnresolvableConflictError) as err:
+        plan_fleet(hard_world, algorithm="vg")
+    assert "(after 12 priority orders and 20 priority search nodes, 20 of them for r57, a group of 7)" in str(err.value)
 
 
 def test_the_search_gives_the_same_plan_twice(hard_world, hard_plan):
