@@ -13,12 +13,17 @@ A search node holds a set of priority pairs among the group (a directed acyclic 
 means b keeps clear of a) and a motion per group robot consistent with it: each keeps clear of the background
 and of every group robot above it (its ancestors), and of no other. The root has no pairs: each robot's motion
 from the pass, the one set aside fitted around the background alone. Expanding a node picks its earliest
-conflict between two group robots a and b (neither above the other) and makes both children, a before b and b
+conflict between two group robots a and b (neither above the other); its two children are a before b and b
 before a; a child plans the robot that now yields again (FleetScheduler.fit: the pass's safe-interval search,
 robots parked at their goals for good) and then, in topological order, every robot below it whose motion now
 conflicts with one above it. A child whose re-planning fails, or whose pair would close a cycle, is pruned. The
-children are searched depth first, the smaller sum of travel times first; the first node without conflicts
-separates the group. A group whose tree is pruned empty grows by the background robots that blocked its
+search is depth first and the first node without conflicts separates the group. The paper makes both children
+and searches the smaller sum of travel times first; here (CHILD_ORDERS) a search first makes only the child
+in which the robot earlier in the group's order yields, the other only when it comes back to the node, and,
+that search failing, one in which the later robot yields, then the paper's. The searches that separate a
+group dive (about two nodes per conflict resolved), so making one child where the paper makes two halves the
+re-plannings; on the generated 100-robot warehouses the sums of travel times come out about 10 % longer.
+A group whose tree is pruned empty grows by the background robots that blocked its
 re-plannings (GROW at a time, up to MAX_GROUP), or is searched once more with the robot set aside starting on a
 motion that keeps clear of the group's starts. With the paper's root (every robot on its lone path, no
 background) the same search on a 100-robot warehouse starts from some 400 conflicts and does not finish within
@@ -52,14 +57,17 @@ log = logging.getLogger(__name__)
 MAX_GROUP = 24
 #: Background robots added to a group whose search failed (those that blocked its pruned children most often).
 GROW = 3
+#: The searches of one group, in turn while they fail (PrioritySearch.run's later_yields): the earlier robot
+#: yielding first, the later one, then both children made at once (the paper's).
+CHILD_ORDERS = (False, True, None)
 #: Nodes one search of a group may generate, per robot of the group. The searches that separate a group dive
-#: (about two nodes per conflict resolved, hardly any backtracking): on the generated 100-robot warehouses
-#: (seeds 0-2, 30 separated groups of 3 to 16) none took more than 4.7 per robot; a search past this many
-#: backtracks in a group it will not order, so the group grows (or the fleet fails) instead.
+#: (hardly any backtracking): on the generated 100-robot warehouses (seeds 0-2, 30 separated groups of 3 to
+#: 16), making both children, none took more than 4.7 per robot (making one, about half); a search past this
+#: many backtracks in a group it will not order, so the next search or a larger group (or failing) comes first.
 NODES_PER_ROBOT = 8
 #: Nodes all the searches for one robot set aside may generate (its group growing); then the fleet fails. There
-#: the robots separated took at most 75 (failed searches of their group included); the one that failed
-#: (seed 0, r49) took the rest of the budget, minutes of searching, growing to 18 robots.
+#: (both children made) the robots separated took at most 75, failed searches of their group included; the one
+#: that failed (seed 0, r49) took the rest of the 500-node budget, minutes of searching, growing to 18 robots.
 NODES_PER_ASIDE = 150
 
 
@@ -114,23 +122,41 @@ class PrioritySearch:
 
     # -- the search ---------------------------------------------------------------------------------------------
 
-    def run(self, max_nodes: int) -> PriorityNode:
+    def run(self, max_nodes: int, *, later_yields: bool | None = None) -> PriorityNode:
         """The first conflict-free node, depth first; raises SearchExhausted after max_nodes nodes (the root
-        counts) or when every branch is pruned."""
-        stack = [self._root()]
+        counts) or when every branch is pruned.
+
+        later_yields None: a node's two children are made at once and the cheaper one searched first (the
+        paper's PBS). True or False: only the child in which the robot later (True) or earlier (False) in the
+        group's order yields is made, the other only when the search comes back to it (a search that dives
+        then re-plans half as often)."""
+        stack: list[PriorityNode | tuple[PriorityNode, str, str]] = [self._root()]
         while stack and self.nodes < max_nodes:
             node = stack.pop()
+            if isinstance(node, tuple):  # a child not made yet: (parent, high, low)
+                node = self._child(*node)
+                if node is None:
+                    continue
             if not node.conflicts:
                 return node
             self.last = self._pick(node)
+            pairs = [(self.last.robot_a, self.last.robot_b), (self.last.robot_b, self.last.robot_a)]
+            if later_yields is not None:
+                pairs.sort(key=lambda pair: self.rank[pair[0]], reverse=not later_yields)
+                stack.append((node, *pairs[1]))
+                first = self._child(node, *pairs[0])
+                if first is not None:
+                    stack.append(first)
+                continue
             children = []
-            for high, low in ((self.last.robot_a, self.last.robot_b), (self.last.robot_b, self.last.robot_a)):
+            for high, low in pairs:
                 child = self._child(node, high, low) if self.nodes < max_nodes else None
                 if child is not None:
                     children.append(child)
             children.sort(key=lambda c: (c.cost, len(c.conflicts)), reverse=True)  # the cheaper one popped first
             stack.extend(children)
-        for node in reversed(stack):  # the budget ran out with a conflict-free node just made
+        made = [node for node in stack if isinstance(node, PriorityNode)]
+        for node in reversed(made):  # the budget ran out with a conflict-free node just made
             if not node.conflicts:
                 return node
         last = self.last
@@ -301,40 +327,49 @@ def repair(scheduler: FleetScheduler, base: dict[str, Motion], order: Sequence[s
         spent = 0  # nodes of the searches for rid
         while True:
             background = [plans[r] for r in planned if r not in group]
-            search = PrioritySearch(scheduler, base, fastest, group, start, background)
-            try:
-                node = search.run(min(max_nodes - nodes, NODES_PER_ROBOT * len(group), NODES_PER_ASIDE - spent))
+            node: PriorityNode | None = None
+            blockers: dict[str, int] = {}
+            for later in CHILD_ORDERS:
+                search = PrioritySearch(scheduler, base, fastest, group, start, background)
+                try:
+                    node = search.run(min(max_nodes - nodes, NODES_PER_ROBOT * len(group), NODES_PER_ASIDE - spent),
+                                      later_yields=later)
+                except SearchExhausted as failed:
+                    exc = failed
                 nodes += search.nodes
+                spent += search.nodes
+                for r, k in search.blockers.items():
+                    blockers[r] = blockers.get(r, 0) + k
+                if node is not None or nodes >= max_nodes or spent >= NODES_PER_ASIDE:
+                    break
+            if node is not None:
                 break
-            except SearchExhausted as exc:
-                nodes += exc.nodes
-                spent += exc.nodes
-                grow = sorted(search.blockers, key=lambda r: (-search.blockers[r], rank[r]))
-                grow = grow[:max(0, min(GROW, MAX_GROUP - len(group)))]
-                left = nodes < max_nodes and spent < NODES_PER_ASIDE
-                if not grow and not kept and left:
-                    # the group alone cannot order itself: once more, the robot set aside starting on a motion
-                    # that keeps clear of the group's starts (they can leave before it comes)
-                    kept = True
-                    around = _kept_starts_fit(scheduler, base, fastest, rid, group,
-                                              [plans[r] for r in planned if r not in group])
-                    if around is not None:
-                        log.info("priority search: %s: group of %d failed, again keeping its starts", rid,
-                                 len(group))
-                        start[rid] = around
-                        continue
-                if not grow or not left:
-                    c = exc.conflict
-                    other = next((r for r in (c.robot_a, c.robot_b) if r != rid), rid) if c else group[-1]
-                    raise UnresolvableConflictError(
-                        (rid, other), f"{exc.why} (after {orders_tried} priority orders and {nodes} priority "
-                                      f"search nodes, {spent} of them for {rid}, a group of {len(group)})",
-                        c) from None
-                log.info("priority search: %s: group of %d failed, adding %s", rid, len(group), grow)
-                group = sorted([*group, *grow], key=lambda r: rank[r])
-                start.update({r: motions[r] for r in grow})
-                kept = False
-        log.info("priority search: %s separated in a group of %d after %d nodes", rid, len(group), search.nodes)
+            grow = sorted(blockers, key=lambda r: (-blockers[r], rank[r]))
+            grow = grow[:max(0, min(GROW, MAX_GROUP - len(group)))]
+            left = nodes < max_nodes and spent < NODES_PER_ASIDE
+            if not grow and not kept and left:
+                # the group alone cannot order itself: once more, the robot set aside starting on a motion
+                # that keeps clear of the group's starts (they can leave before it comes)
+                kept = True
+                around = _kept_starts_fit(scheduler, base, fastest, rid, group,
+                                          [plans[r] for r in planned if r not in group])
+                if around is not None:
+                    log.info("priority search: %s: group of %d failed, again keeping its starts", rid,
+                             len(group))
+                    start[rid] = around
+                    continue
+            if not grow or not left:
+                c = exc.conflict
+                other = next((r for r in (c.robot_a, c.robot_b) if r != rid), rid) if c else group[-1]
+                raise UnresolvableConflictError(
+                    (rid, other), f"{exc.why} (after {orders_tried} priority orders and {nodes} priority "
+                                  f"search nodes, {spent} of them for {rid}, a group of {len(group)})",
+                    c) from None
+            log.info("priority search: %s: group of %d failed, adding %s", rid, len(group), grow)
+            group = sorted([*group, *grow], key=lambda r: rank[r])
+            start.update({r: motions[r] for r in grow})
+            kept = False
+        log.info("priority search: %s separated in a group of %d after %d nodes", rid, len(group), spent)
         motions.update(search.motions_of(node))
         plans.update({r: scheduler.robot_plan(r, motions[r]) for r in group})
         planned = [r for r in planned if r not in group] + search.order_of(node)

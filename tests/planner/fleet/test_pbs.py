@@ -65,6 +65,21 @@ def test_the_search_branches_on_the_one_conflict_and_takes_the_cheaper_child():
     assert node.cost == pytest.approx(20.0 + wait)
 
 
+@pytest.mark.parametrize("later_yields, edge, waits", [(True, ("a", "b"), "b"), (False, ("b", "a"), "a")])
+def test_a_lazy_search_makes_only_the_child_it_dives_into(later_yields, edge, waits):
+    # the group's order is a, b: the robot later (b) or earlier (a) in it yields, the other child is never made
+    scheduler, base = crossing()
+    search = PrioritySearch(scheduler, base, {}, ["a", "b"], dict(base), [])
+    node = search.run(10, later_yields=later_yields)
+    assert search.nodes == 2
+    assert not node.conflicts and list(node.above.edges) == [edge]
+    motions = search.motions_of(node)
+    other = "a" if waits == "b" else "b"
+    assert motions[other] == base[other]
+    assert 0.7 * math.sqrt(2) <= sum(motions[waits].waits) <= 0.7 * math.sqrt(2) + 0.001
+    assert find_conflicts([scheduler.robot_plan(r, m) for r, m in motions.items()], 0.3, 0.1) == []
+
+
 def test_the_search_prunes_a_child_whose_pair_closes_a_cycle_and_stops_at_its_budget():
     scheduler, base = crossing()
     search = PrioritySearch(scheduler, base, {}, ["a", "b"], dict(base), [])
@@ -115,7 +130,7 @@ def test_without_the_search_or_with_a_budget_of_one_node_the_same_fleet_fails(ha
 
 
 def test_the_searches_for_one_robot_set_aside_stop_at_their_own_budget(hard_world, monkeypatch):
-    # the pass sets r57, r25, r78, r15, r70 aside; r57's group (6 robots) separates after 11 nodes. With two
+    # the pass sets r57, r25, r78, r15, r70 aside; r57's group (6 robots) separates after 5 nodes. With two
     # nodes per robot set aside its first search makes the root and one child and stops, and the fleet fails
     # on r57, far from the budget over all groups (schedule.max_search_nodes, 500)
     monkeypatch.setattr(pbs, "NODES_PER_ASIDE", 2)
@@ -126,14 +141,17 @@ def test_the_searches_for_one_robot_set_aside_stop_at_their_own_budget(hard_worl
 
 
 def test_a_group_search_stops_at_its_nodes_per_robot(hard_world, hard_plan, monkeypatch):
-    # by default every group separates (87 nodes in all, at most 21 for one robot set aside); with one node
-    # per group robot r57's group of 6 stops at 6 nodes and grows by one robot (7 nodes), then is searched
-    # again keeping its starts (7 nodes) and the fleet fails: 6 + 7 + 7 = 20 nodes, all for r57
-    assert hard_plan.metrics["priority_search_nodes"] == 87
+    # by default every group separates (40 nodes in all: 5, 5, 11, 10, 9); with one node per group robot r57's
+    # and r25's groups still separate (5 nodes each), r78's and r15's after searching again keeping their starts
+    # (39 and 25), and r70's group of 7 fails: each of its searches stops at 7 nodes, three child orders
+    # (earlier yields, later yields, both at once) twice (the second keeping its starts): 6 x 7 = 42 nodes
+    assert hard_plan.metrics["priority_search_nodes"] == 40
     monkeypatch.setattr(pbs, "NODES_PER_ROBOT", 1)
     with pytest.raises(UnresolvableConflictError) as err:
         plan_fleet(hard_world, algorithm="vg")
-    assert "(after 12 priority orders and 20 priority search nodes, 20 of them for r57, a group of 7)" in str(err.value)
+    assert err.value.robots[0] == "r70"
+    assert ("(after 12 priority orders and 116 priority search nodes, 42 of them for r70, a group of 7)"
+            in str(err.value))
 
 
 def test_the_search_gives_the_same_plan_twice(hard_world, hard_plan):
