@@ -28,6 +28,8 @@ from __future__ import annotations
 import multiprocessing
 import os
 import pickle
+import queue
+import threading
 from collections.abc import Callable, Sequence
 from typing import Any, Generic, TypeVar
 
@@ -221,18 +223,31 @@ def in_background(fn: Callable[[T], R], items: Sequence[T], jobs: int) -> Pendin
 
 def _send_each(fn: Callable[[T], R], items: Sequence[T], send: Any) -> None:
     """A background child's work: each item's (index, result) sent pickled as soon as it is done; an item
-    that raises, or whose result cannot be pickled, is left out (the parent calls it again)."""
+    that raises, or whose result cannot be pickled, is left out (the parent calls it again).
+
+    The sending is a thread of its own: a pipe holds only some kilobytes, and the parent reads a result only
+    when it needs it, so a child that sent from its working thread would stand still until then."""
+    outbox: queue.SimpleQueue = queue.SimpleQueue()
+
+    def post() -> None:
+        while (data := outbox.get()) is not None:
+            try:
+                send.send_bytes(data)
+            except OSError:  # the parent closed the pipe: nothing is needed any more
+                return
+
+    poster = threading.Thread(target=post, daemon=True)
+    poster.start()
     try:
         for i, item in enumerate(items):
             result = _call(fn, item)
             if result is _MISSING:
                 continue
             try:
-                data = pickle.dumps((i, result), protocol=pickle.HIGHEST_PROTOCOL)
+                outbox.put(pickle.dumps((i, result), protocol=pickle.HIGHEST_PROTOCOL))
             except Exception:
                 continue
-            send.send_bytes(data)
-    except (BrokenPipeError, OSError):  # the parent closed the pipe: nothing is needed any more
-        pass
     finally:
+        outbox.put(None)
+        poster.join()
         send.close()

@@ -142,6 +142,27 @@ def test_a_background_result_is_handed_over_as_soon_as_it_is_done():
     assert not child.is_alive()  # closing stopped it: nothing waits for its last item
 
 
+def _big_then_mark(marker: Path):
+    def fn(x: int) -> bytes:
+        if x == 1:
+            marker.write_text("started")  # the child got to its second item
+        return bytes(4_000_000) if x == 0 else b""  # far more than a pipe holds
+    return fn
+
+
+def test_a_background_child_goes_on_while_its_results_wait_to_be_read(tmp_path):
+    # nothing is read from the child until its second item has started: a child sending from its working
+    # thread would stand still in the send of the first (4 MB) until the parent reads, and never start it
+    marker = tmp_path / "second"
+    with in_background(_big_then_mark(marker), [0, 1], 2) as pending:
+        for _ in range(600):
+            if marker.exists():
+                break
+            time.sleep(0.05)
+        assert marker.exists()
+        assert len(pending.get(0)) == 4_000_000 and pending.get(1) == b""
+
+
 def test_without_a_second_process_only_the_items_asked_for_are_done_here():
     calls = []
 
