@@ -42,6 +42,11 @@ REST_SPEED = 0.02
 #: disc's edge (held there by the execution layer), station keeping and the solver move it by millimetres, which
 #: would otherwise end the visit and lose its departure.
 LEAVE_MARGIN = 0.02
+#: A stop place is handed over only once the robot, having rested in its disc, is this far [m] beyond the
+#: closest it came: moving away from it, not still coming in (held by the execution layer at the disc's edge, a
+#: robot rests there and then drives on into the place, through the disc of a next place closer than 2 x the
+#: tolerance, which must not take the visit).
+AWAY_MARGIN = 0.01
 #: ``visiting`` of a robot between two places.
 NO_VISIT = -1
 
@@ -187,7 +192,7 @@ class Arrivals:
         first = scan(times, xy, speeds, robots, self._visiting, self._goal, self._visit_xy, self._next_xy,
                      self._prev_xy, self._visit_stop, self._next_stop, self._next_reach, self._best_d,
                      self._best_t, self._rest0, self._rest1, self.tolerance, self.radius, self.rest_speed,
-                     LEAVE_MARGIN, NO_VISIT)
+                     LEAVE_MARGIN, AWAY_MARGIN, NO_VISIT)
         k = len(times)
         for c in np.flatnonzero(first < k):
             i, j = int(robots[c]), int(first[c])
@@ -267,9 +272,11 @@ class Arrivals:
         dist = math.hypot(x - px, y - py)
         # Places closer than tolerance: hand over midway, or to a stop place where the robot comes to rest.
         resting_short = speed < self.rest_speed and pl.stops[g] and not at_stop  # stopped short of a stop place
-        # A stop place is handed over only once the robot has rested there and moves again (before that,
-        # a next place lying back along a sharp turn must not steal the visit).
-        passing = not at_stop or (not np.isnan(self._rest0[i]) and speed >= self.rest_speed)
+        # A stop place is handed over only once the robot has rested there and moves away again (before that,
+        # a next place lying back along a sharp turn, or one whose disc the way in crosses, must not steal the
+        # visit).
+        passing = not at_stop or (not np.isnan(self._rest0[i]) and speed >= self.rest_speed
+                                  and here > self._best_d[i] + AWAY_MARGIN)
         handover = (dist < here and passing) or resting_short
         if dist <= self.tolerance and handover:
             self._close(i)

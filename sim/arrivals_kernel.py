@@ -24,7 +24,8 @@ from numba import njit
 
 @njit(cache=True)
 def scan(times, xy, speeds, robots, visiting, goal, visit_xy, next_xy, prev_xy, visit_stop, next_stop,
-         next_reach, best_d, best_t, rest0, rest1, tolerance, radius, rest_speed, leave_margin, no_visit):
+         next_reach, best_d, best_t, rest0, rest1, tolerance, radius, rest_speed, leave_margin, away_margin,
+         no_visit):
     """For each robot robots[c]: the index of its first event in the block (len(times): none), observing the
     visit up to it (best_d, best_t, rest0, rest1 updated in place). xy (k, n, 2) [m] and speeds (k, n) [m/s]
     hold all robots; the state arrays are indexed by robot."""
@@ -60,7 +61,7 @@ def scan(times, xy, speeds, robots, visiting, goal, visit_xy, next_xy, prev_xy, 
             rest_seen = at_rest or had_rest
             leave = tolerance + (leave_margin if rested_before else 0.0)
             here = dv if (vis and dv <= leave) else math.inf
-            passing = (not at_stop) or (rest_seen and sp >= rest_speed)
+            passing = (not at_stop) or (rest_seen and sp >= rest_speed and here > min(best_d[i], m) + away_margin)
             short = sp < rest_speed and stop_next and not at_stop
             handover = dn <= tolerance and ((dn < here and passing) or short)
             past = (x - nx) * (nx - px) + (y - ny) * (ny - py) >= 0.0

@@ -117,6 +117,28 @@ def test_a_stop_place_is_not_left_for_a_next_place_lying_back_along_a_sharp_turn
     assert arrival.reached_goal and arrival.max_deviation_s < 0.05
 
 
+def test_a_next_place_whose_disc_the_way_in_crosses_does_not_take_a_wait_place_visit():
+    """Wait at A = (1, 0) from 1 s to 3 s, then 12 cm on to B = (1, 0.12) (the two discs overlap). Held at rest
+    on the edge of A's disc, 9.9 cm out at (0.93, 0.07), where B is nearer (8.6 cm), the robot then drives on
+    into A, waits, and leaves for B at 3 s: A was left at 3 s and B passed at 3.3 s, not both at 1.5 s when it
+    moved on from the edge (the generated 100-robot fleet's r77 was judged 3.9 s early that way)."""
+    path = [(0.5, 0.5), (1.0, 0.0), (1.0, 0.0), (1.0, 0.12), (1.0, 1.0)]
+    samples = [(0.0, 0.5, 0.5)]
+    samples += [(k * DT, 0.5 + 0.43 * k / 216, 0.5 - 0.43 * k / 216) for k in range(1, 217)]  # in 0.9 s
+    samples += rest(0.9, 1.5, 0.93, 0.07)
+    samples += [(1.5 + k * DT, 0.93 + 0.07 * k / 24, 0.07 - 0.07 * k / 24) for k in range(1, 25)]  # into A
+    samples += rest(1.6, 3.0, 1.0, 0.0)
+    samples += [(3.0 + k * DT, 1.0, 0.12 * k / 72) for k in range(1, 73)]  # to B in 0.3 s
+    samples += [(3.3 + k * DT, 1.0, 0.12 + 0.88 * k / 240) for k in range(1, 241)]
+    samples += rest(4.3, 5.0, 1.0, 1.0)
+    arrival = track(path, [0.0, 1.0, 3.0, 3.3, 4.3], samples)
+    times = arrival.vertex_times_s
+    assert times[1] == pytest.approx(0.9, abs=2 * DT)  # at rest in A's disc (held at its edge)
+    assert times[2] == pytest.approx(3.0, abs=2 * DT)  # left A when it drove off to B
+    assert times[3] == pytest.approx(3.3, abs=0.05)  # B passed on the way out
+    assert arrival.reached_goal and arrival.max_deviation_s < 0.15
+
+
 def test_a_fleet_is_tracked_robot_by_robot():
     """Two robots fed together measure exactly what each measures alone; the fleet has arrived once both rest."""
     a = ([(0, 0), (1, 0), (2, 0)], [0.0, 1.0, 2.0],
