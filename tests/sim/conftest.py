@@ -1,5 +1,6 @@
 """Fixtures shared by the simulator's tests: random timed paths and a controller's state, for the tests that
-hold a controller to its reference (test_pursuit_reference, test_fleet_control)."""
+hold a controller to its reference (test_pursuit_reference, test_fleet_control), and a monitor fed a walk
+(test_observation, test_monitor_kernel)."""
 
 from __future__ import annotations
 
@@ -7,10 +8,15 @@ import math
 import random
 from collections.abc import Callable
 
+import pybullet as p
 import pytest
 
 from planner.fleet.schedule import ScheduleSettings, timed_path
+from planner.plan import RobotPlan
 from planner.world import RobotModel
+from sim.config import PhysicsConfig
+from sim.monitor import Monitor
+from sim.scene import build_scene
 
 
 def random_timed_paths(seed: int, count: int, *, min_hops: int = 1) -> list[tuple[list, list]]:
@@ -51,3 +57,39 @@ def timed_paths() -> Callable[..., list[tuple[list, list]]]:
 def state() -> Callable[..., tuple]:
     """controller_state(controller)."""
     return controller_state
+
+
+def monitor_fed(world, xy, *, plans=None, config: PhysicsConfig | None = None, screen: bool = True,
+                every_step: bool = False) -> tuple[Monitor, list[int]]:
+    """A monitor of world's scene fed the walk xy (steps, n, 2) [m], one row per physics step: the monitor after
+    the last flush and the steps (0-based) it read contacts on. As the simulation loop feeds it (every robot at
+    the control steps, only monitor.watch in between), or every_step: every robot at every step. plans: the
+    robots' plans (default: each straight from start to goal in 10 s); screen: Monitor.box_screen."""
+    config = config or PhysicsConfig()
+    if plans is None:
+        plans = [RobotPlan(r.id, (r.start, r.goal), (0.0, 10.0), 0.0) for r in world.robots]
+    client = p.connect(p.DIRECT)
+    try:
+        scene = build_scene(world, config, client=client)
+        monitor = Monitor(world, plans, [-1 - i for i in range(len(plans))], scene, config)
+        monitor.box_screen = screen
+        read = []
+        for j in range(len(xy)):
+            before = monitor.contact_reads
+            step, watch = j + 1, monitor.watch
+            if every_step or watch is None or step % config.steps_per_control == 0:
+                monitor.step(step * config.dt, [(x, y, 0.1) for x, y in xy[j]])
+            else:
+                monitor.step(step * config.dt, [(xy[j, i, 0], xy[j, i, 1], 0.1) for i in watch], watch)
+            if monitor.contact_reads > before:
+                read.append(j)
+        monitor.flush()
+    finally:
+        p.disconnect(client)
+    return monitor, read
+
+
+@pytest.fixture
+def fed_monitor() -> Callable[..., tuple[Monitor, list[int]]]:
+    """monitor_fed(world, xy, plans=None, config=None, screen=True, every_step=False)."""
+    return monitor_fed

@@ -4,16 +4,14 @@ negative controls: a bound weakened by a few millimetres misses a clearance mini
 from __future__ import annotations
 
 import numpy as np
-import pybullet as p
 import pytest
 import shapely
 
 import sim.monitor as monitor_module
-from planner.plan import RobotPlan
 from planner.world import world_from_dict
 from sim.clearance import centre_distances, obstacle_gaps, robot_gaps, robot_gaps_of, wall_gaps
 from sim.config import PhysicsConfig
-from sim.monitor import GATE_SLACK, ROBOT_GAP_SLACK, SQRT2_UP, Monitor
+from sim.monitor import GATE_SLACK, ROBOT_GAP_SLACK, SQRT2_UP
 from sim.monitor_kernel import (
     block_gaps,
     block_speeds,
@@ -23,7 +21,6 @@ from sim.monitor_kernel import (
     obstacle_bounds,
     step_lengths,
 )
-from sim.scene import build_scene
 
 BOUNDS = (0.0, 0.0, 10.0, 6.0)
 RADIUS = 0.3
@@ -126,27 +123,6 @@ def fleet_world(n):
                             "obstacles": [{"id": f"o{k}", "polygon": q} for k, q in enumerate(OBSTACLES)]})
 
 
-def run_monitor(world, xy, *, screen=True):
-    """A monitor fed the walk xy (steps, n, 2) [m]: it after the last flush, and the steps it read contacts on
-    (screen: whether it tries the obstacles' boxes before measuring a step exactly, Monitor.box_screen)."""
-    plans = [RobotPlan(r.id, (r.start, r.goal), (0.0, 10.0), 0.0) for r in world.robots]
-    client = p.connect(p.DIRECT)
-    try:
-        scene = build_scene(world, PhysicsConfig(), client=client)
-        monitor = Monitor(world, plans, [-1 - i for i in range(len(plans))], scene, PhysicsConfig())
-        monitor.box_screen = screen
-        read = []
-        for j in range(len(xy)):
-            before = monitor.contact_reads
-            monitor.step((j + 1) / 240, [(x, y, 0.1) for x, y in xy[j]])
-            if monitor.contact_reads > before:
-                read.append(j)
-        monitor.flush()
-    finally:
-        p.disconnect(client)
-    return monitor, read
-
-
 def there_and_back(rng, start, target, steps=393):
     """To target and back: the closest approach at step steps - 1, in the middle of a 16-step block (the
     block's last step is always exact, so a minimum there would be found whatever the bound)."""
@@ -160,7 +136,7 @@ def walk_towards(rng, start, target, steps):
     return start + f * (target - start) + rng.uniform(-0.0005, 0.0005, (steps, len(start), 2))
 
 
-def test_a_weakened_obstacle_bound_misses_the_clearance_minimum(monkeypatch):
+def test_a_weakened_obstacle_bound_misses_the_clearance_minimum(monkeypatch, fed_monitor):
     """Negative control: the bound raised by 5 mm (a wrong Lipschitz step) claims steps cannot set a minimum
     that do, and the minimum is missed; the true bound finds it exactly."""
     rng = np.random.default_rng(2)
@@ -168,7 +144,7 @@ def test_a_weakened_obstacle_bound_misses_the_clearance_minimum(monkeypatch):
     world = fleet_world(2)
     union = shapely.union_all([shapely.Polygon(q) for q in OBSTACLES])
     expected = np.minimum(obstacle_gaps(xy, union, RADIUS), wall_gaps(xy, BOUNDS, RADIUS)).min(axis=0)
-    assert run_monitor(world, xy)[0].min_obstacle_gap.tolist() == expected.tolist()
+    assert fed_monitor(world, xy, every_step=True)[0].min_obstacle_gap.tolist() == expected.tolist()
     real = obstacle_bounds
 
     def weakened(xy, exact_xy, exact_gap, min_gap, exempt, every):
@@ -179,22 +155,22 @@ def test_a_weakened_obstacle_bound_misses_the_clearance_minimum(monkeypatch):
         return bound, need
 
     monkeypatch.setattr(monitor_module, "obstacle_bounds", weakened)
-    assert run_monitor(world, xy)[0].min_obstacle_gap[0] > expected[0]
+    assert fed_monitor(world, xy, every_step=True)[0].min_obstacle_gap[0] > expected[0]
 
 
-def test_a_weakened_robot_gap_bound_misses_the_robot_minimum(monkeypatch):
+def test_a_weakened_robot_gap_bound_misses_the_robot_minimum(monkeypatch, fed_monitor):
     """Negative control: a slack of -5 cm (the bound trusted 5 cm beyond what it proves) misses the two robots'
     closest approach."""
     rng = np.random.default_rng(4)
     xy = there_and_back(rng, [[5.0, 3.0], [6.5, 3.0]], [[5.0, 3.0], [5.65, 3.0]])
     world = fleet_world(2)
     expected = robot_gaps(centre_distances(xy), RADIUS).min(axis=0)
-    assert run_monitor(world, xy)[0].min_robot_gap.tolist() == expected.tolist()
+    assert fed_monitor(world, xy, every_step=True)[0].min_robot_gap.tolist() == expected.tolist()
     monkeypatch.setattr(monitor_module, "ROBOT_GAP_SLACK", -0.05)
-    assert run_monitor(world, xy)[0].min_robot_gap[0] > expected[0]
+    assert fed_monitor(world, xy, every_step=True)[0].min_robot_gap[0] > expected[0]
 
 
-def test_a_weakened_contact_gate_skips_steps_where_bodies_are_within_the_margin(monkeypatch):
+def test_a_weakened_contact_gate_skips_steps_where_bodies_are_within_the_margin(monkeypatch, fed_monitor):
     """Negative control: the gate's margin taken 1 cm smaller than the check margin skips steps on which a
     robot is within contact_check_margin of the box (where a contact may exist and must be read)."""
     rng = np.random.default_rng(6)
@@ -204,10 +180,10 @@ def test_a_weakened_contact_gate_skips_steps_where_bodies_are_within_the_margin(
     gaps = np.minimum(obstacle_gaps(xy, union, RADIUS), wall_gaps(xy, BOUNDS, RADIUS)).min(axis=1)
     within = set(np.flatnonzero(gaps <= PhysicsConfig().contact_check_margin).tolist())
     assert len(within) > 10
-    assert within <= set(run_monitor(world, xy)[1])
+    assert within <= set(fed_monitor(world, xy, every_step=True)[1])
     real = could_touch
     monkeypatch.setattr(monitor_module, "could_touch", lambda *a: real(*a[:6], a[6] - 0.01, *a[7:]))
-    assert not within <= set(run_monitor(world, xy)[1])
+    assert not within <= set(fed_monitor(world, xy, every_step=True)[1])
 
 
 def test_block_speeds_equal_the_array_expression_to_the_bit():
@@ -261,7 +237,7 @@ def screened(monkeypatch):
 
 
 @pytest.mark.parametrize("seed", range(3))
-def test_the_box_screen_gives_the_same_monitor(monkeypatch, seed):
+def test_the_box_screen_gives_the_same_monitor(monkeypatch, seed, fed_monitor):
     """Robots walking to within millimetres of the box and the L and back, and wandering: with the screen and
     without, the same minima, distances, contact reads and arrivals, to the bit; and the screen did clear steps."""
     rng = np.random.default_rng(seed)
@@ -270,9 +246,9 @@ def test_the_box_screen_gives_the_same_monitor(monkeypatch, seed):
     wander = np.array([[3.0, 0.6], [5.5, 3.5], [7.5, 5.4]]) + np.cumsum(rng.uniform(-0.003, 0.003, (200, 3, 2)), axis=0)
     xy = np.concatenate([approach, wander])
     cleared = screened(monkeypatch)
-    on, read_on = run_monitor(world, xy)
+    on, read_on = fed_monitor(world, xy, every_step=True)
     by_screen = cleared[0]
-    off, read_off = run_monitor(world, xy, screen=False)
+    off, read_off = fed_monitor(world, xy, every_step=True, screen=False)
     assert by_screen > 50 and cleared[0] == by_screen  # it cleared steps, and none with it off
     assert on.min_obstacle_gap.tolist() == off.min_obstacle_gap.tolist()
     assert on.min_robot_gap.tolist() == off.min_robot_gap.tolist() and on.distance.tolist() == off.distance.tolist()
@@ -282,7 +258,7 @@ def test_the_box_screen_gives_the_same_monitor(monkeypatch, seed):
     assert on.min_obstacle_gap.tolist() == expected.tolist()
 
 
-def test_a_box_screen_without_its_slack_misses_the_clearance_minimum(monkeypatch):
+def test_a_box_screen_without_its_slack_misses_the_clearance_minimum(monkeypatch, fed_monitor):
     """Negative control: the box bound trusted 5 mm beyond what it proves clears the steps of the closest
     approach (in the middle of a block), and the minimum is missed."""
     rng = np.random.default_rng(2)
@@ -290,6 +266,6 @@ def test_a_box_screen_without_its_slack_misses_the_clearance_minimum(monkeypatch
     world = fleet_world(2)
     union = shapely.union_all([shapely.Polygon(q) for q in OBSTACLES])
     expected = np.minimum(obstacle_gaps(xy, union, RADIUS), wall_gaps(xy, BOUNDS, RADIUS)).min(axis=0)
-    assert run_monitor(world, xy)[0].min_obstacle_gap.tolist() == expected.tolist()
+    assert fed_monitor(world, xy, every_step=True)[0].min_obstacle_gap.tolist() == expected.tolist()
     monkeypatch.setattr(monitor_module, "BOX_SLACK", -0.005)
-    assert run_monitor(world, xy)[0].min_obstacle_gap[0] > expected[0]
+    assert fed_monitor(world, xy, every_step=True)[0].min_obstacle_gap[0] > expected[0]

@@ -8,7 +8,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import pybullet as p
 import pytest
 
 import sim.monitor as monitor_module
@@ -18,7 +17,6 @@ from planner.world import world_from_dict
 from sim.config import PhysicsConfig, SimConfig, sim_config_from_dict
 from sim.monitor import PARKED_SPEED, Monitor
 from sim.monitor_kernel import unwatched
-from sim.scene import build_scene
 from sim.simulation import simulate
 
 RADIUS = 0.3
@@ -42,30 +40,6 @@ def walk(points, speed=1.0):
         steps = int(round(math.dist(a, b) / (speed * DT)))
         out.extend(a + (b - a) * (k / steps) for k in range(1, steps + 1))
     return np.array(out)
-
-
-def feed(world, plans, xy, *, config=None):
-    """A monitor fed xy (steps, n, 2) [m] as the simulation loop feeds it: every robot at the control steps, only
-    monitor.watch in between. The monitor after the last flush and the steps (0-based) it read contacts on."""
-    config = config or PhysicsConfig()
-    client = p.connect(p.DIRECT)
-    try:
-        scene = build_scene(world, config, client=client)
-        monitor = Monitor(world, plans, [-1 - i for i in range(len(plans))], scene, config)
-        read = []
-        for j in range(len(xy)):
-            before = monitor.contact_reads
-            step, watch = j + 1, monitor.watch
-            if watch is None or step % STEPS_PER_CONTROL == 0:
-                monitor.step(step * DT, [(x, y, 0.1) for x, y in xy[j]])
-            else:
-                monitor.step(step * DT, [(xy[j, i, 0], xy[j, i, 1], 0.1) for i in watch], watch)
-            if monitor.contact_reads > before:
-                read.append(j)
-        monitor.flush()
-    finally:
-        p.disconnect(client)
-    return monitor, read
 
 
 def plans_of(world, paths):
@@ -137,12 +111,12 @@ def near_miss_of_the_box():
     return world, plans_of(world, [[(5.0, 2.0), (9.0, 2.0)]]), xy
 
 
-def test_a_near_miss_between_control_steps_gives_the_same_minimum_and_contact_reads():
+def test_a_near_miss_between_control_steps_gives_the_same_minimum_and_contact_reads(fed_monitor):
     world, plans, xy = near_miss_of_the_box()
     closest = int(np.argmax(xy[:, 0, 1])) + 1
     assert closest % STEPS_PER_CONTROL != 0  # the closest approach lies between two control steps
-    exact, exact_read = feed(world, plans, xy, config=every_step())
-    adaptive, read = feed(world, plans, xy)
+    exact, exact_read = fed_monitor(world, xy, plans=plans, config=every_step())
+    adaptive, read = fed_monitor(world, xy, plans=plans)
     assert exact.min_obstacle_gap[0] == pytest.approx(0.02, abs=1e-9)
     assert adaptive.min_obstacle_gap.tolist() == exact.min_obstacle_gap.tolist()
     assert read == exact_read and len(read) > 0
@@ -151,11 +125,11 @@ def test_a_near_miss_between_control_steps_gives_the_same_minimum_and_contact_re
     assert adaptive.distance[0] == pytest.approx(exact.distance[0], abs=1e-9)  # a straight walk: chords are exact
 
 
-def test_negative_control_a_robot_left_unread_regardless_misses_the_near_miss(monkeypatch):
+def test_negative_control_a_robot_left_unread_regardless_misses_the_near_miss(monkeypatch, fed_monitor):
     world, plans, xy = near_miss_of_the_box()
-    exact, _ = feed(world, plans, xy, config=every_step())
+    exact, _ = fed_monitor(world, xy, plans=plans, config=every_step())
     left_unread(monkeypatch)
-    blind, _ = feed(world, plans, xy)
+    blind, _ = fed_monitor(world, xy, plans=plans)
     assert blind.min_obstacle_gap[0] > exact.min_obstacle_gap[0] + 0.005  # the closest approach fell between reads
 
 
@@ -170,18 +144,18 @@ def touching_the_box():
     return world, plans_of(world, [[(5.0, 2.0), (9.0, 2.0)]]), xy, within
 
 
-def test_contacts_are_read_on_every_step_within_the_margin_even_when_unread():
+def test_contacts_are_read_on_every_step_within_the_margin_even_when_unread(fed_monitor):
     """The contact gate counts an unread robot's possible move: even left unread regardless, every step within
     the margin is read; with that move taken away too (bound 0), steps within the margin go unread."""
     world, plans, xy, within = touching_the_box()
     assert len(within) >= 8
-    assert within <= set(feed(world, plans, xy)[1])
+    assert within <= set(fed_monitor(world, xy, plans=plans)[1])
     with pytest.MonkeyPatch.context() as mp:
         left_unread(mp)
-        assert within <= set(feed(world, plans, xy)[1])
+        assert within <= set(fed_monitor(world, xy, plans=plans)[1])
     with pytest.MonkeyPatch.context() as mp:
         left_unread(mp, bound=0.0)
-        assert not within <= set(feed(world, plans, xy)[1])
+        assert not within <= set(fed_monitor(world, xy, plans=plans)[1])
 
 
 def two_robots_passing():
@@ -194,15 +168,15 @@ def two_robots_passing():
     return world, plans_of(world, [[(2.0, 3.0), (2.0, 8.0)], [(8.0, 3.0), (8.0, 8.0)]]), xy
 
 
-def test_two_robots_passing_between_control_steps_keep_their_exact_minimum(monkeypatch):
+def test_two_robots_passing_between_control_steps_keep_their_exact_minimum(monkeypatch, fed_monitor):
     world, plans, xy = two_robots_passing()
-    exact, _ = feed(world, plans, xy, config=every_step())
-    adaptive, _ = feed(world, plans, xy)
+    exact, _ = fed_monitor(world, xy, plans=plans, config=every_step())
+    adaptive, _ = fed_monitor(world, xy, plans=plans)
     assert exact.min_robot_gap[0] == pytest.approx(0.01, abs=0.005)
     assert adaptive.min_robot_gap.tolist() == exact.min_robot_gap.tolist()
     assert adaptive.reads < 0.8 * exact.reads  # read every step on the way in (new minima), less on the way back
     left_unread(monkeypatch)  # negative control
-    assert feed(world, plans, xy)[0].min_robot_gap[0] > exact.min_robot_gap[0] + 0.005
+    assert fed_monitor(world, xy, plans=plans)[0].min_robot_gap[0] > exact.min_robot_gap[0] + 0.005
 
 
 def through_a_vertex():
@@ -213,28 +187,28 @@ def through_a_vertex():
     return world, plans_of(world, [[(1.0, 2.0), (5.0, 2.0), (9.0, 2.0)]]), xy
 
 
-def test_vertex_times_and_the_arrival_are_those_of_every_step(monkeypatch):
+def test_vertex_times_and_the_arrival_are_those_of_every_step(monkeypatch, fed_monitor):
     world, plans, xy = through_a_vertex()
-    exact, _ = feed(world, plans, xy, config=every_step())
-    adaptive, _ = feed(world, plans, xy)
+    exact, _ = fed_monitor(world, xy, plans=plans, config=every_step())
+    adaptive, _ = fed_monitor(world, xy, plans=plans)
     want = exact.arrivals.finish()
     assert want[0].vertex_times_s[1] == pytest.approx(4.0 + 5 * DT, abs=DT)
     assert want[0].arrival_time_s is not None
     assert adaptive.arrivals.finish() == want
     assert adaptive.reads < 0.5 * exact.reads  # the drive between the vertices and the rest on the goal
     left_unread(monkeypatch)  # negative control: the passage is timed at a control step instead
-    assert feed(world, plans, xy)[0].arrivals.finish()[0].vertex_times_s[1] != want[0].vertex_times_s[1]
+    assert fed_monitor(world, xy, plans=plans)[0].arrivals.finish()[0].vertex_times_s[1] != want[0].vertex_times_s[1]
 
 
-def test_a_parked_robot_that_moves_again_fails_the_bound_check():
+def test_a_parked_robot_that_moves_again_fails_the_bound_check(fed_monitor):
     """Parked on its goal and left unread, the robot is pushed 1 cm within one control period: the read at the
     next control step finds it farther than the parked bound allows (PARKED_SPEED x 1/30 s = 0.33 mm)."""
     world, plans, xy = through_a_vertex()
-    calm, _ = feed(world, plans, xy)
+    calm, _ = fed_monitor(world, xy, plans=plans)
     assert calm.exceeded == []
     pushed = xy.copy()
     pushed[-20:, 0, 0] += 0.01
-    monitor, _ = feed(world, plans, pushed)
+    monitor, _ = fed_monitor(world, pushed, plans=plans)
     (first, *_) = monitor.exceeded
     assert first.robot == "a" and first.moved_m == pytest.approx(0.01, abs=1e-6)
     assert first.bound_m == pytest.approx(PARKED_SPEED / 30)
