@@ -5,10 +5,14 @@ it thinks it is).
 
 * A path's vertices are grouped into places: consecutive vertices within ``MERGE_DISTANCE`` of the group's
   first are one place (a repeated vertex is a wait; a few millimetres apart cannot be told apart in physics).
-  The start, the goal and every place with more than one vertex (turns in place, waits) are stop places.
+  The start, the goal and every place where the plan rests (turns in place, waits: it moves slower than
+  ``REST_SPEED`` between two of the place's vertices) are stop places; the ramp points of a short move, a few
+  millimetres apart, are driven through.
 * A place is visited when the robot's centre comes within ``tolerance`` of it, or crosses the perpendicular
   through it while within one footprint ``radius``; the visit ends when the robot leaves that disc (once it
-  has rested in it, ``LEAVE_MARGIN`` beyond it) or reaches the next place.
+  has rested in it, ``LEAVE_MARGIN`` beyond it) or reaches the next place. A stop place the robot rested in
+  and went out of is resumed if it comes back into the disc before reaching the next place (pushed out by
+  station keeping before it got there: it has not left).
 * A place driven through is passed at the closest approach; at a stop place the robot arrives when it comes
   to rest there (speed below ``rest_speed``) and leaves when it last rested there, and the first and last
   copies' planned times are compared with those. Both are what the plan's times mean, so nothing is biased
@@ -69,6 +73,22 @@ def vertex_groups(path: Sequence[Sequence[float]], merge: float) -> list[list[in
     return groups
 
 
+def rests_in(path: Sequence[Sequence[float]], times: Sequence[float], members: Sequence[int],
+             rest_speed: float = REST_SPEED) -> bool:
+    """Whether the plan is at rest somewhere in a place: between two of its consecutive vertices it moves slower
+    than rest_speed [m/s] (a wait or a turn in place repeats a vertex), not merely through vertices a few
+    millimetres apart (the ramp points of a short move, 6 and 18 mm apart at 0.05 to 0.17 m/s, are driven
+    through).
+
+    >>> rests_in([(0, 0), (0.01, 0), (0.01, 0)], [0.0, 0.1, 2.0], [1, 2])
+    True
+    >>> rests_in([(0, 0), (0.006, 0), (0.024, 0)], [0.0, 0.11, 0.22], [0, 1, 2])
+    False
+    """
+    return any(math.dist(path[a], path[b]) < rest_speed * (times[b] - times[a])
+               for a, b in zip(members, members[1:]))
+
+
 def vertex_times(times: Sequence[float], groups: list[list[int]], arrive: Sequence[float | None],
                  depart: Sequence[float | None]) -> list[float | None]:
     """Actual time of each path vertex: a place's first copy at arrival, its last copy at departure, middle
@@ -110,7 +130,8 @@ class Places:
         last = len(groups) - 1
         return cls(times=tuple(float(t) for t in times), groups=groups,
                    xy=np.asarray([path[g[0]] for g in groups], dtype=float),
-                   stops=tuple(g == 0 or g == last or len(members) > 1 for g, members in enumerate(groups)))
+                   stops=tuple(g == 0 or g == last or rests_in(path, times, members)
+                               for g, members in enumerate(groups)))
 
     @property
     def goal(self) -> int:
@@ -158,6 +179,10 @@ class Arrivals:
         # Where the per-robot rules must run: beyond tolerance of _visit_xy, or within _next_reach of _next_xy.
         self._visit_xy = np.zeros((n, 2))
         self._next_xy = np.zeros((n, 2))
+        # The stop place last left by going out of its disc, after resting there, while its next place is not yet
+        # reached (NO_VISIT: none), and where: coming back into its disc resumes that visit.
+        self._left = np.full(n, NO_VISIT, dtype=int)
+        self._left_xy = np.zeros((n, 2))
         self._prev_xy = np.zeros((n, 2))
         self._visit_stop = np.zeros(n, dtype=bool)
         self._next_stop = np.zeros(n, dtype=bool)
@@ -190,9 +215,9 @@ class Arrivals:
         observe every robot up to its first event (sim.arrivals_kernel.scan, the array rules below robot by
         robot), run that event, then the rest of its block again."""
         first = scan(times, xy, speeds, robots, self._visiting, self._goal, self._visit_xy, self._next_xy,
-                     self._prev_xy, self._visit_stop, self._next_stop, self._next_reach, self._best_d,
-                     self._best_t, self._rest0, self._rest1, self.tolerance, self.radius, self.rest_speed,
-                     LEAVE_MARGIN, AWAY_MARGIN, NO_VISIT)
+                     self._prev_xy, self._visit_stop, self._next_stop, self._next_reach, self._left, self._left_xy,
+                     self._best_d, self._best_t, self._rest0, self._rest1, self.tolerance, self.radius,
+                     self.rest_speed, LEAVE_MARGIN, AWAY_MARGIN, NO_VISIT)
         k = len(times)
         for c in np.flatnonzero(first < k):
             i, j = int(robots[c]), int(first[c])
@@ -255,21 +280,32 @@ class Arrivals:
         """Robot i left its place's disc or came within reach of its next place: close, hand over or pass."""
         pl = self.places[i]
         here = math.inf
-        if self._visiting[i] != NO_VISIT:
-            px, py = pl.xy[self._visiting[i]]
+        visiting = int(self._visiting[i])
+        if visiting != NO_VISIT:
+            px, py = pl.xy[visiting]
             here = math.hypot(x - px, y - py)
-            if here > self.tolerance + (0.0 if np.isnan(self._rest0[i]) else LEAVE_MARGIN):
+            rested = not np.isnan(self._rest0[i])
+            if here > self.tolerance + (LEAVE_MARGIN if rested else 0.0):
                 self._close(i)
+                if pl.stops[visiting] and rested and visiting < pl.goal:
+                    self._left[i] = visiting  # may yet come back in (pushed out of it before it got there)
                 here = math.inf
             else:
                 self._observe(np.array([i]), t, np.array([here]), np.array([speed]))
         g = int(self._next[i])
         if g > pl.goal:
             return
-        visiting = int(self._visiting[i])
-        at_stop = visiting != NO_VISIT and pl.stops[visiting]
         px, py = pl.xy[g]
         dist = math.hypot(x - px, y - py)
+        left = int(self._left[i])
+        if self._visiting[i] == NO_VISIT and left != NO_VISIT:
+            qx, qy = pl.xy[left]
+            back = math.hypot(x - qx, y - qy)
+            if back <= self.tolerance and (dist > self.tolerance or back <= dist):
+                self._resume(i, left, t, back, speed)
+                return
+        visiting = int(self._visiting[i])
+        at_stop = visiting != NO_VISIT and pl.stops[visiting]
         # Places closer than tolerance: hand over midway, or to a stop place where the robot comes to rest.
         resting_short = speed < self.rest_speed and pl.stops[g] and not at_stop  # stopped short of a stop place
         # A stop place is handed over only once the robot has rested there and moves away again (before that,
@@ -280,14 +316,23 @@ class Arrivals:
         handover = (dist < here and passing) or resting_short
         if dist <= self.tolerance and handover:
             self._close(i)
-            self._visiting[i], self._next[i] = g, g + 1
+            self._visiting[i], self._next[i], self._left[i] = g, g + 1, NO_VISIT
             self._observe(np.array([i]), t, np.array([dist]), np.array([speed]))
         else:
             qx, qy = pl.xy[g - 1]
             if passing and dist <= self.radius and (x - px) * (px - qx) + (y - py) * (py - qy) >= 0.0:
                 self._close(i)  # passed it off to the side: the crossing is the closest approach
                 self.arrive[i][g] = self.depart[i][g] = t
-                self._next[i] = g + 1
+                self._next[i], self._left[i] = g + 1, NO_VISIT
+
+    def _resume(self, i: int, g: int, t: float, dist: float, speed: float) -> None:
+        """Robot i came back into the disc of stop place g, which it had rested in and gone out of before reaching
+        the next place: the visit goes on from the times at rest already measured there (held short of a wait
+        place, a robot that overshoots its hold point into the place's disc, stops and is pushed back out by
+        station keeping has not left the place: it drives in when released, and leaves it then)."""
+        self._visiting[i], self._left[i] = g, NO_VISIT
+        self._rest0[i], self._rest1[i] = self.arrive[i][g], self.depart[i][g]
+        self._observe(np.array([i]), t, np.array([dist]), np.array([speed]))
 
     def _close(self, i: int) -> None:
         """End robot i's current visit and record its times."""
@@ -313,6 +358,8 @@ class Arrivals:
         self._arrived[i] = self.arrive[i][-1] is not None
         if visiting != NO_VISIT:
             self._visit_xy[i] = pl.xy[visiting]
+        if self._left[i] != NO_VISIT:
+            self._left_xy[i] = pl.xy[self._left[i]]
         self._visit_stop[i] = visiting != NO_VISIT and pl.stops[visiting]
         self._next_stop[i] = g <= pl.goal and pl.stops[g]
         if g <= pl.goal:

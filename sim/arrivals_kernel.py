@@ -6,8 +6,9 @@ written here as one loop per robot over the block, compiled (the numpy version i
 array calls per block, ~25 us per physics step at 20 robots):
 
 - **scan** finds each robot's first *event* of the block (leaving the visited place's disc, a handover to the
-  next place, or crossing it; the per-robot rules of sim.arrivals then run in Python there) and, up to it,
-  observes the visit: the first strict closest approach and the first and last step at rest.
+  next place, crossing it, or coming back into the stop place just left; the per-robot rules of sim.arrivals
+  then run in Python there) and, up to it, observes the visit: the first strict closest approach and the first
+  and last step at rest.
 - **goal_watch**: since when each robot rests within tolerance of its goal, after the block.
 
 Every quantity is formed by the same float operations as sim.arrivals' array rules it mirrors (numpy's hypot
@@ -24,8 +25,8 @@ from numba import njit
 
 @njit(cache=True)
 def scan(times, xy, speeds, robots, visiting, goal, visit_xy, next_xy, prev_xy, visit_stop, next_stop,
-         next_reach, best_d, best_t, rest0, rest1, tolerance, radius, rest_speed, leave_margin, away_margin,
-         no_visit):
+         next_reach, left, left_xy, best_d, best_t, rest0, rest1, tolerance, radius, rest_speed, leave_margin,
+         away_margin, no_visit):
     """For each robot robots[c]: the index of its first event in the block (len(times): none), observing the
     visit up to it (best_d, best_t, rest0, rest1 updated in place). xy (k, n, 2) [m] and speeds (k, n) [m/s]
     hold all robots; the state arrays are indexed by robot."""
@@ -37,6 +38,8 @@ def scan(times, xy, speeds, robots, visiting, goal, visit_xy, next_xy, prev_xy, 
         vx, vy = visit_xy[i, 0], visit_xy[i, 1]
         nx, ny = next_xy[i, 0], next_xy[i, 1]
         px, py = prev_xy[i, 0], prev_xy[i, 1]
+        lx, ly = left_xy[i, 0], left_xy[i, 1]
+        comeback = (not vis) and left[i] != no_visit  # coming back into the stop place just left resumes it
         had_rest = not math.isnan(rest0[i])
         at_stop = vis and visit_stop[i]
         at_goal = visiting[i] == goal[i]
@@ -66,7 +69,8 @@ def scan(times, xy, speeds, robots, visiting, goal, visit_xy, next_xy, prev_xy, 
             handover = dn <= tolerance and ((dn < here and passing) or short)
             past = (x - nx) * (nx - px) + (y - ny) * (ny - py) >= 0.0
             crossing = dn <= radius and past and passing
-            if (vis and dv > leave) or (dn <= reach and (handover or crossing)):
+            back = comeback and np.hypot(x - lx, y - ly) <= tolerance
+            if (vis and dv > leave) or (dn <= reach and (handover or crossing)) or back:
                 first[c] = j
                 break
             if observing:

@@ -82,14 +82,57 @@ def test_a_robot_held_at_rest_on_the_edge_of_a_wait_place_does_not_leave_it_by_a
     times = arrival.vertex_times_s
     assert times[1] == pytest.approx(0.902 + DT, abs=2 * DT)  # came to rest inside the disc
     assert times[2] == pytest.approx(3.0, abs=2 * DT)  # and left it at 3 s (before: at 1.5 s, 1.5 s early)
-    # Negative control: 2.1 cm beyond the disc (farther than the margin) is leaving.
+    # Negative control: pushed 2.1 cm beyond the disc (farther than the margin), then driving off to the next
+    # place (1, 1) without coming back into the disc, is leaving when it last rested there.
     samples = [(0.0, 0.0, 0.0)] + straight_motion(0.0, 0.902, 0.0, 0.902) + rest(0.902, 1.5, 0.902)
     samples += straight_motion(1.5, 1.6, 0.902, 0.879) + rest(1.6, 2.0, 0.879)
-    samples += straight_motion(2.0, 2.1, 0.879, 1.0) + rest(2.1, 3.0, 1.0)
-    samples += straight_motion(3.0, 4.0, 1.0, 2.0) + rest(4.0, 5.0, 2.0)
-    left = track([(0, 0), (1, 0), (1, 0), (2, 0)], [0.0, 1.0, 3.0, 4.0], samples)
+    samples += [(2.0 + k * DT, 0.879 + 0.121 * k / 240, k / 240) for k in range(1, 241)] + rest(3.0, 4.0, 1.0, 1.0)
+    left = track([(0, 0), (1, 0), (1, 0), (1, 1)], [0.0, 1.0, 3.0, 4.0], samples)
     assert left.vertex_times_s[2] == pytest.approx(1.5, abs=2 * DT)
 
+
+def test_a_robot_pushed_back_out_of_a_wait_place_before_getting_there_has_not_left_it():
+    """Held 12.5 cm short of a wait place A = (1, 0), the robot overshoots its hold point 2.7 cm into A's 0.1 m
+    disc, stops there for an instant (the reversal) and is pushed back to 12.4 cm out, beyond the disc and its
+    margin, by station keeping; released at 2 s, it drives into A, waits, and leaves at its planned 3 s. It has
+    not left A at 1 s: the visit resumes when it comes back in (the generated 100-robot fleet's r28 and r60
+    were judged 1.66 s and 1.49 s early that way)."""
+    path, times = [(0, 0), (1, 0), (1, 0), (2, 0)], [0.0, 1.0, 3.0, 4.0]
+    samples = [(0.0, 0.0, 0.0)] + straight_motion(0.0, 0.9, 0.0, 0.902) + rest(0.9, 0.91, 0.902)
+    samples += straight_motion(0.91, 1.0, 0.902, 0.876) + rest(1.0, 2.0, 0.876)
+    samples += straight_motion(2.0, 2.2, 0.876, 1.0) + rest(2.2, 3.0, 1.0)
+    samples += straight_motion(3.0, 4.0, 1.0, 2.0) + rest(4.0, 5.0, 2.0)
+    arrival = track(path, times, samples)
+    assert arrival.vertex_times_s[1] == pytest.approx(0.9 + DT, abs=2 * DT)  # at rest in A's disc
+    assert arrival.vertex_times_s[2] == pytest.approx(3.0, abs=2 * DT)  # and left A at 3 s (before: at 0.91 s)
+    assert arrival.reached_goal and arrival.max_deviation_s < 0.15
+    # Negative control: had it not come back into A's disc (driving off to (1, 1) from where it was pushed to),
+    # it left A at 0.91 s, when it last rested there.
+    samples = [(0.0, 0.0, 0.0)] + straight_motion(0.0, 0.9, 0.0, 0.902) + rest(0.9, 0.91, 0.902)
+    samples += straight_motion(0.91, 1.0, 0.902, 0.876) + rest(1.0, 2.0, 0.876)
+    samples += [(2.0 + k * DT, 0.876 + 0.124 * k / 240, k / 240) for k in range(1, 241)] + rest(3.0, 4.0, 1.0, 1.0)
+    left = track([(0, 0), (1, 0), (1, 0), (1, 1)], times, samples)
+    assert left.vertex_times_s[2] == pytest.approx(0.91, abs=2 * DT)
+
+
+def test_the_ramp_points_of_a_short_move_are_driven_through_not_stopped_at():
+    """A 4.9 cm move from the start as the plan times it: ramp points 6, 18, 18 and 6 mm apart, then a wait at
+    its end until 2.14 s and on, turning back, 12.5 cm to (0.0156, -0.121). The robot stops 1.3 cm short of
+    the wait (the controller's precision), waits and leaves on time. The ramp points are driven through, not
+    stop places 2.4 cm apart: taken for a stay, the ramp point it stopped nearer held the visit until the
+    robot drove off, the wait was never reached and every place after it was lost (the generated 100-robot
+    fleet's r30 was judged 14.6 s off its plan that way)."""
+    path = [(0.0, 0.0), (0.0061, 0.0), (0.0243, 0.0), (0.0425, 0.0), (0.0486, 0.0), (0.0486, 0.0), (0.0156, -0.121),
+            (0.0156, -1.0)]
+    times = [0.0, 0.11, 0.221, 0.331, 0.441, 2.14, 2.64, 4.0]
+    samples = [(0.0, 0.0, 0.0)] + straight_motion(0.0, 0.4, 0.0, 0.0356) + rest(0.4, 2.14, 0.0356)
+    samples += [(2.14 + k * DT, 0.0356 - 0.02 * k / 120, -0.121 * k / 120) for k in range(1, 121)]
+    samples += [(2.64 + k * DT, 0.0156, -0.121 - 0.879 * k / 326) for k in range(1, 327)]
+    samples += rest(4.0, 5.0, 0.0156, -1.0)
+    arrival = track(path, times, samples)
+    assert all(t is not None for t in arrival.vertex_times_s)
+    assert arrival.vertex_times_s[5] == pytest.approx(2.14, abs=2 * DT)  # left the wait on time
+    assert arrival.reached_goal and arrival.max_deviation_s < 0.2
 
 def test_never_reaching_the_goal_is_reported():
     arrival = track([(0, 0), (5, 0)], [0.0, 5.0], [(0.0, 0.0, 0.0)] + straight_motion(0.0, 2.0, 0.0, 2.0))

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from planner.plan import RobotPlan
-from sim.arrivals import LEAVE_MARGIN, NO_VISIT, Arrivals
+from sim.arrivals import AWAY_MARGIN, LEAVE_MARGIN, NO_VISIT, Arrivals
 
 DT = 1.0 / 240.0
 
@@ -41,12 +41,17 @@ class ArrayArrivals(Arrivals):
         leave = tol + np.where(rested_before, LEAVE_MARGIN, 0.0)
         here = np.where(visiting & (dv <= leave), dv, np.inf)
         at_stop = visiting & self._visit_stop[robots]
-        passing = ~at_stop | (rest_seen & (sp >= self.rest_speed))
+        seen = np.where(visiting, dv, np.inf)  # the closest approach before each step, this visit
+        closest = np.minimum(self._best_d[robots], np.vstack([np.full((1, len(robots)), np.inf),
+                                                              np.minimum.accumulate(seen, axis=0)[:-1]]))
+        passing = ~at_stop | (rest_seen & (sp >= self.rest_speed) & (here > closest + AWAY_MARGIN))
         short = (sp < self.rest_speed) & self._next_stop[robots] & ~at_stop
         handover = (dn <= tol) & (((dn < here) & passing) | short)
         past = (x - nx) * (nx - self._prev_xy[robots, 0]) + (y - ny) * (ny - self._prev_xy[robots, 1]) >= 0.0
         crossing = (dn <= self.radius) & past & passing
-        event = (visiting & (dv > leave)) | ((dn <= self._next_reach[robots]) & (handover | crossing))
+        lx, ly = self._left_xy[robots, 0], self._left_xy[robots, 1]
+        back = ~visiting & (self._left[robots] != NO_VISIT) & (np.hypot(x - lx, y - ly) <= tol)
+        event = (visiting & (dv > leave)) | ((dn <= self._next_reach[robots]) & (handover | crossing)) | back
         k = len(times)
         first = np.where(event.any(axis=0), np.argmax(event, axis=0), k)
         rows = np.arange(k)[:, None]
@@ -139,6 +144,40 @@ def test_the_compiled_scan_times_every_vertex_as_the_array_rules_do(seed, block)
     assert compiled.arrive == reference.arrive and compiled.depart == reference.depart
     reached = sum(t is not None for a in want for t in a.vertex_times_s)
     assert reached > len(want) * 3  # the runs do reach places (a test of nothing would pass too)
+
+
+def pushed_back_and_ramped():
+    """Two robots whose runs take the tracker's rarer turns: r0 is held 12.5 cm short of a wait place, overshoots
+    into its disc, stops for an instant, is pushed back out beyond the margin and later drives in (the visit
+    resumes); r1 makes a 4.9 cm move through ramp points, stops 1.3 cm short of its end, waits and turns back."""
+    def run(*legs):  # legs of (duration [s], to x, to y) from the first point, at 240 Hz
+        xy = [np.array(legs[0], dtype=float)]
+        for duration, x, y in legs[1:]:
+            n = int(round(duration / DT))
+            xy += list(np.linspace(xy[-1], (x, y), n + 1)[1:])
+        return np.array(xy)
+    plans = [RobotPlan("r0", ((0, 0), (1, 0), (1, 0), (2, 0)), (0.0, 1.0, 3.0, 4.0), 0.0),
+             RobotPlan("r1", ((0.0, 0.0), (0.0061, 0.0), (0.0243, 0.0), (0.0425, 0.0), (0.0486, 0.0), (0.0486, 0.0),
+                              (0.0156, -0.121), (0.0156, -1.0)), (0.0, 0.11, 0.221, 0.331, 0.441, 2.14, 2.64, 4.0),
+                       0.0)]
+    runs = [run((0, 0), (0.9, 0.902, 0), (0.01, 0.902, 0), (0.09, 0.876, 0), (1.0, 0.876, 0), (0.2, 1.0, 0),
+                (0.8, 1.0, 0), (1.0, 2.0, 0), (1.0, 2.0, 0)),
+            run((0, 0), (0.4, 0.0356, 0), (1.74, 0.0356, 0), (0.5, 0.0156, -0.121), (1.36, 0.0156, -1.0),
+                (1.0, 0.0156, -1.0))]
+    steps = max(len(x) for x in runs)
+    return plans, np.stack([np.concatenate([x, np.repeat(x[-1:], steps - len(x), axis=0)]) for x in runs], axis=1)
+
+
+@pytest.mark.parametrize("block", [1, 7, 16])
+def test_the_compiled_scan_resumes_a_visit_and_passes_ramp_points_as_the_array_rules_do(block):
+    plans, xy = pushed_back_and_ramped()
+    compiled, got = track(Arrivals, plans, xy, block)
+    reference, want = track(ArrayArrivals, plans, xy, block)
+    assert got == want
+    assert compiled.arrive == reference.arrive and compiled.depart == reference.depart
+    assert got[0].vertex_times_s[2] == pytest.approx(3.0, abs=2 * DT)  # the pushed-back visit was resumed
+    assert got[1].vertex_times_s[5] == pytest.approx(2.14, abs=2 * DT)  # the ramped move's wait was reached
+    assert all(a.reached_goal for a in got)
 
 
 def test_the_reference_itself_tells_runs_apart():
