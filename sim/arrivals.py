@@ -15,7 +15,8 @@ it thinks it is).
   station keeping before it got there: it has not left).
 * A place driven through is passed at the closest approach; at a stop place the robot arrives when it comes
   to rest there (speed below ``rest_speed``) and leaves when it last rested there, and the first and last
-  copies' planned times are compared with those. Both are what the plan's times mean, so nothing is biased
+  copies' planned times are compared with those; it hands the visit on only after resting within
+  ``NEAR_REST`` of the place. Both are what the plan's times mean, so nothing is biased
   by the disc.
 * A robot at rest within ``tolerance`` of its goal at the end has arrived, whatever the place sequence made
   of the vertices before it (a leg shorter than the tolerance, a vertex never come near): its arrival is when
@@ -51,6 +52,12 @@ LEAVE_MARGIN = 0.02
 #: robot rests there and then drives on into the place, through the disc of a next place closer than 2 x the
 #: tolerance, which must not take the visit).
 AWAY_MARGIN = 0.01
+#: A stop place is handed over only once the robot has rested within this distance [m] of it (5 x the
+#: controller's 1 cm stop precision): held short of a wait place, a robot that overshoots its hold point into
+#: the place's disc stops there for an instant as it reverses, and station keeping pushes it back toward a next
+#: place lying back along a sharp turn, which must not take the visit; a robot that stops at the place itself
+#: comes within a centimetre of it.
+NEAR_REST = 0.05
 #: ``visiting`` of a robot between two places.
 NO_VISIT = -1
 
@@ -176,6 +183,7 @@ class Arrivals:
         self._best_t = np.zeros(n)
         self._rest0 = np.full(n, np.nan)
         self._rest1 = np.full(n, np.nan)
+        self._near = np.zeros(n, dtype=bool)  # has rested within NEAR_REST of the place, this visit
         # Where the per-robot rules must run: beyond tolerance of _visit_xy, or within _next_reach of _next_xy.
         self._visit_xy = np.zeros((n, 2))
         self._next_xy = np.zeros((n, 2))
@@ -216,8 +224,8 @@ class Arrivals:
         robot), run that event, then the rest of its block again."""
         first = scan(times, xy, speeds, robots, self._visiting, self._goal, self._visit_xy, self._next_xy,
                      self._prev_xy, self._visit_stop, self._next_stop, self._next_reach, self._left, self._left_xy,
-                     self._best_d, self._best_t, self._rest0, self._rest1, self.tolerance, self.radius,
-                     self.rest_speed, LEAVE_MARGIN, AWAY_MARGIN, NO_VISIT)
+                     self._best_d, self._best_t, self._rest0, self._rest1, self._near, self.tolerance,
+                     self.radius, self.rest_speed, LEAVE_MARGIN, AWAY_MARGIN, NEAR_REST, NO_VISIT)
         k = len(times)
         for c in np.flatnonzero(first < k):
             i, j = int(robots[c]), int(first[c])
@@ -275,6 +283,7 @@ class Arrivals:
         resting = rows[speed < self.rest_speed]
         self._rest0[resting[np.isnan(self._rest0[resting])]] = t
         self._rest1[resting] = t
+        self._near[rows[(speed < self.rest_speed) & (dist <= NEAR_REST)]] = True
 
     def _event(self, i: int, t: float, x: float, y: float, speed: float) -> None:
         """Robot i left its place's disc or came within reach of its next place: close, hand over or pass."""
@@ -308,10 +317,10 @@ class Arrivals:
         at_stop = visiting != NO_VISIT and pl.stops[visiting]
         # Places closer than tolerance: hand over midway, or to a stop place where the robot comes to rest.
         resting_short = speed < self.rest_speed and pl.stops[g] and not at_stop  # stopped short of a stop place
-        # A stop place is handed over only once the robot has rested there and moves away again (before that,
+        # A stop place is handed over only once the robot has rested at it and moves away again (before that,
         # a next place lying back along a sharp turn, or one whose disc the way in crosses, must not steal the
         # visit).
-        passing = not at_stop or (not np.isnan(self._rest0[i]) and speed >= self.rest_speed
+        passing = not at_stop or (bool(self._near[i]) and speed >= self.rest_speed
                                   and here > self._best_d[i] + AWAY_MARGIN)
         handover = (dist < here and passing) or resting_short
         if dist <= self.tolerance and handover:
@@ -329,7 +338,8 @@ class Arrivals:
         """Robot i came back into the disc of stop place g, which it had rested in and gone out of before reaching
         the next place: the visit goes on from the times at rest already measured there (held short of a wait
         place, a robot that overshoots its hold point into the place's disc, stops and is pushed back out by
-        station keeping has not left the place: it drives in when released, and leaves it then)."""
+        station keeping has not left the place: it drives in when released, and leaves it then). It has yet to
+        rest at the place itself (NEAR_REST) before the visit is handed on."""
         self._visiting[i], self._left[i] = g, NO_VISIT
         self._rest0[i], self._rest1[i] = self.arrive[i][g], self.depart[i][g]
         self._observe(np.array([i]), t, np.array([dist]), np.array([speed]))
@@ -350,6 +360,7 @@ class Arrivals:
         self._visiting[i] = NO_VISIT
         self._best_d[i], self._best_t[i] = math.inf, 0.0
         self._rest0[i] = self._rest1[i] = math.nan
+        self._near[i] = False
 
     def _refresh(self, i: int) -> None:
         """Where robot i's rules must next run (after they ran)."""

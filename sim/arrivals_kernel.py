@@ -25,11 +25,11 @@ from numba import njit
 
 @njit(cache=True)
 def scan(times, xy, speeds, robots, visiting, goal, visit_xy, next_xy, prev_xy, visit_stop, next_stop,
-         next_reach, left, left_xy, best_d, best_t, rest0, rest1, tolerance, radius, rest_speed, leave_margin,
-         away_margin, no_visit):
+         next_reach, left, left_xy, best_d, best_t, rest0, rest1, near, tolerance, radius, rest_speed,
+         leave_margin, away_margin, near_rest, no_visit):
     """For each robot robots[c]: the index of its first event in the block (len(times): none), observing the
-    visit up to it (best_d, best_t, rest0, rest1 updated in place). xy (k, n, 2) [m] and speeds (k, n) [m/s]
-    hold all robots; the state arrays are indexed by robot."""
+    visit up to it (best_d, best_t, rest0, rest1 and near, rested within near_rest, updated in place). xy
+    (k, n, 2) [m] and speeds (k, n) [m/s] hold all robots; the state arrays are indexed by robot."""
     k = len(times)
     first = np.full(len(robots), k, dtype=np.int64)
     for c in range(len(robots)):
@@ -53,6 +53,7 @@ def scan(times, xy, speeds, robots, visiting, goal, visit_xy, next_xy, prev_xy, 
         mj = -1
         r0 = -1
         r1 = -1
+        near_seen = near[i]  # rested within near_rest of the visited place, before this step
         for j in range(k):
             x, y = xy[j, i, 0], xy[j, i, 1]
             sp = speeds[j, i]
@@ -61,10 +62,9 @@ def scan(times, xy, speeds, robots, visiting, goal, visit_xy, next_xy, prev_xy, 
             rested_before = at_rest or had_rest
             if vis and sp < rest_speed:
                 at_rest = True
-            rest_seen = at_rest or had_rest
             leave = tolerance + (leave_margin if rested_before else 0.0)
             here = dv if (vis and dv <= leave) else math.inf
-            passing = (not at_stop) or (rest_seen and sp >= rest_speed and here > min(best_d[i], m) + away_margin)
+            passing = (not at_stop) or (near_seen and sp >= rest_speed and here > min(best_d[i], m) + away_margin)
             short = sp < rest_speed and stop_next and not at_stop
             handover = dn <= tolerance and ((dn < here and passing) or short)
             past = (x - nx) * (nx - px) + (y - ny) * (ny - py) >= 0.0
@@ -80,6 +80,8 @@ def scan(times, xy, speeds, robots, visiting, goal, visit_xy, next_xy, prev_xy, 
                     if r0 < 0:
                         r0 = j
                     r1 = j
+                    if dv <= near_rest:
+                        near_seen = True
                     if settle:
                         observing = False  # came to rest at its goal: observed up to this step
         if mj >= 0 and m < best_d[i]:
@@ -88,6 +90,8 @@ def scan(times, xy, speeds, robots, visiting, goal, visit_xy, next_xy, prev_xy, 
             if math.isnan(rest0[i]):
                 rest0[i] = times[r0]
             rest1[i] = times[r1]
+        if near_seen:
+            near[i] = True
     return first
 
 

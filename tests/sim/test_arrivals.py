@@ -115,6 +115,34 @@ def test_a_robot_pushed_back_out_of_a_wait_place_before_getting_there_has_not_le
     assert left.vertex_times_s[2] == pytest.approx(0.91, abs=2 * DT)
 
 
+def test_a_robot_pushed_back_toward_a_next_place_along_a_sharp_turn_has_not_left_a_wait_place():
+    """Held at H = (0.875, 0), 12.5 cm short of a wait place A = (1, 0) whose next place N = (0.894, 0.066) lies
+    back along a sharp turn, 6.9 cm from H: the robot overshoots 2.5 cm into A's disc, stops for an instant as
+    it reverses and is pushed back to 11.9 cm out (inside the leave margin), moving toward N, whose disc it
+    is in; released at 2 s, it drives into A, waits and leaves for N at its planned 3 s. It left A at 3 s: a
+    stop place is handed on only after the robot rested at it (the generated 100-robot fleet's r81, seed 1,
+    was judged 2.3 s early when the push-back took the visit to N)."""
+    path = [(0, 0), (0.875, 0), (1, 0), (1, 0), (0.894, 0.066), (0.0, 1.0)]
+    times = [0.0, 0.875, 1.0, 3.0, 3.3, 4.6]
+    samples = [(0.0, 0.0, 0.0)] + straight_motion(0.0, 0.9, 0.0, 0.9006) + rest(0.9, 0.905, 0.9006)
+    samples += straight_motion(0.905, 1.2, 0.9006, 0.8806) + rest(1.2, 2.0, 0.8806)
+    samples += straight_motion(2.0, 2.2, 0.8806, 1.0) + rest(2.2, 3.0, 1.0)
+    samples += [(3.0 + k * DT, 1.0 - 0.106 * k / 72, 0.066 * k / 72) for k in range(1, 73)]
+    samples += [(3.3 + k * DT, 0.894 * (1 - k / 312), 0.066 + 0.934 * k / 312) for k in range(1, 313)]
+    samples += rest(4.6, 5.5, 0.0, 1.0)
+    arrival = track(path, times, samples)
+    assert arrival.vertex_times_s[3] == pytest.approx(3.0, abs=2 * DT)  # left A at 3 s (before: at 0.9 s)
+    assert arrival.vertex_times_s[4] == pytest.approx(3.3, abs=0.05)  # and N passed on the way
+    assert arrival.reached_goal and arrival.max_deviation_s < 0.15
+    # Negative control: resting at A itself and leaving for N at 1.5 s, early, is read as leaving at 1.5 s.
+    samples = [(0.0, 0.0, 0.0)] + straight_motion(0.0, 1.0, 0.0, 1.0) + rest(1.0, 1.5, 1.0)
+    samples += [(1.5 + k * DT, 1.0 - 0.106 * k / 72, 0.066 * k / 72) for k in range(1, 73)]
+    samples += [(1.8 + k * DT, 0.894 * (1 - k / 312), 0.066 + 0.934 * k / 312) for k in range(1, 313)]
+    samples += rest(3.1, 4.0, 0.0, 1.0)
+    early = track(path, times, samples)
+    assert early.vertex_times_s[3] == pytest.approx(1.5, abs=2 * DT)
+
+
 def test_the_ramp_points_of_a_short_move_are_driven_through_not_stopped_at():
     """A 4.9 cm move from the start as the plan times it: ramp points 6, 18, 18 and 6 mm apart, then a wait at
     its end until 2.14 s and on, turning back, 12.5 cm to (0.0156, -0.121). The robot stops 1.3 cm short of

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from planner.plan import RobotPlan
-from sim.arrivals import AWAY_MARGIN, LEAVE_MARGIN, NO_VISIT, Arrivals
+from sim.arrivals import AWAY_MARGIN, LEAVE_MARGIN, NEAR_REST, NO_VISIT, Arrivals
 
 DT = 1.0 / 240.0
 
@@ -35,7 +35,6 @@ class ArrayArrivals(Arrivals):
         sp = speeds[:, robots]
         tol = self.tolerance
         at_rest = np.logical_or.accumulate(visiting & (sp < self.rest_speed), axis=0)
-        rest_seen = at_rest | ~np.isnan(self._rest0[robots])
         rested_before = np.vstack([np.zeros((1, len(robots)), dtype=bool), at_rest[:-1]]) | ~np.isnan(
             self._rest0[robots])
         leave = tol + np.where(rested_before, LEAVE_MARGIN, 0.0)
@@ -44,7 +43,10 @@ class ArrayArrivals(Arrivals):
         seen = np.where(visiting, dv, np.inf)  # the closest approach before each step, this visit
         closest = np.minimum(self._best_d[robots], np.vstack([np.full((1, len(robots)), np.inf),
                                                               np.minimum.accumulate(seen, axis=0)[:-1]]))
-        passing = ~at_stop | (rest_seen & (sp >= self.rest_speed) & (here > closest + AWAY_MARGIN))
+        near = visiting & (sp < self.rest_speed) & (dv <= NEAR_REST)  # rested at the place, before each step
+        near_before = np.vstack([np.zeros((1, len(robots)), dtype=bool), np.logical_or.accumulate(near, axis=0)[:-1]])
+        near_before |= self._near[robots]
+        passing = ~at_stop | (near_before & (sp >= self.rest_speed) & (here > closest + AWAY_MARGIN))
         short = (sp < self.rest_speed) & self._next_stop[robots] & ~at_stop
         handover = (dn <= tol) & (((dn < here) & passing) | short)
         past = (x - nx) * (nx - self._prev_xy[robots, 0]) + (y - ny) * (ny - self._prev_xy[robots, 1]) >= 0.0
@@ -82,6 +84,7 @@ class ArrayArrivals(Arrivals):
         r = robots[rested]
         self._rest0[r] = np.where(np.isnan(self._rest0[r]), first[rested], self._rest0[r])
         self._rest1[r] = last[rested]
+        self._near[robots[(rest & (dist <= NEAR_REST)).any(axis=0)]] = True
 
 
 def fleet(rng, n):
@@ -147,9 +150,11 @@ def test_the_compiled_scan_times_every_vertex_as_the_array_rules_do(seed, block)
 
 
 def pushed_back_and_ramped():
-    """Two robots whose runs take the tracker's rarer turns: r0 is held 12.5 cm short of a wait place, overshoots
-    into its disc, stops for an instant, is pushed back out beyond the margin and later drives in (the visit
-    resumes); r1 makes a 4.9 cm move through ramp points, stops 1.3 cm short of its end, waits and turns back."""
+    """Three robots whose runs take the tracker's rarer turns: r0 is held 12.5 cm short of a wait place,
+    overshoots into its disc, stops for an instant, is pushed back out beyond the margin and later drives in
+    (the visit resumes); r1 makes a 4.9 cm move through ramp points, stops 1.3 cm short of its end, waits and
+    turns back; r2 is pushed back likewise but inside the margin, toward a next place back along a sharp turn
+    (not handed on before it rests at the place)."""
     def run(*legs):  # legs of (duration [s], to x, to y) from the first point, at 240 Hz
         xy = [np.array(legs[0], dtype=float)]
         for duration, x, y in legs[1:]:
@@ -159,11 +164,15 @@ def pushed_back_and_ramped():
     plans = [RobotPlan("r0", ((0, 0), (1, 0), (1, 0), (2, 0)), (0.0, 1.0, 3.0, 4.0), 0.0),
              RobotPlan("r1", ((0.0, 0.0), (0.0061, 0.0), (0.0243, 0.0), (0.0425, 0.0), (0.0486, 0.0), (0.0486, 0.0),
                               (0.0156, -0.121), (0.0156, -1.0)), (0.0, 0.11, 0.221, 0.331, 0.441, 2.14, 2.64, 4.0),
-                       0.0)]
+                       0.0),
+             RobotPlan("r2", ((0, 0), (0.875, 0), (1, 0), (1, 0), (0.894, 0.066), (0.0, 1.0)),
+                       (0.0, 0.875, 1.0, 3.0, 3.3, 4.6), 0.0)]
     runs = [run((0, 0), (0.9, 0.902, 0), (0.01, 0.902, 0), (0.09, 0.876, 0), (1.0, 0.876, 0), (0.2, 1.0, 0),
                 (0.8, 1.0, 0), (1.0, 2.0, 0), (1.0, 2.0, 0)),
             run((0, 0), (0.4, 0.0356, 0), (1.74, 0.0356, 0), (0.5, 0.0156, -0.121), (1.36, 0.0156, -1.0),
-                (1.0, 0.0156, -1.0))]
+                (1.0, 0.0156, -1.0)),
+            run((0, 0), (0.9, 0.9006, 0), (0.005, 0.9006, 0), (0.295, 0.8806, 0), (0.8, 0.8806, 0), (0.2, 1.0, 0),
+                (0.8, 1.0, 0), (0.3, 0.894, 0.066), (1.3, 0.0, 1.0), (1.0, 0.0, 1.0))]
     steps = max(len(x) for x in runs)
     return plans, np.stack([np.concatenate([x, np.repeat(x[-1:], steps - len(x), axis=0)]) for x in runs], axis=1)
 
@@ -177,6 +186,7 @@ def test_the_compiled_scan_resumes_a_visit_and_passes_ramp_points_as_the_array_r
     assert compiled.arrive == reference.arrive and compiled.depart == reference.depart
     assert got[0].vertex_times_s[2] == pytest.approx(3.0, abs=2 * DT)  # the pushed-back visit was resumed
     assert got[1].vertex_times_s[5] == pytest.approx(2.14, abs=2 * DT)  # the ramped move's wait was reached
+    assert got[2].vertex_times_s[3] == pytest.approx(3.0, abs=2 * DT)  # not handed on while pushed back
     assert all(a.reached_goal for a in got)
 
 
