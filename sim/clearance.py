@@ -74,6 +74,9 @@ class Obstacles:
         box_area = float(((self.boxes[:, 2] - self.boxes[:, 0]) * (self.boxes[:, 3] - self.boxes[:, 1])).sum())
         self.by_parts = float(shapely.area(self.parts).sum()) >= BOX_FILL * box_area
         """Whether gaps are measured part by part (else against the whole union)."""
+        self.box_parts = np.asarray(shapely.equals(self.parts, shapely.box(*self.boxes.T)), dtype=bool).reshape(-1)
+        """Which parts are their own bounding box (the same point set: an axis-aligned rectangle), whose distance
+        from a point is the distance to the box."""
 
     def gaps(self, xy: np.ndarray, radius: float) -> np.ndarray:
         """Gap [m] from each footprint at xy (..., 2) [m] to the obstacles: obstacle_gaps(xy, union, radius)."""

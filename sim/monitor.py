@@ -14,8 +14,11 @@ The monitor measures independently of the controller (it never asks the controll
   between two robots the centre distance minus two radii (``sim.clearance``). The minimum is exact over
   every physics step: the exact obstacle distance (shapely) is computed for the steps where a lower bound
   (the last exact gap minus how far the robot has moved from there; where that is not enough, the distance to
-  the nearest bounding box of the obstacles' parts, less BOX_SLACK) could set a new minimum, and the
-  nearest-robot gap likewise (the last gap minus the robot's move and the fleet's largest move since).
+  the nearest bounding box of the obstacles' parts, less BOX_SLACK) could set a new minimum, and of those only
+  at the steps that could hold the robot's smallest gap of the block (a part that is its own bounding box is
+  exactly as far as that box, which bounds the gaps from above: sim.monitor_kernel.min_screen) and at the
+  block's last step; the nearest-robot gap likewise (the last gap minus the robot's move and the fleet's
+  largest move since).
 * Contacts are read from PyBullet on every step where some gap could be within ``contact_check_margin``;
   on the other steps no contact is geometrically possible (the bodies are farther apart than any tilt can
   close). The gate is a lower bound on every gap after every step: the gaps at the last evaluated step
@@ -60,6 +63,7 @@ from sim.monitor_kernel import (
     block_speeds,
     box_screen,
     could_touch,
+    min_screen,
     nearest_robot_gaps,
     next_reads,
     obstacle_bounds,
@@ -162,6 +166,10 @@ class Monitor:
         """Whether a step the obstacle bound cannot rule out is first tried against the obstacles' bounding boxes
         (sim.monitor_kernel.box_screen) before shapely measures it (off: shapely measures every such step; the same
         minima either way, tests compare both)."""
+        self.min_screen = True
+        """Whether, of the steps of a block where a robot's exact obstacle gap is still needed, only those that could
+        hold its smallest gap of the block are measured (sim.monitor_kernel.min_screen: bounds from the parts that
+        are their own bounding boxes; off: every such step; the same minima either way, tests compare both)."""
         # The block buffered since the last evaluation: times [s], positions [m], contacts read after each step.
         self._t = np.zeros(block_steps)
         self._xyz = np.zeros((block_steps, n, 3))
@@ -313,6 +321,9 @@ class Monitor:
                                       self._exempt_obstacle is None)
         if self._exempt_obstacle is not None and self.box_screen:
             box_screen(xy, bound, need, self.obstacles.boxes, self.radius, self.min_obstacle_gap,
+                       self._exempt_obstacle, BOX_SLACK)
+        if self._exempt_obstacle is not None and self.min_screen:
+            min_screen(xy, bound, need, self.obstacles.boxes, self.obstacles.box_parts, self.radius,
                        self._exempt_obstacle, BOX_SLACK)
         bound[need] = self.obstacles.gaps(xy[need], self.radius)
         self._exact_xy, self._exact_gap = xy[-1].copy(), bound[-1].copy()

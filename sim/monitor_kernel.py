@@ -238,6 +238,54 @@ def box_screen(xy, bound, need, boxes, radius, min_gap, exempt, slack):
 
 
 @njit(cache=True)
+def min_screen(xy, bound, need, boxes, box_parts, radius, exempt, slack):
+    """Where the exact obstacle gap is still asked for at two or more steps of the block xy (k, n, 2) [m] for a
+    robot not exempt (after obstacle_bounds and box_screen): only the steps that could hold the robot's smallest
+    gap of the block keep it. A step's gap is at least its distance to the nearest of all the parts' bounding boxes
+    (m, 4) [m] minus radius and slack [m]; and where a part is its own bounding box (box_parts (m,)), the distance
+    to that box is the distance to the part, so a step's gap is at most its distance to the nearest such box minus
+    radius plus slack (slack covers GEOS's rounding either way). A step other than the block's last whose lower
+    bound exceeds the smallest upper bound of the robot's asked-for steps lies above the block's minimum: need
+    (k, n) is cleared there and bound (k, n) raised to that lower bound, in place (above the minimum of the block,
+    so the minima come out the same; the last step stays: it is the next block's reference). Returns how many
+    steps were cleared."""
+    k, n, m = xy.shape[0], xy.shape[1], boxes.shape[0]
+    lower = np.empty(k)
+    cleared = 0
+    for i in range(n):
+        if exempt[i]:
+            continue
+        asked = 0
+        for j in range(k):
+            if need[j, i]:
+                asked += 1
+        if asked < 2:
+            continue
+        upper = math.inf
+        for j in range(k):
+            if not need[j, i]:
+                continue
+            x, y = xy[j, i, 0], xy[j, i, 1]
+            lo = math.inf
+            up = math.inf
+            for b in range(m):
+                dx = max(boxes[b, 0] - x, 0.0, x - boxes[b, 2])
+                dy = max(boxes[b, 1] - y, 0.0, y - boxes[b, 3])
+                d = np.hypot(dx, dy)
+                lo = min(lo, d)
+                if box_parts[b]:
+                    up = min(up, d)
+            lower[j] = lo - radius - slack
+            upper = min(upper, up - radius + slack)
+        for j in range(k - 1):
+            if need[j, i] and lower[j] > upper:
+                need[j, i] = False
+                bound[j, i] = max(bound[j, i], lower[j])
+                cleared += 1
+    return cleared
+
+
+@njit(cache=True)
 def block_gaps(xy, bounds, radius, obstacle, min_gap):
     """(k, n) gaps [m] to the walls of bounds (xmin, ymin, xmax, ymax) [m] and to obstacle (k, n) [m] (exact or
     a bound that cannot set a minimum; None: no obstacles), the smaller of both; min_gap (n,) lowered in place."""

@@ -62,6 +62,28 @@ def test_gaps_part_by_part_equal_the_unions_to_the_bit(by_parts):
     assert (nearest_box_only - RADIUS > obstacle_gaps(xy, union, RADIUS)).any()
 
 
+def test_a_part_that_is_its_own_box_is_as_far_as_its_box():
+    """box_parts marks the parts that are their own bounding box (the box, and two touching boxes merged into a
+    larger rectangle), not the L or a rotated square; from such a part every point is as far as from its box (the
+    upper bound sim.monitor_kernel.min_screen takes), within 1e-12 m. Negative control: from the L, points in its
+    notch are farther than from its box by up to half a metre."""
+    rng = np.random.default_rng(4)
+    diamond = shapely.Polygon([(1.0, 4.0), (1.5, 3.5), (2.0, 4.0), (1.5, 4.5)])
+    shapes = [shapely.Polygon(q) for q in OBSTACLES] + [box(4.5, 1.0, 5.0, 2.0), box(5.0, 1.0, 5.5, 2.0), diamond]
+    field = Obstacles(shapely.union_all(shapes))
+    kinds = {(tuple(b), bool(e)) for b, e in zip(field.boxes.tolist(), field.box_parts)}
+    assert kinds == {((2.0, 1.0, 4.0, 2.0), True), ((4.5, 1.0, 5.5, 2.0), True), ((6.0, 3.0, 8.0, 5.0), False),
+                     ((1.0, 3.5, 2.0, 4.5), False)}
+    xy = rng.uniform([0, 0], [10, 6], (4000, 2))
+    to_box = box_distances(xy, field.boxes)[0]
+    to_part = shapely.distance(shapely.points(xy)[:, None], field.parts[None, :])
+    assert np.abs(to_part - to_box)[:, field.box_parts].max() < 1e-12
+    notch = rng.uniform([6.0, 4.0], [7.0, 5.0], (200, 2))
+    the_l = int(np.flatnonzero(field.boxes[:, 0] == 6.0)[0])
+    assert (shapely.distance(shapely.points(notch), field.parts[the_l]) - box_distances(notch, field.boxes)[0][:, the_l]
+            ).max() > 0.4
+
+
 def test_robot_gaps_of_some_entries_equal_the_whole_table_to_the_bit():
     rng = np.random.default_rng(5)
     xy = random_block(rng, k=9, n=6)

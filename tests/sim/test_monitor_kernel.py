@@ -17,6 +17,7 @@ from sim.monitor_kernel import (
     block_speeds,
     box_screen,
     could_touch,
+    min_screen,
     nearest_robot_gaps,
     obstacle_bounds,
     step_lengths,
@@ -268,4 +269,72 @@ def test_a_box_screen_without_its_slack_misses_the_clearance_minimum(monkeypatch
     expected = np.minimum(obstacle_gaps(xy, union, RADIUS), wall_gaps(xy, BOUNDS, RADIUS)).min(axis=0)
     assert fed_monitor(world, xy, every_step=True)[0].min_obstacle_gap.tolist() == expected.tolist()
     monkeypatch.setattr(monitor_module, "BOX_SLACK", -0.005)
+    assert fed_monitor(world, xy, every_step=True)[0].min_obstacle_gap[0] > expected[0]
+
+
+def test_the_min_screen_keeps_only_the_steps_that_could_hold_the_blocks_minimum():
+    """Robot 0 passes the box [0, 1] x [0, 1] at 2.0, 1.5 and 1.8 m (the last step) from it, its gap asked for at
+    all three: only the 1.5 m step can hold the block's minimum (the 2.0 m step's lower bound 1.75 m - slack lies
+    above the 1.25 m + slack the 1.5 m step has at most); the last step stays. Robot 1 is asked at one step only,
+    robot 2 is exempt: both keep theirs. The same box as a part that is not its own box proves no upper bound."""
+    boxes = np.array([[0.0, 0.0, 1.0, 1.0]])
+    xy = np.array([[[3.0, 0.5], [1.5, 0.5], [1.2, 0.5]], [[2.5, 0.5], [1.5, 0.5], [1.2, 0.5]],
+                   [[2.8, 0.5], [1.5, 0.5], [1.2, 0.5]]])
+    need = np.array([[True, False, True], [True, False, True], [True, True, True]])
+    bound = np.zeros((3, 3))
+    exempt = np.array([False, False, True])
+    assert min_screen(xy, bound, need, boxes, np.array([True]), 0.25, exempt, 1e-9) == 1
+    assert need.tolist() == [[False, False, True], [True, False, True], [True, True, True]]
+    assert bound.tolist() == [[1.75 - 1e-9, 0.0, 0.0], [0.0] * 3, [0.0] * 3]
+    need = np.ones((3, 3), dtype=bool)
+    assert min_screen(xy, np.zeros((3, 3)), need, boxes, np.array([False]), 0.25, exempt, 1e-9) == 0 and need.all()
+
+
+def min_screened(monkeypatch, slack=None):
+    """Count the steps the min screen clears (with its slack replaced by slack, if given)."""
+    cleared = [0]
+    real = min_screen
+
+    def counting(*args):
+        cleared[0] += real(*args) if slack is None else real(*args[:-1], slack)
+        return cleared[0]
+
+    monkeypatch.setattr(monitor_module, "min_screen", counting)
+    return cleared
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_the_min_screen_gives_the_same_monitor(monkeypatch, seed, fed_monitor):
+    """Robots walking to within millimetres of the box and the L and back, and wandering: with the min screen and
+    without, the same minima, distances, contact reads and arrivals, to the bit, as shapely point by point; and
+    the screen did clear steps."""
+    rng = np.random.default_rng(seed)
+    world = fleet_world(3)
+    approach = there_and_back(rng, [[3.0, 0.5], [5.0, 3.0], [6.5, 5.6]], [[3.0, 0.695], [5.0, 3.0], [6.5, 4.31]])
+    wander = np.array([[3.0, 0.6], [5.5, 3.5], [7.5, 5.4]]) + np.cumsum(rng.uniform(-0.003, 0.003, (200, 3, 2)), axis=0)
+    xy = np.concatenate([approach, wander])
+    cleared = min_screened(monkeypatch)
+    on, read_on = fed_monitor(world, xy, every_step=True)
+    by_screen = cleared[0]
+    off, read_off = fed_monitor(world, xy, every_step=True, min_screen=False)
+    assert by_screen > 50 and cleared[0] == by_screen  # it cleared steps, and none with it off
+    assert on.min_obstacle_gap.tolist() == off.min_obstacle_gap.tolist()
+    assert on.min_robot_gap.tolist() == off.min_robot_gap.tolist() and on.distance.tolist() == off.distance.tolist()
+    assert read_on == read_off and on.arrivals.finish() == off.arrivals.finish()
+    union = shapely.union_all([shapely.Polygon(q) for q in OBSTACLES])
+    expected = np.minimum(obstacle_gaps(xy, union, RADIUS), wall_gaps(xy, BOUNDS, RADIUS)).min(axis=0)
+    assert on.min_obstacle_gap.tolist() == expected.tolist()
+
+
+def test_a_min_screen_without_its_slack_misses_the_clearance_minimum(monkeypatch, fed_monitor):
+    """Negative control: the min screen's bounds trusted 5 mm beyond what they prove (the upper bound taken 5 mm
+    low, the lower bound 5 mm high) clear the step of the closest approach (in the middle of a block), and the
+    minimum is missed."""
+    rng = np.random.default_rng(2)
+    xy = there_and_back(rng, [[3.0, 0.5], [5.0, 3.0]], [[3.0, 0.68], [5.0, 3.0]])
+    world = fleet_world(2)
+    union = shapely.union_all([shapely.Polygon(q) for q in OBSTACLES])
+    expected = np.minimum(obstacle_gaps(xy, union, RADIUS), wall_gaps(xy, BOUNDS, RADIUS)).min(axis=0)
+    assert fed_monitor(world, xy, every_step=True)[0].min_obstacle_gap.tolist() == expected.tolist()
+    min_screened(monkeypatch, slack=-0.005)
     assert fed_monitor(world, xy, every_step=True)[0].min_obstacle_gap[0] > expected[0]
