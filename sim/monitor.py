@@ -62,13 +62,12 @@ from sim.monitor_kernel import (
     block_gaps,
     block_speeds,
     box_screen,
-    could_touch,
     min_screen,
     nearest_robot_gaps,
     next_reads,
     obstacle_bounds,
     step_lengths,
-    take,
+    take_and_gate,
 )
 
 #: Physics steps the monitor buffers and evaluates together (the contact gate still runs after every step).
@@ -173,7 +172,7 @@ class Monitor:
         # The block buffered since the last evaluation: times [s], positions [m], contacts read after each step.
         self._t = np.zeros(block_steps)
         self._xyz = np.zeros((block_steps, n, 3))
-        self._flat = self._xyz.reshape(block_steps, 3 * n)  # the same buffer, one row per step
+        self._xyz_rows = list(self._xyz)  # its rows (n, 3), and those of _read_ts below: views made once
         self._rows = 0
         self._read: dict[int, list[tuple]] = {}
         # The last evaluated step: positions [m] and gaps [m] there (to obstacles and walls, to the nearest robot).
@@ -199,6 +198,9 @@ class Monitor:
         self._everyone = np.arange(n)
         self._read_t = np.zeros(n)
         self._read_ts = np.zeros((block_steps, n))  # each buffered step's read times [s]
+        self._read_ts_rows = list(self._read_ts)
+        self._hz, self._steps_per_control = config.physics_hz, config.steps_per_control
+        self._margin = config.contact_check_margin
         self._last_read_ts = np.zeros(n)
         self._floor_speed = float(world.robot.max_speed if max_speed is None else max_speed)
         self._bound = np.full(n, config.observation_speed_factor * self._floor_speed)
@@ -225,20 +227,19 @@ class Monitor:
         j = self._rows
         self._t[j] = t
         now = self._now
-        cfg = self.config
-        deciding = read is None and self.adaptive and round(t * cfg.physics_hz) % cfg.steps_per_control == 0
+        deciding = read is None and self.adaptive and round(t * self._hz) % self._steps_per_control == 0
         read = self._everyone if read is None else read
+        margin = self._margin
+        gated = margin >= 0 and self._last is not None
         # one flat fromiter: ~2x faster than from the tuples
-        take(np.fromiter(chain.from_iterable(positions), float, 3 * len(read)), read, now, self._previous,
-             self._previous_t, self._read_t, t, self._xyz[j], self._read_ts[j])
-        self.reads += len(read)
-        self._rows = j + 1
-        margin = self.config.contact_check_margin
-        if margin < 0 or self._last is None or could_touch(now, self._last, self._last_gap, self._last_robot_gap,
-                                                           *self._floor, margin, SQRT2_UP, GATE_SLACK, self.pre_test,
-                                                           self._bound, self._read_t, t):
+        if take_and_gate(np.fromiter(chain.from_iterable(positions), float, 3 * len(read)), read, now,
+                         self._previous, self._previous_t, self._read_t, t, self._xyz_rows[j], self._read_ts_rows[j],
+                         gated, self._last if gated else self._exact_xy, self._last_gap, self._last_robot_gap,
+                         *self._floor, margin, SQRT2_UP, GATE_SLACK, self.pre_test, self._bound):
             self.contact_reads += 1
             self._read[j] = self._contact_points()
+        self.reads += len(read)
+        self._rows = j + 1
         if self._rows == len(self._t) or self._last is None:  # the first step alone: the gate's reference
             self.flush()
         if deciding:
@@ -333,15 +334,20 @@ class Monitor:
         """Step by step through the block: end the exemptions the gaps end, then count the contacts read."""
         margin = max(self.config.contact_check_margin, 0.0)
         last_read = max(self._read, default=-1)
+        # Whether some robot is still exempt from obstacle contacts: exemptions only ever end, so once none is
+        # left none comes back (asked of the array only while some are).
+        exempt = self._exempt_obstacle is None or bool(self._exempt_obstacle.any())
         for j in range(len(gap)):
             if self._exempt_obstacle is None:  # the first step: the contacts the world starts with
                 self._exempt_obstacle = gap[j] <= margin
+                exempt = bool(self._exempt_obstacle.any())
                 if distances is not None:
                     close = np.argwhere(np.triu(distances[j] - 2 * self.radius <= margin, 1))
                     self._exempt_pairs = {(int(a), int(b)) for a, b in close}
             else:
-                if self._exempt_obstacle.any():
+                if exempt:
                     self._exempt_obstacle &= gap[j] <= margin
+                    exempt = bool(self._exempt_obstacle.any())
                 if self._exempt_pairs:
                     d = distances[j]
                     self._exempt_pairs = {(a, b) for a, b in self._exempt_pairs if d[a, b] - 2 * self.radius <= margin}
@@ -349,7 +355,7 @@ class Monitor:
                 self._contacts(float(self._t[j]), self._read[j])
             elif self.touching:
                 self.touching = set()
-            if j >= last_read and not self.touching and not self._exempt_pairs and not self._exempt_obstacle.any():
+            if j >= last_read and not self.touching and not self._exempt_pairs and not exempt:
                 return  # nothing left in this block can change
 
     def _contacts(self, t: float, contacts: list[tuple]) -> None:

@@ -52,6 +52,19 @@ def could_touch(xyz, last, last_gap, last_robot_gap, floor_gap, floor_robot_gap,
 
 
 @njit(cache=True)
+def take_and_gate(values, read, now, previous, previous_t, read_t, t, xyz_row, read_ts_row, gated, last, last_gap,
+                  last_robot_gap, floor_gap, floor_robot_gap, margin, sqrt2_up, slack, pre_test, speed_bound):
+    """One physics step's intake, in one compiled call (the monitor's per-step cost is mostly calls): take the
+    positions (take), then the contact gate (could_touch) unless gated is False, when the contacts must be read
+    whatever the gaps. Returns whether they must be read."""
+    take(values, read, now, previous, previous_t, read_t, t, xyz_row, read_ts_row)
+    if not gated:
+        return True
+    return could_touch(now, last, last_gap, last_robot_gap, floor_gap, floor_robot_gap, margin, sqrt2_up, slack,
+                       pre_test, speed_bound, read_t, t)
+
+
+@njit(cache=True)
 def unwatched(xy, bounds, radius, exact_xy, exact_gap, obstacles, min_gap, min_robot_gap, speed_bound, horizon,
               margin, places, offsets, reach, exempt, parked, slack):
     """Which robots need no read for the next horizon [s] (sim.monitor's adaptive observation), from every

@@ -21,6 +21,7 @@ from sim.monitor_kernel import (
     nearest_robot_gaps,
     obstacle_bounds,
     step_lengths,
+    take_and_gate,
 )
 
 BOUNDS = (0.0, 0.0, 10.0, 6.0)
@@ -182,8 +183,8 @@ def test_a_weakened_contact_gate_skips_steps_where_bodies_are_within_the_margin(
     within = set(np.flatnonzero(gaps <= PhysicsConfig().contact_check_margin).tolist())
     assert len(within) > 10
     assert within <= set(fed_monitor(world, xy, every_step=True)[1])
-    real = could_touch
-    monkeypatch.setattr(monitor_module, "could_touch", lambda *a: real(*a[:6], a[6] - 0.01, *a[7:]))
+    real = take_and_gate  # its margin is argument 15
+    monkeypatch.setattr(monitor_module, "take_and_gate", lambda *a: real(*a[:15], a[15] - 0.01, *a[16:]))
     assert not within <= set(fed_monitor(world, xy, every_step=True)[1])
 
 
@@ -338,3 +339,32 @@ def test_a_min_screen_without_its_slack_misses_the_clearance_minimum(monkeypatch
     assert fed_monitor(world, xy, every_step=True)[0].min_obstacle_gap.tolist() == expected.tolist()
     min_screened(monkeypatch, slack=-0.005)
     assert fed_monitor(world, xy, every_step=True)[0].min_obstacle_gap[0] > expected[0]
+
+
+def test_take_and_gate_is_take_then_the_gate():
+    """The per-step intake stores the positions as take does and answers as could_touch does on them; ungated
+    it answers True (the contacts must be read) and still stores them."""
+    rng = np.random.default_rng(11)
+    n = 6
+    xyz, last = block(rng, 2, n)
+    union = shapely.union_all([shapely.Polygon(q) for q in OBSTACLES])
+    last_gap = np.minimum(obstacle_gaps(last, union, RADIUS), wall_gaps(last, BOUNDS, RADIUS))
+    last_robot_gap = robot_gaps(centre_distances(last), RADIUS)
+    floor = (float(last_gap.min()), float(last_robot_gap.min()))
+    read = np.array([0, 2, 5])
+    bound = np.full(n, 0.75)
+    answers = set()
+    for margin in (0.0, 0.02, 0.2, 1.0):
+        for gated in (True, False):
+            state = [np.array(xyz[0]), np.zeros((n, 2)), np.zeros(n), np.full(n, 4.99), np.zeros((n, 3)), np.zeros(n)]
+            values = xyz[1][read].reshape(-1)
+            got = take_and_gate(values, read, *state[:4], 5.0, *state[4:], gated, last, last_gap, last_robot_gap,
+                                *floor, margin, SQRT2_UP, GATE_SLACK, True, bound)
+            now = np.array(xyz[0])
+            now[read] = xyz[1][read]
+            assert state[0].tolist() == now.tolist() and state[4].tolist() == now.tolist()
+            want = could_touch(now, last, last_gap, last_robot_gap, *floor, margin, SQRT2_UP, GATE_SLACK, True, bound,
+                               state[3], 5.0)
+            assert got == (want if gated else True)
+            answers.add(want)
+    assert answers == {True, False}  # both answers were compared
