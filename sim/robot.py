@@ -34,6 +34,9 @@ WHEEL_WIDTH = 0.03
 
 LEFT, RIGHT = 0, 1
 """Joint indices of the two driven wheels."""
+WHEELS = (LEFT, RIGHT)
+#: The target positions a wheel command passes to reach its velocities positionally (unused under velocity control).
+UNUSED_POSITIONS = (0.0, 0.0)
 
 
 def robot_rgba(index: int) -> tuple[float, float, float, float]:
@@ -54,6 +57,9 @@ class Robot:
     body: int
     client: int
     max_wheel_torque: float
+
+    def __post_init__(self) -> None:
+        self._forces = (self.max_wheel_torque, self.max_wheel_torque)
 
     @classmethod
     def spawn(cls, robot_id: str, model, pose: Pose, *, client: int, index: int = 0,
@@ -105,10 +111,13 @@ class Robot:
         return robot
 
     def drive(self, left: float, right: float) -> None:
-        """Velocity targets [rad/s] for the left and right wheels, each limited to max_wheel_torque [N m]."""
-        p.setJointMotorControlArray(
-            self.body, [LEFT, RIGHT], p.VELOCITY_CONTROL, targetVelocities=[left, right],
-            forces=[self.max_wheel_torque, self.max_wheel_torque], physicsClientId=self.client)
+        """Velocity targets [rad/s] for the left and right wheels, each limited to max_wheel_torque [N m].
+
+        The arguments go positionally (keywords cost about a quarter of the call, which runs for every robot at
+        every control step), so target positions come before the velocities: under VELOCITY_CONTROL PyBullet
+        reads only the velocities and forces of the command (and its default velocity gain)."""
+        p.setJointMotorControlArray(self.body, WHEELS, p.VELOCITY_CONTROL, UNUSED_POSITIONS, (left, right),
+                                    self._forces, physicsClientId=self.client)
 
     def set_wheel_friction(self, friction: float) -> None:
         """Change the driven wheels' friction coefficient on the ground (a slip fault, and its end)."""
