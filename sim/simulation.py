@@ -261,6 +261,7 @@ def simulate(world, plan: FleetPlan, *, config: SimConfig | None = None, seed: i
                                     planned=fleet.reference(t), counts=monitor.counts, events=monitor.events)
 
         perf_counter, step_simulation = time.perf_counter, p.stepSimulation
+        observing = renderer is not None or record  # a video frame or the record may fall due on a step
         states = read_states()
         watch: np.ndarray | None = None  # the robots read between control steps (None: all)
         watched: list[int] | None = None  # their bodies
@@ -300,9 +301,10 @@ def simulate(world, plan: FleetPlan, *, config: SimConfig | None = None, seed: i
                     drive(lw, rw)
                 all_done = fleet.all_done
             # -- observation (sim.recorder): the video frame and the 10 Hz record ------------------------
-            frame_due = renderer is not None and t >= next_frame - dt / 2
-            record_due = record and recorder.due(t, dt)
-            if frame_due or record_due:
+            if observing:
+                frame_due = renderer is not None and t >= next_frame - dt / 2
+                record_due = record and recorder.due(t, dt)
+            if observing and (frame_due or record_due):
                 if watch is not None:  # some poses were left unread: the frame and the record show all
                     states = read_states()
                 seen = observe(t, states)
