@@ -17,9 +17,11 @@ from sim.monitor_kernel import (
     block_speeds,
     box_screen,
     could_touch,
+    min_screen,
     nearest_robot_gaps,
     obstacle_bounds,
     step_lengths,
+    take_and_gate,
 )
 
 BOUNDS = (0.0, 0.0, 10.0, 6.0)
@@ -181,8 +183,8 @@ def test_a_weakened_contact_gate_skips_steps_where_bodies_are_within_the_margin(
     within = set(np.flatnonzero(gaps <= PhysicsConfig().contact_check_margin).tolist())
     assert len(within) > 10
     assert within <= set(fed_monitor(world, xy, every_step=True)[1])
-    real = could_touch
-    monkeypatch.setattr(monitor_module, "could_touch", lambda *a: real(*a[:6], a[6] - 0.01, *a[7:]))
+    real = take_and_gate  # its margin is argument 15
+    monkeypatch.setattr(monitor_module, "take_and_gate", lambda *a: real(*a[:15], a[15] - 0.01, *a[16:]))
     assert not within <= set(fed_monitor(world, xy, every_step=True)[1])
 
 
@@ -269,3 +271,100 @@ def test_a_box_screen_without_its_slack_misses_the_clearance_minimum(monkeypatch
     assert fed_monitor(world, xy, every_step=True)[0].min_obstacle_gap.tolist() == expected.tolist()
     monkeypatch.setattr(monitor_module, "BOX_SLACK", -0.005)
     assert fed_monitor(world, xy, every_step=True)[0].min_obstacle_gap[0] > expected[0]
+
+
+def test_the_min_screen_keeps_only_the_steps_that_could_hold_the_blocks_minimum():
+    """Robot 0 passes the box [0, 1] x [0, 1] at 2.0, 1.5 and 1.8 m (the last step) from it, its gap asked for at
+    all three: only the 1.5 m step can hold the block's minimum (the 2.0 m step's lower bound 1.75 m - slack lies
+    above the 1.25 m + slack the 1.5 m step has at most); the last step stays. Robot 1 is asked at one step only,
+    robot 2 is exempt: both keep theirs. The same box as a part that is not its own box proves no upper bound."""
+    boxes = np.array([[0.0, 0.0, 1.0, 1.0]])
+    xy = np.array([[[3.0, 0.5], [1.5, 0.5], [1.2, 0.5]], [[2.5, 0.5], [1.5, 0.5], [1.2, 0.5]],
+                   [[2.8, 0.5], [1.5, 0.5], [1.2, 0.5]]])
+    need = np.array([[True, False, True], [True, False, True], [True, True, True]])
+    bound = np.zeros((3, 3))
+    exempt = np.array([False, False, True])
+    assert min_screen(xy, bound, need, boxes, np.array([True]), 0.25, exempt, 1e-9) == 1
+    assert need.tolist() == [[False, False, True], [True, False, True], [True, True, True]]
+    assert bound.tolist() == [[1.75 - 1e-9, 0.0, 0.0], [0.0] * 3, [0.0] * 3]
+    need = np.ones((3, 3), dtype=bool)
+    assert min_screen(xy, np.zeros((3, 3)), need, boxes, np.array([False]), 0.25, exempt, 1e-9) == 0 and need.all()
+
+
+def min_screened(monkeypatch, slack=None):
+    """Count the steps the min screen clears (with its slack replaced by slack, if given)."""
+    cleared = [0]
+    real = min_screen
+
+    def counting(*args):
+        cleared[0] += real(*args) if slack is None else real(*args[:-1], slack)
+        return cleared[0]
+
+    monkeypatch.setattr(monitor_module, "min_screen", counting)
+    return cleared
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_the_min_screen_gives_the_same_monitor(monkeypatch, seed, fed_monitor):
+    """Robots walking to within millimetres of the box and the L and back, and wandering: with the min screen and
+    without, the same minima, distances, contact reads and arrivals, to the bit, as shapely point by point; and
+    the screen did clear steps."""
+    rng = np.random.default_rng(seed)
+    world = fleet_world(3)
+    approach = there_and_back(rng, [[3.0, 0.5], [5.0, 3.0], [6.5, 5.6]], [[3.0, 0.695], [5.0, 3.0], [6.5, 4.31]])
+    wander = np.array([[3.0, 0.6], [5.5, 3.5], [7.5, 5.4]]) + np.cumsum(rng.uniform(-0.003, 0.003, (200, 3, 2)), axis=0)
+    xy = np.concatenate([approach, wander])
+    cleared = min_screened(monkeypatch)
+    on, read_on = fed_monitor(world, xy, every_step=True)
+    by_screen = cleared[0]
+    off, read_off = fed_monitor(world, xy, every_step=True, min_screen=False)
+    assert by_screen > 50 and cleared[0] == by_screen  # it cleared steps, and none with it off
+    assert on.min_obstacle_gap.tolist() == off.min_obstacle_gap.tolist()
+    assert on.min_robot_gap.tolist() == off.min_robot_gap.tolist() and on.distance.tolist() == off.distance.tolist()
+    assert read_on == read_off and on.arrivals.finish() == off.arrivals.finish()
+    union = shapely.union_all([shapely.Polygon(q) for q in OBSTACLES])
+    expected = np.minimum(obstacle_gaps(xy, union, RADIUS), wall_gaps(xy, BOUNDS, RADIUS)).min(axis=0)
+    assert on.min_obstacle_gap.tolist() == expected.tolist()
+
+
+def test_a_min_screen_without_its_slack_misses_the_clearance_minimum(monkeypatch, fed_monitor):
+    """Negative control: the min screen's bounds trusted 5 mm beyond what they prove (the upper bound taken 5 mm
+    low, the lower bound 5 mm high) clear the step of the closest approach (in the middle of a block), and the
+    minimum is missed."""
+    rng = np.random.default_rng(2)
+    xy = there_and_back(rng, [[3.0, 0.5], [5.0, 3.0]], [[3.0, 0.68], [5.0, 3.0]])
+    world = fleet_world(2)
+    union = shapely.union_all([shapely.Polygon(q) for q in OBSTACLES])
+    expected = np.minimum(obstacle_gaps(xy, union, RADIUS), wall_gaps(xy, BOUNDS, RADIUS)).min(axis=0)
+    assert fed_monitor(world, xy, every_step=True)[0].min_obstacle_gap.tolist() == expected.tolist()
+    min_screened(monkeypatch, slack=-0.005)
+    assert fed_monitor(world, xy, every_step=True)[0].min_obstacle_gap[0] > expected[0]
+
+
+def test_take_and_gate_is_take_then_the_gate():
+    """The per-step intake stores the positions as take does and answers as could_touch does on them; ungated
+    it answers True (the contacts must be read) and still stores them."""
+    rng = np.random.default_rng(11)
+    n = 6
+    xyz, last = block(rng, 2, n)
+    union = shapely.union_all([shapely.Polygon(q) for q in OBSTACLES])
+    last_gap = np.minimum(obstacle_gaps(last, union, RADIUS), wall_gaps(last, BOUNDS, RADIUS))
+    last_robot_gap = robot_gaps(centre_distances(last), RADIUS)
+    floor = (float(last_gap.min()), float(last_robot_gap.min()))
+    read = np.array([0, 2, 5])
+    bound = np.full(n, 0.75)
+    answers = set()
+    for margin in (0.0, 0.02, 0.2, 1.0):
+        for gated in (True, False):
+            state = [np.array(xyz[0]), np.zeros((n, 2)), np.zeros(n), np.full(n, 4.99), np.zeros((n, 3)), np.zeros(n)]
+            values = xyz[1][read].reshape(-1)
+            got = take_and_gate(values, read, *state[:4], 5.0, *state[4:], gated, last, last_gap, last_robot_gap,
+                                *floor, margin, SQRT2_UP, GATE_SLACK, True, bound)
+            now = np.array(xyz[0])
+            now[read] = xyz[1][read]
+            assert state[0].tolist() == now.tolist() and state[4].tolist() == now.tolist()
+            want = could_touch(now, last, last_gap, last_robot_gap, *floor, margin, SQRT2_UP, GATE_SLACK, True, bound,
+                               state[3], 5.0)
+            assert got == (want if gated else True)
+            answers.add(want)
+    assert answers == {True, False}  # both answers were compared
