@@ -13,8 +13,9 @@ The search itself runs compiled (planner.fleet.sipp_kernel, on planner.fleet.win
 intervals and the unsafe *departure windows* of each move are solved there in closed form against the
 committed pieces near the node or edge (a grid over the traffic), only where the search needs them; the shared
 roadmap's departure windows are kept from one search to the next and brought up to date with the pieces
-committed since. This module prepares a search (the robot's own nodes and links, the traffic's arrays), and
-turns the kernel's chain of visits into a TimedRoute. ``max_arrival`` bounds a search (states whose arrival
+committed since, and so are those of the robots' own links, each kept under the two points it joins. This
+module prepares a search (the robot's own nodes and links, the traffic's arrays), and turns the kernel's chain
+of visits into a TimedRoute. ``max_arrival`` bounds a search (states whose arrival
 plus heuristic exceed it are pruned).
 """
 
@@ -69,7 +70,8 @@ class SafeIntervalPlanner:
         self.settings = settings
         self.allowed = traffic.allowed + SAFETY_SLACK
         self._links = _csr([sorted(a) for a in roadmap.adjacency])
-        self._store = kernel.window_store(len(self._links[1]))  # the shared edges' windows, across searches
+        self._store = kernel.window_store(len(self._links[1]))  # every edge's windows, across searches
+        self._own_keys: dict[tuple[float, float, float, float], int] = {}  # own links' store keys by their ends
         self._motion = np.asarray([model.max_speed, model.max_acceleration, model.max_angular_speed,
                                    model.max_angular_acceleration], dtype=float)
         self._pieces_seen = -1
@@ -170,8 +172,10 @@ class SafeIntervalPlanner:
         if not h[src] <= max_arrival + 1e-9:
             return None
         heading = math.nan if start_heading is None else float(start_heading)
+        keys = self._own_keys_of(rm.points, *links[2:])
+        self._store = kernel.with_edges(self._store, len(self._links[1]) + len(self._own_keys))
         code, nodes, arrivals, departures, self._store = kernel.search(
-            rm.points, *links, h, src, dst, heading, traffic, self.allowed,
+            rm.points, *links, keys, h, src, dst, heading, traffic, self.allowed,
             self._motion, self.settings.ramp_pieces, self.settings.turn_in_place, float(max_wait),
             float(max_arrival), int(max_expansions), float(weight), self._store)
         if code != kernel.FOUND:
@@ -194,6 +198,15 @@ class SafeIntervalPlanner:
         for u in own:
             rows[u] = sorted(rm.adjacency[u])
         return (s_ptr, s_nbr, *_csr(rows))
+
+    def _own_keys_of(self, points: np.ndarray, o_ptr: np.ndarray, o_nbr: np.ndarray) -> np.ndarray:
+        """The store key of each own link (o_nbr's order): the key of the link between the same two points in an
+        earlier search, or a new one (after the shared roadmap's edges)."""
+        src = np.repeat(np.arange(len(o_ptr) - 1), np.diff(o_ptr))
+        ends = np.concatenate([points[src], points[o_nbr]], axis=1).tolist()
+        first, keys = len(self._links[1]), self._own_keys
+        return np.fromiter((keys.setdefault(tuple(e), first + len(keys)) for e in ends), dtype=np.int64,
+                           count=len(ends))
 
     def _route(self, rm: Roadmap, nodes: list[int], arrivals: list[float], departures: list[float],
                start_heading: float | None) -> TimedRoute:

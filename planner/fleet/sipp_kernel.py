@@ -8,11 +8,13 @@ at a time, cheapest optimistic f first; a move's departure windows and its targe
 when it is popped) and an exact dominance test (a state is skipped where one in the same interval arrived
 early enough to turn to its heading by now). The heuristic is a Dijkstra on the same arrays (fastest_times).
 
-The shared roadmap's departure windows are kept from one search to the next (window_store): a search solves a
-shared edge only against the pieces committed since it was last solved, and reads its windows without those
-of hidden robots (Traffic.hide), which stay stored for when they are shown again. Node safe intervals and the
-robot's own edges are solved afresh in each search, once, where it needs them; each edge's windows are merged
-once per search (union_windows), so a move's earliest departure is a binary search. Compiled on first use and
+Every edge's departure windows are kept from one search to the next (window_store): the shared roadmap's
+and the robots' own links', each of those under a key its caller keeps for the two points it joins (a robot
+searched again has the same start, goal and path nodes, and detours round the same goals). A search solves
+an edge only against the pieces committed since it was last solved, and reads its windows without those of
+hidden robots (Traffic.hide), which stay stored for when they are shown again. Node safe intervals are solved
+afresh in each search, once, where it needs them; each edge's windows are merged once per search
+(union_windows), so a move's earliest departure is a binary search. Compiled on first use and
 cached on disk (``cache=True``), so later runs load it.
 """
 
@@ -41,14 +43,24 @@ def turn_time(a: float, b: float, rate: float, accel: float) -> float:
 
 
 def window_store(edges: int, capacity: int = 4096) -> tuple:
-    """An empty store of departure windows for edges directed edges (the shared roadmap's), kept from one
-    search to the next: per edge the last of its windows (-1: none) and how many pieces it has seen; per
-    window lo, hi [s], its piece and the edge's window before it; and how many windows are stored. A search
-    solves an edge only against the pieces committed since, and reads its windows without the hidden robots'
-    (Traffic.hide), which stay stored. search returns the store, grown when it filled up."""
+    """An empty store of departure windows for edges directed edges, kept from one search to the next: per
+    edge the last of its windows (-1: none) and how many pieces it has seen; per window lo, hi [s], its piece
+    and the edge's window before it; and how many windows are stored. A search solves an edge only against the
+    pieces committed since, and reads its windows without the hidden robots' (Traffic.hide), which stay
+    stored. search returns the store, grown when it filled up; with_edges makes room for more edges."""
     return (np.full(edges, -1, dtype=np.int64), np.zeros(edges, dtype=np.int64), np.empty(capacity),
             np.empty(capacity), np.empty(capacity, dtype=np.int64), np.empty(capacity, dtype=np.int64),
             np.zeros(1, dtype=np.int64))
+
+
+def with_edges(store: tuple, edges: int) -> tuple:
+    """store with room for at least edges edges (the new ones without windows), grown by half at least."""
+    head, seen, *rest = store
+    if edges <= len(head):
+        return store
+    more = max(edges - len(head), len(head) // 2)
+    return (np.concatenate([head, np.full(more, -1, dtype=np.int64)]),
+            np.concatenate([seen, np.zeros(more, dtype=np.int64)]), *rest)
 
 
 @njit(cache=True)
@@ -131,16 +143,18 @@ def _is_closed(g: int, prev: int, iv_closed: list, cl_prev: list, cl_next: list)
 
 @njit(cache=True)
 def search(points: np.ndarray, s_ptr: np.ndarray, s_nbr: np.ndarray, o_ptr: np.ndarray, o_nbr: np.ndarray,
-           h: np.ndarray, src: int, dst: int, start_heading: float, traffic, allowed: float, motion: np.ndarray,
-           pieces: int, turning: bool, max_wait: float, max_arrival: float, max_expansions: int,
+           o_key: np.ndarray, h: np.ndarray, src: int, dst: int, start_heading: float, traffic, allowed: float,
+           motion: np.ndarray, pieces: int, turning: bool, max_wait: float, max_arrival: float, max_expansions: int,
            weight: float, store: tuple) -> tuple[int, np.ndarray, np.ndarray, np.ndarray, tuple]:
     """The earliest arrival at dst (in its last, endless safe interval) from src at time 0 over the roadmap.
 
     points (n, 2); the drives out of node u are to s_nbr[s_ptr[u]:s_ptr[u + 1]] (the shared roadmap) and
-    o_nbr[o_ptr[u]:o_ptr[u + 1]] (this robot's own links); h [s]: the heuristic (inf where the goal cannot be
-    reached); start_heading [rad] or NaN; traffic: (p0, p1, v, t0, t1, moving, live, x0, y0, cell, nx, ny,
-    ptr, items), the pieces and their grid; motion: (max speed, max acceleration, max yaw rate, max yaw
-    acceleration); store: window_store(len(s_nbr)), the shared edges' windows, brought up to date here.
+    o_nbr[o_ptr[u]:o_ptr[u + 1]] (this robot's own links), whose windows are kept in the store at o_key (a
+    link between the same two points keeps its key from one search to the next); h [s]: the heuristic (inf
+    where the goal cannot be reached); start_heading [rad] or NaN; traffic: (p0, p1, v, t0, t1, moving, live,
+    x0, y0, cell, nx, ny, ptr, items), the pieces and their grid; motion: (max speed, max acceleration, max
+    yaw rate, max yaw acceleration); store: window_store(...) with room for len(s_nbr) shared edges and every
+    o_key, the edges' windows, brought up to date here.
     Returns (FOUND, nodes, arrivals, departures) of the route from src, else (NO_ROUTE or EXHAUSTED, empty
     arrays), and the store (grown where it filled up: pass that one on)."""
     top, accel, rate, yaw_accel = motion[0], motion[1], motion[2], motion[3]
@@ -223,35 +237,32 @@ def search(points: np.ndarray, s_ptr: np.ndarray, s_nbr: np.ndarray, o_ptr: np.n
             ready = arrival + (turn_time(heading, out_head[e], rate, yaw_accel) if turning else 0.0)
             if ready > end:
                 continue
-            if u_at[slot] < 0:  # this edge's windows, first needed in this search
-                marks += 1
-                shared = slot < n_static  # shared: solved against the pieces committed since, all, then stored;
-                # the robot's own: against the live pieces (one call site, arguments typed alike: one compilation)
+            if u_at[slot] < 0:  # this edge's windows, first needed in this search: solved against the pieces
+                marks += 1  # committed since (all of them, hidden or not) and stored; then its live ones read
+                key = slot if slot < n_static else o_key[slot - n_static]
                 lo, hi, who = edge_windows(traffic, points[node, 0], points[node, 1], points[nbr, 0], points[nbr, 1],
-                                           top, accel, pieces, allowed, stamp, marks, s_seen[slot] if shared else 0,
-                                           not shared)
-                if shared:
-                    size = s_size[0]
-                    s_lo, s_hi = _grown(s_lo, size + len(lo)), _grown(s_hi, size + len(lo))
-                    s_who, s_next = _grown(s_who, size + len(lo)), _grown(s_next, size + len(lo))
-                    for m in range(len(lo)):
-                        s_lo[size], s_hi[size], s_who[size], s_next[size] = lo[m], hi[m], who[m], s_head[slot]
-                        s_head[slot] = size
-                        size += 1
-                    s_size[0] = size
-                    s_seen[slot] = committed
-                    count = 0
-                    w = s_head[slot]
-                    while w >= 0:
-                        count += live[s_who[w]]
-                        w = s_next[w]
-                    lo, hi = np.empty(count), np.empty(count)
-                    w, m = s_head[slot], 0
-                    while w >= 0:
-                        if live[s_who[w]]:
-                            lo[m], hi[m] = s_lo[w], s_hi[w]
-                            m += 1
-                        w = s_next[w]
+                                           top, accel, pieces, allowed, stamp, marks, s_seen[key], False)
+                size = s_size[0]
+                s_lo, s_hi = _grown(s_lo, size + len(lo)), _grown(s_hi, size + len(lo))
+                s_who, s_next = _grown(s_who, size + len(lo)), _grown(s_next, size + len(lo))
+                for m in range(len(lo)):
+                    s_lo[size], s_hi[size], s_who[size], s_next[size] = lo[m], hi[m], who[m], s_head[key]
+                    s_head[key] = size
+                    size += 1
+                s_size[0] = size
+                s_seen[key] = committed
+                count = 0
+                w = s_head[key]
+                while w >= 0:
+                    count += live[s_who[w]]
+                    w = s_next[w]
+                lo, hi = np.empty(count), np.empty(count)
+                w, m = s_head[key], 0
+                while w >= 0:
+                    if live[s_who[w]]:
+                        lo[m], hi[m] = s_lo[w], s_hi[w]
+                        m += 1
+                    w = s_next[w]
                 lo, hi = union_windows(lo, hi)
                 u_at[slot], u_len[slot] = len(u_lo), len(lo)
                 for m in range(len(lo)):
