@@ -144,9 +144,10 @@ class SafeIntervalPlanner:
             grid = windows.build_grid(p0, p1, GRID_CELL)
             self._pieces = (p0, p1, np.ascontiguousarray(pieces.v, dtype=float).reshape(-1, 2),
                             np.ascontiguousarray(pieces.t0, dtype=float), np.ascontiguousarray(pieces.t1, dtype=float),
-                            pieces.state == PieceState.MOVING, *grid)
+                            pieces.state == PieceState.MOVING, *grid,
+                            np.ascontiguousarray(pieces.robot, dtype=np.int64))
             self._pieces_seen = len(pieces)
-        arrays, (x0, y0, *cells) = self._pieces[:6], self._pieces[6:]
+        arrays, (x0, y0, *cells) = self._pieces[:6], self._pieces[6:-1]
         return (*arrays, self.traffic.live(pieces.robot), x0, y0, GRID_CELL, *cells)
 
     def _heuristic(self, rm: Roadmap, dst: int, links: tuple[np.ndarray, ...] | None = None) -> np.ndarray:
@@ -175,7 +176,7 @@ class SafeIntervalPlanner:
         keys = self._own_keys_of(rm.points, *links[2:])
         self._store = kernel.with_edges(self._store, len(self._links[1]) + len(self._own_keys))
         code, nodes, arrivals, departures, self._store = kernel.search(
-            rm.points, *links, keys, h, src, dst, heading, traffic, self.allowed,
+            rm.points, *links, keys, h, src, dst, heading, traffic, self._pieces[-1], self.allowed,
             self._motion, self.settings.ramp_pieces, self.settings.turn_in_place, float(max_wait),
             float(max_arrival), int(max_expansions), float(weight), self._store)
         if code != kernel.FOUND:

@@ -91,6 +91,28 @@ def _earliest(u_lo: list, u_hi: list, first: int, count: int, t: float, latest: 
 
 
 @njit(cache=True)
+def per_trajectory(lo: np.ndarray, hi: np.ndarray, who: np.ndarray,
+                   owner: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The union of each trajectory's windows (lo, hi) [s] (who: the piece of each, owner: the trajectory of each
+    piece) as union_windows makes it, each merged window with one piece of its trajectory: fewer windows to store
+    and read, and the same union of those of any set of trajectories (hiding is by trajectory)."""
+    if len(lo) < 2:
+        return lo, hi, who
+    order = np.argsort(lo, kind="mergesort")
+    order = order[np.argsort(owner[who[order]], kind="mergesort")]  # by trajectory, then lo
+    out_lo, out_hi, out_who = np.empty(len(lo)), np.empty(len(lo)), np.empty(len(lo), dtype=np.int64)
+    m, last = -1, -1
+    for k in order:
+        o = owner[who[k]]
+        if m >= 0 and o == last and lo[k] < out_hi[m]:
+            out_hi[m] = max(out_hi[m], hi[k])
+        else:
+            m += 1
+            out_lo[m], out_hi[m], out_who[m], last = lo[k], hi[k], who[k], o
+    return out_lo[:m + 1], out_hi[:m + 1], out_who[:m + 1]
+
+
+@njit(cache=True)
 def fastest_times(points: np.ndarray, s_ptr: np.ndarray, s_nbr: np.ndarray, o_ptr: np.ndarray, o_nbr: np.ndarray,
                   dst: int, top: float, accel: float) -> np.ndarray:
     """Fastest time [s] from every node to dst over the (symmetric) links, each a rest-to-rest drive and no
@@ -143,8 +165,8 @@ def _is_closed(g: int, prev: int, iv_closed: list, cl_prev: list, cl_next: list)
 
 @njit(cache=True)
 def search(points: np.ndarray, s_ptr: np.ndarray, s_nbr: np.ndarray, o_ptr: np.ndarray, o_nbr: np.ndarray,
-           o_key: np.ndarray, h: np.ndarray, src: int, dst: int, start_heading: float, traffic, allowed: float,
-           motion: np.ndarray, pieces: int, turning: bool, max_wait: float, max_arrival: float, max_expansions: int,
+           o_key: np.ndarray, h: np.ndarray, src: int, dst: int, start_heading: float, traffic, owner: np.ndarray,
+           allowed: float, motion: np.ndarray, pieces: int, turning: bool, max_wait: float, max_arrival: float, max_expansions: int,
            weight: float, store: tuple) -> tuple[int, np.ndarray, np.ndarray, np.ndarray, tuple]:
     """The earliest arrival at dst (in its last, endless safe interval) from src at time 0 over the roadmap.
 
@@ -152,7 +174,8 @@ def search(points: np.ndarray, s_ptr: np.ndarray, s_nbr: np.ndarray, o_ptr: np.n
     o_nbr[o_ptr[u]:o_ptr[u + 1]] (this robot's own links), whose windows are kept in the store at o_key (a
     link between the same two points keeps its key from one search to the next); h [s]: the heuristic (inf
     where the goal cannot be reached); start_heading [rad] or NaN; traffic: (p0, p1, v, t0, t1, moving, live,
-    x0, y0, cell, nx, ny, ptr, items), the pieces and their grid; motion: (max speed, max acceleration, max
+    x0, y0, cell, nx, ny, ptr, items), the pieces and their grid; owner: the trajectory of each piece (its index
+    in Traffic.ids; a trajectory's windows on an edge are stored as their union); motion: (max speed, max acceleration, max
     yaw rate, max yaw acceleration); store: window_store(...) with room for len(s_nbr) shared edges and every
     o_key, the edges' windows, brought up to date here.
     Returns (FOUND, nodes, arrivals, departures) of the route from src, else (NO_ROUTE or EXHAUSTED, empty
@@ -242,6 +265,7 @@ def search(points: np.ndarray, s_ptr: np.ndarray, s_nbr: np.ndarray, o_ptr: np.n
                 key = slot if slot < n_static else o_key[slot - n_static]
                 lo, hi, who = edge_windows(traffic, points[node, 0], points[node, 1], points[nbr, 0], points[nbr, 1],
                                            top, accel, pieces, allowed, stamp, marks, s_seen[key], False)
+                lo, hi, who = per_trajectory(lo, hi, who, owner)
                 size = s_size[0]
                 s_lo, s_hi = _grown(s_lo, size + len(lo)), _grown(s_hi, size + len(lo))
                 s_who, s_next = _grown(s_who, size + len(lo)), _grown(s_next, size + len(lo))
