@@ -64,7 +64,8 @@ def improve(scheduler: FleetScheduler, base: dict[str, Motion], resolved: Resolv
     plans = {rid: scheduler.robot_plan(rid, motions[rid]) for rid in scheduler.ids}
     index = {rid: k for k, rid in enumerate(scheduler.ids)}
     traffic = resolved.traffic  # every robot committed; a group is hidden while it is re-planned
-    slot = {rid: k for k, rid in enumerate(traffic.ids)}  # each robot's last entry: its motion (a kept start first)
+    slot = dict(resolved.slots) if resolved.slots is not None else {rid: k for k, rid in enumerate(traffic.ids)}
+    # (without slots, each robot's last entry is its motion: a kept start comes first)
     lower_bounds = lower.travel_time
     tried: set[tuple[str, frozenset[str]]] = set()
     iterations = improvements = 0

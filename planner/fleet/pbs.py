@@ -48,7 +48,7 @@ import shapely
 
 from planner.fleet.conflicts import Pieces, closest_approach, conflicts_from, piece_arrays
 from planner.fleet.scheduler import FleetScheduler, Motion, Planners, Resolved, Stuck, UnresolvableConflictError
-from planner.fleet.traffic import Traffic
+from planner.fleet.traffic import SharedTraffic, Traffic
 from planner.plan import Conflict, RobotPlan
 
 log = logging.getLogger(__name__)
@@ -94,10 +94,14 @@ class PriorityNode:
 
 class PrioritySearch:
     """One priority-based search over a group of robots, around a fixed background: every motion planned so far
-    (by motion id) with its plan, its linear pieces and swept segments (for the conflict checks)."""
+    (by motion id) with its plan, its linear pieces and swept segments (for the conflict checks).
+
+    shared: the traffic (and its planners) the search commits to and searches on, taking turns with the other
+    searches of a repair (their window caches carry over); a traffic of its own when not given."""
 
     def __init__(self, scheduler: FleetScheduler, base: dict[str, Motion], fastest: dict[str, Motion],
-                 group: Sequence[str], start: dict[str, Motion], background: Sequence[RobotPlan]):
+                 group: Sequence[str], start: dict[str, Motion], background: Sequence[RobotPlan], *,
+                 shared: tuple[SharedTraffic, Planners] | None = None):
         self.scheduler = scheduler
         self.base = base
         self.fastest = fastest
@@ -110,11 +114,7 @@ class PrioritySearch:
         self._pieces: list[Pieces] = []
         self._segments: list[np.ndarray] = []
         self._boxes: list[tuple[float, float, float, float]] = []
-        self.traffic = Traffic(self.allowed)
-        for plan in self.background:
-            self.traffic.add(plan)
-        self._slots: list[int] = []  # each motion id's index in traffic
-        self.planners: Planners = {}
+        self.shared, self.planners = shared if shared is not None else (SharedTraffic(self.allowed), {})
         self.nodes = 0
         self.last: Conflict | None = None
         self.blockers: dict[str, int] = {}
@@ -230,17 +230,12 @@ class PrioritySearch:
         self._segments.append(pieces.geometries())
         lo, hi = np.minimum(pieces.p0, pieces.p1).min(axis=0), np.maximum(pieces.p0, pieces.p1).max(axis=0)
         self._boxes.append((float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1])))
-        self._slots.append(self.traffic.add(plan))
         return len(self.motions) - 1
 
     def _traffic(self, mids: Iterable[int]) -> Traffic:
-        """The search's traffic counting the background and exactly these motions (motion ids): every motion is
-        committed to it once and the others hidden (Traffic.hide), so the search's window caches stay valid."""
-        keep = {self._slots[mid] for mid in mids}
-        group = set(self._slots)
-        self.traffic.show(list(self.traffic.hidden))
-        self.traffic.hide(sorted(group - keep))
-        return self.traffic
+        """The shared traffic counting the background and exactly these motions (motion ids): every plan is
+        committed to it once and the others hidden (Traffic.count_only), so the window caches stay valid."""
+        return self.shared.counting([*self.background, *(self.plans[mid] for mid in mids)])
 
     def _update_conflicts(self, conflicts: dict[frozenset[str], Conflict], rid: str, motion: dict[str, int]) -> None:
         """conflicts with rid's entries replaced by those of its motion (motion[rid]) with the other robots'."""
@@ -299,30 +294,29 @@ def repair(scheduler: FleetScheduler, base: dict[str, Motion], order: Sequence[s
     UnresolvableConflictError naming the robot set aside and the robot of the last conflict."""
     motions: dict[str, Motion] = {}
     plans: dict[str, RobotPlan] = {}
-    traffic = Traffic(scheduler.allowed)
-    planners: Planners = {}
+    # one traffic for every check and search below, each counting its own plans: the windows the searches solve
+    # against a plan carry over to every later search that counts it
+    shared = (SharedTraffic(scheduler.allowed), {})
     aside: list[str] = []
     tasks = scheduler.tasks
-    waiting = {rid: traffic.add(scheduler.robot_plan(rid, Motion.straight([tasks[rid].start]))) for rid in order}
+    starts = {rid: scheduler.robot_plan(rid, Motion.straight([tasks[rid].start])) for rid in order}
+    waiting = list(order)
     for rid in order:  # the pass keeping the starts (FleetScheduler._run), a robot that does not fit set aside
-        traffic.hide([waiting.pop(rid)])
-        let = [w for r, w in waiting.items() if math.dist(tasks[r].start, tasks[rid].goal) < scheduler.allowed]
-        traffic.hide(let)
+        waiting.remove(rid)
+        kept = [starts[r] for r in waiting if math.dist(tasks[r].start, tasks[rid].goal) >= scheduler.allowed]
+        traffic = shared[0].counting([*plans.values(), *kept])
         try:
-            motions[rid] = scheduler.fit(rid, base[rid], traffic, planners, fastest=fastest.get(rid))
+            motions[rid] = scheduler.fit(rid, base[rid], traffic, shared[1], fastest=fastest.get(rid))
         except Stuck:
             aside.append(rid)
-            traffic.show(let)
             continue
         plans[rid] = scheduler.robot_plan(rid, motions[rid])
-        traffic.add(plans[rid])
-        traffic.show(let)
     log.info("priority search: the pass fits %d robots, sets %s aside", len(motions), aside)
     rank = {rid: k for k, rid in enumerate(order)}
     planned = [rid for rid in order if rid in motions]  # the order in which the motions were last planned
     nodes = 0
     for rid in aside:
-        group, start = _group(scheduler, base, fastest, rid, motions, plans, rank)
+        group, start = _group(scheduler, base, fastest, rid, motions, plans, rank, shared)
         kept = False
         spent = 0  # nodes of the searches for rid
         while True:
@@ -330,7 +324,7 @@ def repair(scheduler: FleetScheduler, base: dict[str, Motion], order: Sequence[s
             node: PriorityNode | None = None
             blockers: dict[str, int] = {}
             for later in CHILD_ORDERS:
-                search = PrioritySearch(scheduler, base, fastest, group, start, background)
+                search = PrioritySearch(scheduler, base, fastest, group, start, background, shared=shared)
                 try:
                     node = search.run(min(max_nodes - nodes, NODES_PER_ROBOT * len(group), NODES_PER_ASIDE - spent),
                                       later_yields=later)
@@ -352,7 +346,7 @@ def repair(scheduler: FleetScheduler, base: dict[str, Motion], order: Sequence[s
                 # that keeps clear of the group's starts (they can leave before it comes)
                 kept = True
                 around = _kept_starts_fit(scheduler, base, fastest, rid, group,
-                                          [plans[r] for r in planned if r not in group])
+                                          [plans[r] for r in planned if r not in group], shared, starts)
                 if around is not None:
                     log.info("priority search: %s: group of %d failed, again keeping its starts", rid,
                              len(group))
@@ -371,54 +365,44 @@ def repair(scheduler: FleetScheduler, base: dict[str, Motion], order: Sequence[s
             kept = False
         log.info("priority search: %s separated in a group of %d after %d nodes", rid, len(group), spent)
         motions.update(search.motions_of(node))
-        plans.update({r: scheduler.robot_plan(r, motions[r]) for r in group})
+        plans.update({r: search.plans[mid] for r, mid in node.motion.items()})
         planned = [r for r in planned if r not in group] + search.order_of(node)
-    final = Traffic(scheduler.allowed)
-    for rid in planned:
-        final.add(plans[rid])
+    final = shared[0].counting(plans[rid] for rid in planned)
     return Resolved(motions={rid: motions[rid] for rid in planned}, order=planned, orders_tried=orders_tried,
-                    traffic=final, planners={}, search_nodes=nodes)
+                    traffic=final, planners=shared[1], search_nodes=nodes,
+                    slots={rid: shared[0].slot(plans[rid]) for rid in planned})
 
 
 def _kept_starts_fit(scheduler: FleetScheduler, base: dict[str, Motion], fastest: dict[str, Motion], rid: str,
-                     group: Sequence[str], background: Sequence[RobotPlan]) -> Motion | None:
-    """rid's motion around the background and the starts of the rest of its group, standing there for good
-    (None when there is none)."""
-    traffic = Traffic(scheduler.allowed)
-    for plan in background:
-        traffic.add(plan)
-    for r in group:
-        if r != rid:
-            traffic.add(scheduler.robot_plan(r, Motion.straight([scheduler.tasks[r].start])))
+                     group: Sequence[str], background: Sequence[RobotPlan], shared: tuple[SharedTraffic, Planners],
+                     starts: dict[str, RobotPlan]) -> Motion | None:
+    """rid's motion around the background and the starts (each robot standing at its start for good: starts) of
+    the rest of its group, on the shared traffic (None when there is none)."""
+    traffic = shared[0].counting([*background, *(starts[r] for r in group if r != rid)])
     try:
-        return scheduler.fit(rid, base[rid], traffic, {}, fastest=fastest.get(rid))
+        return scheduler.fit(rid, base[rid], traffic, shared[1], fastest=fastest.get(rid))
     except Stuck:
         return None
 
 
 def _group(scheduler: FleetScheduler, base: dict[str, Motion], fastest: dict[str, Motion], rid: str,
-           motions: dict[str, Motion], plans: dict[str, RobotPlan],
-           rank: dict[str, int]) -> tuple[list[str], dict[str, Motion]]:
+           motions: dict[str, Motion], plans: dict[str, RobotPlan], rank: dict[str, int],
+           shared: tuple[SharedTraffic, Planners]) -> tuple[list[str], dict[str, Motion]]:
     """The group of a robot set aside, and its root motions: the robot and the fitted robots (plans) its fastest
     lone motion runs into, and, while it cannot be fitted around the rest, the robot that blocks it; each
     fitted robot on its motion (motions, plans), the robot itself fitted around the rest (its lone motion when
-    it never fits)."""
+    it never fits). Checked and searched on the shared traffic."""
     lone = fastest.get(rid, base[rid])
-    everyone = Traffic(scheduler.allowed)
-    for plan in plans.values():
-        everyone.add(plan)
+    everyone = shared[0].counting(plans.values())
     group = {rid}
     for c in everyone.conflicts(scheduler.robot_plan(rid, lone)):
         if len(group) < MAX_GROUP:
             group.add(c.robot_b if c.robot_a == rid else c.robot_a)
     start: dict[str, Motion] = {}
     while True:
-        rest = Traffic(scheduler.allowed)
-        for r, plan in plans.items():
-            if r not in group:
-                rest.add(plan)
+        rest = shared[0].counting(plan for r, plan in plans.items() if r not in group)
         try:
-            start[rid] = scheduler.fit(rid, base[rid], rest, {}, fastest=fastest.get(rid))
+            start[rid] = scheduler.fit(rid, base[rid], rest, shared[1], fastest=fastest.get(rid))
             break
         except Stuck as stuck:
             if stuck.other in group or stuck.other not in plans or len(group) >= MAX_GROUP:

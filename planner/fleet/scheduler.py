@@ -104,6 +104,8 @@ class Resolved:
     """Whether the pass kept the starts of the robots not fitted yet (see FleetScheduler._run)."""
     search_nodes: int = 0
     """Nodes the priority-based search generated (planner.fleet.pbs; 0: the prioritised pass separated it)."""
+    slots: dict[str, int] | None = None
+    """Each robot's motion's index in traffic (None: its last entry; the priority search's holds many)."""
 
 
 @dataclass(frozen=True)

@@ -64,6 +64,13 @@ class Traffic:
         self._dead[:] = False
         self._dead[list(self.hidden)] = True
 
+    def count_only(self, indices: Iterable[int]) -> None:
+        """Count exactly these committed trajectories (indices into ids): every other one hidden."""
+        keep = {int(k) for k in indices}
+        self.hidden = set(range(len(self.ids))) - keep
+        self._dead[:] = True
+        self._dead[sorted(keep)] = False
+
     def live(self, robot: np.ndarray) -> np.ndarray:
         """Mask of robot indices (per piece or window) that still count (not hidden)."""
         if not self.hidden:
@@ -109,6 +116,30 @@ class Traffic:
         i, j = i[keep], j[keep]
         ids = [*self.ids, plan.id]  # the new robot has index -1, i.e. the last name
         return conflicts_from(mine, theirs, closest_approach(mine, theirs, i, j, self.allowed), ids, self.allowed)
+
+
+class SharedTraffic:
+    """One Traffic that several checks and searches take turns on: each plan committed once (by identity), each
+    turn counting only the plans it names (Traffic.count_only), so what is cached against the traffic (the
+    safe-interval planners' departure windows) carries over from one turn to the next."""
+
+    def __init__(self, allowed: float):
+        self.traffic = Traffic(allowed)
+        self._slots: dict[int, int] = {}  # id(plan) -> its index in traffic
+        self._plans: list[RobotPlan] = []  # held, so no other plan gets a committed one's id
+
+    def slot(self, plan: RobotPlan) -> int:
+        """plan's index in the traffic (committed on first use)."""
+        k = self._slots.get(id(plan))
+        if k is None:
+            k = self._slots[id(plan)] = self.traffic.add(plan)
+            self._plans.append(plan)
+        return k
+
+    def counting(self, plans: Iterable[RobotPlan]) -> Traffic:
+        """The traffic counting exactly these plans (committed where they are not yet)."""
+        self.traffic.count_only([self.slot(plan) for plan in plans])
+        return self.traffic
 
 
 def _slice(pieces: Pieces, a: int, b: int) -> Pieces:
