@@ -166,8 +166,8 @@ def _is_closed(g: int, prev: int, iv_closed: list, cl_prev: list, cl_next: list)
 @njit(cache=True)
 def search(points: np.ndarray, s_ptr: np.ndarray, s_nbr: np.ndarray, o_ptr: np.ndarray, o_nbr: np.ndarray,
            o_key: np.ndarray, h: np.ndarray, src: int, dst: int, start_heading: float, traffic, owner: np.ndarray,
-           allowed: float, motion: np.ndarray, pieces: int, turning: bool, max_wait: float, max_arrival: float, max_expansions: int,
-           weight: float, store: tuple) -> tuple[int, np.ndarray, np.ndarray, np.ndarray, tuple]:
+           allowed: float, motion: np.ndarray, pieces: int, turning: bool, max_wait: float, max_arrival: float,
+           max_expansions: int, weight: float, store: tuple) -> tuple[int, np.ndarray, np.ndarray, np.ndarray, tuple]:
     """The earliest arrival at dst (in its last, endless safe interval) from src at time 0 over the roadmap.
 
     points (n, 2); the drives out of node u are to s_nbr[s_ptr[u]:s_ptr[u + 1]] (the shared roadmap) and
@@ -175,9 +175,9 @@ def search(points: np.ndarray, s_ptr: np.ndarray, s_nbr: np.ndarray, o_ptr: np.n
     link between the same two points keeps its key from one search to the next); h [s]: the heuristic (inf
     where the goal cannot be reached); start_heading [rad] or NaN; traffic: (p0, p1, v, t0, t1, moving, live,
     x0, y0, cell, nx, ny, ptr, items), the pieces and their grid; owner: the trajectory of each piece (its index
-    in Traffic.ids; a trajectory's windows on an edge are stored as their union); motion: (max speed, max acceleration, max
-    yaw rate, max yaw acceleration); store: window_store(...) with room for len(s_nbr) shared edges and every
-    o_key, the edges' windows, brought up to date here.
+    in Traffic.ids; a trajectory's windows on an edge are stored as their union); motion: (max speed, max
+    acceleration, max yaw rate, max yaw acceleration); store: window_store(...) with room for len(s_nbr)
+    shared edges and every o_key, the edges' windows, brought up to date here.
     Returns (FOUND, nodes, arrivals, departures) of the route from src, else (NO_ROUTE or EXHAUSTED, empty
     arrays), and the store (grown where it filled up: pass that one on)."""
     top, accel, rate, yaw_accel = motion[0], motion[1], motion[2], motion[3]

@@ -323,3 +323,56 @@ def test_the_earliest_time_outside_windows_read_from_their_union_is_the_iterativ
                 assert got == expected
             else:
                 assert math.isnan(got)
+
+
+@pytest.mark.parametrize("seed", range(2))
+def test_one_planner_searching_again_and_again_arrives_as_a_fresh_one_does(seed):
+    # one planner (its store: shared and own links' windows, merged per trajectory) searching the same four
+    # starts and goals again and again through a growing traffic (robots driving along an aisle, then away), with
+    # robots hidden and shown again: each route arrives as a fresh planner's and passes the exact check;
+    # negative control: a store that takes every edge as up to date with the traffic (no windows of the pieces
+    # committed since) gives routes that run into them
+    rng = np.random.default_rng(20 + seed)
+    traffic = Traffic(0.7)
+    cs = rack_planner().roadmap.cspace
+    free = rng.uniform((0.5, 0.5), (10.5, 5.5), size=(400, 2))
+    free = free[cs.points_free(free)]
+    left, right = free[free[:, 0] < 1.5], free[free[:, 0] > 9.5]
+    pairs = [(tuple(map(float, left[rng.integers(len(left))])), tuple(map(float, right[rng.integers(len(right))])))
+             for _ in range(4)]
+    reused, stale = rack_planner(traffic), rack_planner(traffic)
+    compared = clashes = 0
+    for k in range(14):
+        if k == 8:
+            traffic.hide([1, 3])
+        if k == 11:
+            traffic.show([1])
+        start, goal = pairs[k % 4] if k % 2 else pairs[k % 4][::-1]
+        route = reused.plan(start, goal, start_heading=0.0)
+        fresh = rack_planner(traffic).plan(start, goal, start_heading=0.0)
+        assert (route is None) == (fresh is None)
+        if route is not None:
+            assert route.arrival == pytest.approx(fresh.arrival, abs=1e-9)
+            assert traffic.conflicts(RobotPlan("me", *timed(route))) == []
+            compared += 1
+        head, seen, *rest = stale._store
+        stale._store = (head, np.full_like(seen, len(traffic.pieces)), *rest)
+        wrong = stale.plan(start, goal, start_heading=0.0)
+        clashes += wrong is not None and bool(traffic.conflicts(RobotPlan("me", *timed(wrong))))
+        y = float(rng.choice([0.5, 3.0, 5.5]))  # one more robot along an aisle, at a seeded time, then away
+        x0, x1 = (0.5, 10.5) if rng.random() < 0.5 else (10.5, 0.5)
+        t0 = float(rng.uniform(0.0, 12.0))
+        traffic.add(RobotPlan(f"a{k}", ((x0, y), (x0, y), (x1, y), (x1, 100.0)),
+                              (0.0, t0, t0 + 10.0, t0 + 10.0 + abs(100.0 - y)), 0.0))
+    assert compared >= 10 and clashes >= 1
+    alone = rack_planner()  # the four searches once each, with no traffic: as many own links, each kept once
+    for k in range(4):
+        alone.plan(*(pairs[k] if k % 2 else pairs[k][::-1]), start_heading=0.0)
+    assert len(reused._own_keys) == len(alone._own_keys) > 0
+
+
+def timed(route) -> tuple:
+    """A route's points and times (from heading 0), as RobotPlan's path and times, and length 0."""
+    sched = timed_path(route.path, MODEL, SETTINGS, waits=route.waits, stops=(True,) * len(route.path),
+                       start_heading=0.0)
+    return sched.points, sched.times, 0.0
