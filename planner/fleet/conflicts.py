@@ -183,20 +183,28 @@ def closest_approach(a: Pieces, b: Pieces, i: np.ndarray, j: np.ndarray, allowed
 
 
 def candidate_pairs(a: Pieces, b: Pieces, allowed: float, *, tree: shapely.STRtree | None = None,
-                    same: bool = False) -> tuple[np.ndarray, np.ndarray]:
+                    same: bool = False, counted: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Index pairs (i into a, j into b) of pieces of different robots that come within allowed in space and share time.
 
     With same=True, a and b are the same set and each unordered pair is returned once (robot[i] < robot[j]).
+    tree: an STRtree over b's swept segments; counted: a mask of b's pieces to pair (None: all). The pairs whose
+    boxes come within allowed are narrowed by robot, time and counted before the distance test (a traffic holds
+    many pieces that share no time with a's, or are hidden), in the order of tree.query's dwithin.
     """
     if not len(a) or not len(b):
         return np.zeros(0, dtype=int), np.zeros(0, dtype=int)
     if tree is None:
         tree = shapely.STRtree(b.geometries())
-    ia, jb = tree.query(a.geometries(), predicate="dwithin", distance=allowed)
+    mine = a.geometries()
+    x0, y0, x1, y1 = shapely.bounds(mine).T
+    ia, jb = tree.query(shapely.box(x0 - allowed, y0 - allowed, x1 + allowed, y1 + allowed))
     keep = a.robot[ia] < b.robot[jb] if same else a.robot[ia] != b.robot[jb]
+    keep &= np.maximum(a.t0[ia], b.t0[jb]) < np.minimum(a.t1[ia], b.t1[jb])
+    if counted is not None:
+        keep &= counted[jb]
     ia, jb = ia[keep], jb[keep]
-    overlap = np.maximum(a.t0[ia], b.t0[jb]) < np.minimum(a.t1[ia], b.t1[jb])
-    return ia[overlap], jb[overlap]
+    near = shapely.dwithin(mine[ia], tree.geometries[jb], allowed)
+    return ia[near], jb[near]
 
 
 def _kind(a: Pieces, b: Pieces, i: int, j: int, names: tuple[str, str]) -> tuple[str, str | None]:

@@ -105,8 +105,9 @@ class Traffic:
             return []
         mine = piece_arrays(plan.path, plan.times, -1)
         found_i, found_j = [], []
+        counted = self.live(theirs.robot)
         for tree, a, b in self._trees():
-            i, j = candidate_pairs(mine, _slice(theirs, a, b), self.allowed, tree=tree)
+            i, j = candidate_pairs(mine, _slice(theirs, a, b), self.allowed, tree=tree, counted=counted[a:b])
             found_i.append(i)
             found_j.append(j + a)
         i, j = np.concatenate(found_i), np.concatenate(found_j)

@@ -4,9 +4,10 @@ now and then, the newest pieces in a second tree) finds exactly the conflicts th
 from __future__ import annotations
 
 import numpy as np
+import shapely
 
 from planner.fleet import traffic as traffic_module
-from planner.fleet.conflicts import find_conflicts
+from planner.fleet.conflicts import Pieces, candidate_pairs, find_conflicts, piece_arrays
 from planner.fleet.traffic import Traffic
 from planner.plan import RobotPlan
 
@@ -76,3 +77,47 @@ def test_a_robot_only_check_and_the_pieces_in_commit_order():
     pieces = traffic.pieces
     assert pieces.robot.tolist() == sorted(pieces.robot.tolist())  # robot index = commit order
     assert np.array_equal(np.bincount(pieces.robot), np.full(60, 6))
+
+
+def test_a_shared_traffic_counts_exactly_the_plans_each_turn_names():
+    # turns naming seeded subsets of 40 plans (each committed once, by identity) find what the all-pairs check
+    # finds among those alone; negative control: the plain hide/show state of the turn before would count the
+    # plans it named, and does find other conflicts
+    plans = seeded_plans(40, seed=6)
+    probe = seeded_plans(1, seed=7)[0]
+    probe = RobotPlan("p", probe.path, probe.times, probe.length)
+    shared = traffic_module.SharedTraffic(ALLOWED)
+    rng = np.random.default_rng(8)
+    before: list[RobotPlan] = []
+    differs, ever = 0, set()
+    for _ in range(12):
+        named = [p for p in plans if rng.random() < 0.5]
+        ever.update(p.id for p in named)
+        stale = sorted(key(c) for c in shared.counting(before).conflicts(probe)) if before else []
+        traffic = shared.counting(named)
+        got = sorted(key(c) for c in traffic.conflicts(probe))
+        assert got == reference(named, probe, set())
+        differs += stale != got
+        before = named
+    assert sorted(shared.traffic.ids) == sorted(ever)  # each plan committed once, however often named
+    assert differs >= 6
+
+
+def test_candidate_pairs_narrowed_before_the_distance_test_are_the_dwithin_query_s():
+    # the pairs (and their order) of the tree's own dwithin query, filtered by robot, time and the counted mask;
+    # negative control: boxes not grown by the allowed distance miss pairs
+    plans = seeded_plans(30, seed=9)
+    theirs = Pieces.concat([piece_arrays(p.path, p.times, k) for k, p in enumerate(plans)])
+    tree = shapely.STRtree(theirs.geometries())
+    rng = np.random.default_rng(10)
+    missed = 0
+    for probe in seeded_plans(8, seed=11):
+        mine = piece_arrays(probe.path, probe.times, -1)
+        counted = rng.random(len(theirs)) < 0.7
+        i, j = tree.query(mine.geometries(), predicate="dwithin", distance=ALLOWED)
+        keep = (np.maximum(mine.t0[i], theirs.t0[j]) < np.minimum(mine.t1[i], theirs.t1[j])) & counted[j]
+        got = candidate_pairs(mine, theirs, ALLOWED, tree=tree, counted=counted)
+        assert got[0].tolist() == i[keep].tolist() and got[1].tolist() == j[keep].tolist()
+        bare_i, bare_j = tree.query(mine.geometries())
+        missed += len(set(zip(i[keep].tolist(), j[keep].tolist())) - set(zip(bare_i.tolist(), bare_j.tolist())))
+    assert missed > 0
