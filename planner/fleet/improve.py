@@ -88,11 +88,12 @@ def improve(scheduler: FleetScheduler, base: dict[str, Motion], resolved: Resolv
         traffic.hide(old)
         new = _replan(scheduler, base, group, traffic, resolved.planners, lower, old_sum - LNS_MIN_GAIN)
         if new.motions is None or new.plans is None:
-            traffic.hide(new.added)
+            traffic.retire(new.added)  # for good: the searches leave them out
             traffic.show(old)
             continue
         new_sum = sum(p.times[-1] for p in new.plans.values())
         log.info("local search: %s re-planned, sum %.2f s -> %.2f s", group, old_sum, new_sum)
+        traffic.retire(old)
         motions.update(new.motions)
         plans.update(new.plans)
         slot.update(zip(group, new.added))

@@ -330,6 +330,8 @@ def repair(scheduler: FleetScheduler, base: dict[str, Motion], order: Sequence[s
                                       later_yields=later)
                 except SearchExhausted as failed:
                     exc = failed
+                chosen = set(node.motion.values()) if node is not None else set()
+                shared[0].retire(p for mid, p in enumerate(search.plans) if mid not in chosen)  # never named again
                 nodes += search.nodes
                 spent += search.nodes
                 for r, k in search.blockers.items():
@@ -365,6 +367,7 @@ def repair(scheduler: FleetScheduler, base: dict[str, Motion], order: Sequence[s
             kept = False
         log.info("priority search: %s separated in a group of %d after %d nodes", rid, len(group), spent)
         motions.update(search.motions_of(node))
+        shared[0].retire(plans[r] for r in group if r in plans)  # the group's motions before
         plans.update({r: search.plans[mid] for r, mid in node.motion.items()})
         planned = [r for r in planned if r not in group] + search.order_of(node)
     final = shared[0].counting(plans[rid] for rid in planned)

@@ -74,7 +74,7 @@ class SafeIntervalPlanner:
         self._own_keys: dict[tuple[float, float, float, float], int] = {}  # own links' store keys by their ends
         self._motion = np.asarray([model.max_speed, model.max_acceleration, model.max_angular_speed,
                                    model.max_angular_acceleration], dtype=float)
-        self._pieces_seen = -1
+        self._pieces_seen = (-1, 0)
         self._pieces: tuple = ()
 
     def plan(self, start: Point2, goal: Point2, *, start_heading: float | None, extra: np.ndarray | None = None,
@@ -136,17 +136,18 @@ class SafeIntervalPlanner:
         return lo, hi
 
     def _traffic(self) -> tuple:
-        """The committed pieces as the kernel reads them, with their grid (rebuilt when robots were committed)
-        and which of them count now (Traffic.hide)."""
+        """The committed pieces as the kernel reads them, with their grid (rebuilt when robots were committed or
+        retired: the grid leaves retired robots' pieces out, so no search solves them) and which of them count now
+        (Traffic.hide)."""
         pieces = self.traffic.pieces
-        if self._pieces_seen != len(pieces):
+        if self._pieces_seen != (len(pieces), self.traffic.retirements):
             p0, p1 = (np.ascontiguousarray(x, dtype=float).reshape(-1, 2) for x in (pieces.p0, pieces.p1))
-            grid = windows.build_grid(p0, p1, GRID_CELL)
+            grid = windows.build_grid(p0, p1, GRID_CELL, ~self.traffic.retired[pieces.robot])
             self._pieces = (p0, p1, np.ascontiguousarray(pieces.v, dtype=float).reshape(-1, 2),
                             np.ascontiguousarray(pieces.t0, dtype=float), np.ascontiguousarray(pieces.t1, dtype=float),
                             pieces.state == PieceState.MOVING, *grid,
                             np.ascontiguousarray(pieces.robot, dtype=np.int64))
-            self._pieces_seen = len(pieces)
+            self._pieces_seen = (len(pieces), self.traffic.retirements)
         arrays, (x0, y0, *cells) = self._pieces[:6], self._pieces[6:-1]
         return (*arrays, self.traffic.live(pieces.robot), x0, y0, GRID_CELL, *cells)
 

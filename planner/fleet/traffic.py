@@ -46,12 +46,16 @@ class Traffic:
         """Indices (into ids) of committed trajectories taken out again (the local search re-plans them): their
         pieces stay indexed, so windows cached against them stay valid, but no check counts them."""
         self._dead = np.zeros(0, dtype=bool)
+        self.retired = np.zeros(0, dtype=bool)
+        """Per committed trajectory: hidden for good (retire)."""
+        self.retirements = 0
 
     def add(self, plan: RobotPlan) -> int:
         """Commit one more trajectory; its index (into ids)."""
         self._parts.append(piece_arrays(plan.path, plan.times, len(self.ids)))
         self.ids.append(plan.id)
         self._dead = np.append(self._dead, False)
+        self.retired = np.append(self.retired, False)
         return len(self.ids) - 1
 
     def hide(self, indices: Iterable[int]) -> None:
@@ -59,17 +63,34 @@ class Traffic:
         self.hidden.update(int(k) for k in indices)
         self._dead[list(self.hidden)] = True
 
+    def retire(self, indices: Iterable[int]) -> None:
+        """Hide committed trajectories for good (no check counts them again, show and count_only refuse them), so
+        the searches leave their pieces out of what they solve from now on; the pieces stay, numbered as they were."""
+        k = sorted({int(i) for i in indices})
+        if k:
+            self.hide(k)
+            self.retired[k] = True
+            self.retirements += 1
+
     def show(self, indices: Iterable[int]) -> None:
-        self.hidden.difference_update(int(k) for k in indices)
+        indices = [int(k) for k in indices]
+        self._refuse_retired(indices)
+        self.hidden.difference_update(indices)
         self._dead[:] = False
         self._dead[list(self.hidden)] = True
 
     def count_only(self, indices: Iterable[int]) -> None:
         """Count exactly these committed trajectories (indices into ids): every other one hidden."""
         keep = {int(k) for k in indices}
+        self._refuse_retired(keep)
         self.hidden = set(range(len(self.ids))) - keep
         self._dead[:] = True
         self._dead[sorted(keep)] = False
+
+    def _refuse_retired(self, indices: Iterable[int]) -> None:
+        back = [k for k in indices if self.retired[k]]
+        if back:
+            raise ValueError(f"retired trajectories cannot be counted again: {back}")
 
     def live(self, robot: np.ndarray) -> np.ndarray:
         """Mask of robot indices (per piece or window) that still count (not hidden)."""
@@ -141,6 +162,10 @@ class SharedTraffic:
         """The traffic counting exactly these plans (committed where they are not yet)."""
         self.traffic.count_only([self.slot(plan) for plan in plans])
         return self.traffic
+
+    def retire(self, plans: Iterable[RobotPlan]) -> None:
+        """Plans no turn will name again (Traffic.retire; those never committed are left out)."""
+        self.traffic.retire(self._slots[id(p)] for p in plans if id(p) in self._slots)
 
 
 def _slice(pieces: Pieces, a: int, b: int) -> Pieces:

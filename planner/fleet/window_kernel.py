@@ -122,10 +122,12 @@ def _segment_distance(px: float, py: float, ax: float, ay: float, bx: float, by:
 
 
 @njit(cache=True)
-def build_grid(p0: np.ndarray, p1: np.ndarray, cell: float) -> tuple[float, float, int, int, np.ndarray, np.ndarray]:
-    """Square cells of side cell [m] over the pieces' swept segments p0 - p1 (n, 2): (x0, y0, nx, ny, ptr,
-    items), cell (i, j) listing items[ptr[k]:ptr[k + 1]] for k = j nx + i. A piece is listed in every cell
-    its segment passes through (the cell's centre within half a diagonal of it: a few more, never fewer)."""
+def build_grid(p0: np.ndarray, p1: np.ndarray, cell: float,
+               keep: np.ndarray) -> tuple[float, float, int, int, np.ndarray, np.ndarray]:
+    """Square cells of side cell [m] over the swept segments p0 - p1 (n, 2) of the pieces kept (keep: a mask):
+    (x0, y0, nx, ny, ptr, items), cell (i, j) listing items[ptr[k]:ptr[k + 1]] for k = j nx + i. A piece is
+    listed in every cell its segment passes through (the cell's centre within half a diagonal of it: a few more,
+    never fewer)."""
     n = len(p0)
     if n == 0:
         return 0.0, 0.0, 1, 1, np.zeros(2, dtype=np.int64), np.zeros(0, dtype=np.int64)
@@ -139,6 +141,8 @@ def build_grid(p0: np.ndarray, p1: np.ndarray, cell: float) -> tuple[float, floa
     fill = np.zeros(0, dtype=np.int64)
     for sweep in range(2):  # count, then fill
         for k in range(n):
+            if not keep[k]:
+                continue
             ax, ay, bx, by = p0[k, 0], p0[k, 1], p1[k, 0], p1[k, 1]
             for j in range(int((min(ay, by) - y0) / cell), int((max(ay, by) - y0) / cell) + 1):
                 for i in range(int((min(ax, bx) - x0) / cell), int((max(ax, bx) - x0) / cell) + 1):

@@ -270,7 +270,7 @@ def test_the_traffic_grid_finds_every_live_piece_near_a_segment_once():
     p0 = rng.uniform(0, 30, size=(300, 2))
     p1 = p0 + rng.normal(0, 4, size=(300, 2)) * (rng.random((300, 1)) < 0.7)  # some standing (p1 = p0)
     live = rng.random(300) < 0.8
-    x0, y0, nx, ny, ptr, items = windows.build_grid(p0, p1, 1.5)
+    x0, y0, nx, ny, ptr, items = windows.build_grid(p0, p1, 1.5, np.ones(300, dtype=bool))
     traffic = (p0, p1, np.zeros_like(p0), np.zeros(300), np.ones(300), np.ones(300, dtype=bool), live,
                x0, y0, 1.5, nx, ny, ptr, items)
     pieces = shapely.linestrings(np.stack([p0, p1], axis=1))
@@ -376,3 +376,21 @@ def timed(route) -> tuple:
     sched = timed_path(route.path, MODEL, SETTINGS, waits=route.waits, stops=(True,) * len(route.path),
                        start_heading=0.0)
     return sched.points, sched.times, 0.0
+
+
+def test_the_search_grid_leaves_retired_robots_pieces_out():
+    # a robot parked in the aisle between the racks makes the search go round; retired, the search goes
+    # through as on an empty traffic, and the grid lists none of its pieces; negative control: merely hidden, its
+    # pieces stay listed
+    traffic = Traffic(0.7)
+    traffic.add(RobotPlan("parked", ((4.0, 3.0), (4.0, 3.0)), (0.0, 1.0), 0.0))
+    planner = rack_planner(traffic)
+    start, goal = (1.0, 3.0), (7.0, 3.0)
+    alone = rack_planner().plan(start, goal, start_heading=0.0)
+    blocked = planner.plan(start, goal, start_heading=0.0)
+    assert blocked is None or blocked.arrival > alone.arrival + 1.0
+    traffic.hide([0])
+    assert 0 in planner._traffic()[-1].tolist()  # items of the grid: piece 0 still listed
+    traffic.retire([0])
+    assert planner._traffic()[-1].tolist() == []
+    assert planner.plan(start, goal, start_heading=0.0).arrival == pytest.approx(alone.arrival, abs=1e-9)

@@ -4,6 +4,7 @@ now and then, the newest pieces in a second tree) finds exactly the conflicts th
 from __future__ import annotations
 
 import numpy as np
+import pytest
 import shapely
 
 from planner.fleet import traffic as traffic_module
@@ -121,3 +122,27 @@ def test_candidate_pairs_narrowed_before_the_distance_test_are_the_dwithin_query
         bare_i, bare_j = tree.query(mine.geometries())
         missed += len(set(zip(i[keep].tolist(), j[keep].tolist())) - set(zip(bare_i.tolist(), bare_j.tolist())))
     assert missed > 0
+
+
+def test_a_retired_trajectory_is_never_counted_again():
+    # retired: out of every check, and show / count_only refuse it; negative control: a hidden one comes back
+    plans = seeded_plans(20, seed=12)
+    probe = seeded_plans(1, seed=13)[0]
+    probe = RobotPlan("p", probe.path, probe.times, probe.length)
+    traffic = Traffic(ALLOWED)
+    for plan in plans:
+        traffic.add(plan)
+    met = {c.robot_b if c.robot_a == "p" else c.robot_a for c in traffic.conflicts(probe)}
+    assert met
+    gone = sorted(int(r[1:]) for r in met)
+    traffic.hide(gone)
+    traffic.show(gone)
+    assert {c.robot_a for c in traffic.conflicts(probe)} | {c.robot_b for c in traffic.conflicts(probe)} >= met
+    traffic.retire(gone)
+    assert not traffic.conflicts(probe)
+    assert traffic.retired.tolist() == [k in gone for k in range(20)]
+    for again in (traffic.show, traffic.count_only):
+        with pytest.raises(ValueError, match="retired"):
+            again(gone[:1])
+    traffic.count_only([k for k in range(20) if k not in gone])
+    assert traffic.conflicts(probe) == []
