@@ -1,4 +1,5 @@
-"""Planning order of the fleet: a documented priority rule, adjusted so parked robots do not block others."""
+"""Planning order of the fleet: a documented priority rule, adjusted so parked robots do not block others, and the
+orders the prioritised pass tries next when a robot cannot be fitted (reorders)."""
 
 from __future__ import annotations
 
@@ -69,3 +70,29 @@ def precedence_order(world: World, paths: dict[str, Sequence[Point2]], order: Se
         if not dag.has_edge(u, v) and not nx.has_path(dag, v, u):
             dag.add_edge(u, v)
     return list(nx.lexicographical_topological_sort(dag, key=lambda r: rank[r]))
+
+
+def reorders(order: Sequence[str], robot: str, other: str) -> list[list[str]]:
+    """The orders to try next when robot cannot be fitted because of other, best first: other after robot (a
+    start kept for a robot not fitted yet blocks it): other just before robot; other before robot (committed):
+    robot just before other; robot to the front; other then robot at the front.
+
+    >>> reorders(["a", "b", "c", "d"], "b", "d")[0]   # d's kept start blocks b: d goes just before b
+    ['a', 'd', 'b', 'c']
+    >>> reorders(["a", "b", "c", "d"], "d", "b")[:2]  # b (committed) blocks d: d just before b, or first
+    [['a', 'd', 'b', 'c'], ['d', 'a', 'b', 'c']]
+    """
+    order = list(order)
+    rest = [r for r in order if r != robot]
+    candidates = []
+    if other in order and order.index(other) > order.index(robot):
+        others = [r for r in order if r != other]
+        k = others.index(robot)
+        candidates.append(others[:k] + [other] + others[k:])
+    if other in rest:  # just before the robot that blocks it
+        k = rest.index(other)
+        candidates.append(rest[:k] + [robot] + rest[k:])
+    candidates.append([robot] + rest)  # to the front
+    if other in rest:  # first already: just behind the one it conflicts with, that one first
+        candidates.append([other, robot] + [r for r in rest if r != other])
+    return candidates
