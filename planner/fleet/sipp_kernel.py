@@ -164,6 +164,28 @@ def _is_closed(g: int, prev: int, iv_closed: list, cl_prev: list, cl_next: list)
 
 
 @njit(cache=True)
+def _reachable(iv_start: list, iv_end: list, first: int, count: int, ready: float, end: float, duration: float,
+               h: float, moved: float, max_wait: float, max_arrival: float, prev: int, iv_closed: list, cl_prev: list,
+               cl_next: list) -> bool:
+    """Whether a drive of duration [s], ready to leave at ready and no later than end [s], could arrive in one of
+    the target's safe intervals iv_start/iv_end[first:first + count] in a state not expanded yet (coming from
+    prev) within max_wait and max_arrival (h: the target's heuristic; moved: the time moved on arriving [s]),
+    if its departure windows let it leave at once: where not, no departure they allow can either (a later one
+    only waits longer and arrives later)."""
+    for j in range(count):
+        s, e = iv_start[first + j], iv_end[first + j]
+        if s - duration > end:
+            break
+        lo_d = max(ready, s - duration)
+        if lo_d > min(end, e - duration) or _is_closed(first + j, prev, iv_closed, cl_prev, cl_next):
+            continue
+        if lo_d + duration - moved > max_wait + 1e-9 or lo_d + duration + h > max_arrival + 1e-9:
+            continue
+        return True
+    return False
+
+
+@njit(cache=True)
 def search(points: np.ndarray, s_ptr: np.ndarray, s_nbr: np.ndarray, o_ptr: np.ndarray, o_nbr: np.ndarray,
            o_key: np.ndarray, h: np.ndarray, src: int, dst: int, start_heading: float, traffic, owner: np.ndarray,
            allowed: float, motion: np.ndarray, pieces: int, turning: bool, max_wait: float, max_arrival: float,
@@ -260,6 +282,15 @@ def search(points: np.ndarray, s_ptr: np.ndarray, s_nbr: np.ndarray, o_ptr: np.n
             ready = arrival + (turn_time(heading, out_head[e], rate, yaw_accel) if turning else 0.0)
             if ready > end:
                 continue
+            if iv_at[nbr] < 0:
+                marks += 1
+                _intervals(nbr, points, traffic, allowed, stamp, marks, iv_at, iv_len, iv_start, iv_end, iv_rec,
+                           iv_closed)
+            mv0 = pd_moved[idx] + (ready - arrival) + duration  # moved [s] on arriving by this drive
+            if u_at[slot] < 0 and not _reachable(iv_start, iv_end, iv_at[nbr], iv_len[nbr], ready, end, duration,
+                                                 h[nbr], mv0, max_wait, max_arrival, node, iv_closed, cl_prev,
+                                                 cl_next):
+                continue  # no safe interval there this drive could arrive in, whatever its windows: none solved
             if u_at[slot] < 0:  # this edge's windows, first needed in this search: solved against the pieces
                 marks += 1  # committed since (all of them, hidden or not) and stored; then its live ones read
                 key = slot if slot < n_static else o_key[slot - n_static]
@@ -292,10 +323,6 @@ def search(points: np.ndarray, s_ptr: np.ndarray, s_nbr: np.ndarray, o_ptr: np.n
                 for m in range(len(lo)):
                     u_lo.append(lo[m])
                     u_hi.append(hi[m])
-            if iv_at[nbr] < 0:
-                marks += 1
-                _intervals(nbr, points, traffic, allowed, stamp, marks, iv_at, iv_len, iv_start, iv_end, iv_rec,
-                           iv_closed)
             for j in range(iv_len[nbr]):
                 s, e_ = iv_start[iv_at[nbr] + j], iv_end[iv_at[nbr] + j]
                 if s - duration > end:
