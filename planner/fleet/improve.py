@@ -64,7 +64,8 @@ def improve(scheduler: FleetScheduler, base: dict[str, Motion], resolved: Resolv
     plans = {rid: scheduler.robot_plan(rid, motions[rid]) for rid in scheduler.ids}
     index = {rid: k for k, rid in enumerate(scheduler.ids)}
     traffic = resolved.traffic  # every robot committed; a group is hidden while it is re-planned
-    slot = {rid: k for k, rid in enumerate(traffic.ids)}  # each robot's last entry: its motion (a kept start first)
+    slot = dict(resolved.slots) if resolved.slots is not None else {rid: k for k, rid in enumerate(traffic.ids)}
+    # (without slots, each robot's last entry is its motion: a kept start comes first)
     lower_bounds = lower.travel_time
     tried: set[tuple[str, frozenset[str]]] = set()
     iterations = improvements = 0
@@ -87,11 +88,12 @@ def improve(scheduler: FleetScheduler, base: dict[str, Motion], resolved: Resolv
         traffic.hide(old)
         new = _replan(scheduler, base, group, traffic, resolved.planners, lower, old_sum - LNS_MIN_GAIN)
         if new.motions is None or new.plans is None:
-            traffic.hide(new.added)
+            traffic.retire(new.added)  # for good: the searches leave them out
             traffic.show(old)
             continue
         new_sum = sum(p.times[-1] for p in new.plans.values())
         log.info("local search: %s re-planned, sum %.2f s -> %.2f s", group, old_sum, new_sum)
+        traffic.retire(old)
         motions.update(new.motions)
         plans.update(new.plans)
         slot.update(zip(group, new.added))

@@ -46,12 +46,16 @@ class Traffic:
         """Indices (into ids) of committed trajectories taken out again (the local search re-plans them): their
         pieces stay indexed, so windows cached against them stay valid, but no check counts them."""
         self._dead = np.zeros(0, dtype=bool)
+        self.retired = np.zeros(0, dtype=bool)
+        """Per committed trajectory: hidden for good (retire)."""
+        self.retirements = 0
 
     def add(self, plan: RobotPlan) -> int:
         """Commit one more trajectory; its index (into ids)."""
         self._parts.append(piece_arrays(plan.path, plan.times, len(self.ids)))
         self.ids.append(plan.id)
         self._dead = np.append(self._dead, False)
+        self.retired = np.append(self.retired, False)
         return len(self.ids) - 1
 
     def hide(self, indices: Iterable[int]) -> None:
@@ -59,10 +63,34 @@ class Traffic:
         self.hidden.update(int(k) for k in indices)
         self._dead[list(self.hidden)] = True
 
+    def retire(self, indices: Iterable[int]) -> None:
+        """Hide committed trajectories for good (no check counts them again, show and count_only refuse them), so
+        the searches leave their pieces out of what they solve from now on; the pieces stay, numbered as they were."""
+        k = sorted({int(i) for i in indices})
+        if k:
+            self.hide(k)
+            self.retired[k] = True
+            self.retirements += 1
+
     def show(self, indices: Iterable[int]) -> None:
-        self.hidden.difference_update(int(k) for k in indices)
+        indices = [int(k) for k in indices]
+        self._refuse_retired(indices)
+        self.hidden.difference_update(indices)
         self._dead[:] = False
         self._dead[list(self.hidden)] = True
+
+    def count_only(self, indices: Iterable[int]) -> None:
+        """Count exactly these committed trajectories (indices into ids): every other one hidden."""
+        keep = {int(k) for k in indices}
+        self._refuse_retired(keep)
+        self.hidden = set(range(len(self.ids))) - keep
+        self._dead[:] = True
+        self._dead[sorted(keep)] = False
+
+    def _refuse_retired(self, indices: Iterable[int]) -> None:
+        back = [k for k in indices if self.retired[k]]
+        if back:
+            raise ValueError(f"retired trajectories cannot be counted again: {back}")
 
     def live(self, robot: np.ndarray) -> np.ndarray:
         """Mask of robot indices (per piece or window) that still count (not hidden)."""
@@ -98,8 +126,9 @@ class Traffic:
             return []
         mine = piece_arrays(plan.path, plan.times, -1)
         found_i, found_j = [], []
+        counted = self.live(theirs.robot)
         for tree, a, b in self._trees():
-            i, j = candidate_pairs(mine, _slice(theirs, a, b), self.allowed, tree=tree)
+            i, j = candidate_pairs(mine, _slice(theirs, a, b), self.allowed, tree=tree, counted=counted[a:b])
             found_i.append(i)
             found_j.append(j + a)
         i, j = np.concatenate(found_i), np.concatenate(found_j)
@@ -109,6 +138,34 @@ class Traffic:
         i, j = i[keep], j[keep]
         ids = [*self.ids, plan.id]  # the new robot has index -1, i.e. the last name
         return conflicts_from(mine, theirs, closest_approach(mine, theirs, i, j, self.allowed), ids, self.allowed)
+
+
+class SharedTraffic:
+    """One Traffic that several checks and searches take turns on: each plan committed once (by identity), each
+    turn counting only the plans it names (Traffic.count_only), so what is cached against the traffic (the
+    safe-interval planners' departure windows) carries over from one turn to the next."""
+
+    def __init__(self, allowed: float):
+        self.traffic = Traffic(allowed)
+        self._slots: dict[int, int] = {}  # id(plan) -> its index in traffic
+        self._plans: list[RobotPlan] = []  # held, so no other plan gets a committed one's id
+
+    def slot(self, plan: RobotPlan) -> int:
+        """plan's index in the traffic (committed on first use)."""
+        k = self._slots.get(id(plan))
+        if k is None:
+            k = self._slots[id(plan)] = self.traffic.add(plan)
+            self._plans.append(plan)
+        return k
+
+    def counting(self, plans: Iterable[RobotPlan]) -> Traffic:
+        """The traffic counting exactly these plans (committed where they are not yet)."""
+        self.traffic.count_only([self.slot(plan) for plan in plans])
+        return self.traffic
+
+    def retire(self, plans: Iterable[RobotPlan]) -> None:
+        """Plans no turn will name again (Traffic.retire; those never committed are left out)."""
+        self.traffic.retire(self._slots[id(p)] for p in plans if id(p) in self._slots)
 
 
 def _slice(pieces: Pieces, a: int, b: int) -> Pieces:
