@@ -239,18 +239,20 @@ def screened(monkeypatch):
 
 
 @pytest.mark.parametrize("seed", range(3))
-def test_the_box_screen_gives_the_same_monitor(monkeypatch, seed, fed_monitor):
-    """Robots walking to within millimetres of the box and the L and back, and wandering: with the screen and
-    without, the same minima, distances, contact reads and arrivals, to the bit; and the screen did clear steps."""
+@pytest.mark.parametrize("screen", ["screen", "min_screen"])
+def test_each_screen_gives_the_same_monitor(monkeypatch, seed, screen, fed_monitor):
+    """Robots walking to within millimetres of the box and the L and back, and wandering: with the box screen (or
+    the min screen) and without it, the same minima, distances, contact reads and arrivals, to the bit, as
+    shapely point by point; and the screen did clear steps."""
     rng = np.random.default_rng(seed)
     world = fleet_world(3)
     approach = there_and_back(rng, [[3.0, 0.5], [5.0, 3.0], [6.5, 5.6]], [[3.0, 0.695], [5.0, 3.0], [6.5, 4.31]])
     wander = np.array([[3.0, 0.6], [5.5, 3.5], [7.5, 5.4]]) + np.cumsum(rng.uniform(-0.003, 0.003, (200, 3, 2)), axis=0)
     xy = np.concatenate([approach, wander])
-    cleared = screened(monkeypatch)
+    cleared = (screened if screen == "screen" else min_screened)(monkeypatch)
     on, read_on = fed_monitor(world, xy, every_step=True)
     by_screen = cleared[0]
-    off, read_off = fed_monitor(world, xy, every_step=True, screen=False)
+    off, read_off = fed_monitor(world, xy, every_step=True, **{screen: False})
     assert by_screen > 50 and cleared[0] == by_screen  # it cleared steps, and none with it off
     assert on.min_obstacle_gap.tolist() == off.min_obstacle_gap.tolist()
     assert on.min_robot_gap.tolist() == off.min_robot_gap.tolist() and on.distance.tolist() == off.distance.tolist()
@@ -302,29 +304,6 @@ def min_screened(monkeypatch, slack=None):
 
     monkeypatch.setattr(monitor_module, "min_screen", counting)
     return cleared
-
-
-@pytest.mark.parametrize("seed", range(3))
-def test_the_min_screen_gives_the_same_monitor(monkeypatch, seed, fed_monitor):
-    """Robots walking to within millimetres of the box and the L and back, and wandering: with the min screen and
-    without, the same minima, distances, contact reads and arrivals, to the bit, as shapely point by point; and
-    the screen did clear steps."""
-    rng = np.random.default_rng(seed)
-    world = fleet_world(3)
-    approach = there_and_back(rng, [[3.0, 0.5], [5.0, 3.0], [6.5, 5.6]], [[3.0, 0.695], [5.0, 3.0], [6.5, 4.31]])
-    wander = np.array([[3.0, 0.6], [5.5, 3.5], [7.5, 5.4]]) + np.cumsum(rng.uniform(-0.003, 0.003, (200, 3, 2)), axis=0)
-    xy = np.concatenate([approach, wander])
-    cleared = min_screened(monkeypatch)
-    on, read_on = fed_monitor(world, xy, every_step=True)
-    by_screen = cleared[0]
-    off, read_off = fed_monitor(world, xy, every_step=True, min_screen=False)
-    assert by_screen > 50 and cleared[0] == by_screen  # it cleared steps, and none with it off
-    assert on.min_obstacle_gap.tolist() == off.min_obstacle_gap.tolist()
-    assert on.min_robot_gap.tolist() == off.min_robot_gap.tolist() and on.distance.tolist() == off.distance.tolist()
-    assert read_on == read_off and on.arrivals.finish() == off.arrivals.finish()
-    union = shapely.union_all([shapely.Polygon(q) for q in OBSTACLES])
-    expected = np.minimum(obstacle_gaps(xy, union, RADIUS), wall_gaps(xy, BOUNDS, RADIUS)).min(axis=0)
-    assert on.min_obstacle_gap.tolist() == expected.tolist()
 
 
 def test_a_min_screen_without_its_slack_misses_the_clearance_minimum(monkeypatch, fed_monitor):
