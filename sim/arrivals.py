@@ -15,9 +15,8 @@ it thinks it is).
   station keeping before it got there: it has not left).
 * A place driven through is passed at the closest approach; at a stop place the robot arrives when it comes
   to rest there (speed below ``rest_speed``) and leaves when it last rested there, and the first and last
-  copies' planned times are compared with those; it hands the visit on only after resting within
-  ``NEAR_REST`` of the place. Both are what the plan's times mean, so nothing is biased
-  by the disc.
+  copies' planned times are compared with those. Both are what the plan's times mean, so nothing is biased
+  by the disc. A stop place's visit is handed on only after the robot rested within ``NEAR_REST`` of it.
 * A robot at rest within ``tolerance`` of its goal at the end has arrived, whatever the place sequence made
   of the vertices before it (a leg shorter than the tolerance, a vertex never come near): its arrival is when
   that last rest began (not an earlier stop inside the goal's disc, such as the turn before a 4 cm last leg).
