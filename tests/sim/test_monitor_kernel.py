@@ -238,6 +238,12 @@ def screened(monkeypatch):
     return cleared
 
 
+def shapely_minima(xy):
+    """(n,) each robot's smallest gap [m] over the steps xy (k, n, 2), shapely point by point (obstacles, walls)."""
+    union = shapely.union_all([shapely.Polygon(q) for q in OBSTACLES])
+    return np.minimum(obstacle_gaps(xy, union, RADIUS), wall_gaps(xy, BOUNDS, RADIUS)).min(axis=0)
+
+
 @pytest.mark.parametrize("seed", range(3))
 @pytest.mark.parametrize("screen", ["screen", "min_screen"])
 def test_each_screen_gives_the_same_monitor(monkeypatch, seed, screen, fed_monitor):
@@ -257,22 +263,7 @@ def test_each_screen_gives_the_same_monitor(monkeypatch, seed, screen, fed_monit
     assert on.min_obstacle_gap.tolist() == off.min_obstacle_gap.tolist()
     assert on.min_robot_gap.tolist() == off.min_robot_gap.tolist() and on.distance.tolist() == off.distance.tolist()
     assert read_on == read_off and on.arrivals.finish() == off.arrivals.finish()
-    union = shapely.union_all([shapely.Polygon(q) for q in OBSTACLES])
-    expected = np.minimum(obstacle_gaps(xy, union, RADIUS), wall_gaps(xy, BOUNDS, RADIUS)).min(axis=0)
-    assert on.min_obstacle_gap.tolist() == expected.tolist()
-
-
-def test_a_box_screen_without_its_slack_misses_the_clearance_minimum(monkeypatch, fed_monitor):
-    """Negative control: the box bound trusted 5 mm beyond what it proves clears the steps of the closest
-    approach (in the middle of a block), and the minimum is missed."""
-    rng = np.random.default_rng(2)
-    xy = there_and_back(rng, [[3.0, 0.5], [5.0, 3.0]], [[3.0, 0.68], [5.0, 3.0]])
-    world = fleet_world(2)
-    union = shapely.union_all([shapely.Polygon(q) for q in OBSTACLES])
-    expected = np.minimum(obstacle_gaps(xy, union, RADIUS), wall_gaps(xy, BOUNDS, RADIUS)).min(axis=0)
-    assert fed_monitor(world, xy, every_step=True)[0].min_obstacle_gap.tolist() == expected.tolist()
-    monkeypatch.setattr(monitor_module, "BOX_SLACK", -0.005)
-    assert fed_monitor(world, xy, every_step=True)[0].min_obstacle_gap[0] > expected[0]
+    assert on.min_obstacle_gap.tolist() == shapely_minima(xy).tolist()
 
 
 def test_the_min_screen_keeps_only_the_steps_that_could_hold_the_blocks_minimum():
@@ -306,17 +297,20 @@ def min_screened(monkeypatch, slack=None):
     return cleared
 
 
-def test_a_min_screen_without_its_slack_misses_the_clearance_minimum(monkeypatch, fed_monitor):
-    """Negative control: the min screen's bounds trusted 5 mm beyond what they prove (the upper bound taken 5 mm
-    low, the lower bound 5 mm high) clear the step of the closest approach (in the middle of a block), and the
-    minimum is missed."""
+@pytest.mark.parametrize("screen", ["screen", "min_screen"])
+def test_a_screen_without_its_slack_misses_the_clearance_minimum(monkeypatch, screen, fed_monitor):
+    """Negative control: a screen's bounds trusted 5 mm beyond what they prove (the box screen's bound; the min
+    screen's upper bound taken 5 mm low and lower bound 5 mm high) clear the steps of the closest approach (in
+    the middle of a block), and the minimum is missed."""
     rng = np.random.default_rng(2)
     xy = there_and_back(rng, [[3.0, 0.5], [5.0, 3.0]], [[3.0, 0.68], [5.0, 3.0]])
     world = fleet_world(2)
-    union = shapely.union_all([shapely.Polygon(q) for q in OBSTACLES])
-    expected = np.minimum(obstacle_gaps(xy, union, RADIUS), wall_gaps(xy, BOUNDS, RADIUS)).min(axis=0)
+    expected = shapely_minima(xy)
     assert fed_monitor(world, xy, every_step=True)[0].min_obstacle_gap.tolist() == expected.tolist()
-    min_screened(monkeypatch, slack=-0.005)
+    if screen == "screen":
+        monkeypatch.setattr(monitor_module, "BOX_SLACK", -0.005)
+    else:
+        min_screened(monkeypatch, slack=-0.005)
     assert fed_monitor(world, xy, every_step=True)[0].min_obstacle_gap[0] > expected[0]
 
 
