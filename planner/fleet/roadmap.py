@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -33,9 +33,7 @@ class Roadmap:
         self.points = points
         self.adjacency = adjacency
         self._keys: dict[tuple[float, float], int] | None = None  # rounded point -> id (built on first use)
-        self._base_keys: dict[tuple[float, float], int] = {}  # a copy's: the original's, read-only
-        self._borrowed = 0  # a copy's: its first nodes' neighbour dicts are the original's until it links them
-        self.owned: set[int] = set()  # a copy's borrowed nodes given links of its own (their dicts are copies)
+        self._sight: dict[tuple[float, float], np.ndarray] = {}  # an extra point -> the nodes it sees (extend)
 
     @classmethod
     def build(cls, cspace: ConfigurationSpace, graph: Any = None) -> Roadmap:
@@ -79,14 +77,12 @@ class Roadmap:
             return []
         if link:
             new = new[self.cspace.points_free(new)]
-        existing, base = self._id_table(), self._base_keys
+        existing = self._id_table()
         ids: list[int] = []
         fresh: list[list[float]] = []
         for p in new.tolist():
             key = (round(p[0], 9), round(p[1], 9))
-            k = base.get(key)
-            if k is None:
-                k = existing.get(key)
+            k = existing.get(key)
             if k is None:
                 k = existing[key] = len(self.points) + len(fresh)
                 fresh.append(p)
@@ -112,21 +108,15 @@ class Roadmap:
         return ids
 
     def _id_table(self) -> dict[tuple[float, float], int]:
-        """Point (rounded to 1e-9 m) -> id for this roadmap's own points, built on first use (a copy starts with an
-        empty one: its original's are in _base_keys)."""
+        """Point (rounded to 1e-9 m) -> id, built on first use."""
         if self._keys is None:
             self._keys = {(round(x, 9), round(y, 9)): k for k, (x, y) in enumerate(self.points.tolist())}
         return self._keys
 
     def link(self, a: int, b: int, w: float) -> None:
-        """Link nodes a and b at length w [m] (a copy first copies a borrowed node's neighbour dict)."""
-        adjacency = self.adjacency
-        for n in (a, b):
-            if n < self._borrowed and n not in self.owned:
-                adjacency[n] = dict(adjacency[n])
-                self.owned.add(n)
-        adjacency[a][b] = w
-        adjacency[b][a] = w
+        """Link nodes a and b at length w [m]."""
+        self.adjacency[a][b] = w
+        self.adjacency[b][a] = w
 
     def add_straight_runs(self) -> None:
         """Link the two ends of every chain of collinear edges directly (the straight run is free: it is the chain).
@@ -171,17 +161,96 @@ class Roadmap:
             fresh = np.arange(len(src), len(src) + 2 * len(new))
             src, dst = np.concatenate([src, a, b]), np.concatenate([dst, b, a])
 
-    def copy(self) -> Roadmap:
-        """A copy to extend (add_points, link) without changing this roadmap: it shares this one's neighbour dicts
-        and point ids until it links a node (copy on write), so copying costs O(nodes) pointers, not O(links).
-        This roadmap must not change while the copy is in use."""
-        out = Roadmap(self.cspace, self.points.copy(), list(self.adjacency))
-        own = self._id_table()
-        out._base_keys = {**self._base_keys, **own} if self._base_keys else own
-        out._keys = {}
-        out._borrowed = len(self)
-        return out
+    def extend(self, ends: np.ndarray, more: np.ndarray, legs: Sequence[tuple[Point2, Point2]] = ()) -> Extension:
+        """This roadmap with one robot's own nodes, left unchanged: the two ends (start, goal), the free points of
+        more (its planner path, detours) and the ends of its legs, each linked to every node it sees, and the legs
+        (segments known to be free at the robot's clearance) linked as given.
 
+        A point within 1e-9 m of a node (or of an own point before it) is that node. An own point that is not
+        free (an end inside the inflated obstacles) sees nothing: only a leg links it. The links of a free own
+        point to this roadmap's nodes are kept by its coordinates (``_sight``): the obstacles do not change, and
+        a robot searched again has the same ends, path and detours, so the visibility test runs once per point.
+        Gives the same nodes and links as adding the points to a copy of this roadmap one group at a time (ends,
+        more, then each leg's ends: add_points, link) would.
+        """
+        n0 = len(self.points)
+        ends, more = (np.asarray(x, dtype=float).reshape(-1, 2) for x in (ends, more))
+        legs_at = np.asarray([p for leg in legs for p in leg], dtype=float).reshape(-1, 2)
+        given = np.concatenate([ends, more, legs_at])
+        free = self.cspace.points_free(given)
+        keep = np.ones(len(given), dtype=bool)
+        keep[len(ends):len(ends) + len(more)] = free[len(ends):len(ends) + len(more)]
+        existing, own = self._id_table(), {}
+        ids: list[int] = []
+        fresh: list[list[float]] = []
+        sees: list[bool] = []
+        for p, kept, ok in zip(given.tolist(), keep.tolist(), free.tolist()):
+            if not kept:
+                ids.append(-1)
+                continue
+            key = (round(p[0], 9), round(p[1], 9))
+            k = existing.get(key)
+            if k is None:
+                k = own.get(key)
+            if k is None:
+                k = own[key] = n0 + len(fresh)
+                fresh.append(p)
+                sees.append(ok)
+            ids.append(k)
+        points = np.concatenate([self.points, np.asarray(fresh, dtype=float).reshape(-1, 2)])
+        a_parts, b_parts = [], []
+        seeing = [n0 + j for j, ok in enumerate(sees) if ok]
+        for a, nodes in zip(seeing, self._sight_of(points[seeing])):
+            a_parts.append(np.full(len(nodes), a, dtype=np.int64))
+            b_parts.append(nodes)
+        # own points with each other: every pair of which one sees (a point that does not is never seen either)
+        i, j = np.triu_indices(len(fresh), 1)
+        sight = np.asarray(sees, dtype=bool)
+        pair = sight[i] | sight[j] if len(fresh) else np.zeros(0, dtype=bool)
+        i, j = i[pair] + n0, j[pair] + n0
+        ok = self.cspace.segments_free(points[i], points[j]) & np.any(points[i] != points[j], axis=1)
+        a_parts.append(i[ok])
+        b_parts.append(j[ok])
+        first = len(ends) + len(more)
+        for m, (a, b) in enumerate(legs):
+            ia, ib = ids[first + 2 * m], ids[first + 2 * m + 1]
+            if ia != ib and math.dist(a, b) > 0 and not (ia < n0 and ib < n0 and ib in self.adjacency[ia]):
+                a_parts.append(np.asarray([ia], dtype=np.int64))
+                b_parts.append(np.asarray([ib], dtype=np.int64))
+        a_idx, b_idx = np.concatenate(a_parts), np.concatenate(b_parts)
+        code = np.unique(np.concatenate([a_idx * len(points) + b_idx, b_idx * len(points) + a_idx]))
+        u, v = np.divmod(code, len(points))  # sorted by node, then neighbour
+        ptr = np.zeros(len(points) + 1, dtype=np.int64)
+        ptr[1:] = np.cumsum(np.bincount(u, minlength=len(points)))
+        return Extension(points=points, ids=ids[:len(ends)], o_ptr=ptr, o_nbr=v)
+
+    def _sight_of(self, points: np.ndarray) -> list[np.ndarray]:
+        """The nodes of this roadmap each (free) point sees (sorted ids, none at the point itself), kept by the
+        point's coordinates: one visibility test for all the points not seen before."""
+        keys = [(p[0], p[1]) for p in points.tolist()]
+        todo = [k for k in dict.fromkeys(keys) if k not in self._sight]
+        if todo:
+            n = len(self.points)
+            pts = np.asarray(todo, dtype=float)
+            a_idx = np.repeat(np.arange(len(todo)), n)
+            b_idx = np.tile(np.arange(n), len(todo))
+            ok = self.cspace.segments_free(pts[a_idx], self.points[b_idx])
+            ok &= np.any(pts[a_idx] != self.points[b_idx], axis=1)
+            for m, key in enumerate(todo):
+                self._sight[key] = b_idx[m * n:(m + 1) * n][ok[m * n:(m + 1) * n]]
+        return [self._sight[k] for k in keys]
+
+
+class Extension(NamedTuple):
+    """A roadmap with one robot's own nodes (Roadmap.extend): every node's point (the roadmap's, then the own
+    ones), the ids of the two ends, and the links the roadmap does not have, as rows: node u's are
+    o_nbr[o_ptr[u]:o_ptr[u + 1]] (sorted; an own node's row holds all its links, a roadmap node's its links to
+    own nodes and along legs)."""
+
+    points: np.ndarray
+    ids: list[int]
+    o_ptr: np.ndarray
+    o_nbr: np.ndarray
 
 def free_region_vertices(cspace: ConfigurationSpace) -> np.ndarray:
     """Every vertex of the free region's rings (convex and concave): where a robot can step aside and wait."""

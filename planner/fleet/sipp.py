@@ -30,7 +30,7 @@ import numpy as np
 import planner.fleet.sipp_kernel as kernel
 import planner.fleet.window_kernel as windows
 from planner.fleet.conflicts import PieceState
-from planner.fleet.roadmap import Roadmap
+from planner.fleet.roadmap import Extension, Roadmap
 from planner.fleet.schedule import ScheduleSettings, turn_duration, wrap_angle
 from planner.fleet.traffic import Traffic
 from planner.geometry import Point2
@@ -71,7 +71,9 @@ class SafeIntervalPlanner:
         self.allowed = traffic.allowed + SAFETY_SLACK
         self._links = _csr([sorted(a) for a in roadmap.adjacency])
         self._store = kernel.window_store(len(self._links[1]))  # every edge's windows, across searches
-        self._own_keys: dict[tuple[float, float, float, float], int] = {}  # own links' store keys by their ends
+        self._point_ids: dict[tuple[float, float], int] = {}  # own points' numbers by their coordinates
+        self._key_codes = np.zeros(0, dtype=np.int64)  # own links' codes seen (sorted), and their store keys
+        self._code_keys = np.zeros(0, dtype=np.int64)
         self._motion = np.asarray([model.max_speed, model.max_acceleration, model.max_angular_speed,
                                    model.max_angular_acceleration], dtype=float)
         self._pieces_seen = (-1, 0)
@@ -89,25 +91,13 @@ class SafeIntervalPlanner:
         max_wait [s]: routes that wait longer in total are pruned; weight w >= 1: the heap orders states by
         arrival + w x heuristic (weighted A*), so the route found arrives at most w times the earliest.
         """
-        rm = self.roadmap.copy()
         ends = np.asarray([start, goal], dtype=float)
-        free_ends = rm.cspace.points_free(ends)
-        if not free_ends.all() and not legs:
+        if not legs and not self.roadmap.cspace.points_free(ends).all():
             return None
         more = np.asarray(extra if extra is not None else (), dtype=float).reshape(-1, 2)
-        if free_ends.all():  # one visibility pass for the ends and the extra nodes (the ids come in that order)
-            src, dst = rm.add_points(np.concatenate([ends, more]))[:2]
-        else:
-            src, dst = (rm.add_points(end[None, :], link=bool(ok))[0] for end, ok in zip(ends, free_ends.tolist()))
-            rm.add_points(more)
-        touched = set()  # shared nodes given links of this robot's (its legs may join two of them)
-        for a, b in legs:
-            ia, ib = (rm.add_points(np.asarray([p], dtype=float), link=rm.cspace.point_free(p))[0] for p in (a, b))
-            w = math.dist(a, b)
-            if ia != ib and w > 0:
-                rm.link(ia, ib, w)
-                touched.update(n for n in (ia, ib) if n < self.static)
-        route = self._search(rm, src, dst, start_heading, max_wait, max_arrival, max_expansions, weight, touched)
+        ext = self.roadmap.extend(ends, more, legs)
+        src, dst = ext.ids
+        route = self._search(ext, src, dst, start_heading, max_wait, max_arrival, max_expansions, weight)
         if route is not None:  # the exact start and goal, not a roadmap node within 1e-9 m of them
             path = (tuple(map(float, start)), *route.path[1:-1], tuple(map(float, goal)))
             route = replace(route, path=path if len(route.path) > 1 else path[:1])
@@ -151,69 +141,74 @@ class SafeIntervalPlanner:
         arrays, (x0, y0, *cells) = self._pieces[:6], self._pieces[6:-1]
         return (*arrays, self.traffic.live(pieces.robot), x0, y0, GRID_CELL, *cells)
 
-    def _heuristic(self, rm: Roadmap, dst: int, links: tuple[np.ndarray, ...] | None = None) -> np.ndarray:
-        """Fastest roadmap time [s] from each node of rm to dst (rest-to-rest drives, no turns; inf where dst
-        cannot be reached): consistent for A*. links: rm's links as the search holds them (_links_of)."""
-        s_ptr, s_nbr, o_ptr, o_nbr = links if links is not None else self._links_of(rm, set())
-        return kernel.fastest_times(rm.points, s_ptr, s_nbr, o_ptr, o_nbr, dst, self.model.max_speed,
+    def _heuristic(self, ext: Extension, dst: int) -> np.ndarray:
+        """Fastest roadmap time [s] from each node of the extended roadmap ext to dst (rest-to-rest drives, no turns;
+        inf where dst cannot be reached): consistent for A*."""
+        return kernel.fastest_times(ext.points, *self._links_of(ext), dst, self.model.max_speed,
                                     self.model.max_acceleration)
 
-    def _search(self, rm: Roadmap, src: int, dst: int, start_heading: float | None, max_wait: float,
-                max_arrival: float = math.inf, max_expansions: int = MAX_EXPANSIONS, weight: float = 1.0,
-                touched: set[int] = frozenset()) -> TimedRoute | None:
+    def _search(self, ext: Extension, src: int, dst: int, start_heading: float | None, max_wait: float,
+                max_arrival: float = math.inf, max_expansions: int = MAX_EXPANSIONS,
+                weight: float = 1.0) -> TimedRoute | None:
         """Check the ends, then run the compiled A* (planner.fleet.sipp_kernel.search) and read its route."""
         traffic = self._traffic()
-        start_iv = self._intervals_at(traffic, rm.points[src])
+        points = ext.points
+        start_iv = self._intervals_at(traffic, points[src])
         if not start_iv or start_iv[0][0] > 0.0:
             return None
-        goal_iv = self._intervals_at(traffic, rm.points[dst])
+        goal_iv = self._intervals_at(traffic, points[dst])
         if not goal_iv or math.isfinite(goal_iv[-1][1]) or goal_iv[-1][0] > max_arrival + 1e-9:
             return None  # the goal is never clear for good (a committed robot parks too close), or not in time
-        links = self._links_of(rm, touched)
-        h = self._heuristic(rm, dst, links)  # after the checks above: a hopeless search costs no Dijkstra
+        links = self._links_of(ext)
+        h = self._heuristic(ext, dst)  # after the checks above: a hopeless search costs no Dijkstra
         if not h[src] <= max_arrival + 1e-9:
             return None
         heading = math.nan if start_heading is None else float(start_heading)
-        keys = self._own_keys_of(rm.points, *links[2:])
-        self._store = kernel.with_edges(self._store, len(self._links[1]) + len(self._own_keys))
+        keys = self._own_keys_of(points, ext.o_ptr, ext.o_nbr)
+        self._store = kernel.with_edges(self._store, len(self._links[1]) + len(self._key_codes))
         code, nodes, arrivals, departures, self._store = kernel.search(
-            rm.points, *links, keys, h, src, dst, heading, traffic, self._pieces[-1], self.allowed,
+            points, *links, keys, h, src, dst, heading, traffic, self._pieces[-1], self.allowed,
             self._motion, self.settings.ramp_pieces, self.settings.turn_in_place, float(max_wait),
             float(max_arrival), int(max_expansions), float(weight), self._store)
         if code != kernel.FOUND:
             return None
-        return self._route(rm, nodes.tolist(), arrivals.tolist(), departures.tolist(), start_heading)
+        return self._route(points, nodes.tolist(), arrivals.tolist(), departures.tolist(), start_heading)
 
-    def _links_of(self, rm: Roadmap, touched: set[int]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """rm's links as the kernel reads them: the shared roadmap's (s_ptr, s_nbr), padded for rm's own nodes,
-        and this robot's (o_ptr, o_nbr): every link of its own nodes, and the links of shared nodes to them (or
-        along its legs, touched: the shared nodes they join) that the shared roadmap does not have."""
+    def _links_of(self, ext: Extension) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The extended roadmap's links as the kernel reads them: the shared roadmap's (s_ptr, s_nbr), padded for
+        the own nodes, and this robot's (o_ptr, o_nbr: Extension's rows)."""
         s_ptr, s_nbr = self._links
-        s_ptr = np.concatenate([s_ptr, np.full(len(rm) - self.static, s_ptr[-1], dtype=np.int64)])
-        own = range(self.static, len(rm))
-        shared = set(touched)
-        for u in own:
-            shared.update(v for v in rm.adjacency[u] if v < self.static)
-        rows: list[list[int]] = [[] for _ in range(len(rm))]
-        for u in sorted(shared):
-            rows[u] = sorted(rm.adjacency[u].keys() - self.roadmap.adjacency[u].keys())
-        for u in own:
-            rows[u] = sorted(rm.adjacency[u])
-        return (s_ptr, s_nbr, *_csr(rows))
+        s_ptr = np.concatenate([s_ptr, np.full(len(ext.points) - self.static, s_ptr[-1], dtype=np.int64)])
+        return s_ptr, s_nbr, ext.o_ptr, ext.o_nbr
 
     def _own_keys_of(self, points: np.ndarray, o_ptr: np.ndarray, o_nbr: np.ndarray) -> np.ndarray:
         """The store key of each own link (o_nbr's order): the key of the link between the same two points in an
-        earlier search, or a new one (after the shared roadmap's edges)."""
-        src = np.repeat(np.arange(len(o_ptr) - 1), np.diff(o_ptr))
-        ends = np.concatenate([points[src], points[o_nbr]], axis=1).tolist()
-        first, keys = len(self._links[1]), self._own_keys
-        return np.fromiter((keys.setdefault(tuple(e), first + len(keys)) for e in ends), dtype=np.int64,
-                           count=len(ends))
+        earlier search, or a new one (after the shared roadmap's edges, in o_nbr's order).
 
-    def _route(self, rm: Roadmap, nodes: list[int], arrivals: list[float], departures: list[float],
+        Each point has a number (a shared node its id; an own point one kept by its coordinates, after them), a
+        link the code of its two points' numbers, and the codes seen are kept sorted, each with its key."""
+        own = [self._point_ids.setdefault(p, self.static + len(self._point_ids))
+               for p in map(tuple, points[self.static:].tolist())]
+        number = np.concatenate([np.arange(self.static, dtype=np.int64), np.asarray(own, dtype=np.int64)])
+        src = np.repeat(np.arange(len(o_ptr) - 1), np.diff(o_ptr))
+        code = (number[src] << 32) | number[o_nbr]
+        seen, keys = self._key_codes, self._code_keys
+        at = np.minimum(np.searchsorted(seen, code), max(len(seen) - 1, 0))
+        hit = seen[at] == code if len(seen) else np.zeros(len(code), dtype=bool)
+        out = np.empty(len(code), dtype=np.int64)
+        out[hit] = keys[at[hit]]
+        new = np.nonzero(~hit)[0]
+        out[new] = len(self._links[1]) + len(seen) + np.arange(len(new))
+        order = np.argsort(code[new], kind="stable")
+        where = np.searchsorted(seen, code[new][order])
+        self._key_codes = np.insert(seen, where, code[new][order])
+        self._code_keys = np.insert(keys, where, out[new][order])
+        return out
+
+    def _route(self, pts: np.ndarray, nodes: list[int], arrivals: list[float], departures: list[float],
                start_heading: float | None) -> TimedRoute:
-        """The kernel's chain of visits (node, arrival, departure from the node before) as a TimedRoute."""
-        pts = rm.points
+        """The kernel's chain of visits (node, arrival, departure from the node before; pts: every node's point)
+        as a TimedRoute."""
         heading = start_heading
         waits = [0.0] * len(nodes)
         for k in range(len(nodes) - 1):

@@ -3,6 +3,8 @@ the same links with the same weights (their order in adjacency is not used: the 
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 from shapely.geometry import box
@@ -74,33 +76,58 @@ def test_straight_runs_of_a_warehouse_roadmap_are_the_every_pair_sweeps():
     assert sum(map(len, want)) > 1.5 * sum(map(len, base.adjacency))
 
 
-class _DeepCopy(Roadmap):
-    def copy(self) -> Roadmap:  # the reference: every neighbour dict copied up front
-        return Roadmap(self.cspace, self.points.copy(), [dict(a) for a in self.adjacency])
+def extended_by_hand(roadmap: Roadmap, ends, more=(), legs=()) -> tuple[Roadmap, list[int]]:
+    """The reference for Roadmap.extend: a deep copy of the roadmap, the points added to it with add_points (each
+    end linked when free, then the free points of more, then each leg's ends, linked when free) and each leg
+    linked; the copy and the ends' ids."""
+    rm = Roadmap(roadmap.cspace, roadmap.points.copy(), [dict(a) for a in roadmap.adjacency])
+    ids = [rm.add_points(np.asarray([e], dtype=float), link=rm.cspace.point_free(e))[0] for e in ends]
+    rm.add_points(np.asarray(more, dtype=float).reshape(-1, 2))
+    for a, b in legs:
+        ia, ib = (rm.add_points(np.asarray([q], dtype=float), link=rm.cspace.point_free(q))[0] for q in (a, b))
+        if ia != ib and math.dist(a, b) > 0:
+            rm.link(ia, ib, math.dist(a, b))
+    return rm, ids
 
 
-@pytest.mark.parametrize("seed", range(3))
-def test_a_copy_extends_like_a_deep_copy_and_leaves_the_original_alone(seed):
-    """Copy on write: points added to a copy (some already in the roadmap, some twice) and links made on it
-    give the links and ids of a deep copy, and the original's links, points and ids stay as they were."""
+def links_of(roadmap: Roadmap, ext) -> list[set[int]]:
+    """Every node's neighbours in an extension of roadmap: the roadmap's own links and the extension's rows."""
+    return [(set(roadmap.adjacency[u]) if u < len(roadmap) else set())
+            | set(ext.o_nbr[ext.o_ptr[u]:ext.o_ptr[u + 1]].tolist()) for u in range(len(ext.points))]
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_an_extension_has_the_nodes_and_links_of_the_points_added_to_a_copy(seed):
+    """Roadmap.extend (own points seen through a per-point memo, own-own pairs and legs in one pass) against
+    add_points on a deep copy: the same points, ids and links, with ends inside the inflation joined by legs
+    only, points given twice or lying on roadmap nodes, and the memo used again; the roadmap is left as it was."""
     rng = np.random.default_rng(seed)
     racks = [box(3 + 6 * c, 2 + 2.5 * r, 8 + 6 * c, 3 + 2.5 * r) for r in range(3) for c in range(3)]
     cs = ConfigurationSpace.build((0, 0, 24, 11), racks, 0.3)
-    original = Roadmap.build(cs)
-    before = ([list(a.items()) for a in original.adjacency], original.points.copy())
-    reference = _DeepCopy(cs, original.points, original.adjacency).copy()
-    new = np.concatenate([rng.uniform((0.5, 0.5), (23.5, 10.5), (12, 2)), original.points[[0, 5]]])
-    new = np.concatenate([new, new[:3]])
-    copies = []
-    for rm in (original.copy(), reference):
-        ids = rm.add_points(new)
-        rm.link(ids[0], 3, 9.0)
-        copies.append((ids, [list(a.items()) for a in rm.adjacency], rm.points))
-    assert copies[0][0] == copies[1][0] and copies[0][1] == copies[1][1]
-    np.testing.assert_array_equal(copies[0][2], copies[1][2])
-    assert [list(a.items()) for a in original.adjacency] == before[0]
-    np.testing.assert_array_equal(original.points, before[1])
-    assert original.add_points(new[:1], link=False) == [len(before[1])]  # the copy's points are not the original's
+    roadmap = Roadmap.build(cs)
+    before = ([dict(a) for a in roadmap.adjacency], roadmap.points.copy())
+    pool = rng.uniform((0.5, 0.5), (23.5, 10.5), (40, 2))
+    checked = legged = 0
+    for k in range(6):
+        ends = [tuple(map(float, q)) for q in pool[rng.choice(len(pool), 2, replace=False)]]
+        legs = []
+        if k % 3 == 1:  # an end just inside a rack's inflation, joined by a leg to a free point straight out
+            ends[1] = (4.0, 1.85)
+            legs = [((4.0, 1.85), (4.0, 1.2))]
+        more = np.concatenate([pool[rng.choice(len(pool), 8, replace=False)], roadmap.points[[0, 7]],
+                               np.asarray([ends[0]])])
+        ext = roadmap.extend(np.asarray(ends), more, legs)
+        ref, ids = extended_by_hand(roadmap, ends, more, legs)
+        assert ext.ids == ids
+        np.testing.assert_array_equal(ext.points, ref.points)
+        assert links_of(roadmap, ext) == [set(a) for a in ref.adjacency]
+        for u in range(len(roadmap)):  # a roadmap node's row holds only the links the roadmap lacks
+            assert not set(ext.o_nbr[ext.o_ptr[u]:ext.o_ptr[u + 1]].tolist()) & set(roadmap.adjacency[u])
+        checked += 1
+        legged += bool(legs) and not cs.point_free(ends[1]) and len(ref.adjacency[ids[1]]) == 1
+    assert checked == 6 and legged == 2
+    assert [dict(a) for a in roadmap.adjacency] == before[0]
+    np.testing.assert_array_equal(roadmap.points, before[1])
 
 
 def test_straight_runs_find_opposites_across_the_angle_zero():

@@ -12,7 +12,7 @@ import shapely
 
 import planner.fleet.sipp_kernel as kernel
 import planner.fleet.window_kernel as windows
-from planner.fleet.roadmap import Roadmap
+from planner.fleet.roadmap import Extension, Roadmap
 from planner.fleet.schedule import (
     ScheduleSettings,
     move_duration,
@@ -54,16 +54,23 @@ def brute_force_times(rm: Roadmap, dst: int) -> list[float]:
     return d
 
 
-def with_ends(sipp: SafeIntervalPlanner, start, goal) -> tuple[Roadmap, int, int]:
-    rm = sipp.roadmap.copy()
-    src, dst = (rm.add_points(np.asarray([p], dtype=float))[0] for p in (start, goal))
-    return rm, src, dst
+def with_ends(sipp: SafeIntervalPlanner, start, goal, more=(), legs=()) -> tuple[Roadmap, Extension, int, int]:
+    """The shared roadmap extended by the ends, more points and legs (Roadmap.extend), and the same as a Roadmap
+    of its own (its links in neighbour dicts, for the brute forces); the ends' ids."""
+    ext = sipp.roadmap.extend(np.asarray([start, goal], dtype=float), np.asarray(more, dtype=float), legs)
+    shared = sipp.roadmap
+    adjacency = [dict(shared.adjacency[u]) if u < len(shared) else {} for u in range(len(ext.points))]
+    for u in range(len(ext.points)):
+        for v in ext.o_nbr[ext.o_ptr[u]:ext.o_ptr[u + 1]].tolist():
+            adjacency[u][v] = float(np.linalg.norm(ext.points[u] - ext.points[v]))
+    src, dst = ext.ids
+    return Roadmap(shared.cspace, ext.points, adjacency), ext, src, dst
 
 
 def test_heuristic_is_the_true_fastest_roadmap_time_and_consistent():
     sipp = rack_planner()
-    rm, src, dst = with_ends(sipp, (1.0, 3.0), (10.2, 3.0))
-    h = sipp._heuristic(rm, dst)
+    rm, ext, src, dst = with_ends(sipp, (1.0, 3.0), (10.2, 3.0))
+    h = sipp._heuristic(ext, dst)
     ref = brute_force_times(rm, dst)
     assert h[dst] == 0.0
     for node in range(len(rm)):
@@ -85,9 +92,8 @@ def test_heuristic_with_a_robots_own_nodes_is_the_true_fastest_time(seed):
     free = free[cs.points_free(free)]
     for _ in range(3):
         start, goal, *extra = free[rng.choice(len(free), size=int(rng.integers(3, 14)), replace=False)]
-        rm, src, dst = with_ends(sipp, tuple(start), tuple(goal))
-        rm.add_points(np.asarray(extra))
-        h = sipp._heuristic(rm, dst)
+        rm, ext, src, dst = with_ends(sipp, tuple(start), tuple(goal), more=extra)
+        h = sipp._heuristic(ext, dst)
         ref = brute_force_times(rm, dst)
         for node in range(len(rm)):
             assert h[node] == pytest.approx(ref[node], abs=1e-9)
@@ -97,12 +103,10 @@ def test_heuristic_for_a_goal_joined_by_its_leg_alone():
     # a goal inside the roadmap's inflation (OCA's D_s) is linked only by its planner leg to an own node: the
     # times still equal the brute force, the goal seeding the search from itself
     sipp = rack_planner()
-    rm = sipp.roadmap.copy()
-    src = rm.add_points(np.asarray([(1.0, 3.0)]))[0]
-    dst = rm.add_points(np.asarray([(4.0, 2.2)]), link=False)[0]  # 0.2 m from a rack: inside the 0.35 m inflation
-    via = rm.add_points(np.asarray([(4.0, 3.0)]))[0]
-    rm.adjacency[dst][via] = rm.adjacency[via][dst] = 0.8
-    h = sipp._heuristic(rm, dst)
+    # (1.0, 3.0) -> (4.0, 2.2), 0.2 m from a rack: inside the 0.35 m inflation; its leg to (4.0, 3.0)
+    rm, ext, src, dst = with_ends(sipp, (1.0, 3.0), (4.0, 2.2), more=[(4.0, 3.0)], legs=[((4.0, 2.2), (4.0, 3.0))])
+    assert len(rm.adjacency[dst]) == 1
+    h = sipp._heuristic(ext, dst)
     ref = brute_force_times(rm, dst)
     assert h[dst] == 0.0 and math.isfinite(h[src])
     for node in range(len(rm)):
@@ -118,8 +122,8 @@ def test_heuristic_never_exceeds_the_searched_arrival_from_any_node():
     nodes = rng.sample(range(sipp.static), 12)
     for node in nodes:
         start = tuple(map(float, sipp.roadmap.points[node]))
-        rm, src, dst = with_ends(sipp, start, goal)
-        h = sipp._heuristic(rm, dst)
+        rm, ext, src, dst = with_ends(sipp, start, goal)
+        h = sipp._heuristic(ext, dst)
         route = sipp.plan(start, goal, start_heading=rng.uniform(-math.pi, math.pi))
         assert route is not None
         assert h[src] <= route.arrival + 1e-9
@@ -247,7 +251,7 @@ def test_the_compiled_search_arrives_as_early_as_a_plain_dijkstra_over_every_sta
         if seed == 0:  # a store with room for one window: the search grows it as it goes
             sipp._store = kernel.window_store(len(sipp._links[1]), capacity=1)
         route = sipp.plan(start, goal, start_heading=heading)
-        rm, src, dst = with_ends(sipp, start, goal)
+        rm, _, src, dst = with_ends(sipp, start, goal)
         reference = plain_earliest_arrival(sipp, rm, src, dst, heading)
         assert (route is None) == (reference is None)
         if route is None:
@@ -368,7 +372,7 @@ def test_one_planner_searching_again_and_again_arrives_as_a_fresh_one_does(seed)
     alone = rack_planner()  # the four searches once each, with no traffic: as many own links, each kept once
     for k in range(4):
         alone.plan(*(pairs[k] if k % 2 else pairs[k][::-1]), start_heading=0.0)
-    assert len(reused._own_keys) == len(alone._own_keys) > 0
+    assert len(reused._key_codes) == len(alone._key_codes) > 0
 
 
 def timed(route) -> tuple:
