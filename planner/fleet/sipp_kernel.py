@@ -164,6 +164,21 @@ def _is_closed(g: int, prev: int, iv_closed: list, cl_prev: list, cl_next: list)
 
 
 @njit(cache=True)
+def _first_open(iv_end: list, first: int, count: int, duration: float, ready: float) -> int:
+    """The first of the safe intervals iv_end[first:first + count] (sorted, disjoint) that a drive of duration [s],
+    ready to leave at ready [s], could still arrive in: the earlier ones end before ready + duration (end -
+    duration < ready), and no departure could reach them (a binary search; a busy node has dozens)."""
+    lo, hi = 0, count
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if iv_end[first + mid] - duration < ready:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo
+
+
+@njit(cache=True)
 def _reachable(iv_start: list, iv_end: list, first: int, count: int, ready: float, end: float, duration: float,
                h: float, moved: float, max_wait: float, max_arrival: float, prev: int, iv_closed: list, cl_prev: list,
                cl_next: list) -> bool:
@@ -172,7 +187,7 @@ def _reachable(iv_start: list, iv_end: list, first: int, count: int, ready: floa
     prev) within max_wait and max_arrival (h: the target's heuristic; moved: the time moved on arriving [s]),
     if its departure windows let it leave at once: where not, no departure they allow can either (a later one
     only waits longer and arrives later)."""
-    for j in range(count):
+    for j in range(_first_open(iv_end, first, count, duration, ready), count):
         s, e = iv_start[first + j], iv_end[first + j]
         if s - duration > end:
             break
@@ -323,7 +338,7 @@ def search(points: np.ndarray, s_ptr: np.ndarray, s_nbr: np.ndarray, o_ptr: np.n
                 for m in range(len(lo)):
                     u_lo.append(lo[m])
                     u_hi.append(hi[m])
-            for j in range(iv_len[nbr]):
+            for j in range(_first_open(iv_end, iv_at[nbr], iv_len[nbr], duration, ready), iv_len[nbr]):
                 s, e_ = iv_start[iv_at[nbr] + j], iv_end[iv_at[nbr] + j]
                 if s - duration > end:
                     break
