@@ -398,3 +398,22 @@ def test_the_search_grid_leaves_retired_robots_pieces_out():
     traffic.retire([0])
     assert planner._traffic()[-1].tolist() == []
     assert planner.plan(start, goal, start_heading=0.0).arrival == pytest.approx(alone.arrival, abs=1e-9)
+
+
+def test_the_first_open_interval_is_the_first_one_a_scan_from_the_start_would_not_reject():
+    """The search starts a move's scan of its target's safe intervals at _first_open (a binary search); the
+    scan from the first interval rejects every interval before it (it ends before the drive could arrive) and
+    none after it. Seeded disjoint sorted intervals, some touching the probe times exactly."""
+    rng = np.random.default_rng(5)
+    for _ in range(300):
+        count = int(rng.integers(0, 12))
+        edges = np.sort(rng.integers(0, 40, 2 * count) / 2.0)
+        ends = edges[1::2].tolist()  # (the starts, edges[0::2], do not enter)
+        ends = ends[:-1] + [math.inf] if count else []
+        pad = int(rng.integers(1, 4))  # the node's intervals sit after other nodes' in the search's pool
+        pool = [0.0] * pad + ends
+        for ready in np.arange(-1.0, 22.0, 0.5):
+            duration = float(rng.choice([0.0, 0.5, 1.25]))
+            first = kernel._first_open(pool, pad, count, duration, float(ready))
+            scan = next((j for j in range(count) if not ends[j] - duration < ready), count)
+            assert first == scan
