@@ -8,13 +8,15 @@ robot whose start lies on another's path goes first and one whose goal lies on a
 robots one by one around the ones already committed (scheduler: the prioritised pass; safe-interval path planning
 on the visibility roadmap in sipp, its compiled core sipp_kernel + window_kernel and roadmap; a wait repair in
 repair; where no order of the pass separates the fleet, a priority-based search over the robots it cannot fit,
-pbs) and improves the conflict-free fleet by a local search (improve) for ``schedule.improve_iterations``
-iterations. Iteration counts, not the clock, decide, so the same input gives the same plan.
+pbs) and improves the conflict-free fleet by an adaptive large neighbourhood search (improve, its groups from
+neighbourhoods) for ``schedule.improve_iterations`` iterations. Iteration counts and seeded draws, not the clock,
+decide, so the same input gives the same plan.
 
 Submodules never import this package, and among them imports point one way: schedule, windows, roadmap and
 order use no other fleet module, nor does window_kernel (numba); sipp_kernel uses window_kernel; conflicts
 uses windows; traffic uses conflicts; sipp builds on those and the two kernels; repair uses traffic;
-scheduler uses sipp and repair; pbs and improve use scheduler.
+scheduler uses sipp and repair; pbs uses scheduler; neighbourhoods (the local search's groups) uses scheduler
+and traffic, and improve uses neighbourhoods.
 """
 
 from __future__ import annotations

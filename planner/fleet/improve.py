@@ -1,12 +1,15 @@
-"""Local search on a conflict-free fleet: large neighbourhood search after MAPF-LNS (Li et al. 2021).
+"""Local search on a conflict-free fleet: adaptive large neighbourhood search after MAPF-LNS (Li et al. 2021).
 
-Each iteration takes the robot with the largest delay over its lower bound (not yet tried with the same group)
-and the committed robots its fastest lone motion runs into (up to LNS_GROUP in all, the earliest encounters
-first), takes them out of the traffic (Traffic.hide) and re-plans that group against everyone else: the
-delayed robot first, then the others in their current order. The change is kept only when the group's sum of
-travel times drops (so the fleet's does: the others are untouched) and every robot fits; otherwise the old
-motions are put back (Traffic.show). ``schedule.improve_iterations`` groups are tried at most: an iteration
-count, not the clock, so the same input gives the same plan.
+Each iteration picks a neighbourhood kind (planner.fleet.neighbourhoods: blocked, place, random) with
+probability proportional to its weight and a group size from LNS_SIZES, takes the kind's group out of the
+traffic (Traffic.hide) and re-plans it, in the group's order, against everyone else. The change is kept only
+when the group's sum of travel times drops (so the fleet's does: the others are untouched) and every robot
+fits; otherwise the old motions are put back (Traffic.show). The weights adapt as in MAPF-LNS's ALNS: a kept
+change moves its kind's weight towards the gain per robot re-planned (LNS_REACTION), a dropped one decays it
+(LNS_DECAY). A group already tried (same robots, same order) is not tried again.
+
+``schedule.improve_iterations`` groups are tried at most: an iteration count, not the clock, and every random
+choice comes from one numpy Generator seeded by LNS_SEED, so the same input gives the same plan.
 
 The search continues from the prioritised pass's state (planner.fleet.scheduler.Resolved: its traffic, with
 every robot committed, and its safe-interval planners, whose window caches stay valid across hide and show).
@@ -15,22 +18,39 @@ every robot committed, and its safe-interval planners, whose window caches stay 
 from __future__ import annotations
 
 import logging
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
 
+import numpy as np
+
+from planner.fleet.neighbourhoods import KINDS, FleetView
 from planner.fleet.scheduler import FleetScheduler, LowerBounds, Motion, Planners, Resolved, Stuck
 from planner.fleet.traffic import Traffic
 from planner.plan import RobotPlan
 
 log = logging.getLogger(__name__)
 
-#: Robots re-planned together (the delayed one and those its lone motion runs into).
-LNS_GROUP = 6
-#: Robots delayed less than this [s] over their lower bound are not worth a group.
-LNS_MIN_DELAY = 0.05
+#: Group sizes an iteration draws from (uniformly) for the place and random kinds: small groups are cheap and
+#: fix one encounter, large ones reorder a crowded aisle (blocked takes as many as the encounters give, up to
+#: neighbourhoods.BLOCKED_GROUP).
+LNS_SIZES = (2, 4, 8)
 #: A change is kept only when the sum of travel times drops by more than this [s].
 LNS_MIN_GAIN = 1e-6
+#: ALNS (reweighted): a kept change sets its kind's weight to LNS_REACTION x (gain [s] per robot) + (1 -
+#: LNS_REACTION) x the old weight; a dropped one multiplies it by 1 - LNS_DECAY. MAPF-LNS reacts by 0.01 over
+#: thousands of iterations; the budget here is tens, so the weights move faster.
+LNS_REACTION = 0.1
+LNS_DECAY = 0.05
+#: The kinds' starting weights. blocked gains most per search early on (the pass leaves its delayed robots
+#: behind the robots planned before them); place and random find what blocked no longer does (blocked alone runs
+#: out of new groups after some 60 iterations on the 50-robot warehouses), so they start lower, not at 0.
+LNS_WEIGHTS = {"blocked": 1.0, "place": 0.25, "random": 0.25}
+#: Seed of the search's random choices (a constant: the same input gives the same plan).
+LNS_SEED = 0
+#: Draws per iteration of the budget before the search gives up finding a group not tried yet.
+LNS_DRAWS = 8
 
 
 @dataclass(frozen=True)
@@ -62,26 +82,27 @@ def improve(scheduler: FleetScheduler, base: dict[str, Motion], resolved: Resolv
     """
     motions, order = dict(resolved.motions), list(resolved.order)
     plans = {rid: scheduler.robot_plan(rid, motions[rid]) for rid in scheduler.ids}
-    index = {rid: k for k, rid in enumerate(scheduler.ids)}
     traffic = resolved.traffic  # every robot committed; a group is hidden while it is re-planned
     slot = dict(resolved.slots) if resolved.slots is not None else {rid: k for k, rid in enumerate(traffic.ids)}
     # (without slots, each robot's last entry is its motion: a kept start comes first)
-    lower_bounds = lower.travel_time
-    tried: set[tuple[str, frozenset[str]]] = set()
+    view = FleetView(scheduler, traffic, plans, lower.travel_time, lower.fastest, order)
+    rng = np.random.default_rng(LNS_SEED)
+    kinds = list(KINDS)
+    weights = np.asarray([LNS_WEIGHTS.get(k, 1.0) for k in kinds], dtype=float)
+    tabu: set[str] = set()
+    tried: set[tuple[str, ...]] = set()
     iterations = improvements = 0
-    for _ in range(scheduler.settings.improve_iterations):
-        delays = sorted((-(plans[r].times[-1] - lower_bounds[r]), index[r], r) for r in scheduler.ids)
-        group = None
-        for neg, _, rid in delays:
-            if -neg <= LNS_MIN_DELAY:
-                break
-            group = neighbourhood(scheduler, rid, lower.fastest[rid], traffic, order)
-            if (rid, frozenset(group)) not in tried:
-                break
-            group = None
-        if group is None:
+    for _ in range(scheduler.settings.improve_iterations * LNS_DRAWS):
+        if iterations >= scheduler.settings.improve_iterations:
             break
-        tried.add((group[0], frozenset(group)))
+        k = int(rng.choice(len(kinds), p=weights / weights.sum()))
+        size = int(rng.choice(LNS_SIZES))
+        group = KINDS[kinds[k]](view, rng, size, tabu)
+        if group is None:
+            break  # no robot is delayed
+        if tuple(group) in tried:
+            continue
+        tried.add(tuple(group))
         iterations += 1
         old_sum = sum(plans[r].times[-1] for r in group)
         old = [slot[r] for r in group]
@@ -90,50 +111,58 @@ def improve(scheduler: FleetScheduler, base: dict[str, Motion], resolved: Resolv
         if new.motions is None or new.plans is None:
             traffic.retire(new.added)  # for good: the searches leave them out
             traffic.show(old)
+            weights[k] = reweighted(weights[k], 0.0, len(group))
             continue
         new_sum = sum(p.times[-1] for p in new.plans.values())
-        log.info("local search: %s re-planned, sum %.2f s -> %.2f s", group, old_sum, new_sum)
+        log.info("local search (%s): %s re-planned, sum %.2f s -> %.2f s", kinds[k], group, old_sum, new_sum)
+        weights[k] = reweighted(weights[k], old_sum - new_sum, len(group))
         traffic.retire(old)
         motions.update(new.motions)
         plans.update(new.plans)
         slot.update(zip(group, new.added))
         order = [r for r in order if r not in group] + list(group)
+        view.order = order
+        view.forget()
+        tabu.clear()
         improvements += 1
     return Improved(motions=motions, order=order, iterations=iterations, improvements=improvements)
 
 
-def neighbourhood(scheduler: FleetScheduler, rid: str, lone: Motion, traffic: Traffic,
-                  order: Sequence[str]) -> list[str]:
-    """rid and the robots its fastest lone motion (lone) runs into (earliest first), up to LNS_GROUP robots;
-    the others in their current order."""
-    group = [rid]
-    for c in traffic.conflicts(scheduler.robot_plan(rid, lone)):
-        other = c.robot_b if c.robot_a == rid else c.robot_a
-        if c.robot_a == c.robot_b or other in group:
-            continue  # its own committed trajectory
-        group.append(other)
-        if len(group) >= LNS_GROUP:
-            break
-    rank = {r: k for k, r in enumerate(order)}
-    return [rid] + sorted(group[1:], key=lambda r: rank[r])
+def reweighted(weight: float, gain: float, size: int) -> float:
+    """A kind's ALNS weight after one of its groups of size robots: gain [s] > 0 (kept) moves it towards the
+    gain per robot, LNS_REACTION of the way; otherwise (dropped) it decays by LNS_DECAY (MAPF-LNS's rule).
+
+    >>> reweighted(1.0, 20.0, 4), reweighted(1.0, 0.0, 4)
+    (1.4, 0.95)
+    """
+    if gain > 0.0:
+        return float(LNS_REACTION * gain / size + (1.0 - LNS_REACTION) * weight)
+    return float((1.0 - LNS_DECAY) * weight)
 
 
 def _replan(scheduler: FleetScheduler, base: dict[str, Motion], group: Sequence[str], traffic: Traffic,
             planners: Planners, lower: LowerBounds, budget: float) -> Replanned:
     """The group (hidden in traffic) planned one by one, in the given order, against every other robot and
     committed. Fails when one does not fit or the group's sum of travel times cannot stay under budget [s]:
-    each search is bounded by what the budget leaves after the robots planned so far and the lower bounds [s]
-    of the rest."""
+    each robot may arrive no later than what the budget leaves after the robots planned so far and the lower
+    bounds [s] of the rest.
+
+    Where the scheduler searches one roadmap (VG, CA: its clearance ladder has one rung) that limit bounds the
+    search itself, which then gives up early. Where it has lower rungs (OCA), the search runs unbounded and the
+    limit is checked after: a bounded search that finds nothing in time on a rung goes down to the next, less
+    clearance, and so a group re-planned for time alone would give up OCA's safety distance where no other robot
+    asks for it (the pass searches lower rungs only where a robot cannot get past at all)."""
     lower_bounds = lower.travel_time
     motions: dict[str, Motion] = {}
     out: dict[str, RobotPlan] = {}
     added: list[int] = []
+    bounded = len(scheduler.ladder()) == 1
     for k, rid in enumerate(group):
         left = budget - sum(p.times[-1] for p in out.values()) - sum(lower_bounds[r] for r in group[k + 1:])
         if left < lower_bounds[rid]:
             return Replanned(None, None, added)
         try:
-            motions[rid] = scheduler.fit(rid, base[rid], traffic, planners, max_arrival=left,
+            motions[rid] = scheduler.fit(rid, base[rid], traffic, planners, max_arrival=left if bounded else math.inf,
                                          fastest=lower.fastest[rid])
         except Stuck:
             return Replanned(None, None, added)

@@ -186,8 +186,9 @@ def test_background_failures_raise_here_and_a_dead_child_has_its_items_done_here
 
 
 def test_a_fleet_builds_its_lower_rungs_in_the_background_and_plans_the_same(monkeypatch):
-    # an OCA fleet whose searches need a lower-clearance rung: the same plan with one process and with two,
-    # the rungs below the first built in another process only with two
+    # an OCA fleet whose searches need a lower-clearance rung (the pass's, rung 1; the local search, which
+    # searches unbounded on a ladder, no longer goes further down for time): the same plan with one process
+    # and with two, the rungs below the first built in another process only with two
     built: list[tuple[int, int]] = []
     build = FleetScheduler.build_roadmap
 
@@ -198,7 +199,7 @@ def test_a_fleet_builds_its_lower_rungs_in_the_background_and_plans_the_same(mon
     monkeypatch.setattr(FleetScheduler, "build_roadmap", recorded)
     world = warehouse(20, seed=1, algorithm="oca")
     one = plan_fleet(world, jobs=1)
-    assert [k for k, _ in built] == [0, 1, 2, 3] and {pid for _, pid in built} == {os.getpid()}
+    assert [k for k, _ in built] == [0, 1] and {pid for _, pid in built} == {os.getpid()}
     built.clear()
     two = plan_fleet(world, jobs=2)
     assert [(r.id, r.path, r.times) for r in one.robots] == [(r.id, r.path, r.times) for r in two.robots]

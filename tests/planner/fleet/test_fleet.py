@@ -187,8 +187,9 @@ def test_local_search_undoes_a_bad_order_and_keeps_only_a_lower_sum():
     detour_sum = sum(scheduler.schedule(r, m).duration for r, m in detour.motions.items())
     improved = improve(scheduler, base, detour, lower)
     assert detour.orders_tried == 1 and improved.order == ["q", "p"]
-    # kept: q's group (q first); then p, now waiting, is the most delayed: its group (p first) is tried and dropped
-    assert (improved.iterations, improved.improvements) == (2, 1)
+    # kept: q's group (q first); then p, now waiting, is the only delayed robot: its groups (p first, then q;
+    # p alone) are tried and dropped, and no other group is left
+    assert (improved.iterations, improved.improvements) == (3, 1)
     motions = improved.motions
     q, p = scheduler.schedule("q", motions["q"]), scheduler.schedule("p", motions["p"])
     assert motions["q"].correction == "" and q.duration == 10.0 and q.waiting == 0.0

@@ -1,0 +1,192 @@
+"""The local search (adaptive large neighbourhood search): its neighbourhood kinds on a seeded fleet, a
+conflict-free fleet (exact check and independent sampling) whose sum never rises, the same plan twice, the
+weight rule, and negative controls (the acceptance rule taken away, a kind that changes the traffic)."""
+
+from __future__ import annotations
+
+import importlib
+
+import numpy as np
+import pytest
+
+from planner import make_planner
+from planner.fleet.conflicts import find_conflicts
+from planner.fleet.neighbourhoods import BLOCKED_GROUP, KINDS, MIN_DELAY, FleetView
+from planner.fleet.schedule import ScheduleSettings, schedule_settings
+from planner.fleet.scheduler import FleetScheduler, Motion
+from planner.scenarios import warehouse
+from planner.world import world_from_dict
+
+search = importlib.import_module("planner.fleet.improve")  # the module (the package binds the name to the function)
+
+#: A seeded fleet the local search improves (20 robots: a few seconds to plan).
+FLEET = (20, 1)
+
+
+def sampled_gap(robots, dt: float = 0.01) -> float:
+    """Independent check: the smallest centre distance [m] of any pair sampled every dt [s] until all are
+    parked (+1 s), each at its start before its first time and at its goal after its last."""
+    end = max(r.times[-1] for r in robots) + 1.0
+    t = np.arange(0.0, end + dt, dt)
+    pos = np.stack([np.stack([np.interp(t, r.times, [p[0] for p in r.path]),
+                              np.interp(t, r.times, [p[1] for p in r.path])], axis=1) for r in robots])
+    return min(float(np.linalg.norm(pos[i + 1:] - pos[i][None], axis=2).min()) for i in range(len(robots) - 1))
+
+
+class Fleet:
+    """A seeded warehouse fleet up to the local search: the pass resolved, fresh for every call of start()."""
+
+    def __init__(self, n: int, seed: int, iterations: int):
+        self.world = warehouse(n, seed=seed)
+        self.settings = ScheduleSettings(improve_iterations=iterations)
+        self.planner = make_planner(self.world, "vg")
+        paths = {t.id: self.planner.plan(t.id, t.start, t.goal).path for t in self.world.robots}
+        self.base = {rid: Motion.straight(p) for rid, p in paths.items()}
+
+    def start(self):
+        """A scheduler, the pass's result and the lower bounds, all fresh (the search changes the traffic)."""
+        scheduler = FleetScheduler(self.world, self.settings, cspace=self.planner.cspace, graph=self.planner.graph)
+        lone = {rid: scheduler.schedule(rid, m).duration for rid, m in self.base.items()}
+        lower = scheduler.lower_bounds(self.base, lone)
+        resolved = scheduler.resolve(self.base, list(scheduler.ids), lower.fastest)
+        return scheduler, resolved, lower
+
+    def total(self, scheduler, motions) -> float:
+        return sum(scheduler.schedule(rid, m).duration for rid, m in motions.items())
+
+    def check_separated(self, scheduler, motions) -> None:
+        plans = [scheduler.robot_plan(rid, motions[rid]) for rid in scheduler.ids]
+        allowed = scheduler.allowed
+        assert find_conflicts(plans, self.world.robot.radius, self.settings.margin) == []
+        assert sampled_gap(plans) >= allowed - 1e-6
+        for plan, task in zip(plans, self.world.robots):
+            assert plan.path[0] == task.start and plan.path[-1] == task.goal
+
+
+@pytest.fixture(scope="module")
+def fleet():
+    return Fleet(*FLEET, iterations=24)
+
+
+@pytest.fixture(scope="module")
+def searched(fleet):
+    scheduler, resolved, lower = fleet.start()
+    before = fleet.total(scheduler, resolved.motions)
+    return scheduler, before, search.improve(scheduler, fleet.base, resolved, lower)
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# The search on a seeded fleet
+
+
+def test_the_search_keeps_the_fleet_separated_and_lowers_its_sum(fleet, searched):
+    scheduler, before, improved = searched
+    assert 0 < improved.improvements <= improved.iterations <= 24
+    fleet.check_separated(scheduler, improved.motions)
+    after = fleet.total(scheduler, improved.motions)
+    assert after < before - 1.0  # it finds something on this fleet, and never raises the sum
+    assert sorted(improved.order) == sorted(scheduler.ids)
+
+
+def test_the_search_gives_the_same_plan_twice(fleet, searched):
+    _, _, first = searched
+    scheduler, resolved, lower = fleet.start()
+    second = search.improve(scheduler, fleet.base, resolved, lower)
+    assert second.motions == first.motions and second.order == first.order
+    assert (second.iterations, second.improvements) == (first.iterations, first.improvements)
+
+
+def test_each_kind_gives_distinct_robots_a_delayed_one_first(fleet):
+    scheduler, resolved, lower = fleet.start()
+    plans = {rid: scheduler.robot_plan(rid, resolved.motions[rid]) for rid in scheduler.ids}
+    view = FleetView(scheduler, resolved.traffic, plans, lower.travel_time, lower.fastest, resolved.order)
+    delays = view.delays()
+    assert delays and all(d > MIN_DELAY for d in delays.values())
+    rng = np.random.default_rng(0)
+    for name in ("blocked", "place", "random"):
+        tabu: set[str] = set()
+        for size in (2, 4, 8):
+            group = KINDS[name](view, rng, size, tabu)
+            assert group and len(set(group)) == len(group) and group[0] in delays
+            assert len(group) <= (BLOCKED_GROUP if name == "blocked" else size)
+            if name == "random":
+                assert set(group) <= set(delays)
+    # blocked: the most delayed robot first (then the next, on the tabu list), with the robots it runs into
+    tabu = set()
+    first = KINDS["blocked"](view, rng, 8, tabu)
+    worst = max(delays, key=lambda r: delays[r])
+    assert first[0] == worst and set(first[1:]) == set(view.blockers(worst)[:BLOCKED_GROUP - 1])
+    assert KINDS["blocked"](view, rng, 8, tabu)[0] != worst and tabu >= {worst}
+
+
+def test_the_weight_rule():
+    # a kept change: towards the gain per robot; a dropped one: decays
+    assert search.reweighted(1.0, 10.0, 5) == pytest.approx(search.LNS_REACTION * 2.0 + (1 - search.LNS_REACTION))
+    assert search.reweighted(1.0, 0.0, 5) == pytest.approx(1 - search.LNS_DECAY)
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# Negative controls: take a safeguard away, watch the checks catch it
+
+PARKER = [{"id": "p", "start": [5, 5], "goal": [5, 1]}, {"id": "q", "start": [0.5, 1], "goal": [9.5, 1]}]
+
+
+def parker_fleet():
+    world = world_from_dict({"name": "hand", "bounds": [0, 0, 10, 6], "obstacles": [], "robots": PARKER})
+    scheduler = FleetScheduler(world, schedule_settings(world))
+    base = {"p": Motion.straight([(5, 5), (5, 1)]), "q": Motion.straight([(0.5, 1), (9.5, 1)])}
+    lower = scheduler.lower_bounds(base, {r: scheduler.schedule(r, m).duration for r, m in base.items()})
+    return scheduler, base, lower
+
+
+def kept_changes(caplog) -> list[tuple[float, float]]:
+    """(old sum, new sum) [s] of every change the search kept, from its log."""
+    return [(float(r.args[2]), float(r.args[3])) for r in caplog.records
+            if r.name == "planner.fleet.improve" and r.msg.startswith("local search")]
+
+
+def test_without_the_acceptance_rule_the_sum_rises_and_the_check_sees_it(monkeypatch, caplog):
+    # q first, p waits for it (q drives its 9 m in 10 s): the best order. p is delayed, so its groups are
+    # tried (p first: p parks at 5 s and q must detour round it); the rule drops them, the plan stays
+    caplog.set_level("INFO", logger="planner.fleet.improve")
+    scheduler, base, lower = parker_fleet()
+    good = scheduler.resolve(base, ["q", "p"])
+    best = sum(scheduler.schedule(r, m).duration for r, m in good.motions.items())
+    kept = search.improve(scheduler, base, good, lower)
+    assert kept.improvements == 0 and kept.iterations >= 1 and kept_changes(caplog) == []
+    assert sum(scheduler.schedule(r, m).duration for r, m in kept.motions.items()) == best
+    # the rule taken away (any group that fits is kept): a kept change raises the sum, which the check sees
+    caplog.clear()
+    scheduler, base, lower = parker_fleet()
+    monkeypatch.setattr(search, "LNS_MIN_GAIN", -1e9)
+    worse = search.improve(scheduler, base, scheduler.resolve(base, ["q", "p"]), lower)
+    changes = kept_changes(caplog)
+    assert worse.improvements == len(changes) >= 1
+    assert any(new > old + 1.0 for old, new in changes)
+
+
+def test_every_kept_change_lowers_the_sum(fleet, caplog):
+    caplog.set_level("INFO", logger="planner.fleet.improve")
+    scheduler, resolved, lower = fleet.start()
+    improved = search.improve(scheduler, fleet.base, resolved, lower)
+    changes = kept_changes(caplog)
+    assert len(changes) == improved.improvements >= 1
+    assert all(new < old for old, new in changes)
+
+
+def test_a_kind_that_changes_the_traffic_gives_conflicts_the_checks_catch(fleet, monkeypatch):
+    # sabotage: a blocked kind that also takes every robot out of the traffic (count nothing), so the group is
+    # re-planned as if alone; the kept changes then run into the others, which both checks see
+    def sabotaged(view, rng, size, tabu):
+        view.traffic.count_only([])
+        return KINDS["blocked"](view, rng, size, tabu)
+
+    monkeypatch.setattr(search, "KINDS", {"blocked": sabotaged})
+    scheduler, resolved, lower = fleet.start()
+    bad = search.improve(scheduler, fleet.base, resolved, lower)
+    assert bad.improvements >= 1
+    plans = [scheduler.robot_plan(rid, bad.motions[rid]) for rid in scheduler.ids]
+    assert find_conflicts(plans, fleet.world.robot.radius, fleet.settings.margin)
+    assert sampled_gap(plans) < scheduler.allowed - 0.05
+    with pytest.raises(AssertionError):
+        fleet.check_separated(scheduler, bad.motions)
