@@ -24,14 +24,15 @@ from planner.world import World
 
 
 def fleet_row(world: World, *, algorithm: str | None = None, improve_iterations: int | None = None,
-              repeat: int = 1) -> dict[str, Any]:
+              repeat: int = 1, gap: bool = False) -> dict[str, Any]:
     """One printable benchmark row for a world: time, ratios over the lower bound (sum_vs_paths: over each robot
     alone on its planner path, the bound as first defined), conflicts found/resolved; improve_iterations
     overrides the world's schedule.improve_iterations (local search) when given. cpu_s is the CPU time [s] of
     this process and the processes it forked (jobs: how many planned the lone paths, planner.forked): on a
     shared machine the wall clock (time_s) also counts the other processes. With repeat > 1 the world is
     planned that many times and time_s / cpu_s are the medians (the plans are the same: planning is
-    deterministic, which the row checks)."""
+    deterministic, which the row checks). gap=True adds where the sum's gap over the lower bound lies (gap_columns).
+    """
     if improve_iterations is not None:
         world = replace(world, schedule={**dict(world.schedule), "improve_iterations": improve_iterations})
     walls, cpus, sums = [], [], set()
@@ -52,7 +53,7 @@ def fleet_row(world: World, *, algorithm: str | None = None, improve_iterations:
     m = plan.metrics
     settings = plan.schedule
     allowed = settings.allowed_distance(world.robot.radius)
-    return {
+    row = {
         "world": world.name, "algorithm": plan.algorithm, "robots": m["robots"],
         "time_s": round(elapsed, 3), "cpu_s": round(cpu, 3), "jobs": jobs, "paths_s": round(m["planning_time_s"], 3),
         "schedule_s": round(m["scheduling_time_s"], 3),
@@ -67,6 +68,18 @@ def fleet_row(world: World, *, algorithm: str | None = None, improve_iterations:
         "exact_conflicts": len(find_conflicts(plan.robots, world.robot.radius, settings.margin)),
         "sampled_gap_m": round(sampled_min_distance(plan.robots) - allowed, 4),
     }
+    return {**row, **gap_columns(plan.robots)} if gap else row
+
+
+def gap_columns(robots) -> dict[str, Any]:
+    """Where the sum of travel times' gap over the lower bound lies: gap_s (sum over the bound's sum) [s], of it
+    gap_wait_s waiting and gap_route_s the rest (routes longer or turning more than each robot's fastest alone),
+    delayed (robots more than 0.05 s over their bound) and worst_s (the largest delay of one robot) [s]."""
+    delays = [r.times[-1] - r.extras["lower_bound_s"] for r in robots]
+    waiting = float(sum(r.extras.get("waiting_s", 0.0) for r in robots))
+    total = float(sum(delays))
+    return {"gap_s": round(total, 2), "gap_wait_s": round(waiting, 2), "gap_route_s": round(total - waiting, 2),
+            "delayed": sum(1 for d in delays if d > 0.05), "worst_s": round(max(delays, default=0.0), 2)}
 
 
 def _cpu() -> float:
@@ -100,25 +113,25 @@ def mapf_world(agents: int, *, mapf_dir: Path = MAPF_DIR) -> World:
 
 
 def mapf_benchmark(rows: list[dict[str, Any]] | None = None, *, sizes: Sequence[int] = (50, 100, 200),
-                   algorithm: str | None = None, repeat: int = 1) -> list[dict[str, Any]]:
+                   algorithm: str | None = None, repeat: int = 1, gap: bool = False) -> list[dict[str, Any]]:
     """Benchmark rows for the MAPF warehouse's first N agents, for each N (the world's own planner: OCA)."""
     out = rows if rows is not None else []
     for n in sizes:
-        out.append(fleet_row(mapf_world(n), algorithm=algorithm, repeat=repeat))
+        out.append(fleet_row(mapf_world(n), algorithm=algorithm, repeat=repeat, gap=gap))
     return out
 
 
 def fleet_benchmark(rows: list[dict[str, Any]] | None = None, *, sizes: Sequence[int] = (10, 20, 50),
                     seeds: Sequence[int] = (0,), algorithm: str = "vg",
-                    improve_iterations: int | None = None, repeat: int = 1) -> list[dict[str, Any]]:
+                    improve_iterations: int | None = None, repeat: int = 1, gap: bool = False) -> list[dict[str, Any]]:
     """Benchmark rows for generated warehouse fleets of each size and seed; appended to rows when given.
 
-    improve_iterations: local-search iterations (None: the schedule default)."""
+    improve_iterations: local-search iterations (None: the schedule default); gap: fleet_row's gap columns."""
     out = rows if rows is not None else []
     for n in sizes:
         for seed in seeds:
             out.append(fleet_row(warehouse(n, seed=seed, algorithm=algorithm), algorithm=algorithm,
-                                 improve_iterations=improve_iterations, repeat=repeat))
+                                 improve_iterations=improve_iterations, repeat=repeat, gap=gap))
     return out
 
 
@@ -136,7 +149,9 @@ if __name__ == "__main__":  # pragma: no cover  (CLI entry point: prints)
                              f"{ScheduleSettings().improve_iterations}); 0: the prioritised pass only")
     parser.add_argument("--repeat", type=int, default=1,
                         help="plan each world this many times; time_s and cpu_s are the medians")
+    parser.add_argument("--gap", action="store_true",
+                        help="also where the gap over the lower bound lies: waiting or longer routes, robots delayed")
     args = parser.parse_args()
     rows = fleet_benchmark(sizes=args.sizes, seeds=args.seeds, algorithm=args.algorithm,
-                           improve_iterations=args.improve_iterations, repeat=args.repeat)
-    print(format_table(mapf_benchmark(rows, sizes=args.mapf, repeat=args.repeat)), end="")
+                           improve_iterations=args.improve_iterations, repeat=args.repeat, gap=args.gap)
+    print(format_table(mapf_benchmark(rows, sizes=args.mapf, repeat=args.repeat, gap=args.gap)), end="")

@@ -22,6 +22,13 @@ def test_fleet_benchmark_rows():
     assert row["sum_ratio"] >= 1.0 - 1e-9  # the lower bound is a bound
 
 
+def test_the_gap_columns_split_the_gap_over_the_bound():
+    (row,) = bench_fleet.fleet_benchmark(sizes=(10,), seeds=(2,), gap=True)
+    assert row["gap_s"] >= 0.0 and row["gap_wait_s"] >= 0.0 and 0 <= row["delayed"] <= 10
+    assert abs(row["gap_wait_s"] + row["gap_route_s"] - row["gap_s"]) <= 0.011  # each rounded to 0.01 s
+    assert row["worst_s"] <= row["gap_s"] + 0.01
+
+
 def test_mapf_benchmark_rows_are_checked_plans():
     (row,) = bench_fleet.mapf_benchmark(sizes=(4,), repeat=2)  # the medians of two runs of the same plan
     assert row["robots"] == 4 and row["algorithm"] == "oca"
