@@ -6,7 +6,7 @@ traffic (Traffic.hide) and re-plans it, in the group's order, against everyone e
 when the group's sum of travel times drops (so the fleet's does: the others are untouched) and every robot
 fits; otherwise the old motions are put back (Traffic.show). The weights adapt as in MAPF-LNS's ALNS: a kept
 change moves its kind's weight towards the gain per robot re-planned (LNS_REACTION), a dropped one decays it
-(LNS_DECAY). A group already tried (same robots, same order) is not tried again.
+(LNS_DECAY); a kind that gives a group already tried (same robots, same order: not tried again) decays too.
 
 ``schedule.improve_iterations`` groups are tried at most: an iteration count, not the clock, and every random
 choice comes from one numpy Generator seeded by LNS_SEED, so the same input gives the same plan.
@@ -45,8 +45,11 @@ LNS_REACTION = 0.1
 LNS_DECAY = 0.05
 #: The kinds' starting weights. blocked gains most per search early on (the pass leaves its delayed robots
 #: behind the robots planned before them); place and random find what blocked no longer does (blocked alone runs
-#: out of new groups after some 60 iterations on the 50-robot warehouses), so they start lower, not at 0.
-LNS_WEIGHTS = {"blocked": 1.0, "place": 0.25, "random": 0.25}
+#: out of new groups after some 60 iterations on the 50-robot warehouses), so they start low, not at 0, and take
+#: over as blocked's weight decays (a group it gives that was tried already counts as a failure). On those
+#: warehouses (seeds 0-4, mean sum ratio at 16 / 32 / 64 iterations): these weights 1.208 / 1.186 / 1.175;
+#: 0.25 for place and random 1.224 / 1.199 / 1.177; all at 1 1.234 / 1.217 / 1.186; blocked alone 1.208 / 1.199.
+LNS_WEIGHTS = {"blocked": 1.0, "place": 0.05, "random": 0.05}
 #: Seed of the search's random choices (a constant: the same input gives the same plan).
 LNS_SEED = 0
 #: Draws per iteration of the budget before the search gives up finding a group not tried yet.
@@ -101,6 +104,7 @@ def improve(scheduler: FleetScheduler, base: dict[str, Motion], resolved: Resolv
         if group is None:
             break  # no robot is delayed
         if tuple(group) in tried:
+            weights[k] = reweighted(weights[k], 0.0, len(group))  # nothing new from this kind: as a failure
             continue
         tried.add(tuple(group))
         iterations += 1
