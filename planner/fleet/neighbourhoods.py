@@ -7,9 +7,9 @@ lower bound by more than MIN_DELAY):
 - ``blocked`` (MAPF-LNS's agent-based kind): the most delayed robot not yet used (a tabu list, emptied when every
   delayed robot is on it, or the fleet changes) and the robots its fastest lone motion runs into, earliest first,
   up to BLOCKED_GROUP in all. The paper pads the group to its size by a random walk from the delayed agent's
-  path; here padding with the robots the blockers run into made the search worse for its cost (on the
-  50-robot warehouses, seeds 0-4: sum ratio 1.230 against 1.208 at 16 iterations), so the group is as large as
-  the encounters make it.
+  path; here padding with the robots the blockers run into made the search worse for its cost (blocked alone
+  on the 50-robot warehouses, seeds 0-4, 16 iterations: mean sum ratio 1.230 padded to 6 robots, 1.216 up to 6
+  unpadded, 1.208 up to 8 unpadded), so the group is as large as the encounters make it.
 - ``place`` (the intersection kind): a delayed robot drawn with probability proportional to its delay, the place
   and moment of its first blocking encounter, and the robots whose plans pass within PLACE_REACH of that place,
   nearest that moment first (the robots crowding one aisle mouth, whoever blocks whom).
@@ -17,9 +17,9 @@ lower bound by more than MIN_DELAY):
 
 The group's order (the order it is planned again in): the seed robot first, then for ``blocked`` the others in
 the order they were last planned in (the delayed robot gets its best motion, the rest yield to it as before),
-for ``place`` in a random order; ``random`` draws the whole order. Randomness
-comes only from the numpy Generator the search passes in (seeded by a constant): the same input gives the same
-groups. Pure choice: nothing here changes the traffic.
+for ``place`` in a random order; ``random`` draws the whole order. Randomness comes only from the numpy
+Generator the search passes in (seeded by a constant): the same input gives the same groups. Pure choice:
+nothing here changes the traffic.
 """
 
 from __future__ import annotations
