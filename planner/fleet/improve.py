@@ -43,6 +43,8 @@ LNS_MIN_GAIN = 1e-6
 #: thousands of iterations; the budget here is tens, so the weights move faster.
 LNS_REACTION = 0.1
 LNS_DECAY = 0.05
+#: Smallest weight a kind decays to (about 500 failures in a row from 1).
+LNS_FLOOR = 1e-12
 #: The kinds' starting weights. blocked gains most per search early on (the pass leaves its delayed robots
 #: behind the robots planned before them); place and random find what blocked no longer does (blocked alone runs
 #: out of new groups after some 60 iterations on the 50-robot warehouses), so they start low, not at 0, and take
@@ -136,12 +138,14 @@ def reweighted(weight: float, gain: float, size: int) -> float:
     """A kind's ALNS weight after one of its groups of size robots: gain [s] > 0 (kept) moves it towards the
     gain per robot, LNS_REACTION of the way; otherwise (dropped) it decays by LNS_DECAY (MAPF-LNS's rule).
 
-    >>> reweighted(1.0, 20.0, 4), reweighted(1.0, 0.0, 4)
-    (1.4, 0.95)
+    A weight never decays below LNS_FLOOR (so the weights never all underflow to 0, whatever the budget).
+
+    >>> reweighted(1.0, 20.0, 4), reweighted(1.0, 0.0, 4), reweighted(LNS_FLOOR, 0.0, 4) == LNS_FLOOR
+    (1.4, 0.95, True)
     """
     if gain > 0.0:
         return float(LNS_REACTION * gain / size + (1.0 - LNS_REACTION) * weight)
-    return float((1.0 - LNS_DECAY) * weight)
+    return float(max((1.0 - LNS_DECAY) * weight, LNS_FLOOR))
 
 
 def _replan(scheduler: FleetScheduler, base: dict[str, Motion], group: Sequence[str], traffic: Traffic,
