@@ -96,6 +96,18 @@ def test_the_search_gives_the_same_plan_twice(fleet, searched):
     assert (second.iterations, second.improvements) == (first.iterations, first.improvements)
 
 
+def test_another_seed_draws_other_groups_and_is_as_safe(fleet, searched, monkeypatch):
+    # the control of the test above: the draws do depend on the generator's seed (so "the same plan twice" is
+    # the seed's doing, not a search that draws nothing), and another seed's plan is as safe and never worse
+    scheduler, before, first = searched
+    monkeypatch.setattr(search, "LNS_SEED", 1)
+    scheduler, resolved, lower = fleet.start()
+    other = search.improve(scheduler, fleet.base, resolved, lower)
+    assert other.motions != first.motions
+    fleet.check_separated(scheduler, other.motions)
+    assert fleet.total(scheduler, other.motions) < before
+
+
 def test_each_kind_gives_distinct_robots_a_delayed_one_first(fleet):
     scheduler, resolved, lower = fleet.start()
     plans = {rid: scheduler.robot_plan(rid, resolved.motions[rid]) for rid in scheduler.ids}
