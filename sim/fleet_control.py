@@ -20,6 +20,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from planner.plan import RobotPlan
+from sim.control_kernel import control_step
 from sim.execution import PROGRESS_TOLERANCE, DependencyGraph, ExecutionGate
 from sim.execution import TIME_EPS as GATE_TIME_EPS
 from sim.gate_kernel import gate_advance
@@ -212,10 +213,56 @@ class FleetGate(ExecutionGate):
             self._speed, self._limits, self._lost, self._before, self.holds, self._times, self._arcs,
             self._times_off, self._t0, self._t1, self._piece_speed, self._piece_off, self._rest_t, self._rest_off,
             self._pend_first, self._pend_first_time, self._pend_then_time, self._pend_off, self._scalars)
+        self.keep_history(dt)
+        return self.holds
+
+    def keep_history(self, dt: float) -> None:
+        """After an advance by dt [s]: the delay history ExecutionGate.advance keeps, for each clock that lost
+        more than TIME_EPS (from the same floats)."""
         lost = np.flatnonzero(self._lost > GATE_TIME_EPS)
-        for i in lost.tolist():  # the delay grew: the history ExecutionGate.advance keeps, from the same floats
+        for i in lost.tolist():  # the delay grew
             history, before = self._history[i], float(self._before[i])
             if history[-1][0] < self.time - dt - GATE_TIME_EPS:
                 history.append((self.time - dt, before))
             history.append((self.time, before + float(self._lost[i])))
-        return self.holds
+
+
+class FleetStep:
+    """The fleet's whole control step as one compiled call (sim.control_kernel.control_step) over a FleetPursuit
+    and a FleetGate: the poses from PyBullet's states, the gate's advance (gated; else open execution: every clock
+    the simulated time), the pursuit update and the wheel targets' ground speeds, the same floats as
+    FleetGate.advance_fleet followed by FleetPursuit.update."""
+
+    def __init__(self, fleet: FleetPursuit, gate: FleetGate, *, gated: bool, wheel_radius: float,
+                 commanded: np.ndarray):
+        """commanded (n,): where each step leaves the wheel targets as a ground speed [m/s] (the larger wheel's
+        speed times wheel_radius [m])."""
+        self.fleet, self.gate, self.gated = fleet, gate, gated
+        n = len(fleet)
+        self.poses = np.zeros((n, 3))
+        """The last step's poses (x [m], y [m], yaw [rad])."""
+        holds = gate.holds if gated else np.full(n, math.nan)
+        self._args = (
+            self.poses, fleet._progress, gate.clock, holds, commanded, float(wheel_radius),
+            fleet.speed, fleet.target, fleet.v, fleet.omega, fleet.rotating, fleet.done, fleet.reached_at,
+            fleet.points, fleet.arc, fleet.t_arrive, fleet.t_depart, fleet.stop, fleet.stop_from, fleet.place_off,
+            fleet.ref_t, fleet.ref_s, fleet.ref_off, fleet.params, fleet.left, fleet.right, fleet.mode,
+            gate.progress, gate.held_s, gate.holding, gate._next, gate._speed, gate._limits, gate._lost,
+            gate._before, gate._times, gate._arcs, gate._times_off, gate._t0, gate._t1, gate._piece_speed,
+            gate._piece_off, gate._rest_t, gate._rest_off, gate._pend_first, gate._pend_first_time,
+            gate._pend_then_time, gate._pend_off, gate._scalars)
+        self.holds = holds
+        """The hold points the pursuit update gets [m] (NaN: none)."""
+
+    def __call__(self, states: np.ndarray, t: float, dt: float, control_dt: float) -> bool:
+        """Step at simulated time t [s] from states (n, 7) (PyBullet's base position and orientation per robot):
+        the gate advanced by dt [s] (gated), the pursuit for the next control_dt [s]. Returns whether every robot
+        is done (FleetPursuit.all_done)."""
+        gate = self.gate
+        time, lost, done = control_step(states, float(t), float(dt), float(control_dt), gate.time, self.gated,
+                                        *self._args)
+        if self.gated:
+            gate.time = time
+            if lost:
+                gate.keep_history(dt)
+        return done

@@ -128,3 +128,18 @@ class Robot:
         """Measured left and right wheel angular speeds [rad/s]."""
         states = p.getJointStates(self.body, [LEFT, RIGHT], physicsClientId=self.client)
         return (float(states[0][1]), float(states[1][1]))
+
+
+class FleetDrive:
+    """Robot.drive for a whole fleet at once: robots[i]'s wheels to left[i], right[i] [rad/s], one PyBullet call per
+    robot (the fewest it allows) and no Python method call between them (this runs for every robot at every control
+    step)."""
+
+    def __init__(self, robots: list[Robot]):
+        self.robots = robots
+        self._commands = [(r.body, r._forces, r.client) for r in robots]
+
+    def __call__(self, left: list[float], right: list[float]) -> None:
+        command, velocity = p.setJointMotorControlArray, p.VELOCITY_CONTROL
+        for (body, forces, client), lw, rw in zip(self._commands, left, right):
+            command(body, WHEELS, velocity, UNUSED_POSITIONS, (lw, rw), forces, physicsClientId=client)

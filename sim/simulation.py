@@ -28,13 +28,12 @@ from planner.plan import FleetPlan, RobotPlan
 from sim.config import SimConfig, sim_config
 from sim.execution import DependencyGraph, ExecutionGate, build_dependency_graph
 from sim.faults import Fault, fault_allowance
-from sim.fleet_control import FleetGate, FleetPursuit
+from sim.fleet_control import FleetGate, FleetPursuit, FleetStep
 from sim.kinematics import yaw_of
 from sim.monitor import Monitor
 from sim.pure_pursuit import DriveLimits
-from sim.pursuit_kernel import poses_of
 from sim.recorder import Recorder, Recording
-from sim.robot import Robot
+from sim.robot import FleetDrive, Robot
 
 log = logging.getLogger(__name__)
 
@@ -246,11 +245,12 @@ def simulate(world, plan: FleetPlan, *, config: SimConfig | None = None, seed: i
             by_robot[index[fault.robot]].append(fault)
         with_faults = [i for i in range(n) if by_robot[i]]  # a robot without keeps its speed, friction and label
         speed = fleet.speed.copy()
-        commanded, wheel_radius = monitor.commanded, world.robot.wheel_radius  # the wheel targets [m/s]
         slipping = [False] * n
-        poses = np.zeros((n, 3))  # at each control step: every robot's (x [m], y [m], yaw [rad])
-        no_holds = np.full(n, math.nan)
-        drives = [r.drive for r in robots]
+        # the control step: poses, gate, pursuit and the wheel targets as ground speeds [m/s] (monitor.commanded)
+        control = FleetStep(fleet, gate, gated=graph is not None, wheel_radius=world.robot.wheel_radius,
+                            commanded=monitor.commanded)
+        commanded = monitor.commanded
+        drive = FleetDrive(robots)
 
         def observe(t: float, states: list):
             monitor.flush()  # the counts and events up to now
@@ -272,14 +272,6 @@ def simulate(world, plan: FleetPlan, *, config: SimConfig | None = None, seed: i
         while step < max_steps:
             t = step * dt
             if step % steps_per_control == 0:  # the fleet's control step (sim.fleet_control)
-                poses_of(np.fromiter(chain.from_iterable(chain.from_iterable(states)), float, 7 * n).reshape(n, 7),
-                         poses)
-                if graph is None:
-                    gate.clock = clock = np.full(n, t)
-                    holds = no_holds
-                else:
-                    holds = gate.advance_fleet(control_dt if step else 0.0, fleet.progress(poses))
-                    clock = gate.clock
                 stalled = []
                 for i in with_faults:
                     active = [f for f in by_robot[i] if f.active(t)]
@@ -292,14 +284,12 @@ def simulate(world, plan: FleetPlan, *, config: SimConfig | None = None, seed: i
                         slipping[i] = bool(slip)
                     if any(f.kind == "stall" for f in active):
                         stalled.append(i)
-                fleet.update(poses, clock, control_dt, holds)
+                all_done = control(np.fromiter(chain.from_iterable(chain.from_iterable(states)), float,
+                                               7 * n).reshape(n, 7), t, control_dt if step else 0.0, control_dt)
                 left, right = fleet.left, fleet.right
-                np.multiply(np.maximum(np.abs(left), np.abs(right)), wheel_radius, out=commanded)
                 for i in stalled:  # the wheels are held at zero: the robot stands
                     fleet.v[i] = fleet.omega[i] = left[i] = right[i] = commanded[i] = 0.0
-                for drive, lw, rw in zip(drives, left.tolist(), right.tolist()):
-                    drive(lw, rw)
-                all_done = fleet.all_done
+                drive(left.tolist(), right.tolist())
             # -- observation (sim.recorder): the video frame and the 10 Hz record ------------------------
             if observing:
                 frame_due = renderer is not None and t >= next_frame - dt / 2

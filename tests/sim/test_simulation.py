@@ -13,7 +13,7 @@ from planner.fleet.schedule import ScheduleSettings, timed_path
 from planner.plan import FleetPlan, RobotPlan
 from planner.world import world_from_dict
 from sim.config import SimConfig
-from sim.robot import Robot
+from sim.robot import FleetDrive
 from sim.simulation import simulate
 
 WORLDS = sorted(Path(__file__).resolve().parents[2].glob("worlds/*.json"))
@@ -71,13 +71,13 @@ def test_single_robot_straight_line_measured_in_physics(monkeypatch):
     world = small_world()
     plan = timed_plan(world, [[(1.0, 5.0), (9.0, 5.0)]])
     wheel = []
-    drive = Robot.drive
+    drive = FleetDrive.__call__
 
-    def recording(self, left, right):
-        wheel.extend(abs(w) for w in self.wheel_speeds())  # measured, not commanded
+    def recording(self, left, right):  # at every control step, before the new wheel targets
+        wheel.extend(abs(w) for robot in self.robots for w in robot.wheel_speeds())  # measured, not commanded
         drive(self, left, right)
 
-    monkeypatch.setattr(Robot, "drive", recording)
+    monkeypatch.setattr(FleetDrive, "__call__", recording)
     result = simulate(world, plan)
     r = result.robots[0]
     assert result.passed, result.failures
