@@ -62,12 +62,15 @@ from sim.monitor_kernel import (
     block_gaps,
     block_speeds,
     box_screen,
+    evaluate_block,
     min_screen,
     nearest_robot_gaps,
     next_reads,
     obstacle_bounds,
+    quiet_steps,
     step_lengths,
     take_and_gate,
+    take_rows,
 )
 
 #: Physics steps the monitor buffers and evaluates together (the contact gate still runs after every step).
@@ -207,6 +210,18 @@ class Monitor:
         self._unread = np.zeros(n, dtype=bool)
         self._left_xy = np.zeros((n, 2))
         self._ids = [plan.id for plan in plans]
+        self.defer = True
+        """Whether the steps of a quiet stretch (no contact possible within the margin whatever the positions, the
+        robots at their speed bounds) are taken later, several at a time (off: every step at once; the same rows,
+        minima and contact reads either way, tests compare both)."""
+        self.deferred = 0
+        """Steps of quiet stretches, taken later."""
+        self._quiet_t = -np.inf  # the steps before this time [s] are quiet, for the robots _quiet_read
+        self._quiet_read: np.ndarray | None = None
+        self._pending: list = []  # the quiet steps' positions and times, not taken yet
+        self._pending_t: list[float] = []
+        self._anchor = np.zeros((n, 3))  # where and when each robot was read as the quiet stretch began
+        self._anchor_t = np.zeros(n)
         self.commanded = np.zeros(n)
         """Each robot's wheel targets as a ground speed [m/s] (the larger wheel's), set by the simulation at each
         control step: what PyBullet is told to drive, not what the controller believes (default 0)."""
@@ -216,14 +231,34 @@ class Monitor:
         self._offsets = np.cumsum([0] + [len(pl.xy) for pl in places])
         tol = config.vertex_tolerance
         self._reach = max(tol + LEAVE_MARGIN, self.radius)
+        # next_reads' arguments but the time, the exact gaps' reference and the exemptions (the arrays are updated
+        # in place: the same objects the whole run)
+        tracker = self.arrivals
+        self._decision_reads = (self._now, self._previous, self._previous_t)
+        self._decision_state = (
+            self._unread, self._left_xy, self._bound, config.steps_per_control * config.dt,
+            config.observation_speed_factor, self._floor_speed, self.commanded, tracker._visiting, tracker._goal,
+            tracker._rest0, tracker.goal_rest_s)
+        self._decision_fixed = (tracker.goal_xy, tracker.goal_place_xy, tol, PARKED_SPEED, self.bounds, self.radius)
+        self._decision_minima = (self.obstacles is not None, self.min_obstacle_gap, self.min_robot_gap,
+                                 max(config.contact_check_margin, 0.0), self._places, self._offsets, self._reach)
 
     def step(self, t: float, positions: Sequence[Sequence[float]], read: np.ndarray | None = None) -> None:
         """Take the state after the physics step that ended at time t [s]: positions, one (x, y, z) [m] per robot,
         or per robot of read (indices; the others were not read and keep their last read position).
 
         Reads PyBullet's contacts now when some body could touch; evaluates when the block is full; at a control
-        step with every robot read, decides :attr:`watch`.
+        step with every robot read, decides :attr:`watch`. A step of the quiet stretch (:meth:`_set_quiet`: no
+        contact possible whatever the positions) is only kept, and taken with the next step that is not.
         """
+        if t < self._quiet_t and read is self._quiet_read:  # quiet: never a control step (_set_quiet stops before)
+            self._pending.append(positions)
+            self._pending_t.append(t)
+            self.reads += len(positions)
+            self.deferred += 1
+            return
+        if self._pending:
+            self._take_pending()
         j = self._rows
         self._t[j] = t
         now = self._now
@@ -240,32 +275,61 @@ class Monitor:
             self._read[j] = self._contact_points()
         self.reads += len(read)
         self._rows = j + 1
-        if self._rows == len(self._t) or self._last is None:  # the first step alone: the gate's reference
+        evaluated = self._rows == len(self._t) or self._last is None  # the first step alone: the gate's reference
+        if evaluated:
             self.flush()
         if deciding:
             self._observe_next(t)
+        if (evaluated or deciding) and self.defer:
+            self._set_quiet(t)
+
+    def _set_quiet(self, t: float) -> None:
+        """After time t [s], with the gate's reference or the speed bounds new: the steps before the next control
+        step and the block's last row on which no contact can be within the margin even if every robot moved at its
+        speed bound (sim.monitor_kernel.quiet_steps), and the robots read there are :attr:`watch` (None: all).
+        Their positions are taken only at the next other step (:meth:`_take_pending`), with the check that the robots
+        read did keep to their bounds (else :attr:`exceeded`: the run fails)."""
+        step = round(t * self._hz)
+        most = min(self._steps_per_control - 1 - step % self._steps_per_control, len(self._t) - 1 - self._rows)
+        if most <= 0 or self._margin < 0 or self._last is None:
+            return
+        quiet = quiet_steps(self._now, self._last, self._last_gap, self._last_robot_gap, self._read_t, self._bound, t,
+                            self.config.dt, most, self._margin, GATE_SLACK, self._anchor, self._anchor_t)
+        self._quiet_t = t + (quiet + 0.5) * self.config.dt
+        self._quiet_read = self.watch
+
+    def _take_pending(self) -> None:
+        """Take the quiet stretch's steps into the buffer, in order (sim.monitor_kernel.take_rows), and check that
+        every robot read there kept to its speed bound from where the stretch began (what made it quiet)."""
+        read, count = self._everyone if self._quiet_read is None else self._quiet_read, len(self._pending)
+        values = np.fromiter(chain.from_iterable(chain.from_iterable(self._pending)), float, 3 * len(read) * count)
+        row, robot, moved, allowed = take_rows(
+            values.reshape(count, 3 * len(read)), read, np.array(self._pending_t), self._now, self._previous,
+            self._previous_t, self._read_t, self._xyz, self._read_ts, self._t, self._rows, self._anchor,
+            self._anchor_t, self._bound, WATCH_SLACK)
+        if row >= 0:
+            self.exceeded.append(BoundExceeded(self._pending_t[row], self._ids[robot], moved, allowed))
+        self._rows += count
+        self._pending.clear()
+        self._pending_t.clear()
 
     def _observe_next(self, t: float) -> None:
         """At a control step, every robot just read: check the unread robots' moves against their bounds, then
         decide which robots the steps up to the next control step must read (:attr:`watch`;
         sim.monitor_kernel.next_reads)."""
-        cfg = self.config
         exempt = self._no_exemption if self._exempt_obstacle is None else self._exempt_obstacle
-        tracker = self.arrivals
         moved, allowed, beyond, watch, _ = next_reads(
-            self._now, self._previous, self._previous_t, t, self._unread, self._left_xy, self._bound,
-            cfg.steps_per_control * cfg.dt, cfg.observation_speed_factor, self._floor_speed, self.commanded,
-            tracker.resting_on_goal(), tracker.goal_rest_s, t - PARK_SETTLE_S, tracker.goal_xy,
-            tracker.goal_place_xy, cfg.vertex_tolerance, PARKED_SPEED, self.bounds, self.radius, self._exact_xy,
-            self._exact_gap, self.obstacles is not None, self.min_obstacle_gap, self.min_robot_gap,
-            max(cfg.contact_check_margin, 0.0), self._places, self._offsets, self._reach, exempt,
+            *self._decision_reads, t, *self._decision_state, t - PARK_SETTLE_S, *self._decision_fixed,
+            self._exact_xy, self._exact_gap, *self._decision_minima, exempt,
             self._last is None or bool(self._exempt_pairs) or bool(self.exceeded), WATCH_SLACK)
+        if len(watch) < len(self._now) and not beyond.any():
+            self.watch = watch
+            return
+        self.watch = None
         if beyond.any():
             for i in np.flatnonzero(beyond):
                 self.exceeded.append(BoundExceeded(t, self._ids[i], float(moved[i]), float(allowed[i])))
             self._unread[:] = False
-            watch = self._everyone
-        self.watch = watch if len(watch) < len(self._now) else None
 
     def _contact_points(self) -> list[tuple]:
         """The contacts PyBullet reports now that involve a robot and are not with the ground, robot first:
@@ -285,11 +349,25 @@ class Monitor:
 
     def flush(self) -> None:
         """Evaluate the buffered steps, in order: distance, clearance, contact events and arrivals."""
+        if self._pending:
+            self._take_pending()
+        self._quiet_t = -np.inf  # the gate's reference changes: a quiet stretch is decided anew
         k = self._rows
         if not k:
             return
         xy = self._xyz[:k, :, :2]
         n = xy.shape[1]
+        if n > 1 and self._last is not None and not self._exempt_pairs:  # the usual block: one compiled call
+            obstacle = self._obstacle_gaps(xy) if self.obstacles is not None else None
+            gap, _, speeds, *self._floor = evaluate_block(
+                xy, self._last, self.distance, self.bounds, self.radius, obstacle, self.min_obstacle_gap,
+                self._last_robot_gap, self.min_robot_gap, ROBOT_GAP_SLACK, self._read_ts[:k], self._last_read_ts,
+                float(self.config.physics_hz), self.config.dt, self._last_gap)
+            self._contact_events(gap, None)
+            self.arrivals.steps(self._t[:k], xy, speeds)
+            self._rows = 0
+            self._read = {}
+            return
         steps = step_lengths(xy, xy[0] if self._last is None else self._last)  # (k, n) [m]
         self.distance += steps.sum(axis=0)
         obstacle = self._obstacle_gaps(xy) if self.obstacles is not None else None

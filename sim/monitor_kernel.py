@@ -65,6 +65,54 @@ def take_and_gate(values, read, now, previous, previous_t, read_t, t, xyz_row, r
 
 
 @njit(cache=True)
+def quiet_steps(now, last, last_gap, last_robot_gap, read_t, speed_bound, t, dt, most, margin, slack, anchor,
+                anchor_t):
+    """How many of the physics steps after time t [s] (at most most, dt [s] apart) certainly need no contact read,
+    whatever the robots' positions there: even with every robot speed_bound (n,) [m/s] times the time since its
+    latest read (at now (n, 3) [m], time read_t (n,) [s]) farther from it, could_touch's per-robot bound (the gaps
+    last_gap, last_robot_gap at last (n, 2) minus the moves) stays above margin [m] with 4 x slack [m] to spare
+    (the rounding here, in could_touch and in take_rows' check). That holds only while the robots read keep to their
+    bounds: anchor (n, 3) and anchor_t (n,) are set to now and read_t, whence take_rows measures them."""
+    n = last.shape[0]
+    base = np.empty(n)
+    for i in range(n):
+        base[i] = np.hypot(now[i, 0] - last[i, 0], now[i, 1] - last[i, 1])
+        anchor[i, 0], anchor[i, 1], anchor[i, 2] = now[i, 0], now[i, 1], now[i, 2]
+        anchor_t[i] = read_t[i]
+    for s in range(1, most + 1):
+        t1 = t + s * dt
+        largest = -math.inf
+        for i in range(n):
+            largest = max(largest, base[i] + speed_bound[i] * (t1 - read_t[i]))
+        for i in range(n):
+            moved = base[i] + speed_bound[i] * (t1 - read_t[i])
+            if min(last_gap[i], last_robot_gap[i] - largest) - moved <= margin + 4.0 * slack:
+                return s - 1
+    return most
+
+
+@njit(cache=True)
+def take_rows(values, read, ts, now, previous, previous_t, read_t, xyz, read_ts, t_buf, j0, anchor, anchor_t,
+              speed_bound, slack):
+    """The intake of steps taken later, in order: row c of values (q, 3 m) holds the positions of the robots read
+    (m,) at time ts[c] [s], taken as take does into rows j0 + c of the buffers xyz (k, n, 3), read_ts (k, n) and
+    t_buf (k,). Checks what quiet_steps assumed for them: every robot read within speed_bound (n,) [m/s] times
+    ts[c] - anchor_t of anchor (n, 3) [m] (+ slack [m]). Returns the first (row, robot) found beyond it, how far it
+    had moved [m] and how far it was allowed to [m]; (-1, -1, 0.0, 0.0) when none was."""
+    row, robot, moved, allowed = -1, -1, 0.0, 0.0
+    for c in range(values.shape[0]):
+        take(values[c], read, now, previous, previous_t, read_t, ts[c], xyz[j0 + c], read_ts[j0 + c])
+        t_buf[j0 + c] = ts[c]
+        for r in range(read.shape[0]):
+            i = read[r]
+            d = np.hypot(values[c, 3 * r] - anchor[i, 0], values[c, 3 * r + 1] - anchor[i, 1])
+            a = speed_bound[i] * (ts[c] - anchor_t[i])
+            if row < 0 and d > a + slack:
+                row, robot, moved, allowed = c, i, d, a
+    return row, robot, moved, allowed
+
+
+@njit(cache=True)
 def unwatched(xy, bounds, radius, exact_xy, exact_gap, obstacles, min_gap, min_robot_gap, speed_bound, horizon,
               margin, places, offsets, reach, exempt, parked, slack):
     """Which robots need no read for the next horizon [s] (sim.monitor's adaptive observation), from every
@@ -129,7 +177,8 @@ def take(values, read, now, previous, previous_t, read_t, t, xyz_row, read_ts_ro
 
 @njit(cache=True)
 def next_reads(xyz, previous, previous_t, t, unread, left_xy, bound, horizon, factor, floor_speed, commanded,
-               resting, resting_since, settled, goal_xy, goal_place, tolerance, parked_speed, bounds, radius,
+               visiting, goal, rest0, resting_since, settled, goal_xy, goal_place, tolerance, parked_speed, bounds,
+               radius,
                exact_xy, exact_gap,
                obstacles, min_gap, min_robot_gap, margin, places, offsets, reach, exempt, forced, slack):
     """The adaptive observation's decision at a control step, every robot just read at xyz (n, 3) [m].
@@ -137,7 +186,9 @@ def next_reads(xyz, previous, previous_t, t, unread, left_xy, bound, horizon, fa
     First the check: how far each robot left unread since the last control step (unread (n,), then at left_xy
     (n, 2) [m]) moved, and whether that is beyond its bound (n,) [m/s] times horizon [s] (+ slack [m]). Then
     each robot's speed since its previous read (at previous (n, 2) [m] at time previous_t (n,) [s]; now is t
-    [s]), and which robots are parked: resting (n,) on their goal for the arrival tracker, measured
+    [s]), and which robots are parked: resting on their goal for the arrival tracker (visiting (n,) their goal
+    place goal (n,), having rested in it, rest0 (n,) not NaN, and resting in the goal's disc since resting_since
+    (n,) [s], not NaN: sim.arrivals.Arrivals.resting_on_goal) since settled [s] or before, measured
     speed and wheel targets commanded (n,) [m/s] both below parked_speed / 2, and within tolerance [m] of the
     goal_xy (n, 2) and its place goal_place (n, 2) with parked_speed x horizon to spare. The new bounds (bound,
     in place): parked_speed for a parked robot, else factor x the larger of floor_speed and the measured speed
@@ -159,7 +210,8 @@ def next_reads(xyz, previous, previous_t, t, unread, left_xy, bound, horizon, fa
         span = t - previous_t[i]
         speed = np.hypot(xy[i, 0] - previous[i, 0], xy[i, 1] - previous[i, 1]) / span if span > 0 else 0.0
         inside = tolerance - spare
-        parked[i] = (resting[i] and resting_since[i] <= settled and speed < parked_speed / 2
+        resting = visiting[i] == goal[i] and not math.isnan(rest0[i]) and not math.isnan(resting_since[i])
+        parked[i] = (resting and resting_since[i] <= settled and speed < parked_speed / 2
                      and commanded[i] < parked_speed / 2
                      and np.hypot(xy[i, 0] - goal_xy[i, 0], xy[i, 1] - goal_xy[i, 1]) < inside
                      and np.hypot(xy[i, 0] - goal_place[i, 0], xy[i, 1] - goal_place[i, 1]) < inside)
@@ -342,6 +394,36 @@ def nearest_robot_gaps(xy, last, last_robot_gap, min_robot_gap, radius, slack):
         for j in range(k):
             min_robot_gap[i] = min(min_robot_gap[i], gap[j, i])
     return gap
+
+
+@njit(cache=True)
+def evaluate_block(xy, last, distance, bounds, radius, obstacle, min_gap, last_robot_gap, min_robot_gap, robot_slack,
+                   read_ts, last_read_ts, physics_hz, dt, last_gap):
+    """A block's evaluation after the first (sim.monitor's flush, every robot's exact pair gaps not asked for), one
+    compiled call: the moves from last (n, 2) [m] (step_lengths) summed into distance (n,) [m] as numpy's sum over
+    the steps does, the gaps (block_gaps, with obstacle (k, n) [m] or None), the nearest-robot gaps
+    (nearest_robot_gaps from last and last_robot_gap, slack robot_slack [m]) and the speeds (block_speeds); then
+    the block's last step becomes the reference: last, last_gap and last_robot_gap (n,) [m] set to it, in place.
+    Returns (gap (k, n), robot_gap (k, n), speeds (k, n) [m/s], the smallest of last_gap, of last_robot_gap)."""
+    k, n = xy.shape[0], xy.shape[1]
+    steps = step_lengths(xy, last)
+    for i in range(n):
+        total = steps[0, i]
+        for j in range(1, k):
+            total += steps[j, i]
+        distance[i] += total
+    gap = block_gaps(xy, bounds, radius, obstacle, min_gap)
+    robot_gap = nearest_robot_gaps(xy, last, last_robot_gap, min_robot_gap, radius, robot_slack)
+    speeds = block_speeds(steps, read_ts, last_read_ts, physics_hz, dt)
+    floor_gap = math.inf
+    floor_robot_gap = math.inf
+    for i in range(n):
+        last[i, 0], last[i, 1] = xy[k - 1, i, 0], xy[k - 1, i, 1]
+        last_gap[i] = gap[k - 1, i]
+        last_robot_gap[i] = robot_gap[k - 1, i]
+        floor_gap = min(floor_gap, last_gap[i])
+        floor_robot_gap = min(floor_robot_gap, last_robot_gap[i])
+    return gap, robot_gap, speeds, floor_gap, floor_robot_gap
 
 
 @njit(cache=True)
