@@ -63,8 +63,9 @@ class Robot:
 
     @classmethod
     def spawn(cls, robot_id: str, model, pose: Pose, *, client: int, index: int = 0,
-              wheel_friction: float = 1.0, caster_friction: float = 0.0) -> Robot:
-        """Create the multibody at pose (x, y, yaw) resting on the ground."""
+              wheel_friction: float = 1.0, caster_friction: float = 0.0, visual: bool = True) -> Robot:
+        """Create the multibody at pose (x, y, yaw) resting on the ground; visual False: without visual shapes
+        (nothing renders it: no video; the physics is the same, and each robot is ~0.8 ms quicker to make)."""
         r, wr, track, height = model.radius, model.wheel_radius, model.track_width, model.height
         wheel_mass = WHEEL_MASS_FRACTION * model.mass
         chassis_mass = model.mass - 2 * wheel_mass
@@ -79,13 +80,15 @@ class Robot:
             radii=[r, caster_r, caster_r], lengths=[chassis_len, 0.0, 0.0],
             collisionFramePositions=[[0, 0, chassis_z], [caster_x, 0, caster_z], [-caster_x, 0, caster_z]],
             physicsClientId=client)
-        rgba = robot_rgba(index)
-        base_visual = p.createVisualShape(p.GEOM_CYLINDER, radius=r, length=chassis_len, rgbaColor=rgba,
-                                          visualFramePosition=[0, 0, chassis_z], physicsClientId=client)
         wheel_shape = p.createCollisionShape(p.GEOM_SPHERE, radius=wr, physicsClientId=client)
-        wheel_visual = p.createVisualShape(
-            p.GEOM_CYLINDER, radius=wr, length=WHEEL_WIDTH, rgbaColor=(0.1, 0.1, 0.1, 1),
-            visualFrameOrientation=p.getQuaternionFromEuler([math.pi / 2, 0, 0]), physicsClientId=client)
+        base_visual = wheel_visual = -1
+        if visual:
+            base_visual = p.createVisualShape(p.GEOM_CYLINDER, radius=r, length=chassis_len,
+                                              rgbaColor=robot_rgba(index), visualFramePosition=[0, 0, chassis_z],
+                                              physicsClientId=client)
+            wheel_visual = p.createVisualShape(
+                p.GEOM_CYLINDER, radius=wr, length=WHEEL_WIDTH, rgbaColor=(0.1, 0.1, 0.1, 1),
+                visualFrameOrientation=p.getQuaternionFromEuler([math.pi / 2, 0, 0]), physicsClientId=client)
         x, y, yaw = pose
         body = p.createMultiBody(
             baseMass=chassis_mass, baseCollisionShapeIndex=base_shape, baseVisualShapeIndex=base_visual,

@@ -103,12 +103,13 @@ class Scene:
         return self.walls.get(body) or self.obstacles.get(body) or ("ground" if body == self.ground else f"body {body}")
 
 
-def build_scene(world, config: PhysicsConfig, *, client: int) -> Scene:
-    """Create ground, walls and obstacles for world in the given client."""
+def build_scene(world, config: PhysicsConfig, *, client: int, visual: bool = True) -> Scene:
+    """Create ground, walls and obstacles for world in the given client (visual False: without visual shapes,
+    when nothing renders the scene; the same physics)."""
     xmin, ymin, xmax, ymax = world.bounds
     ground_shape = p.createCollisionShape(p.GEOM_PLANE, physicsClientId=client)
     margin = config.wall_thickness + 0.5
-    ground_visual = p.createVisualShape(
+    ground_visual = -1 if not visual else p.createVisualShape(
         p.GEOM_BOX, halfExtents=[(xmax - xmin) / 2 + margin, (ymax - ymin) / 2 + margin, 0.005],
         rgbaColor=GROUND_RGBA, visualFramePosition=[(xmin + xmax) / 2, (ymin + ymax) / 2, -0.005],
         physicsClientId=client)
@@ -126,20 +127,20 @@ def build_scene(world, config: PhysicsConfig, *, client: int) -> Scene:
     }
     for name, (cx, cy, hx, hy) in specs.items():
         shape = p.createCollisionShape(p.GEOM_BOX, halfExtents=[hx, hy, h / 2], physicsClientId=client)
-        visual = p.createVisualShape(p.GEOM_BOX, halfExtents=[hx, hy, h / 2], rgbaColor=WALL_RGBA,
-                                     physicsClientId=client)
-        body = p.createMultiBody(0, shape, visual, basePosition=[cx, cy, h / 2], physicsClientId=client)
+        look = -1 if not visual else p.createVisualShape(p.GEOM_BOX, halfExtents=[hx, hy, h / 2], rgbaColor=WALL_RGBA,
+                                                         physicsClientId=client)
+        body = p.createMultiBody(0, shape, look, basePosition=[cx, cy, h / 2], physicsClientId=client)
         walls[body] = name
 
     obstacles: dict[int, str] = {}
     for obstacle in world.obstacles:
         for part in convex_parts(obstacle.polygon):
-            body = _prism_body(part, config.obstacle_height, client)
+            body = _prism_body(part, config.obstacle_height, client, visual)
             obstacles[body] = obstacle.id
     return Scene(client=client, ground=ground, walls=walls, obstacles=obstacles)
 
 
-def _prism_body(polygon: Polygon, height: float, client: int) -> int:
+def _prism_body(polygon: Polygon, height: float, client: int, visual: bool = True) -> int:
     """A static convex prism; vertices are given relative to the polygon's centroid (the body origin).
 
     Bullet adds a collision margin of MESH_MARGIN around a convex hull, so the collision hull is built from
@@ -155,7 +156,7 @@ def _prism_body(polygon: Polygon, height: float, client: int) -> int:
     else:  # a sliver thinner than two margins: keep it as it is
         hull = vertices
     shape = p.createCollisionShape(p.GEOM_MESH, vertices=hull, physicsClientId=client)
-    visual = p.createVisualShape(p.GEOM_MESH, vertices=vertices, indices=indices, rgbaColor=OBSTACLE_RGBA,
-                                 physicsClientId=client)
-    return p.createMultiBody(0, shape, visual, basePosition=[cx, cy, 0.0], physicsClientId=client)
+    look = -1 if not visual else p.createVisualShape(p.GEOM_MESH, vertices=vertices, indices=indices,
+                                                     rgbaColor=OBSTACLE_RGBA, physicsClientId=client)
+    return p.createMultiBody(0, shape, look, basePosition=[cx, cy, 0.0], physicsClientId=client)
 

@@ -205,7 +205,7 @@ def simulate(world, plan: FleetPlan, *, config: SimConfig | None = None, seed: i
                                     deterministicOverlappingPairs=1, enableConeFriction=0,
                                     contactBreakingThreshold=0.001, physicsClientId=client)
         from sim.scene import build_scene  # local: keeps `import sim.simulation` light for the CLI's --help
-        scene = build_scene(world, phys, client=client)
+        scene = build_scene(world, phys, client=client, visual=video is not None)
         robots: list[Robot] = []
         limits = DriveLimits.from_robot(world.robot)
         for i, rplan in enumerate(plan.robots):
@@ -213,7 +213,8 @@ def simulate(world, plan: FleetPlan, *, config: SimConfig | None = None, seed: i
             if phys.start_position_noise > 0:
                 x, y = (float(v) for v in np.array([x, y]) + rng.normal(0.0, phys.start_position_noise, 2))
             robots.append(Robot.spawn(rplan.id, world.robot, (x, y, yaw), client=client, index=i,
-                                      wheel_friction=phys.wheel_friction, caster_friction=phys.caster_friction))
+                                      wheel_friction=phys.wheel_friction, caster_friction=phys.caster_friction,
+                                      visual=video is not None))
         fleet = FleetPursuit.from_plans(plan.robots, limits=limits, config=cfg.controller)
         monitor = Monitor(world, plan.robots, [r.body for r in robots], scene, phys)
         if video is not None:
