@@ -36,7 +36,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sim.arrivals_kernel import goal_watch, scan
+from sim.arrivals_kernel import scan, watch_and_scan
 
 #: Path vertices closer than this [m] are measured as one place (twice the controller's 1 cm stop precision).
 MERGE_DISTANCE = 0.02
@@ -202,6 +202,7 @@ class Arrivals:
         self.goal_place_xy = np.array([pl.xy[-1] for pl in self.places], dtype=float).reshape(n, 2)
         """(n, 2) each robot's goal place [m] (the first vertex of the goal's group: the visit's centre)."""
         self._goal_rest = np.full(n, np.nan)
+        self._robots = np.arange(n)
         self._resting: np.ndarray | None = None  # resting_on_goal() since the last block (None: not taken yet)
         for i in range(n):
             self._refresh(i)
@@ -213,8 +214,14 @@ class Arrivals:
     def steps(self, times: np.ndarray, positions: np.ndarray, speeds: np.ndarray) -> None:
         """Feed a block of consecutive steps: times (k,) [s], centres (k, n, 2) [m], speeds (k, n) [m/s]; the
         same as k calls of :meth:`step`, in one compiled scan (the per-robot rules run only where they must)."""
-        goal_watch(times, positions, speeds, self._goal_xy, self._goal_rest, self.tolerance, self.rest_speed)
-        self._block(times, positions, speeds, np.arange(positions.shape[1]))
+        robots = self._robots
+        first, events = watch_and_scan(
+            times, positions, speeds, robots, self._goal_xy, self._goal_rest, self._visiting, self._goal,
+            self._visit_xy, self._next_xy, self._prev_xy, self._visit_stop, self._next_stop, self._next_reach,
+            self._left, self._left_xy, self._best_d, self._best_t, self._rest0, self._rest1, self._near,
+            self.tolerance, self.radius, self.rest_speed, LEAVE_MARGIN, AWAY_MARGIN, NEAR_REST, NO_VISIT)
+        if events:  # the per-robot rules, where the scan stopped (as _block does)
+            self._events(times, positions, speeds, robots, first)
         self._resting = None
 
     def _block(self, times: np.ndarray, xy: np.ndarray, speeds: np.ndarray, robots: np.ndarray) -> None:
@@ -225,6 +232,12 @@ class Arrivals:
                      self._prev_xy, self._visit_stop, self._next_stop, self._next_reach, self._left, self._left_xy,
                      self._best_d, self._best_t, self._rest0, self._rest1, self._near, self.tolerance,
                      self.radius, self.rest_speed, LEAVE_MARGIN, AWAY_MARGIN, NEAR_REST, NO_VISIT)
+        self._events(times, xy, speeds, robots, first)
+
+    def _events(self, times: np.ndarray, xy: np.ndarray, speeds: np.ndarray, robots: np.ndarray,
+                first: np.ndarray) -> None:
+        """Run each robot's first event of the block (first: its step, len(times): none), then the rest of its
+        block again (_block)."""
         k = len(times)
         for c in np.flatnonzero(first < k):
             i, j = int(robots[c]), int(first[c])

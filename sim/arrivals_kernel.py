@@ -114,3 +114,20 @@ def goal_watch(times, xy, speeds, goal_xy, goal_rest, tolerance, rest_speed):
             goal_rest[i] = times[min(calm + 1, k - 1)]
         elif math.isnan(goal_rest[i]):
             goal_rest[i] = times[0]
+
+
+@njit(cache=True)
+def watch_and_scan(times, xy, speeds, robots, goal_xy, goal_rest, visiting, goal, visit_xy, next_xy, prev_xy,
+                   visit_stop, next_stop, next_reach, left, left_xy, best_d, best_t, rest0, rest1, near, tolerance,
+                   radius, rest_speed, leave_margin, away_margin, near_rest, no_visit):
+    """goal_watch, then scan, in one call (a block's first pass over every robot): scan's first events and how
+    many of the robots have one in the block."""
+    goal_watch(times, xy, speeds, goal_xy, goal_rest, tolerance, rest_speed)
+    first = scan(times, xy, speeds, robots, visiting, goal, visit_xy, next_xy, prev_xy, visit_stop, next_stop,
+                 next_reach, left, left_xy, best_d, best_t, rest0, rest1, near, tolerance, radius, rest_speed,
+                 leave_margin, away_margin, near_rest, no_visit)
+    events = 0
+    for c in range(len(first)):
+        if first[c] < len(times):
+            events += 1
+    return first, events
