@@ -63,6 +63,7 @@ from sim.monitor_kernel import (
     block_speeds,
     box_screen,
     evaluate_block,
+    lone_toucher,
     min_screen,
     nearest_robot_gaps,
     next_reads,
@@ -141,6 +142,7 @@ class Monitor:
         self.client = scene.client
         self.body_to_robot = {body: plan.id for body, plan in zip(robot_bodies, plans)}
         self.body_index = {body: i for i, body in enumerate(robot_bodies)}
+        self._bodies = list(robot_bodies)
         # Contacts the world starts with (a start exactly on an obstacle's boundary or next to another robot,
         # which worlds allow) are not counted until those bodies have been apart by contact_check_margin.
         self._exempt_obstacle: np.ndarray | None = None
@@ -222,6 +224,8 @@ class Monitor:
         self._pending_t: list[float] = []
         self._anchor = np.zeros((n, 3))  # where and when each robot was read as the quiet stretch began
         self._anchor_t = np.zeros(n)
+        self._read_bound = np.zeros(n)  # each robot's speed bound [m/s] over the stretch
+        self._read_floor = config.observation_speed_factor * self._floor_speed  # a robot read there: at least this
         self.commanded = np.zeros(n)
         """Each robot's wheel targets as a ground speed [m/s] (the larger wheel's), set by the simulation at each
         control step: what PyBullet is told to drive, not what the controller believes (default 0)."""
@@ -272,7 +276,9 @@ class Monitor:
                          gated, self._last if gated else self._exact_xy, self._last_gap, self._last_robot_gap,
                          *self._floor, margin, SQRT2_UP, GATE_SLACK, self.pre_test, self._bound):
             self.contact_reads += 1
-            self._read[j] = self._contact_points()
+            alone = -1 if not gated else lone_toucher(now, self._last, self._last_gap, self._last_robot_gap, margin,
+                                                      self._bound, self._read_t, t)
+            self._read[j] = self._contact_points(-1 if alone < 0 else self._bodies[alone])
         self.reads += len(read)
         self._rows = j + 1
         evaluated = self._rows == len(self._t) or self._last is None  # the first step alone: the gate's reference
@@ -293,8 +299,10 @@ class Monitor:
         most = min(self._steps_per_control - 1 - step % self._steps_per_control, len(self._t) - 1 - self._rows)
         if most <= 0 or self._margin < 0 or self._last is None:
             return
-        quiet = quiet_steps(self._now, self._last, self._last_gap, self._last_robot_gap, self._read_t, self._bound, t,
-                            self.config.dt, most, self._margin, GATE_SLACK, self._anchor, self._anchor_t)
+        read = self._everyone if self.watch is None else self.watch
+        quiet = quiet_steps(self._now, self._last, self._last_gap, self._last_robot_gap, self._read_t, self._bound,
+                            read, self._read_floor, t, self.config.dt, most, self._margin, GATE_SLACK, self._anchor,
+                            self._anchor_t, self._read_bound)
         self._quiet_t = t + (quiet + 0.5) * self.config.dt
         self._quiet_read = self.watch
 
@@ -306,7 +314,7 @@ class Monitor:
         row, robot, moved, allowed = take_rows(
             values.reshape(count, 3 * len(read)), read, np.array(self._pending_t), self._now, self._previous,
             self._previous_t, self._read_t, self._xyz, self._read_ts, self._t, self._rows, self._anchor,
-            self._anchor_t, self._bound, WATCH_SLACK)
+            self._anchor_t, self._read_bound, WATCH_SLACK)
         if row >= 0:
             self.exceeded.append(BoundExceeded(self._pending_t[row], self._ids[robot], moved, allowed))
         self._rows += count
@@ -331,13 +339,17 @@ class Monitor:
                 self.exceeded.append(BoundExceeded(t, self._ids[i], float(moved[i]), float(allowed[i])))
             self._unread[:] = False
 
-    def _contact_points(self) -> list[tuple]:
+    def _contact_points(self, body: int = -1) -> list[tuple]:
         """The contacts PyBullet reports now that involve a robot and are not with the ground, robot first:
-        (robot body, other body, position on the robot, signed distance [m], normal force [N])."""
+        (robot body, other body, position on the robot, signed distance [m], normal force [N]). body: only that
+        robot's (the one robot that could touch anything: the same list, in the same order, from a shorter one;
+        PyBullet then reports the body first)."""
         robots, ground = self.body_to_robot, self.ground
         limit, force = self.config.contact_distance, self.config.contact_force
         out = []
-        for cp in p.getContactPoints(physicsClientId=self.client):
+        points = p.getContactPoints(physicsClientId=self.client) if body < 0 else \
+            p.getContactPoints(body, physicsClientId=self.client)
+        for cp in points:
             a, b = cp[1], cp[2]
             if a == ground or b == ground or a == b or cp[8] > limit or cp[9] < force:
                 continue
