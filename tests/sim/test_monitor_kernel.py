@@ -4,25 +4,29 @@ negative controls: a bound weakened by a few millimetres misses a clearance mini
 from __future__ import annotations
 
 import numpy as np
+import pybullet as p
 import pytest
 import shapely
 
 import sim.monitor as monitor_module
+from planner.plan import RobotPlan
 from planner.world import world_from_dict
 from sim.clearance import centre_distances, obstacle_gaps, robot_gaps, robot_gaps_of, wall_gaps
 from sim.config import PhysicsConfig
-from sim.monitor import GATE_SLACK, ROBOT_GAP_SLACK, SQRT2_UP
+from sim.monitor import GATE_SLACK, ROBOT_GAP_SLACK, SQRT2_UP, Monitor
 from sim.monitor_kernel import (
     block_gaps,
     block_speeds,
     box_screen,
     could_touch,
+    lone_toucher,
     min_screen,
     nearest_robot_gaps,
     obstacle_bounds,
     step_lengths,
     take_and_gate,
 )
+from sim.scene import build_scene
 
 BOUNDS = (0.0, 0.0, 10.0, 6.0)
 RADIUS = 0.3
@@ -341,3 +345,44 @@ def test_take_and_gate_is_take_then_the_gate():
             assert got == (want if gated else True)
             answers.add(want)
     assert answers == {True, False}  # both answers were compared
+
+
+def test_the_lone_toucher_is_the_one_robot_near_an_obstacle_and_none_near_a_robot():
+    """Three robots read now (no unseen move), each 1 cm from where the gaps were taken; margin 2 cm: an obstacle
+    gap of 0.025 m is within it (0.025 - 0.01), 0.035 m is not; robot gaps of 0.5 m are far (0.5 - 2 x 0.01)."""
+    last = np.array([[1.0, 1.0], [3.0, 1.0], [5.0, 1.0]])
+    xyz = np.zeros((3, 3))
+    xyz[:, :2] = last + [0.0, 0.01]
+    still, now = np.zeros(3), np.full(3, 0.5)
+
+    def alone(last_gap, last_robot_gap):
+        return lone_toucher(xyz, last, np.array(last_gap), np.array(last_robot_gap), 0.02, still, now, 0.5)
+
+    assert alone([0.5, 0.025, 0.5], [0.5, 0.5, 0.5]) == 1  # only robot 1 near an obstacle or a wall
+    assert alone([0.5, 0.035, 0.5], [0.5, 0.5, 0.5]) == -1  # none (could_touch would not ask)
+    assert alone([0.025, 0.025, 0.5], [0.5, 0.5, 0.5]) == -1  # two: every contact is read
+    assert alone([0.5, 0.025, 0.5], [0.5, 0.5, 0.035]) == -1  # robot 2 within 2 cm of a robot: every contact
+    assert alone([0.5, 0.025, 0.5], [0.5, 0.5, 0.045]) == 1  # 0.045 - 0.01 - 0.01 = 0.025: not within
+
+
+def test_a_lone_robot_s_contacts_are_those_of_every_contact_robot_first():
+    """In PyBullet: a robot (a sphere) resting against a box and another far away. Asking for the one robot's
+    contacts gives the very tuples of filtering every contact (the robot first, the point on the robot), whichever
+    body PyBullet lists first; with the other robot asked for, none."""
+    world = fleet_world(2)
+    client = p.connect(p.DIRECT)
+    try:
+        scene = build_scene(world, PhysicsConfig(), client=client)
+        shape = p.createCollisionShape(p.GEOM_SPHERE, radius=RADIUS, physicsClientId=client)
+        near = p.createMultiBody(1.0, shape, basePosition=[3.0, 2.0 + RADIUS - 0.001, RADIUS], physicsClientId=client)
+        far = p.createMultiBody(1.0, shape, basePosition=[5.0, 5.0, RADIUS], physicsClientId=client)
+        p.setGravity(0, 0, -9.81, physicsClientId=client)
+        p.stepSimulation(physicsClientId=client)
+        plans = [RobotPlan(r.id, (r.start, r.goal), (0.0, 10.0), 0.0) for r in world.robots]
+        monitor = Monitor(world, plans, [near, far], scene, PhysicsConfig())
+        every = monitor._contact_points()
+        assert len(every) >= 1 and all(c[0] == near and c[1] in scene.obstacles for c in every)
+        assert monitor._contact_points(near) == every
+        assert monitor._contact_points(far) == []
+    finally:
+        p.disconnect(client)
