@@ -68,10 +68,8 @@ from sim.monitor_kernel import (
     nearest_robot_gaps,
     next_reads,
     obstacle_bounds,
-    quiet_steps,
     step_lengths,
     take_and_gate,
-    take_rows,
 )
 
 #: Physics steps the monitor buffers and evaluates together (the contact gate still runs after every step).
@@ -212,20 +210,6 @@ class Monitor:
         self._unread = np.zeros(n, dtype=bool)
         self._left_xy = np.zeros((n, 2))
         self._ids = [plan.id for plan in plans]
-        self.defer = True
-        """Whether the steps of a quiet stretch (no contact possible within the margin whatever the positions, the
-        robots at their speed bounds) are taken later, several at a time (off: every step at once; the same rows,
-        minima and contact reads either way, tests compare both)."""
-        self.deferred = 0
-        """Steps of quiet stretches, taken later."""
-        self._quiet_t = -np.inf  # the steps before this time [s] are quiet, for the robots _quiet_read
-        self._quiet_read: np.ndarray | None = None
-        self._pending: list = []  # the quiet steps' positions and times, not taken yet
-        self._pending_t: list[float] = []
-        self._anchor = np.zeros((n, 3))  # where and when each robot was read as the quiet stretch began
-        self._anchor_t = np.zeros(n)
-        self._read_bound = np.zeros(n)  # each robot's speed bound [m/s] over the stretch
-        self._read_floor = config.observation_speed_factor * self._floor_speed  # a robot read there: at least this
         self.commanded = np.zeros(n)
         """Each robot's wheel targets as a ground speed [m/s] (the larger wheel's), set by the simulation at each
         control step: what PyBullet is told to drive, not what the controller believes (default 0)."""
@@ -252,17 +236,8 @@ class Monitor:
         or per robot of read (indices; the others were not read and keep their last read position).
 
         Reads PyBullet's contacts now when some body could touch; evaluates when the block is full; at a control
-        step with every robot read, decides :attr:`watch`. A step of the quiet stretch (:meth:`_set_quiet`: no
-        contact possible whatever the positions) is only kept, and taken with the next step that is not.
+        step with every robot read, decides :attr:`watch`.
         """
-        if t < self._quiet_t and read is self._quiet_read:  # quiet: never a control step (_set_quiet stops before)
-            self._pending.append(positions)
-            self._pending_t.append(t)
-            self.reads += len(positions)
-            self.deferred += 1
-            return
-        if self._pending:
-            self._take_pending()
         j = self._rows
         self._t[j] = t
         now = self._now
@@ -281,45 +256,10 @@ class Monitor:
             self._read[j] = self._contact_points(-1 if alone < 0 else self._bodies[alone])
         self.reads += len(read)
         self._rows = j + 1
-        evaluated = self._rows == len(self._t) or self._last is None  # the first step alone: the gate's reference
-        if evaluated:
+        if self._rows == len(self._t) or self._last is None:  # the first step alone: the gate's reference
             self.flush()
         if deciding:
             self._observe_next(t)
-        if (evaluated or deciding) and self.defer:
-            self._set_quiet(t)
-
-    def _set_quiet(self, t: float) -> None:
-        """After time t [s], with the gate's reference or the speed bounds new: the steps before the next control
-        step and the block's last row on which no contact can be within the margin even if every robot moved at its
-        speed bound (sim.monitor_kernel.quiet_steps), and the robots read there are :attr:`watch` (None: all).
-        Their positions are taken only at the next other step (:meth:`_take_pending`), with the check that the robots
-        read did keep to their bounds (else :attr:`exceeded`: the run fails)."""
-        step = round(t * self._hz)
-        most = min(self._steps_per_control - 1 - step % self._steps_per_control, len(self._t) - 1 - self._rows)
-        if most <= 0 or self._margin < 0 or self._last is None:
-            return
-        read = self._everyone if self.watch is None else self.watch
-        quiet = quiet_steps(self._now, self._last, self._last_gap, self._last_robot_gap, self._read_t, self._bound,
-                            read, self._read_floor, t, self.config.dt, most, self._margin, GATE_SLACK, self._anchor,
-                            self._anchor_t, self._read_bound)
-        self._quiet_t = t + (quiet + 0.5) * self.config.dt
-        self._quiet_read = self.watch
-
-    def _take_pending(self) -> None:
-        """Take the quiet stretch's steps into the buffer, in order (sim.monitor_kernel.take_rows), and check that
-        every robot read there kept to its speed bound from where the stretch began (what made it quiet)."""
-        read, count = self._everyone if self._quiet_read is None else self._quiet_read, len(self._pending)
-        values = np.fromiter(chain.from_iterable(chain.from_iterable(self._pending)), float, 3 * len(read) * count)
-        row, robot, moved, allowed = take_rows(
-            values.reshape(count, 3 * len(read)), read, np.array(self._pending_t), self._now, self._previous,
-            self._previous_t, self._read_t, self._xyz, self._read_ts, self._t, self._rows, self._anchor,
-            self._anchor_t, self._read_bound, WATCH_SLACK)
-        if row >= 0:
-            self.exceeded.append(BoundExceeded(self._pending_t[row], self._ids[robot], moved, allowed))
-        self._rows += count
-        self._pending.clear()
-        self._pending_t.clear()
 
     def _observe_next(self, t: float) -> None:
         """At a control step, every robot just read: check the unread robots' moves against their bounds, then
@@ -361,9 +301,6 @@ class Monitor:
 
     def flush(self) -> None:
         """Evaluate the buffered steps, in order: distance, clearance, contact events and arrivals."""
-        if self._pending:
-            self._take_pending()
-        self._quiet_t = -np.inf  # the gate's reference changes: a quiet stretch is decided anew
         k = self._rows
         if not k:
             return

@@ -88,60 +88,6 @@ def take_and_gate(values, read, now, previous, previous_t, read_t, t, xyz_row, r
 
 
 @njit(cache=True)
-def quiet_steps(now, last, last_gap, last_robot_gap, read_t, speed_bound, read, read_floor, t, dt, most, margin,
-                slack, anchor, anchor_t, read_bound):
-    """How many of the physics steps after time t [s] (at most most, dt [s] apart) certainly need no contact read,
-    whatever the robots' positions there: even with every robot its bound (n,) [m/s] times the time since its latest
-    read (at now (n, 3) [m], time read_t (n,) [s]) farther from it, could_touch's per-robot bound (the gaps
-    last_gap, last_robot_gap at last (n, 2) minus the moves) stays above margin [m] with 4 x slack [m] to spare
-    (the rounding here, in could_touch and in take_rows' check). A robot left unread has could_touch's bound,
-    speed_bound; a robot read there (read (m,)) at least read_floor [m/s] (a parked robot's bound is for a robot
-    left unread; read, it may be pushed). The bounds are left in read_bound (n,). That holds only while the robots
-    read keep to them: anchor (n, 3) and anchor_t (n,) are set to now and read_t, whence take_rows measures them."""
-    n = last.shape[0]
-    base = np.empty(n)
-    for i in range(n):
-        base[i] = np.hypot(now[i, 0] - last[i, 0], now[i, 1] - last[i, 1])
-        anchor[i, 0], anchor[i, 1], anchor[i, 2] = now[i, 0], now[i, 1], now[i, 2]
-        anchor_t[i] = read_t[i]
-        read_bound[i] = speed_bound[i]
-    for c in range(read.shape[0]):
-        read_bound[read[c]] = max(speed_bound[read[c]], read_floor)
-    for s in range(1, most + 1):
-        t1 = t + s * dt
-        largest = -math.inf
-        for i in range(n):
-            largest = max(largest, base[i] + read_bound[i] * (t1 - read_t[i]))
-        for i in range(n):
-            moved = base[i] + read_bound[i] * (t1 - read_t[i])
-            if min(last_gap[i], last_robot_gap[i] - largest) - moved <= margin + 4.0 * slack:
-                return s - 1
-    return most
-
-
-@njit(cache=True)
-def take_rows(values, read, ts, now, previous, previous_t, read_t, xyz, read_ts, t_buf, j0, anchor, anchor_t,
-              speed_bound, slack):
-    """The intake of steps taken later, in order: row c of values (q, 3 m) holds the positions of the robots read
-    (m,) at time ts[c] [s], taken as take does into rows j0 + c of the buffers xyz (k, n, 3), read_ts (k, n) and
-    t_buf (k,). Checks what quiet_steps assumed for them: every robot read within speed_bound (n,) [m/s]
-    (quiet_steps' read_bound) times ts[c] - anchor_t of anchor (n, 3) [m] (+ slack [m]). Returns the first (row,
-    robot) found beyond it, how far it had moved [m] and how far it was allowed to [m]; (-1, -1, 0.0, 0.0) when
-    none was."""
-    row, robot, moved, allowed = -1, -1, 0.0, 0.0
-    for c in range(values.shape[0]):
-        take(values[c], read, now, previous, previous_t, read_t, ts[c], xyz[j0 + c], read_ts[j0 + c])
-        t_buf[j0 + c] = ts[c]
-        for r in range(read.shape[0]):
-            i = read[r]
-            d = np.hypot(values[c, 3 * r] - anchor[i, 0], values[c, 3 * r + 1] - anchor[i, 1])
-            a = speed_bound[i] * (ts[c] - anchor_t[i])
-            if row < 0 and d > a + slack:
-                row, robot, moved, allowed = c, i, d, a
-    return row, robot, moved, allowed
-
-
-@njit(cache=True)
 def unwatched(xy, bounds, radius, exact_xy, exact_gap, obstacles, min_gap, min_robot_gap, speed_bound, horizon,
               margin, places, offsets, reach, exempt, parked, slack):
     """Which robots need no read for the next horizon [s] (sim.monitor's adaptive observation), from every

@@ -60,12 +60,12 @@ def state() -> Callable[..., tuple]:
 
 
 def monitor_fed(world, xy, *, plans=None, config: PhysicsConfig | None = None, screen: bool = True,
-                min_screen: bool = True, every_step: bool = False, defer: bool = True) -> tuple[Monitor, list[int]]:
+                min_screen: bool = True, every_step: bool = False) -> tuple[Monitor, list[int]]:
     """A monitor of world's scene fed the walk xy (steps, n, 2) [m], one row per physics step: the monitor after
     the last flush and the steps (0-based) it read contacts on. As the simulation loop feeds it (every robot at
     the control steps, only monitor.watch in between), or every_step: every robot at every step. plans: the
     robots' plans (default: each straight from start to goal in 10 s); screen: Monitor.box_screen; min_screen:
-    Monitor.min_screen; defer: Monitor.defer."""
+    Monitor.min_screen."""
     config = config or PhysicsConfig()
     if plans is None:
         plans = [RobotPlan(r.id, (r.start, r.goal), (0.0, 10.0), 0.0) for r in world.robots]
@@ -75,7 +75,6 @@ def monitor_fed(world, xy, *, plans=None, config: PhysicsConfig | None = None, s
         monitor = Monitor(world, plans, [-1 - i for i in range(len(plans))], scene, config)
         monitor.box_screen = screen
         monitor.min_screen = min_screen
-        monitor.defer = defer
         read = []
         for j in range(len(xy)):
             before = monitor.contact_reads
@@ -94,6 +93,5 @@ def monitor_fed(world, xy, *, plans=None, config: PhysicsConfig | None = None, s
 
 @pytest.fixture
 def fed_monitor() -> Callable[..., tuple[Monitor, list[int]]]:
-    """monitor_fed(world, xy, plans=None, config=None, screen=True, min_screen=True, every_step=False,
-    defer=True)."""
+    """monitor_fed(world, xy, plans=None, config=None, screen=True, min_screen=True, every_step=False)."""
     return monitor_fed

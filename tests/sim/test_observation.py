@@ -214,63 +214,6 @@ def test_a_parked_robot_that_moves_again_fails_the_bound_check(fed_monitor):
     assert first.bound_m == pytest.approx(PARKED_SPEED / 30)
 
 
-# -- quiet stretches: steps taken later, several at a time ------------------------------------------------------
-
-@pytest.mark.parametrize("walk_of", [near_miss_of_the_box, touching_the_box, two_robots_passing, through_a_vertex])
-def test_quiet_stretches_taken_later_give_the_same_monitor(walk_of, fed_monitor):
-    """Steps on which no contact can be within the margin, the robots at their speed bounds, are taken several at a
-    time at the next other step: the same minima, distances, contact reads, arrivals and reads as every step at
-    once (and a fifth of the steps or more are such)."""
-    world, plans, xy, *_ = walk_of()
-    now, now_read = fed_monitor(world, xy, plans=plans, defer=False)
-    later, later_read = fed_monitor(world, xy, plans=plans)
-    assert now.deferred == 0 and later.deferred > 0.2 * len(xy)
-    assert later_read == now_read
-    for field in ("min_obstacle_gap", "min_robot_gap", "distance"):
-        assert getattr(later, field).tolist() == getattr(now, field).tolist(), field
-    assert later.arrivals.finish() == now.arrivals.finish()
-    assert (later.reads, later.contact_reads, later.exceeded) == (now.reads, now.contact_reads, now.exceeded)
-
-
-def jump_to_the_box():
-    """One robot driving at 1 m/s from (5, 2.5) towards the box (a new minimum every step: read every step) that is
-    set 1 cm below it (within the contact margin) on two steps between control steps, 1.4 m from where it was."""
-    world, plans, _ = near_miss_of_the_box()
-    xy = walk([(5.0, 2.5), (5.0, 3.5)])[:, None, :].copy()
-    jump = 8 * STEPS_PER_CONTROL + 3  # steps 68 and 69 (1-based), between the control steps 64 and 72
-    xy[jump:jump + 2, 0] = (5.0, 4.5 - RADIUS - 0.01)
-    return world, plans, xy, {jump, jump + 1}
-
-
-def test_a_read_robot_beyond_its_bound_in_a_quiet_stretch_fails_the_check(fed_monitor):
-    """The quiet stretch holds only while every robot read keeps to its speed bound: a robot found 1.4 m from where
-    the stretch began is reported (Monitor.exceeded: the run fails), though the contacts of those steps were not
-    read. Taken at once, every step within the margin is read."""
-    world, plans, xy, within = jump_to_the_box()
-    now, now_read = fed_monitor(world, xy, plans=plans, defer=False)
-    assert within <= set(now_read) and now.exceeded == []
-    later, later_read = fed_monitor(world, xy, plans=plans)
-    assert not within & set(later_read)
-    (first, *_) = later.exceeded
-    assert first.robot == "a" and first.time_s == pytest.approx((min(within) + 1) * DT)
-    assert first.moved_m > 1.4 and first.bound_m < 0.05
-
-
-def test_negative_control_without_the_check_a_quiet_stretch_misses_the_contacts(monkeypatch, fed_monitor):
-    """Negative control: take_rows' check taken away, the same jump leaves the steps within the margin unread and
-    nothing reported."""
-    world, plans, xy, within = jump_to_the_box()
-    real = monitor_module.take_rows
-
-    def unchecked(*args):
-        real(*args)
-        return -1, -1, 0.0, 0.0
-
-    monkeypatch.setattr(monitor_module, "take_rows", unchecked)
-    blind, read = fed_monitor(world, xy, plans=plans)
-    assert not within & set(read) and blind.exceeded == []
-
-
 # -- the config fields ----------------------------------------------------------------------------------------
 
 def test_observation_fields_are_checked():
