@@ -62,6 +62,8 @@ from sim.monitor_kernel import (
     block_gaps,
     block_speeds,
     box_screen,
+    evaluate_block,
+    lone_toucher,
     min_screen,
     nearest_robot_gaps,
     next_reads,
@@ -138,6 +140,7 @@ class Monitor:
         self.client = scene.client
         self.body_to_robot = {body: plan.id for body, plan in zip(robot_bodies, plans)}
         self.body_index = {body: i for i, body in enumerate(robot_bodies)}
+        self._bodies = list(robot_bodies)
         # Contacts the world starts with (a start exactly on an obstacle's boundary or next to another robot,
         # which worlds allow) are not counted until those bodies have been apart by contact_check_margin.
         self._exempt_obstacle: np.ndarray | None = None
@@ -216,6 +219,17 @@ class Monitor:
         self._offsets = np.cumsum([0] + [len(pl.xy) for pl in places])
         tol = config.vertex_tolerance
         self._reach = max(tol + LEAVE_MARGIN, self.radius)
+        # next_reads' arguments but the time, the exact gaps' reference and the exemptions (the arrays are updated
+        # in place: the same objects the whole run)
+        tracker = self.arrivals
+        self._decision_reads = (self._now, self._previous, self._previous_t)
+        self._decision_state = (
+            self._unread, self._left_xy, self._bound, config.steps_per_control * config.dt,
+            config.observation_speed_factor, self._floor_speed, self.commanded, tracker._visiting, tracker._goal,
+            tracker._rest0, tracker.goal_rest_s)
+        self._decision_fixed = (tracker.goal_xy, tracker.goal_place_xy, tol, PARKED_SPEED, self.bounds, self.radius)
+        self._decision_minima = (self.obstacles is not None, self.min_obstacle_gap, self.min_robot_gap,
+                                 max(config.contact_check_margin, 0.0), self._places, self._offsets, self._reach)
 
     def step(self, t: float, positions: Sequence[Sequence[float]], read: np.ndarray | None = None) -> None:
         """Take the state after the physics step that ended at time t [s]: positions, one (x, y, z) [m] per robot,
@@ -237,7 +251,9 @@ class Monitor:
                          gated, self._last if gated else self._exact_xy, self._last_gap, self._last_robot_gap,
                          *self._floor, margin, SQRT2_UP, GATE_SLACK, self.pre_test, self._bound):
             self.contact_reads += 1
-            self._read[j] = self._contact_points()
+            alone = -1 if not gated else lone_toucher(now, self._last, self._last_gap, self._last_robot_gap, margin,
+                                                      self._bound, self._read_t, t)
+            self._read[j] = self._contact_points(-1 if alone < 0 else self._bodies[alone])
         self.reads += len(read)
         self._rows = j + 1
         if self._rows == len(self._t) or self._last is None:  # the first step alone: the gate's reference
@@ -249,31 +265,31 @@ class Monitor:
         """At a control step, every robot just read: check the unread robots' moves against their bounds, then
         decide which robots the steps up to the next control step must read (:attr:`watch`;
         sim.monitor_kernel.next_reads)."""
-        cfg = self.config
         exempt = self._no_exemption if self._exempt_obstacle is None else self._exempt_obstacle
-        tracker = self.arrivals
         moved, allowed, beyond, watch, _ = next_reads(
-            self._now, self._previous, self._previous_t, t, self._unread, self._left_xy, self._bound,
-            cfg.steps_per_control * cfg.dt, cfg.observation_speed_factor, self._floor_speed, self.commanded,
-            tracker.resting_on_goal(), tracker.goal_rest_s, t - PARK_SETTLE_S, tracker.goal_xy,
-            tracker.goal_place_xy, cfg.vertex_tolerance, PARKED_SPEED, self.bounds, self.radius, self._exact_xy,
-            self._exact_gap, self.obstacles is not None, self.min_obstacle_gap, self.min_robot_gap,
-            max(cfg.contact_check_margin, 0.0), self._places, self._offsets, self._reach, exempt,
+            *self._decision_reads, t, *self._decision_state, t - PARK_SETTLE_S, *self._decision_fixed,
+            self._exact_xy, self._exact_gap, *self._decision_minima, exempt,
             self._last is None or bool(self._exempt_pairs) or bool(self.exceeded), WATCH_SLACK)
+        if len(watch) < len(self._now) and not beyond.any():
+            self.watch = watch
+            return
+        self.watch = None
         if beyond.any():
             for i in np.flatnonzero(beyond):
                 self.exceeded.append(BoundExceeded(t, self._ids[i], float(moved[i]), float(allowed[i])))
             self._unread[:] = False
-            watch = self._everyone
-        self.watch = watch if len(watch) < len(self._now) else None
 
-    def _contact_points(self) -> list[tuple]:
+    def _contact_points(self, body: int = -1) -> list[tuple]:
         """The contacts PyBullet reports now that involve a robot and are not with the ground, robot first:
-        (robot body, other body, position on the robot, signed distance [m], normal force [N])."""
+        (robot body, other body, position on the robot, signed distance [m], normal force [N]). body: only that
+        robot's (the one robot that could touch anything: the same list, in the same order, from a shorter one;
+        PyBullet then reports the body first)."""
         robots, ground = self.body_to_robot, self.ground
         limit, force = self.config.contact_distance, self.config.contact_force
         out = []
-        for cp in p.getContactPoints(physicsClientId=self.client):
+        points = p.getContactPoints(physicsClientId=self.client) if body < 0 else \
+            p.getContactPoints(body, physicsClientId=self.client)
+        for cp in points:
             a, b = cp[1], cp[2]
             if a == ground or b == ground or a == b or cp[8] > limit or cp[9] < force:
                 continue
@@ -290,6 +306,17 @@ class Monitor:
             return
         xy = self._xyz[:k, :, :2]
         n = xy.shape[1]
+        if n > 1 and self._last is not None and not self._exempt_pairs:  # the usual block: one compiled call
+            obstacle = self._obstacle_gaps(xy) if self.obstacles is not None else None
+            gap, _, speeds, *self._floor = evaluate_block(
+                xy, self._last, self.distance, self.bounds, self.radius, obstacle, self.min_obstacle_gap,
+                self._last_robot_gap, self.min_robot_gap, ROBOT_GAP_SLACK, self._read_ts[:k], self._last_read_ts,
+                float(self.config.physics_hz), self.config.dt, self._last_gap)
+            self._contact_events(gap, None)
+            self.arrivals.steps(self._t[:k], xy, speeds)
+            self._rows = 0
+            self._read = {}
+            return
         steps = step_lengths(xy, xy[0] if self._last is None else self._last)  # (k, n) [m]
         self.distance += steps.sum(axis=0)
         obstacle = self._obstacle_gaps(xy) if self.obstacles is not None else None

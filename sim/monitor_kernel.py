@@ -52,6 +52,29 @@ def could_touch(xyz, last, last_gap, last_robot_gap, floor_gap, floor_robot_gap,
 
 
 @njit(cache=True)
+def lone_toucher(xyz, last, last_gap, last_robot_gap, margin, speed_bound, read_t, t):
+    """After could_touch found some gap could be within margin [m] at time t [s]: the one robot that could be that
+    close to an obstacle or a wall, or -1 when there is not exactly one or some robot could be that close to
+    another robot. could_touch's per-robot bound (same arguments, same floats) split into its obstacle part
+    (last_gap minus the robot's move) and its robot part (last_robot_gap minus the largest move and its own)."""
+    n = last.shape[0]
+    moved = np.empty(n)
+    largest = -math.inf
+    for i in range(n):
+        moved[i] = np.hypot(xyz[i, 0] - last[i, 0], xyz[i, 1] - last[i, 1]) + speed_bound[i] * (t - read_t[i])
+        largest = max(largest, moved[i])
+    found = -1
+    for i in range(n):
+        if last_robot_gap[i] - largest - moved[i] <= margin:
+            return -1
+        if last_gap[i] - moved[i] <= margin:
+            if found >= 0:
+                return -1
+            found = i
+    return found
+
+
+@njit(cache=True)
 def take_and_gate(values, read, now, previous, previous_t, read_t, t, xyz_row, read_ts_row, gated, last, last_gap,
                   last_robot_gap, floor_gap, floor_robot_gap, margin, sqrt2_up, slack, pre_test, speed_bound):
     """One physics step's intake, in one compiled call (the monitor's per-step cost is mostly calls): take the
@@ -129,7 +152,8 @@ def take(values, read, now, previous, previous_t, read_t, t, xyz_row, read_ts_ro
 
 @njit(cache=True)
 def next_reads(xyz, previous, previous_t, t, unread, left_xy, bound, horizon, factor, floor_speed, commanded,
-               resting, resting_since, settled, goal_xy, goal_place, tolerance, parked_speed, bounds, radius,
+               visiting, goal, rest0, resting_since, settled, goal_xy, goal_place, tolerance, parked_speed, bounds,
+               radius,
                exact_xy, exact_gap,
                obstacles, min_gap, min_robot_gap, margin, places, offsets, reach, exempt, forced, slack):
     """The adaptive observation's decision at a control step, every robot just read at xyz (n, 3) [m].
@@ -137,7 +161,9 @@ def next_reads(xyz, previous, previous_t, t, unread, left_xy, bound, horizon, fa
     First the check: how far each robot left unread since the last control step (unread (n,), then at left_xy
     (n, 2) [m]) moved, and whether that is beyond its bound (n,) [m/s] times horizon [s] (+ slack [m]). Then
     each robot's speed since its previous read (at previous (n, 2) [m] at time previous_t (n,) [s]; now is t
-    [s]), and which robots are parked: resting (n,) on their goal for the arrival tracker, measured
+    [s]), and which robots are parked: resting on their goal for the arrival tracker (visiting (n,) their goal
+    place goal (n,), having rested in it, rest0 (n,) not NaN, and resting in the goal's disc since resting_since
+    (n,) [s], not NaN: sim.arrivals.Arrivals.resting_on_goal) since settled [s] or before, measured
     speed and wheel targets commanded (n,) [m/s] both below parked_speed / 2, and within tolerance [m] of the
     goal_xy (n, 2) and its place goal_place (n, 2) with parked_speed x horizon to spare. The new bounds (bound,
     in place): parked_speed for a parked robot, else factor x the larger of floor_speed and the measured speed
@@ -159,7 +185,8 @@ def next_reads(xyz, previous, previous_t, t, unread, left_xy, bound, horizon, fa
         span = t - previous_t[i]
         speed = np.hypot(xy[i, 0] - previous[i, 0], xy[i, 1] - previous[i, 1]) / span if span > 0 else 0.0
         inside = tolerance - spare
-        parked[i] = (resting[i] and resting_since[i] <= settled and speed < parked_speed / 2
+        resting = visiting[i] == goal[i] and not math.isnan(rest0[i]) and not math.isnan(resting_since[i])
+        parked[i] = (resting and resting_since[i] <= settled and speed < parked_speed / 2
                      and commanded[i] < parked_speed / 2
                      and np.hypot(xy[i, 0] - goal_xy[i, 0], xy[i, 1] - goal_xy[i, 1]) < inside
                      and np.hypot(xy[i, 0] - goal_place[i, 0], xy[i, 1] - goal_place[i, 1]) < inside)
@@ -342,6 +369,36 @@ def nearest_robot_gaps(xy, last, last_robot_gap, min_robot_gap, radius, slack):
         for j in range(k):
             min_robot_gap[i] = min(min_robot_gap[i], gap[j, i])
     return gap
+
+
+@njit(cache=True)
+def evaluate_block(xy, last, distance, bounds, radius, obstacle, min_gap, last_robot_gap, min_robot_gap, robot_slack,
+                   read_ts, last_read_ts, physics_hz, dt, last_gap):
+    """A block's evaluation after the first (sim.monitor's flush, every robot's exact pair gaps not asked for), one
+    compiled call: the moves from last (n, 2) [m] (step_lengths) summed into distance (n,) [m] as numpy's sum over
+    the steps does, the gaps (block_gaps, with obstacle (k, n) [m] or None), the nearest-robot gaps
+    (nearest_robot_gaps from last and last_robot_gap, slack robot_slack [m]) and the speeds (block_speeds); then
+    the block's last step becomes the reference: last, last_gap and last_robot_gap (n,) [m] set to it, in place.
+    Returns (gap (k, n), robot_gap (k, n), speeds (k, n) [m/s], the smallest of last_gap, of last_robot_gap)."""
+    k, n = xy.shape[0], xy.shape[1]
+    steps = step_lengths(xy, last)
+    for i in range(n):
+        total = steps[0, i]
+        for j in range(1, k):
+            total += steps[j, i]
+        distance[i] += total
+    gap = block_gaps(xy, bounds, radius, obstacle, min_gap)
+    robot_gap = nearest_robot_gaps(xy, last, last_robot_gap, min_robot_gap, radius, robot_slack)
+    speeds = block_speeds(steps, read_ts, last_read_ts, physics_hz, dt)
+    floor_gap = math.inf
+    floor_robot_gap = math.inf
+    for i in range(n):
+        last[i, 0], last[i, 1] = xy[k - 1, i, 0], xy[k - 1, i, 1]
+        last_gap[i] = gap[k - 1, i]
+        last_robot_gap[i] = robot_gap[k - 1, i]
+        floor_gap = min(floor_gap, last_gap[i])
+        floor_robot_gap = min(floor_robot_gap, last_robot_gap[i])
+    return gap, robot_gap, speeds, floor_gap, floor_robot_gap
 
 
 @njit(cache=True)
