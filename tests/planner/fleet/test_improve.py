@@ -23,20 +23,11 @@ search = importlib.import_module("planner.fleet.improve")  # the module (the pac
 FLEET = (20, 1)
 
 
-def sampled_gap(robots, dt: float = 0.01) -> float:
-    """Independent check: the smallest centre distance [m] of any pair sampled every dt [s] until all are
-    parked (+1 s), each at its start before its first time and at its goal after its last."""
-    end = max(r.times[-1] for r in robots) + 1.0
-    t = np.arange(0.0, end + dt, dt)
-    pos = np.stack([np.stack([np.interp(t, r.times, [p[0] for p in r.path]),
-                              np.interp(t, r.times, [p[1] for p in r.path])], axis=1) for r in robots])
-    return min(float(np.linalg.norm(pos[i + 1:] - pos[i][None], axis=2).min()) for i in range(len(robots) - 1))
-
-
 class Fleet:
     """A seeded warehouse fleet up to the local search: the pass resolved, fresh for every call of start()."""
 
-    def __init__(self, n: int, seed: int, iterations: int):
+    def __init__(self, n: int, seed: int, iterations: int, sampled_gap):
+        self.sampled_gap = sampled_gap
         self.world = warehouse(n, seed=seed)
         self.settings = ScheduleSettings(improve_iterations=iterations)
         self.planner = make_planner(self.world, "vg")
@@ -58,14 +49,14 @@ class Fleet:
         plans = [scheduler.robot_plan(rid, motions[rid]) for rid in scheduler.ids]
         allowed = scheduler.allowed
         assert find_conflicts(plans, self.world.robot.radius, self.settings.margin) == []
-        assert sampled_gap(plans) >= allowed - 1e-6
+        assert self.sampled_gap(plans) >= allowed - 1e-6
         for plan, task in zip(plans, self.world.robots):
             assert plan.path[0] == task.start and plan.path[-1] == task.goal
 
 
 @pytest.fixture(scope="module")
-def fleet():
-    return Fleet(*FLEET, iterations=24)
+def fleet(sampled_gap):
+    return Fleet(*FLEET, iterations=24, sampled_gap=sampled_gap)
 
 
 @pytest.fixture(scope="module")
@@ -186,7 +177,7 @@ def test_every_kept_change_lowers_the_sum(fleet, caplog):
     assert all(new < old for old, new in changes)
 
 
-def test_a_kind_that_changes_the_traffic_gives_conflicts_the_checks_catch(fleet, monkeypatch):
+def test_a_kind_that_changes_the_traffic_gives_conflicts_the_checks_catch(fleet, monkeypatch, sampled_gap):
     # sabotage: a blocked kind that also takes every robot out of the traffic (count nothing), so the group is
     # re-planned as if alone; the kept changes then run into the others, which both checks see
     def sabotaged(view, rng, size, tabu):

@@ -6,7 +6,6 @@ from __future__ import annotations
 import math
 from dataclasses import replace
 
-import numpy as np
 import pytest
 
 from planner.errors import WorldError
@@ -20,16 +19,6 @@ from planner.world import world_from_dict
 
 #: A seeded fleet that both passes of the prioritised pass (12 orders) fail to separate and the search does.
 HARD = (80, 1)
-
-
-def sampled_gap(robots, dt: float = 0.01) -> float:
-    """Independent check: the smallest centre distance [m] of any pair sampled every dt [s] until all are
-    parked (+1 s), each at its start before its first time and at its goal after its last."""
-    end = max(r.times[-1] for r in robots) + 1.0
-    t = np.arange(0.0, end + dt, dt)
-    pos = np.stack([np.stack([np.interp(t, r.times, [p[0] for p in r.path]),
-                              np.interp(t, r.times, [p[1] for p in r.path])], axis=1) for r in robots])
-    return min(float(np.linalg.norm(pos[i + 1:] - pos[i][None], axis=2).min()) for i in range(len(robots) - 1))
 
 
 def with_schedule(world, **schedule):
@@ -107,7 +96,7 @@ def hard_plan(hard_world):
     return plan_fleet(hard_world, algorithm="vg")
 
 
-def test_a_fleet_no_priority_order_separates_is_separated_by_the_search(hard_world, hard_plan):
+def test_a_fleet_no_priority_order_separates_is_separated_by_the_search(hard_world, hard_plan, sampled_gap):
     settings = schedule_settings(hard_world)
     m = hard_plan.metrics
     assert m["priority_orders_tried"] == 2 * settings.max_orders  # both passes of the prioritised pass failed
