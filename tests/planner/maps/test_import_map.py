@@ -551,8 +551,11 @@ def simulate(name: str, out: Path) -> tuple[int, dict]:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", sorted(SHIPPED))
+@pytest.mark.parametrize("name", ["mapf-warehouse-10"])
 def test_shipped_warehouse_worlds_simulate_without_contacts(name, tmp_path):
+    """The command line end to end on an imported world (exit code and metrics file). The smaller one only: the
+    physics of every shipped world, both imported ones included, is judged by tests/sim/test_simulation.py
+    (under adg and open execution), so the 20-robot one is not simulated a second time here."""
     code, metrics = simulate(name, tmp_path)
     assert metrics["contacts"]["robot_obstacle"] == 0 and metrics["contacts"]["robot_robot"] == 0
     assert len(metrics["robots"]) == SHIPPED[name]
