@@ -141,11 +141,12 @@ class SafeIntervalPlanner:
         arrays, (x0, y0, *cells) = self._pieces[:6], self._pieces[6:-1]
         return (*arrays, self.traffic.live(pieces.robot), x0, y0, GRID_CELL, *cells)
 
-    def _heuristic(self, ext: Extension, dst: int) -> np.ndarray:
+    def _heuristic(self, ext: Extension, dst: int, links: tuple[np.ndarray, ...] | None = None) -> np.ndarray:
         """Fastest roadmap time [s] from each node of the extended roadmap ext to dst (rest-to-rest drives, no turns;
-        inf where dst cannot be reached): consistent for A*."""
-        return kernel.fastest_times(ext.points, *self._links_of(ext), dst, self.model.max_speed,
-                                    self.model.max_acceleration)
+        inf where dst cannot be reached): consistent for A*. links: ext's links as the search holds them
+        (_links_of), when already made."""
+        return kernel.fastest_times(ext.points, *(links if links is not None else self._links_of(ext)), dst,
+                                    self.model.max_speed, self.model.max_acceleration)
 
     def _search(self, ext: Extension, src: int, dst: int, start_heading: float | None, max_wait: float,
                 max_arrival: float = math.inf, max_expansions: int = MAX_EXPANSIONS,
@@ -160,7 +161,7 @@ class SafeIntervalPlanner:
         if not goal_iv or math.isfinite(goal_iv[-1][1]) or goal_iv[-1][0] > max_arrival + 1e-9:
             return None  # the goal is never clear for good (a committed robot parks too close), or not in time
         links = self._links_of(ext)
-        h = self._heuristic(ext, dst)  # after the checks above: a hopeless search costs no Dijkstra
+        h = self._heuristic(ext, dst, links)  # after the checks above: a hopeless search costs no Dijkstra
         if not h[src] <= max_arrival + 1e-9:
             return None
         heading = math.nan if start_heading is None else float(start_heading)
