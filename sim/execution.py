@@ -91,7 +91,13 @@ class DependencyGraph:
     def check_acyclic(self) -> None:
         """Raise RuntimeError if execution could deadlock: a cycle among the events "robot reached plan time"
         and "robot passed it", linked by each robot's own time order and by the dependencies (first reached
-        -> then passed). There is none by construction: every link goes forward in plan time."""
+        -> then passed). There is none by construction: every link goes forward in plan time.
+
+        When every dependency's then_time is no earlier than its first_time, that is the proof: ordered by (plan
+        time, reached before passed), each robot's own links and each dependency go strictly forward, so no
+        cycle can close (one comparison per edge, not a topological sort). Otherwise the events are sorted."""
+        if all(e.then_time >= e.first_time for e in self.edges):
+            return
         events: dict[int, set[float]] = {}
         for e in self.edges:
             events.setdefault(e.first, set()).add(e.first_time)

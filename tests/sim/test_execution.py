@@ -52,6 +52,17 @@ def test_the_acyclic_check_can_fail():
         graph.check_acyclic()
 
 
+def test_a_dependency_back_in_plan_time_is_checked_by_sorting():
+    """A dependency that goes back in plan time is not proven acyclic by the time order: the events are sorted,
+    which accept it alone (no cycle: b's earlier point waits on a's later one) and reject it where a forward
+    dependency closes a loop through it."""
+    back = Dependency(0, 5.0, 1, 1.0)
+    DependencyGraph(("a", "b"), (back,), 0, 0, 0, 0).check_acyclic()
+    with pytest.raises(RuntimeError, match="cycle"):  # b then a, both forward in their own order, close it:
+        # a reached 5 -> b passed 1 -> b reached 2 -> a passed 4 -> a reached 5
+        DependencyGraph(("a", "b"), (back, Dependency(1, 2.0, 0, 4.0)), 0, 0, 0, 0).check_acyclic()
+
+
 @pytest.mark.parametrize("name", ["warehouse", "random-20"])
 def test_every_pair_of_robots_whose_plans_come_close_is_ordered(fleets, name):
     """Independent sampler: whenever robot i is at a point at time ti and robot j comes within
