@@ -5,8 +5,10 @@ wall (the world's bounds), to the obstacles (shapely's distance to their union) 
 distance minus two radii). Positions come as ``(..., n, 2)`` arrays [m]: one step ``(n, 2)`` or a block of
 steps ``(k, n, 2)``; every gap is returned with the same leading shape, ``(..., n)``.
 
-:class:`Obstacles` gives the obstacle gaps of :func:`obstacle_gaps` to the bit, measuring each point against
-the few parts of the union its bounding boxes leave (one concern: the same distance, found cheaper).
+:class:`Obstacles` gives the obstacle gaps of :func:`obstacle_gaps`, measuring each point against the few parts
+of the union its bounding boxes leave, and a part that is its own bounding box (a rack, a crate) as that box, by
+arithmetic instead of GEOS (one concern: the same distance, found cheaper; equal to the bit but where GEOS rounds
+a point-to-segment distance differently, within 1e-15 m at warehouse scale).
 
 Each gap is 1-Lipschitz in the robot's position (a robot that moved d [m] has a gap changed by at most d, and a
 pair's gap by at most the sum of both moves), which is what lets the monitor bound the gaps between exact
@@ -18,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 import shapely
 
-from sim.monitor_kernel import box_candidates, box_distances
+from sim.monitor_kernel import box_candidates, box_distances, nearest_parts
 
 #: Slack [m] over float rounding when a part of the obstacles is ruled out by its bounding box (a part whose box
 #: is this close to the best exact distance found is measured too).
@@ -54,12 +56,14 @@ def obstacle_gaps(xy: np.ndarray, obstacles, radius: float) -> np.ndarray:
 
 
 class Obstacles:
-    """The obstacles' union as its parts, for gaps equal to :func:`obstacle_gaps` to the bit at a fraction of
-    the cost: a point's distance to a union of polygons is the smallest of its distances to the parts (GEOS
-    measures the same segments either way), and a part whose bounding box lies farther than a distance already
-    found cannot be nearer. So each point is measured against the part with the nearest box, then against the
-    few parts whose boxes are nearer than that distance (instead of every segment of the union). Parts that fill
-    less than BOX_FILL of their boxes are not worth it: then the union is measured as obstacle_gaps does.
+    """The obstacles' union as its parts, for the gaps of :func:`obstacle_gaps` at a fraction of the cost: a
+    point's distance to a union of polygons is the smallest of its distances to the parts, and a part whose
+    bounding box lies farther than a distance already found cannot be nearer. A part that is its own bounding box
+    (an axis-aligned rectangle: racks, crates) is as far as its box, which is arithmetic; each point is then
+    measured (GEOS) against the other part with the nearest box where that box is nearer than what was found, then
+    against the other parts whose boxes are still nearer (instead of every segment of the union). Equal to
+    obstacle_gaps within GEOS's rounding of a point-to-segment distance. Parts that fill less than BOX_FILL of
+    their boxes are not worth it: then the union is measured as obstacle_gaps does.
 
     >>> from shapely.geometry import box
     >>> field = Obstacles(shapely.union_all([box(3, -1, 4, 1), box(-5, 0, -4, 1)]))
@@ -84,13 +88,17 @@ class Obstacles:
         if not self.by_parts:
             return obstacle_gaps(xy, self.union, radius)
         flat = np.ascontiguousarray(xy.reshape(-1, 2))
-        points = shapely.points(flat)
-        lower, nearest = box_distances(flat, self.boxes)
-        best = shapely.distance(points, self.parts[nearest])
-        rows, cols = box_candidates(lower, nearest, best, BOX_SLACK)
-        if len(rows):
-            np.minimum.at(best, rows, shapely.distance(points[rows], self.parts[cols]))
-        return (np.asarray(best, dtype=float) - radius).reshape(xy.shape[:-1])
+        lower, _ = box_distances(flat, self.boxes)
+        best, other = nearest_parts(lower, self.box_parts)  # the box parts: exact already
+        first = np.flatnonzero(other >= 0)
+        first = first[lower[first, other[first]] < best[first] + BOX_SLACK]
+        if len(first):  # the nearest other part, then the others whose boxes are nearer than what was found
+            best[first] = np.minimum(best[first], shapely.distance(shapely.points(flat[first]),
+                                                                   self.parts[other[first]]))
+            rows, cols = box_candidates(lower, other, best, BOX_SLACK, self.box_parts)
+            if len(rows):
+                np.minimum.at(best, rows, shapely.distance(shapely.points(flat[rows]), self.parts[cols]))
+        return (best - radius).reshape(xy.shape[:-1])
 
 
 def centre_distances(xy: np.ndarray) -> np.ndarray:

@@ -422,20 +422,39 @@ def box_distances(xy, boxes):
 
 
 @njit(cache=True)
-def box_candidates(lower, nearest, best, slack):
-    """The (point, box) pairs of lower (N, m) [m] nearer than best[point] + slack [m], other than the point's
-    nearest box: the parts still to measure, as row and column indices."""
+def nearest_parts(lower, box_parts):
+    """From lower (N, m), the distances [m] of N points to the parts' bounding boxes (box_distances): (N,) each
+    point's distance [m] to the nearest part that is its own bounding box (box_parts (m,); its box distance is its
+    distance; inf when there is none), and (N,) the part with the nearest box among the others (-1: none)."""
+    count, m = lower.shape[0], lower.shape[1]
+    best = np.full(count, math.inf)
+    other = np.full(count, -1, dtype=np.int64)
+    for q in range(count):
+        near = math.inf
+        for b in range(m):
+            d = lower[q, b]
+            if box_parts[b]:
+                best[q] = min(best[q], d)
+            elif d < near:
+                near, other[q] = d, b
+    return best, other
+
+
+@njit(cache=True)
+def box_candidates(lower, nearest, best, slack, skip):
+    """The (point, box) pairs of lower (N, m) nearer than best[point] + slack [m], other than the point's nearest
+    box and the boxes skip (m,) marks: the parts still to measure, as row and column indices."""
     count = 0
     for q in range(lower.shape[0]):
         for b in range(lower.shape[1]):
-            if lower[q, b] < best[q] + slack and b != nearest[q]:
+            if lower[q, b] < best[q] + slack and b != nearest[q] and not skip[b]:
                 count += 1
     rows = np.empty(count, dtype=np.int64)
     cols = np.empty(count, dtype=np.int64)
     c = 0
     for q in range(lower.shape[0]):
         for b in range(lower.shape[1]):
-            if lower[q, b] < best[q] + slack and b != nearest[q]:
+            if lower[q, b] < best[q] + slack and b != nearest[q] and not skip[b]:
                 rows[c], cols[c] = q, b
                 c += 1
     return rows, cols

@@ -43,10 +43,11 @@ def test_gaps_of_a_block_equal_shapely_point_by_point():
 
 
 @pytest.mark.parametrize("by_parts", [True, False])
-def test_gaps_part_by_part_equal_the_unions_to_the_bit(by_parts):
-    """Obstacles.gaps (nearest box's part, then the parts whose boxes are nearer) equals obstacle_gaps on the
-    union exactly, inside, outside and on the boundaries; measuring only the nearest box's part does not (the
-    L's box is nearest to points in its notch, whose nearest obstacle is the L's arm or the box)."""
+def test_gaps_part_by_part_equal_the_unions(by_parts):
+    """Obstacles.gaps (the rectangles as their boxes, then the other part with the nearest box, then those whose
+    boxes are nearer) equals obstacle_gaps on the union within 1e-12 m, exactly inside and on the boundaries;
+    measuring only the nearest box's part does not (the L's box is nearest to points in its notch, whose nearest
+    obstacle is the L's arm or the box)."""
     rng = np.random.default_rng(9)
     shapes = [shapely.Polygon(q) for q in OBSTACLES] + [box(4.5, 1.0, 5.0, 5.0), box(5.0, 2.0, 5.2, 2.2)]
     union = shapely.union_all(shapes)
@@ -56,8 +57,10 @@ def test_gaps_part_by_part_equal_the_unions_to_the_bit(by_parts):
     field = Obstacles(union)
     assert field.by_parts and len(field.parts) == 3  # the touching boxes merge into one part
     field.by_parts = by_parts
-    assert field.gaps(xy.reshape(-1, 3, 2), RADIUS).tolist() == obstacle_gaps(xy.reshape(-1, 3, 2), union,
-                                                                               RADIUS).tolist()
+    gaps, reference = field.gaps(xy.reshape(-1, 3, 2), RADIUS), obstacle_gaps(xy.reshape(-1, 3, 2), union, RADIUS)
+    assert np.abs(gaps - reference).max() < 1e-12
+    inside = reference <= -RADIUS  # in or on an obstacle: 0 from both
+    assert inside.sum() > 100 and (gaps[inside] == -RADIUS).all()
     nearest_box_only = shapely.distance(shapely.points(xy), field.parts[box_distances(xy, field.boxes)[1]])
     assert (nearest_box_only - RADIUS > obstacle_gaps(xy, union, RADIUS)).any()
 
