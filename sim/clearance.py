@@ -81,6 +81,9 @@ class Obstacles:
         self.box_parts = np.asarray(shapely.equals(self.parts, shapely.box(*self.boxes.T)), dtype=bool).reshape(-1)
         """Which parts are their own bounding box (the same point set: an axis-aligned rectangle), whose distance
         from a point is the distance to the box."""
+        self.all_boxes = bool(self.box_parts.all())
+        """Whether every part is its own bounding box (a warehouse of racks): then the gaps are box arithmetic alone
+        (sim.monitor_kernel.box_block_gaps), cheap enough to take exactly at every step."""
 
     def gaps(self, xy: np.ndarray, radius: float) -> np.ndarray:
         """Gap [m] from each footprint at xy (..., 2) [m] to the obstacles: obstacle_gaps(xy, union, radius)."""

@@ -61,6 +61,7 @@ from sim.config import PhysicsConfig
 from sim.monitor_kernel import (
     block_gaps,
     block_speeds,
+    box_block_gaps,
     box_screen,
     evaluate_block,
     lone_toucher,
@@ -343,7 +344,13 @@ class Monitor:
 
     def _obstacle_gaps(self, xy: np.ndarray) -> np.ndarray:
         """(k, n) gaps [m] to the obstacles over a block: exact (shapely) for every step where the lower bound
-        could set a robot's new minimum or end an exemption, and at the block's last step; the bound elsewhere."""
+        could set a robot's new minimum or end an exemption, and at the block's last step; the bound elsewhere.
+        Obstacles that are all their own bounding boxes: exact at every step (box arithmetic costs less than the
+        bounds and screens that would spare it)."""
+        if self.obstacles.all_boxes:
+            gaps = box_block_gaps(xy, self.obstacles.boxes, self.radius)
+            self._exact_xy, self._exact_gap = xy[-1].copy(), gaps[-1].copy()
+            return gaps
         bound, need = obstacle_bounds(xy, self._exact_xy, self._exact_gap, self.min_obstacle_gap,
                                       self._no_exemption if self._exempt_obstacle is None else self._exempt_obstacle,
                                       self._exempt_obstacle is None)

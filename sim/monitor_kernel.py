@@ -422,6 +422,25 @@ def box_distances(xy, boxes):
 
 
 @njit(cache=True)
+def box_block_gaps(xy, boxes, radius):
+    """(k, n) gaps [m] of footprints of radius [m] at xy (k, n, 2) [m] to obstacles made of the axis-aligned boxes
+    (m, 4) (xmin, ymin, xmax, ymax) [m] alone: the distance to the nearest box (0 inside) minus radius, the same
+    floats as box_distances."""
+    k, n, m = xy.shape[0], xy.shape[1], boxes.shape[0]
+    out = np.empty((k, n))
+    for j in range(k):
+        for i in range(n):
+            x, y = xy[j, i, 0], xy[j, i, 1]
+            best = math.inf
+            for b in range(m):
+                dx = max(boxes[b, 0] - x, 0.0, x - boxes[b, 2])
+                dy = max(boxes[b, 1] - y, 0.0, y - boxes[b, 3])
+                best = min(best, np.hypot(dx, dy))
+            out[j, i] = best - radius
+    return out
+
+
+@njit(cache=True)
 def nearest_parts(lower, box_parts):
     """From lower (N, m), the distances [m] of N points to the parts' bounding boxes (box_distances): (N,) each
     point's distance [m] to the nearest part that is its own bounding box (box_parts (m,); its box distance is its

@@ -13,7 +13,7 @@ from planner.world import world_from_dict
 from sim.clearance import Obstacles, centre_distances, obstacle_gaps, robot_gaps, robot_gaps_of, wall_gaps
 from sim.config import PhysicsConfig
 from sim.monitor import Monitor
-from sim.monitor_kernel import box_distances
+from sim.monitor_kernel import box_block_gaps, box_distances
 from sim.scene import build_scene
 
 BOUNDS = (0.0, 0.0, 10.0, 6.0)
@@ -65,6 +65,21 @@ def test_gaps_part_by_part_equal_the_unions(by_parts):
     assert (nearest_box_only - RADIUS > obstacle_gaps(xy, union, RADIUS)).any()
 
 
+def test_gaps_of_racks_by_box_arithmetic_equal_the_parts_to_the_bit():
+    """box_block_gaps (every part its own box) gives Obstacles.gaps's floats exactly, and GEOS's within 1e-12 m;
+    a field with the L is not all boxes, and box arithmetic there misses its notch (negative control)."""
+    rng = np.random.default_rng(12)
+    xy = rng.uniform([0, 0], [10, 6], (9, 400, 2))
+    racks = Obstacles(shapely.union_all([shapely.Polygon(q) for q in BOXES]))
+    assert racks.all_boxes
+    by_arithmetic = box_block_gaps(xy, racks.boxes, RADIUS)
+    assert by_arithmetic.tolist() == racks.gaps(xy, RADIUS).tolist()
+    assert np.abs(by_arithmetic - obstacle_gaps(xy, racks.union, RADIUS)).max() < 1e-12
+    with_l = Obstacles(shapely.union_all([shapely.Polygon(q) for q in OBSTACLES]))
+    assert not with_l.all_boxes
+    assert (obstacle_gaps(xy, with_l.union, RADIUS) - box_block_gaps(xy, with_l.boxes, RADIUS)).max() > 0.1
+
+
 def test_a_part_that_is_its_own_box_is_as_far_as_its_box():
     """box_parts marks the parts that are their own bounding box (the box, and two touching boxes merged into a
     larger rectangle), not the L or a rotated square; from such a part every point is as far as from its box (the
@@ -107,14 +122,22 @@ def walk(rng, steps, n):
     return np.array(xy)
 
 
+#: Racks only: every part of the union is its own bounding box (the monitor's box-arithmetic path).
+BOXES = [[[2, 1], [4, 1], [4, 2], [2, 2]], [[6, 3], [8, 3], [8, 3.6], [6, 3.6]],
+         [[5, 0.5], [5.4, 0.5], [5.4, 5], [5, 5]]]
+
+
+@pytest.mark.parametrize("obstacles", ["box and L", "boxes"])
 @pytest.mark.parametrize("block", [5, 16])
-def test_blocks_give_the_step_by_step_minimum_exactly(block):
+def test_blocks_give_the_step_by_step_minimum_exactly(block, obstacles):
     """Buffered blocks and a monitor that evaluates every step alone agree, and both equal the brute-force
-    minimum over every step (the lower bound never hides a step that sets a minimum)."""
+    minimum over every step (the lower bound never hides a step that sets a minimum); with racks only, the
+    monitor takes every step's gap by box arithmetic, and it agrees just the same."""
+    shapes = OBSTACLES if obstacles == "box and L" else BOXES
     world = world_from_dict({"name": "c", "bounds": list(BOUNDS),
                              "robot": {"radius": RADIUS},
                              "robots": [{"id": f"r{i}", "start": [1 + i, 0.5], "goal": [1 + i, 5.5]} for i in range(4)],
-                             "obstacles": [{"id": f"o{k}", "polygon": q} for k, q in enumerate(OBSTACLES)]})
+                             "obstacles": [{"id": f"o{k}", "polygon": q} for k, q in enumerate(shapes)]})
     plans = [RobotPlan(r.id, (r.start, r.goal), (0.0, 10.0), 0.0) for r in world.robots]
     xy = walk(np.random.default_rng(7), 300, 4)
     client = p.connect(p.DIRECT)
@@ -128,7 +151,8 @@ def test_blocks_give_the_step_by_step_minimum_exactly(block):
             monitor.flush()
     finally:
         p.disconnect(client)
-    union = shapely.union_all([shapely.Polygon(q) for q in OBSTACLES])
+    assert monitors[0].obstacles.all_boxes == (obstacles == "boxes")
+    union = shapely.union_all([shapely.Polygon(q) for q in shapes])
     expected = np.minimum(obstacle_gaps(xy, union, RADIUS), wall_gaps(xy, BOUNDS, RADIUS)).min(axis=0)
     expected_robot = robot_gaps(centre_distances(xy), RADIUS).min(axis=0)
     travelled = np.hypot(*np.moveaxis(np.diff(xy, axis=0), -1, 0)).sum(axis=0)
