@@ -62,8 +62,10 @@ class Obstacles:
     (an axis-aligned rectangle: racks, crates) is as far as its box, which is arithmetic; each point is then
     measured (GEOS) against the other part with the nearest box where that box is nearer than what was found, then
     against the other parts whose boxes are still nearer (instead of every segment of the union). Equal to
-    obstacle_gaps within GEOS's rounding of a point-to-segment distance. Parts that fill less than BOX_FILL of
-    their boxes are not worth it: then the union is measured as obstacle_gaps does.
+    obstacle_gaps within GEOS's rounding of a point-to-segment distance. Other parts that fill less than BOX_FILL
+    of their boxes are not worth measuring one by one (a map's outer wall as one ring, long L-shapes: their boxes
+    overlap most points): then they are measured as one union, where their nearest box is nearer than the
+    rectangles.
 
     >>> from shapely.geometry import box
     >>> field = Obstacles(shapely.union_all([box(3, -1, 4, 1), box(-5, 0, -4, 1)]))
@@ -75,12 +77,15 @@ class Obstacles:
         self.union = union
         self.parts = shapely.get_parts(union)
         self.boxes = np.asarray(shapely.bounds(self.parts), dtype=float).reshape(-1, 4)
-        box_area = float(((self.boxes[:, 2] - self.boxes[:, 0]) * (self.boxes[:, 3] - self.boxes[:, 1])).sum())
-        self.by_parts = float(shapely.area(self.parts).sum()) >= BOX_FILL * box_area
-        """Whether gaps are measured part by part (else against the whole union)."""
         self.box_parts = np.asarray(shapely.equals(self.parts, shapely.box(*self.boxes.T)), dtype=bool).reshape(-1)
         """Which parts are their own bounding box (the same point set: an axis-aligned rectangle), whose distance
         from a point is the distance to the box."""
+        others, other_boxes = self.parts[~self.box_parts], self.boxes[~self.box_parts]
+        box_area = float(((other_boxes[:, 2] - other_boxes[:, 0]) * (other_boxes[:, 3] - other_boxes[:, 1])).sum())
+        self.by_parts = float(shapely.area(others).sum()) >= BOX_FILL * box_area
+        """Whether the parts that are not rectangles are measured one by one (else as one union, rest)."""
+        self.rest = shapely.union_all(others)
+        shapely.prepare(self.rest)
         self.all_boxes = bool(self.box_parts.all())
         """Whether every part is its own bounding box (a warehouse of racks): then the gaps are box arithmetic alone
         (sim.monitor_kernel.box_block_gaps), cheap enough to take exactly at every step."""
@@ -88,14 +93,14 @@ class Obstacles:
     def gaps(self, xy: np.ndarray, radius: float) -> np.ndarray:
         """Gap [m] from each footprint at xy (..., 2) [m] to the obstacles: obstacle_gaps(xy, union, radius)."""
         xy = np.asarray(xy, dtype=float)
-        if not self.by_parts:
-            return obstacle_gaps(xy, self.union, radius)
         flat = np.ascontiguousarray(xy.reshape(-1, 2))
         lower, _ = box_distances(flat, self.boxes)
         best, other = nearest_parts(lower, self.box_parts)  # the box parts: exact already
         first = np.flatnonzero(other >= 0)
         first = first[lower[first, other[first]] < best[first] + BOX_SLACK]
-        if len(first):  # the nearest other part, then the others whose boxes are nearer than what was found
+        if len(first) and not self.by_parts:  # the other parts as one
+            best[first] = np.minimum(best[first], shapely.distance(shapely.points(flat[first]), self.rest))
+        elif len(first):  # the nearest other part, then the others whose boxes are nearer than what was found
             best[first] = np.minimum(best[first], shapely.distance(shapely.points(flat[first]),
                                                                    self.parts[other[first]]))
             rows, cols = box_candidates(lower, other, best, BOX_SLACK, self.box_parts)
