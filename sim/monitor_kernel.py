@@ -414,7 +414,7 @@ def box_distances(xy, boxes):
         for b in range(m):
             dx = max(boxes[b, 0] - x, 0.0, x - boxes[b, 2])
             dy = max(boxes[b, 1] - y, 0.0, y - boxes[b, 3])
-            d = np.hypot(dx, dy)
+            d = math.sqrt(dx * dx + dy * dy)  # as GEOS measures a point from a corner
             out[q, b] = d
             if d < best:
                 best, nearest[q] = d, b
@@ -425,7 +425,8 @@ def box_distances(xy, boxes):
 def box_block_gaps(xy, boxes, radius):
     """(k, n) gaps [m] of footprints of radius [m] at xy (k, n, 2) [m] to obstacles made of the axis-aligned boxes
     (m, 4) (xmin, ymin, xmax, ymax) [m] alone: the distance to the nearest box (0 inside) minus radius, the same
-    floats as box_distances."""
+    floats as box_distances (the square root of the smallest square: sqrt is monotone, so it is the smallest of
+    the roots, and one root per point instead of one per box)."""
     k, n, m = xy.shape[0], xy.shape[1], boxes.shape[0]
     out = np.empty((k, n))
     for j in range(k):
@@ -435,8 +436,8 @@ def box_block_gaps(xy, boxes, radius):
             for b in range(m):
                 dx = max(boxes[b, 0] - x, 0.0, x - boxes[b, 2])
                 dy = max(boxes[b, 1] - y, 0.0, y - boxes[b, 3])
-                best = min(best, np.hypot(dx, dy))
-            out[j, i] = best - radius
+                best = min(best, dx * dx + dy * dy)
+            out[j, i] = math.sqrt(best) - radius
     return out
 
 
