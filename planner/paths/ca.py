@@ -141,48 +141,47 @@ def nearest_free_on_ray(cs: ConfigurationSpace, origin: np.ndarray, direction: n
 def nearest_free_on_rays(cs: ConfigurationSpace, origins: Sequence[np.ndarray], directions: Sequence[np.ndarray],
                          targets: Sequence[float], margin: float) -> list[np.ndarray | None]:
     """nearest_free_on_ray for each ray, the rays still undecided cut up together (one batch per doubling)."""
-    x0, y0, x1, y1 = cs.inner_bounds
-    origins = [np.asarray(o, dtype=float) for o in origins]
-    directions = [np.asarray(v, dtype=float) for v in directions]
     found: list[np.ndarray | None] = [None] * len(origins)
-    reaches, lengths, pending = {}, {}, []
-    for i, (origin, direction, target) in enumerate(zip(origins, directions, targets)):
-        with np.errstate(divide="ignore", invalid="ignore"):
-            exits = [((x1 if direction[0] > 0 else x0) - origin[0]) / direction[0] if direction[0] else np.inf,
-                     ((y1 if direction[1] > 0 else y0) - origin[1]) / direction[1] if direction[1] else np.inf]
-        reach = float(min(exits))
-        if reach > 0:
-            reaches[i], lengths[i] = reach, min(reach, 2.0 * target + 4.0 * margin + 1.0)
-            pending.append(i)
-    while pending:
-        spans = cs.ray_spans(np.asarray([origins[i] for i in pending]), np.asarray([directions[i] for i in pending]),
-                             np.asarray([lengths[i] for i in pending]))
+    if not len(origins):
+        return found
+    x0, y0, x1, y1 = cs.inner_bounds
+    o = np.asarray(origins, dtype=float).reshape(-1, 2)
+    d = np.asarray(directions, dtype=float).reshape(-1, 2)
+    goal = np.asarray(targets, dtype=float).reshape(-1)
+    with np.errstate(divide="ignore", invalid="ignore"):  # where the ray leaves the shrunk bounds, per axis
+        exits = np.where(d != 0.0, (np.where(d > 0, (x1, y1), (x0, y0)) - o) / d, np.inf)
+    reach = np.minimum(exits[:, 0], exits[:, 1])
+    length = np.minimum(reach, 2.0 * goal + 4.0 * margin + 1.0)
+    pending = np.nonzero(reach > 0)[0]
+    while len(pending):
+        spans = cs.ray_spans(o[pending], d[pending], length[pending])
         undecided = []
-        for i, blocked in zip(pending, spans):
-            whole = lengths[i] >= reaches[i]
-            point = _nearest_within(blocked, origins[i], directions[i], targets[i], margin, lengths[i], whole=whole)
-            if point is not None:
-                found[i] = point[0]
+        for i, blocked in zip(pending.tolist(), spans):
+            whole = bool(length[i] >= reach[i])
+            t = _nearest_within(blocked, float(goal[i]), margin, float(length[i]), whole=whole)
+            if t is not None:
+                found[i] = None if t[0] is None else o[i] + d[i] * t[0]
             elif not whole:
-                lengths[i] = min(reaches[i], 2.0 * lengths[i])
+                length[i] = min(reach[i], 2.0 * length[i])
                 undecided.append(i)
-        pending = undecided
+        pending = np.asarray(undecided, dtype=int)
     return found
 
 
-def _nearest_within(blocked: list[tuple[float, float]], origin: np.ndarray, direction: np.ndarray, target: float,
-                    margin: float, length: float, *, whole: bool) -> tuple[np.ndarray | None] | None:
+def _nearest_within(blocked: list[tuple[float, float]], target: float, margin: float, length: float, *,
+                    whole: bool) -> tuple[float | None] | None:
     """nearest_free_on_ray's answer from the ray's first length [m] (whole: the ray ends there), cut by the sorted
-    blocked (t0, t1) stretches, as a 1-tuple (its point, or None when no stretch is free); None when the rest of
-    the ray could still hold a nearer point."""
+    blocked (t0, t1) stretches, as a 1-tuple (the point's distance t [m] along the ray, or None when no stretch is
+    free); None when the rest of the ray could still hold a nearer point."""
     stretches, t = [], 0.0
     for b0, b1 in blocked:
         if b0 > t:
             stretches.append((t, b0))
-        t = max(t, b1)
+        if b1 > t:
+            t = b1
     if t < length - (0.0 if whole else 1e-9):  # a cut within 1 nm of a blocked end: not known to be free
         stretches.append((t, length))
-    best, best_gap = None, np.inf
+    best, best_gap = None, math.inf
     for t0, t1 in stretches:
         if not whole and t1 >= length:  # cut here, not blocked: its end lies further on
             if t1 - t0 < 2.0 * margin or max(target, t0 + margin) > t1 - margin:
@@ -191,8 +190,9 @@ def _nearest_within(blocked: list[tuple[float, float]], origin: np.ndarray, dire
         else:
             inset = min(margin, 0.5 * (t1 - t0))
             t = min(max(target, t0 + inset), t1 - inset)
-        if abs(t - target) < best_gap:
-            best, best_gap = origin + direction * t, abs(t - target)
+        gap = abs(t - target)
+        if gap < best_gap:
+            best, best_gap = t, gap
     if not whole and not best_gap <= length - target:
         return None  # a stretch beyond the cut could be nearer
     return (best,)
@@ -212,12 +212,10 @@ def central_roadmap(cs: ConfigurationSpace, start: Point2, goal: Point2, delta: 
     if math.dist(start, goal) == 0.0:  # already there (a robot parked from the start)
         return CentralRoadmap(path=(tuple(start), tuple(goal)), length=0.0, nodes=1, edges=0, considered=frozenset())
     roadmap = _Roadmap(cs, start, goal, delta)
-    gx, gy = goal
-    pos = roadmap.graph.nodes
+    away = roadmap.to_goal
 
     def to_goal(u, _target) -> float:  # admissible and consistent: straight-line distance [m]
-        x, y = pos[u]["pos"]
-        return math.hypot(gx - x, gy - y)
+        return away[u]
 
     for _ in range(MAX_REFINEMENTS):
         try:
@@ -242,6 +240,9 @@ class _Roadmap:
         self.cs, self.delta = cs, delta
         self.points: list[np.ndarray] = []
         self.depth: list[int] = []
+        self.to_goal: list[float] = []
+        """Each waypoint's straight-line distance [m] to the goal (the search's heuristic, computed once)."""
+        self._goal = goal
         self.keys: dict[tuple[float, float], int] = {}
         self.graph = nx.Graph()
         self.state: dict[tuple[int, int], bool | None] = {}
@@ -250,13 +251,17 @@ class _Roadmap:
         self.link(s, g)
 
     def node(self, p: np.ndarray, depth: int) -> int:
-        key = (round(float(p[0]), 9), round(float(p[1]), 9))
-        if key not in self.keys:
-            self.keys[key] = len(self.points)
+        x, y = float(p[0]), float(p[1])
+        key = (round(x, 9), round(y, 9))
+        k = self.keys.get(key)
+        if k is None:
+            k = self.keys[key] = len(self.points)
             self.points.append(np.asarray(p, float))
             self.depth.append(depth)
-            self.graph.add_node(self.keys[key], pos=(float(p[0]), float(p[1])))
-        return self.keys[key]
+            gx, gy = self._goal
+            self.to_goal.append(math.hypot(gx - x, gy - y))
+            self.graph.add_node(k, pos=(x, y))
+        return k
 
     def link(self, a: int, b: int) -> None:
         if a == b:
