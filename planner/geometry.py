@@ -334,15 +334,20 @@ class ConfigurationSpace:
         return np.concatenate(pair), np.concatenate(t0), np.concatenate(t1)
 
     @cached_property
+    def _convex_rings(self) -> tuple[np.ndarray | None, ...]:
+        """Each merged obstacle's ring when it is convex without holes (see _convex_ring), else None (built once)."""
+        return tuple(_convex_ring(p) for p in self.obstacles)
+
+    @cached_property
     def _is_convex(self) -> np.ndarray:
         """Which merged obstacles are convex polygons without holes (every turn of the ring one way or straight)."""
-        return np.asarray([_convex_ring(p) is not None for p in self.obstacles], dtype=bool)
+        return np.asarray([r is not None for r in self._convex_rings], dtype=bool)
 
     @cached_property
     def _convex_sides(self) -> tuple[np.ndarray, np.ndarray]:
         """For every merged obstacle, padded to the most sides of a convex one: each side's first corner and its
         outward normal, (obstacles, sides, 2) each; zero normals (no constraint) for padding and non-convex ones."""
-        rings = [_convex_ring(p) for p in self.obstacles]
+        rings = self._convex_rings
         sides = max((len(r) - 1 for r in rings if r is not None), default=1)
         corner = np.zeros((len(rings), sides, 2))
         normal = np.zeros((len(rings), sides, 2))

@@ -106,12 +106,13 @@ def waypoints_around(cs: ConfigurationSpace, baselines: Sequence[Baseline],
         e, n = frames[b]
         u_in, u_out = p + e * t_in, p + e * t_out
         across = (cs.obstacle_vertices[k] - p) @ n  # exterior and holes
-        for side in (1.0, -1.0):
-            target = max(0.0, float((across * side).max())) + delta
+        for side, m in ((1.0, float(across.max())), (-1.0, float(-across.min()))):  # -min = max of -across
+            target = max(0.0, m) + delta
             flat.extend((job, side, u, target, n) for u in (u_in, u_out))
     if not flat:
         return out
-    candidates = np.array([u + side * target * n for _, side, u, target, n in flat])
+    scale = np.array([side * target for _, side, _, target, _ in flat])
+    candidates = np.array([u for _, _, u, _, _ in flat]) + scale[:, None] * np.array([n for *_, n in flat])
     moved = np.nonzero(~cs.points_free(candidates))[0].tolist()
     ends: list[np.ndarray | None] = list(candidates)
     rays = nearest_free_on_rays(cs, [flat[i][2] for i in moved], [flat[i][1] * flat[i][4] for i in moved],
@@ -239,6 +240,8 @@ class _Roadmap:
     def __init__(self, cs: ConfigurationSpace, start: Point2, goal: Point2, delta: float):
         self.cs, self.delta = cs, delta
         self.points: list[np.ndarray] = []
+        self.xy: list[Point2] = []
+        """The waypoints as float pairs (points[k] == xy[k]), for the per-link arithmetic."""
         self.depth: list[int] = []
         self.to_goal: list[float] = []
         """Each waypoint's straight-line distance [m] to the goal (the search's heuristic, computed once)."""
@@ -247,8 +250,11 @@ class _Roadmap:
         self.graph = nx.Graph()
         self.state: dict[tuple[int, int], bool | None] = {}
         self.considered: set[int] = set()
+        self._new_nodes: list[int] = []  # waypoints and links made since the graph was last updated
+        self._new_links: list[tuple[int, int, dict]] = []
         s, g = self.node(np.asarray(start, float), 0), self.node(np.asarray(goal, float), 0)
         self.link(s, g)
+        self._update_graph()
 
     def node(self, p: np.ndarray, depth: int) -> int:
         x, y = float(p[0]), float(p[1])
@@ -257,10 +263,11 @@ class _Roadmap:
         if k is None:
             k = self.keys[key] = len(self.points)
             self.points.append(np.asarray(p, float))
+            self.xy.append((x, y))
             self.depth.append(depth)
             gx, gy = self._goal
             self.to_goal.append(math.hypot(gx - x, gy - y))
-            self.graph.add_node(k, pos=(x, y))
+            self._new_nodes.append(k)
         return k
 
     def link(self, a: int, b: int) -> None:
@@ -269,15 +276,23 @@ class _Roadmap:
         ln = (min(a, b), max(a, b))
         if ln not in self.state:
             self.state[ln] = None
-            self.graph.add_edge(*ln, weight=math.dist(self.points[a], self.points[b]))
+            self._new_links.append((*ln, {"weight": math.dist(self.xy[a], self.xy[b])}))
+
+    def _update_graph(self) -> None:
+        """Add the waypoints and links made since the last call to the graph, in the order they were made (the
+        graph is then the same as if each had been added at once: a link removed meanwhile was not among them)."""
+        self.graph.add_nodes_from(self._new_nodes)
+        self.graph.add_edges_from(self._new_links)
+        self._new_nodes.clear()
+        self._new_links.clear()
 
     def check(self, links: list[tuple[int, int]]) -> None:
         """Check unchecked links in one vectorised call; blocked links stay only while they can be refined."""
         if not links:
             return
-        pts = np.asarray(self.points)
-        a, b = np.array([ln[0] for ln in links]), np.array([ln[1] for ln in links])
-        for ln, ok in zip(links, self.cs.segments_free(pts[a], pts[b]).tolist()):
+        xy = self.xy
+        a, b = np.array([xy[i] for i, _ in links]), np.array([xy[j] for _, j in links])
+        for ln, ok in zip(links, self.cs.segments_free(a, b).tolist()):
             self.state[ln] = ok
             if not ok and max(self.depth[ln[0]], self.depth[ln[1]]) >= MAX_DEPTH:
                 self.graph.remove_edge(*ln)
@@ -314,10 +329,11 @@ class _Roadmap:
             for u in previous:
                 if u != a:
                     self.link(u, b)
+        self._update_graph()
 
     def result(self, order: list[int] | None) -> CentralRoadmap:
         """The query's outcome; order is the node sequence of a path whose links are all free, or None."""
-        path = None if order is None else tuple(self.graph.nodes[k]["pos"] for k in order)
+        path = None if order is None else tuple(self.xy[k] for k in order)
         length = math.inf if order is None else float(sum(self.graph[a][b]["weight"] for a, b in zip(order, order[1:])))
         return CentralRoadmap(path=path, length=length, nodes=self.graph.number_of_nodes(),
                               edges=self.graph.number_of_edges(), considered=frozenset(self.considered))
