@@ -27,6 +27,7 @@ from shapely.geometry import Point
 from shapely.ops import nearest_points
 
 from planner.errors import NoPathError
+from planner.forked import default_jobs
 from planner.geometry import ConfigurationSpace, Point2, path_clearance, path_length, wall_clearance
 from planner.paths.base import PathResult, Planner, check_ends
 from planner.paths.ca import central_roadmap
@@ -59,7 +60,6 @@ class OCAPlanner(Planner):
         self._graphs: dict[float, VisibilityGraph] = {}
         self._margin = self.world.robot.tracking_margin
         self._base = self._space(0.0)
-        self._tracked = self._space(self._margin)
         self._main = self._space(max(self.world.planner.safety_distance, self._margin))
 
     @property
@@ -69,12 +69,13 @@ class OCAPlanner(Planner):
     @property
     def graph(self) -> VisibilityGraph:
         """The visibility graph of cspace (D_s kept), built on first use: the fallback where CA finds no path,
-        and the fleet's roadmap (planner.fleet.roadmap builds on it rather than building it again)."""
-        return self._graph_at(max(self.world.planner.safety_distance, self._margin))
+        and the fleet's roadmap (planner.fleet.roadmap builds on it rather than building it again). Its sight tests
+        are spread over planner.forked.default_jobs() processes (plan_fleet builds it before anything else)."""
+        return self._graph_at(max(self.world.planner.safety_distance, self._margin), jobs=default_jobs())
 
-    def _graph_at(self, safety: float) -> VisibilityGraph:
+    def _graph_at(self, safety: float, *, jobs: int = 1) -> VisibilityGraph:
         if safety not in self._graphs:
-            self._graphs[safety] = VisibilityGraph(self._space(safety))
+            self._graphs[safety] = VisibilityGraph(self._space(safety), jobs=jobs)
         return self._graphs[safety]
 
     def _space(self, safety: float) -> ConfigurationSpace:
@@ -85,8 +86,10 @@ class OCAPlanner(Planner):
 
     def _leg_space(self, end: Point2) -> ConfigurationSpace:
         """Where a leg from a start or goal must be free: at radius + tracking margin, or at the radius when the
-        end itself lies closer than that to an obstacle (the world only requires the radius)."""
-        return self._tracked if self._tracked.point_free(end) else self._base
+        end itself lies closer than that to an obstacle (the world only requires the radius). That space is built
+        on first use: most worlds never ask (their ends are free at radius + D_s)."""
+        tracked = self._space(self._margin)
+        return tracked if tracked.point_free(end) else self._base
 
     def _entry(self, cs: ConfigurationSpace, point: Point2) -> Point2 | None:
         """Where a robot at point joins the inflated free region: itself, or the nearest free point by a leg free

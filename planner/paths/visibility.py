@@ -16,10 +16,14 @@ from dataclasses import dataclass
 import networkx as nx
 import numpy as np
 
+from planner.forked import map_forked
 from planner.geometry import TANGENT_TOLERANCE, ConfigurationSpace, Point2, opposite_sides, tangent_at, unit
 
-#: How many candidate pairs are checked per vectorised query (bounds memory on large maps).
+#: How many candidate pairs are checked per vectorised query (bounds memory on large maps); the redundant edges
+#: along rows of corners are found per block of that many pairs.
 PAIR_BLOCK = 200_000
+#: Pieces each block's sight tests are cut into (items for planner.forked, which a process takes one at a time).
+CHUNKS_PER_BLOCK = 8
 
 START, GOAL = "start", "goal"
 
@@ -38,46 +42,58 @@ class Route:
 class VisibilityGraph:
     """The reduced visibility graph of one configuration space; answer many start/goal queries on it."""
 
-    def __init__(self, cspace: ConfigurationSpace):
+    def __init__(self, cspace: ConfigurationSpace, *, jobs: int = 1):
+        """jobs > 1: the sight tests between corners (most of the build) are spread over that many processes
+        (planner.forked); the graph is the same for any jobs."""
         self.cspace = cspace
         self.points, self._prev, self._next = cspace.corners()
         self.graph = nx.Graph()
         for i, p in enumerate(self.points):
             self.graph.add_node(i, pos=(float(p[0]), float(p[1])))
-        self._add_corner_edges()
+        self._add_corner_edges(jobs)
 
-    def _add_corner_edges(self) -> None:
+    def _add_corner_edges(self, jobs: int = 1) -> None:
         n = len(self.points)
         if n < 2:
             return
+        rows_per_block = max(1, PAIR_BLOCK // n)
+        step = max(1, rows_per_block // CHUNKS_PER_BLOCK)
+        chunks = [(c0, min(r0 + rows_per_block, n - 1, c0 + step))  # row ranges, in order, within each block
+                  for r0 in range(0, n - 1, rows_per_block) for c0 in range(r0, min(r0 + rows_per_block, n - 1), step)]
+        found = map_forked(self._free_tangent_pairs, chunks, jobs)
+        for r0 in range(0, n - 1, rows_per_block):  # a block's pairs in row-major order, as one array
+            of_block = [pairs for (c0, _), pairs in zip(chunks, found) if r0 <= c0 < r0 + rows_per_block]
+            i, j, length, along = (np.concatenate(parts) for parts in zip(*of_block))
+            keep = np.ones(len(i), dtype=bool)  # only edges along an obstacle side can run through a row of corners
+            keep[along] = ~self._passes_through_corner(i[along], j[along])
+            self.graph.add_weighted_edges_from(zip(i[keep].tolist(), j[keep].tolist(), length[keep].tolist()))
+
+    def _free_tangent_pairs(self, rows: tuple[int, int]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The corner pairs (i, j), i in the rows [r0, r1) and j > i, whose line is tangent at both ends and free, in
+        row-major order: i, j, their length and whether it runs along an obstacle side at either end."""
+        n = len(self.points)
         ua, ub = unit(self._prev - self.points), unit(self._next - self.points)  # obstacle sides at each corner
         x, y = self.points[:, 0], self.points[:, 1]
-        tol = TANGENT_TOLERANCE
-        rows_per_block = max(1, PAIR_BLOCK // n)
-        for r0 in range(0, n - 1, rows_per_block):
-            rows = np.arange(r0, min(n - 1, r0 + rows_per_block))
-            # all pairs (row, column) of the block at once, broadcast: no gathers over pair index arrays
-            dx, dy = x[None, :] - x[rows, None], y[None, :] - y[rows, None]
-            length = np.hypot(dx, dy)
-            with np.errstate(invalid="ignore", divide="ignore"):
-                ex, ey = dx / length, dy / length
-            ci_a = ex * ua[rows, None, 1] - ey * ua[rows, None, 0]
-            ci_b = ex * ub[rows, None, 1] - ey * ub[rows, None, 0]
-            cj_a = ex * ua[None, :, 1] - ey * ua[None, :, 0]
-            cj_b = ex * ub[None, :, 1] - ey * ub[None, :, 0]
-            tangent = ~opposite_sides(ci_a, ci_b) & ~opposite_sides(cj_a, cj_b)
-            tangent &= np.arange(n)[None, :] > rows[:, None]  # each pair once (column after row)
-            bi, j = np.nonzero(tangent)
-            i = rows[bi]
-            free = self.cspace.segments_free(self.points[i], self.points[j])
-            bi, i, j = bi[free], i[free], j[free]
-            along = np.zeros(len(i), dtype=bool)  # only edges along an obstacle side can run through a row of corners
-            for c in (ci_a, ci_b, cj_a, cj_b):
-                along |= np.abs(c[bi, j]) <= tol
-            keep = np.ones(len(i), dtype=bool)
-            keep[along] = ~self._passes_through_corner(i[along], j[along])
-            self.graph.add_weighted_edges_from(
-                zip(i[keep].tolist(), j[keep].tolist(), length[bi[keep], j[keep]].tolist()))
+        rows = np.arange(*rows)
+        # all pairs (row, column) of the rows at once, broadcast: no gathers over pair index arrays
+        dx, dy = x[None, :] - x[rows, None], y[None, :] - y[rows, None]
+        length = np.hypot(dx, dy)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            ex, ey = dx / length, dy / length
+        ci_a = ex * ua[rows, None, 1] - ey * ua[rows, None, 0]
+        ci_b = ex * ub[rows, None, 1] - ey * ub[rows, None, 0]
+        cj_a = ex * ua[None, :, 1] - ey * ua[None, :, 0]
+        cj_b = ex * ub[None, :, 1] - ey * ub[None, :, 0]
+        tangent = ~opposite_sides(ci_a, ci_b) & ~opposite_sides(cj_a, cj_b)
+        tangent &= np.arange(n)[None, :] > rows[:, None]  # each pair once (column after row)
+        bi, j = np.nonzero(tangent)
+        i = rows[bi]
+        free = self.cspace.segments_free(self.points[i], self.points[j])
+        bi, i, j = bi[free], i[free], j[free]
+        along = np.zeros(len(i), dtype=bool)
+        for c in (ci_a, ci_b, cj_a, cj_b):
+            along |= np.abs(c[bi, j]) <= TANGENT_TOLERANCE
+        return i, j, length[bi, j], along
 
     def _passes_through_corner(self, i: np.ndarray, j: np.ndarray) -> np.ndarray:
         """Edges i-j that pass through a third corner: redundant, the two shorter edges via it are kept.

@@ -23,8 +23,9 @@ from shapely.geometry import LineString, Point, Polygon, box
 
 from planner import load_world
 from planner.errors import NoPathError, WorldError
+from planner.forked import MIN_ITEMS_PER_JOB
 from planner.geometry import ConfigurationSpace, grow, parts
-from planner.paths import make_planner
+from planner.paths import make_planner, visibility
 from planner.paths.ca import Baseline, nearest_free_on_ray, waypoints_around
 from planner.paths.vg import VGPlanner
 from planner.world import World, world_from_dict
@@ -640,3 +641,24 @@ def test_cut_pieces_are_shapelys_intersection_for_convex_and_other_obstacles(see
     convex = cs._is_convex[pairs[:, 1]]
     assert convex.sum() > 40 and (~convex).sum() > 40  # both ways of cutting are exercised
     assert sum(len(w) > 1 for w in want) > 5  # non-convex obstacles cut some segments twice
+
+
+def _graph_as_built(g: visibility.VisibilityGraph) -> tuple:
+    """Everything of a visibility graph a search can see: nodes with positions, edges with weights, and each node's
+    neighbours in their order (which decides among equally short paths)."""
+    return (list(g.graph.nodes(data="pos")), list(g.graph.edges(data="weight")),
+            [list(g.graph.adj[u]) for u in g.graph.nodes])
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_a_visibility_graph_built_in_several_processes_is_the_one_built_in_one(seed, monkeypatch):
+    rng = np.random.default_rng(seed)
+    cs = ConfigurationSpace.build((0, 0, 60, 40), _box_field(rng, count=80), 0.3)
+    n = len(cs.corners()[0])
+    monkeypatch.setattr(visibility, "PAIR_BLOCK", 40 * n)  # several blocks, each cut into chunks
+    full_blocks = (n - 1) // 40
+    assert full_blocks * visibility.CHUNKS_PER_BLOCK >= 3 * MIN_ITEMS_PER_JOB  # pieces for 3 processes: it forks
+    one = _graph_as_built(visibility.VisibilityGraph(cs))
+    assert len(one[1]) > 3 * n  # a graph worth comparing
+    for jobs in (2, 3):
+        assert _graph_as_built(visibility.VisibilityGraph(cs, jobs=jobs)) == one, f"seed {seed}, {jobs} jobs"
