@@ -178,9 +178,24 @@ class ConfigurationSpace:
         pts = np.asarray(points, dtype=float).reshape(-1, 2)
         ok = self.in_bounds(pts)
         if len(self._blockers) and len(pts):
-            hits = self._tree.query(shapely.points(pts), predicate="intersects")
+            hits = self._intersecting(shapely.points(pts))
             ok[hits[0]] = False
         return ok
+
+    def _intersecting(self, geometries: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(input index, blocker index) of every pair of an input geometry and a shrunk blocker that intersect, as
+        STRtree.query(geometries, predicate="intersects") gives them: the index's envelope candidates, then the exact
+        intersects test on the candidates with each blocker prepared once (rather than each input per query)."""
+        of, blocker = self._tree.query(geometries)
+        keep = shapely.intersects(self._prepared_blockers[blocker], np.asarray(geometries, dtype=object)[of])
+        return of[keep], blocker[keep]
+
+    @cached_property
+    def _prepared_blockers(self) -> np.ndarray:
+        """The shrunk blockers as an object array, prepared for repeated exact tests (built once)."""
+        blockers = np.asarray(self._blockers, dtype=object)
+        shapely.prepare(blockers)
+        return blockers
 
     def point_free(self, point: Point2) -> bool:
         return bool(self.points_free(np.asarray([point]))[0])
@@ -219,7 +234,7 @@ class ConfigurationSpace:
         todo = np.nonzero(ok)[0]
         if len(todo):
             lines = shapely.linestrings(np.stack([a[todo], b[todo]], axis=1))
-            hits = self._tree.query(lines, predicate="intersects")
+            hits = self._intersecting(lines)
             ok[todo[hits[0]]] = False
         return ok
 
@@ -246,7 +261,7 @@ class ConfigurationSpace:
 
     def obstacles_containing(self, points: np.ndarray) -> list[int]:
         """Indices of the merged obstacles whose interior holds any of the points (n, 2)."""
-        hits = self._tree.query(shapely.points(np.asarray(points, dtype=float).reshape(-1, 2)), predicate="intersects")
+        hits = self._intersecting(shapely.points(np.asarray(points, dtype=float).reshape(-1, 2)))
         return sorted({int(k) for k in self._owners[hits[1]]})
 
     def obstacles_crossed(self, line) -> list[int]:
@@ -262,7 +277,7 @@ class ConfigurationSpace:
         per segment, the obstacles it enters by distance from its start (index order on a tie)."""
         a = np.asarray(starts, dtype=float).reshape(-1, 2)
         lines = shapely.linestrings(np.stack([a, np.asarray(ends, dtype=float).reshape(-1, 2)], axis=1))
-        line_of, blocker = self._tree.query(lines, predicate="intersects")
+        line_of, blocker = self._intersecting(lines)
         crossed = np.unique(line_of * len(self.obstacles) + self._owners[blocker])  # by segment, then obstacle
         line_of, obstacle = np.divmod(crossed, max(len(self.obstacles), 1))
         away = shapely.distance(shapely.points(a[line_of]), self.obstacle_array[obstacle]).tolist()
@@ -286,7 +301,7 @@ class ConfigurationSpace:
             return spans
         lengths = np.asarray(lengths, dtype=float).reshape(-1)
         rays = shapely.linestrings(np.stack([o, o + d * lengths[:, None]], axis=1))
-        ray_of, blocker = self._tree.query(rays, predicate="intersects")
+        ray_of, blocker = self._intersecting(rays)
         pairs = np.unique(ray_of * len(self.obstacles) + self._owners[blocker])  # by ray, then obstacle
         ray_of, obstacle = np.divmod(pairs, len(self.obstacles))
         pair, lows, highs = self.cut_pieces(o[ray_of], d[ray_of], lengths[ray_of], obstacle)

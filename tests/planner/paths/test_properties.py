@@ -662,3 +662,22 @@ def test_a_visibility_graph_built_in_several_processes_is_the_one_built_in_one(s
     assert len(one[1]) > 3 * n  # a graph worth comparing
     for jobs in (2, 3):
         assert _graph_as_built(visibility.VisibilityGraph(cs, jobs=jobs)) == one, f"seed {seed}, {jobs} jobs"
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_the_exact_tests_on_prepared_blockers_find_what_the_index_predicate_finds(seed):
+    # the sight tests ask the spatial index for envelope candidates and test those against the prepared blockers
+    # (ConfigurationSpace._intersecting); the answer must be the index's own "intersects" query, pair for pair,
+    # also for segments that touch a blocker, run along its side or end on its corner
+    rng = np.random.default_rng(seed)
+    cs = ConfigurationSpace.build((0, 0, 60, 40), _box_field(rng), 0.3)
+    rays = list(_random_rays(rng, cs, 400))
+    lines = shapely.linestrings([[o, o + d * n] for o, d, n in rays])
+    corners = np.concatenate([shapely.get_coordinates(p) for p in cs._blockers])
+    points = shapely.points(np.concatenate([corners, rng.uniform((0, 0), (60, 40), (300, 2))]))
+    for geometries in (lines, points):
+        got = {(int(i), int(k)) for i, k in zip(*cs._intersecting(geometries))}
+        want = {(int(i), int(k)) for i, k in zip(*cs._tree.query(geometries, predicate="intersects"))}
+        candidates = len(cs._tree.query(geometries)[0])
+        assert got == want
+        assert 50 < len(want) < candidates  # many hits, and envelope candidates that the exact test turned down
