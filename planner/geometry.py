@@ -192,10 +192,16 @@ class ConfigurationSpace:
 
     @cached_property
     def _prepared_blockers(self) -> np.ndarray:
-        """The shrunk blockers as an object array, prepared for repeated exact tests (built once)."""
+        """The shrunk blockers as an object array, prepared for repeated exact tests (built once per process: a
+        pickled copy, such as a roadmap built in a forked child, prepares its own, see __getstate__)."""
         blockers = np.asarray(self._blockers, dtype=object)
         shapely.prepare(blockers)
         return blockers
+
+    def __getstate__(self) -> dict:
+        """What pickling keeps: everything but the prepared blockers (a geometry's prepared form is not pickled,
+        so an unpickled copy would test unprepared ones; it prepares them again on first use instead)."""
+        return {k: v for k, v in self.__dict__.items() if k != "_prepared_blockers"}
 
     def point_free(self, point: Point2) -> bool:
         return bool(self.points_free(np.asarray([point]))[0])

@@ -12,6 +12,7 @@ import functools
 import glob
 import heapq
 import math
+import pickle
 import sys
 from pathlib import Path
 
@@ -681,3 +682,18 @@ def test_the_exact_tests_on_prepared_blockers_find_what_the_index_predicate_find
         candidates = len(cs._tree.query(geometries)[0])
         assert got == want
         assert 50 < len(want) < candidates  # many hits, and envelope candidates that the exact test turned down
+
+
+def test_a_pickled_configuration_space_tests_on_prepared_blockers_of_its_own():
+    # a roadmap built in a forked child comes back pickled, with its configuration space: the copy must not test
+    # on the unprepared geometries a pickle gives back (same answers, but slower), it prepares them again
+    rng = np.random.default_rng(7)
+    cs = ConfigurationSpace.build((0, 0, 60, 40), _box_field(rng), 0.3)
+    rays = list(_random_rays(rng, cs, 200))
+    a, b = np.array([o for o, _, _ in rays]), np.array([o + d * n for o, d, n in rays])
+    before = cs.segments_free(a, b)
+    assert shapely.is_prepared(cs._prepared_blockers).all()
+    copy = pickle.loads(pickle.dumps(cs))
+    assert "_prepared_blockers" not in copy.__dict__
+    assert np.array_equal(copy.segments_free(a, b), before) and 0 < before.sum() < len(before)
+    assert shapely.is_prepared(copy._prepared_blockers).all()
