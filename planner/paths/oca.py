@@ -59,7 +59,6 @@ class OCAPlanner(Planner):
         self._spaces: dict[float, ConfigurationSpace] = {}
         self._graphs: dict[float, VisibilityGraph] = {}
         self._margin = self.world.robot.tracking_margin
-        self._base = self._space(0.0)
         self._main = self._space(max(self.world.planner.safety_distance, self._margin))
 
     @property
@@ -89,7 +88,7 @@ class OCAPlanner(Planner):
         end itself lies closer than that to an obstacle (the world only requires the radius). That space is built
         on first use: most worlds never ask (their ends are free at radius + D_s)."""
         tracked = self._space(self._margin)
-        return tracked if tracked.point_free(end) else self._base
+        return tracked if tracked.point_free(end) else self._space(0.0)
 
     def _entry(self, cs: ConfigurationSpace, point: Point2) -> Point2 | None:
         """Where a robot at point joins the inflated free region: itself, or the nearest free point by a leg free
@@ -148,7 +147,8 @@ class OCAPlanner(Planner):
     def plan(self, robot_id: str, start: Point2, goal: Point2) -> PathResult:
         started = time.perf_counter()
         radius = self.world.robot.radius
-        check_ends(self._base, robot_id, start, goal, radius)
+        if not (self._main.point_free(start) and self._main.point_free(goal)):  # else free at the radius too
+            check_ends(self._space(0.0), robot_id, start, goal, radius)
         safety, note = self.world.planner.safety_distance, ""
         if safety < self._margin:
             note = (f"D_s raised from {safety:g} m to the tracking margin {self._margin:g} m: a plan for physics "

@@ -115,6 +115,16 @@ def test_oca_says_when_no_path_keeps_the_safety_distance():
         make_planner(corridor_world(False), "oca").plan("r", (2, 5), (18, 5))
 
 
+@pytest.mark.parametrize("end, label", [((9.2, 2), "start"), ((8.6, 2), "start"), ((18, 9.7), "goal")])
+def test_oca_refuses_an_end_closer_than_the_radius(end, label):
+    # OCA checks an end at the radius only where it is not free at radius + D_s already: an end inside a wall,
+    # within the radius of one, or within the radius of the hall's walls is still refused, and so named
+    planner = make_planner(corridor_world(False), "oca")
+    start, goal = (end, (18, 5)) if label == "start" else ((2, 5), end)
+    with pytest.raises(NoPathError, match=rf"robot 'r': {label} \[.*\] is closer than 0.5 m to an obstacle or wall"):
+        planner.plan("r", start, goal)
+
+
 def test_oca_adaptive_safety_distance_uses_the_largest_that_fits():
     world = corridor_world(True)
     result = make_planner(world, "oca").plan("r", (2, 5), (18, 5))

@@ -697,3 +697,17 @@ def test_a_pickled_configuration_space_tests_on_prepared_blockers_of_its_own():
     assert "_prepared_blockers" not in copy.__dict__
     assert np.array_equal(copy.segments_free(a, b), before) and 0 < before.sum() < len(before)
     assert shapely.is_prepared(copy._prepared_blockers).all()
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_a_point_free_at_a_larger_clearance_is_free_at_a_smaller_one(seed):
+    # OCA checks a robot's ends at the bare radius only where they are not free at radius + D_s: the grown
+    # obstacles (and shrunk bounds) of the larger clearance must hold those of the smaller one
+    rng = np.random.default_rng(seed)
+    boxes = _box_field(rng)
+    small, large = (ConfigurationSpace.build((0, 0, 60, 40), boxes, c) for c in (0.3, 0.3 + rng.uniform(0.01, 0.5)))
+    near = np.concatenate([shapely.get_coordinates(p) for cs in (small, large) for p in cs.obstacles])
+    points = np.concatenate([near, near + rng.normal(0, 1e-5, near.shape), rng.uniform((0, 0), (60, 40), (3000, 2))])
+    free_small, free_large = small.points_free(points), large.points_free(points)
+    assert not (free_large & ~free_small).any()
+    assert (free_small & ~free_large).sum() > 100  # the other way round does not hold: the test can tell
