@@ -21,6 +21,7 @@ Where it goes beyond the paper:
 from __future__ import annotations
 
 import math
+import multiprocessing
 import time
 
 from shapely.geometry import Point
@@ -69,8 +70,10 @@ class OCAPlanner(Planner):
     def graph(self) -> VisibilityGraph:
         """The visibility graph of cspace (D_s kept), built on first use: the fallback where CA finds no path,
         and the fleet's roadmap (planner.fleet.roadmap builds on it rather than building it again). Its sight tests
-        are spread over planner.forked.default_jobs() processes (plan_fleet builds it before anything else)."""
-        return self._graph_at(max(self.world.planner.safety_distance, self._margin), jobs=default_jobs())
+        are spread over planner.forked.default_jobs() processes (plan_fleet builds it before anything else), but
+        where it is first asked for in a forked planner's child, which may not fork again, in that child alone."""
+        jobs = 1 if multiprocessing.current_process().daemon else default_jobs()
+        return self._graph_at(max(self.world.planner.safety_distance, self._margin), jobs=jobs)
 
     def _graph_at(self, safety: float, *, jobs: int = 1) -> VisibilityGraph:
         if safety not in self._graphs:

@@ -12,6 +12,7 @@ import functools
 import glob
 import heapq
 import math
+import os
 import pickle
 import sys
 from pathlib import Path
@@ -24,7 +25,7 @@ from shapely.geometry import LineString, Point, Polygon, box
 
 from planner import load_world
 from planner.errors import NoPathError, WorldError
-from planner.forked import MIN_ITEMS_PER_JOB
+from planner.forked import MIN_ITEMS_PER_JOB, map_forked
 from planner.geometry import ConfigurationSpace, grow, parts
 from planner.paths import make_planner, visibility
 from planner.paths.ca import Baseline, nearest_free_on_ray, waypoints_around
@@ -711,3 +712,17 @@ def test_a_point_free_at_a_larger_clearance_is_free_at_a_smaller_one(seed):
     free_small, free_large = small.points_free(points), large.points_free(points)
     assert not (free_large & ~free_small).any()
     assert (free_small & ~free_large).sum() > 100  # the other way round does not hold: the test can tell
+
+
+def _pid_and_oca_graph_size(world: World) -> tuple[int, int]:
+    return os.getpid(), make_planner(world, "oca").graph.graph.number_of_edges()
+
+
+def test_oca_builds_its_graph_in_a_forked_planners_child_without_forking_again(monkeypatch):
+    # a forked planner's child may not fork (its processes are daemons): where OCA's graph is first asked for
+    # there, the child builds it alone, rather than failing and leaving its robots to the parent
+    monkeypatch.setenv("PLANNER_JOBS", "2")
+    monkeypatch.setattr(visibility, "PAIR_BLOCK", 1)  # one row per piece: the graph would be spread if it could
+    world = random_case(0)
+    got = map_forked(_pid_and_oca_graph_size, [world] * (2 * MIN_ITEMS_PER_JOB), 2)
+    assert len({pid for pid, _ in got}) == 2 and len({size for _, size in got}) == 1
