@@ -178,9 +178,30 @@ class ConfigurationSpace:
         pts = np.asarray(points, dtype=float).reshape(-1, 2)
         ok = self.in_bounds(pts)
         if len(self._blockers) and len(pts):
-            hits = self._tree.query(shapely.points(pts), predicate="intersects")
+            hits = self._intersecting(shapely.points(pts))
             ok[hits[0]] = False
         return ok
+
+    def _intersecting(self, geometries: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(input index, blocker index) of every pair of an input geometry and a shrunk blocker that intersect, as
+        STRtree.query(geometries, predicate="intersects") gives them: the index's envelope candidates, then the exact
+        intersects test on the candidates with each blocker prepared once (rather than each input per query)."""
+        of, blocker = self._tree.query(geometries)
+        keep = shapely.intersects(self._prepared_blockers[blocker], np.asarray(geometries, dtype=object)[of])
+        return of[keep], blocker[keep]
+
+    @cached_property
+    def _prepared_blockers(self) -> np.ndarray:
+        """The shrunk blockers as an object array, prepared for repeated exact tests (built once per process: a
+        pickled copy, such as a roadmap built in a forked child, prepares its own, see __getstate__)."""
+        blockers = np.asarray(self._blockers, dtype=object)
+        shapely.prepare(blockers)
+        return blockers
+
+    def __getstate__(self) -> dict:
+        """What pickling keeps: everything but the prepared blockers (a geometry's prepared form is not pickled,
+        so an unpickled copy would test unprepared ones; it prepares them again on first use instead)."""
+        return {k: v for k, v in self.__dict__.items() if k != "_prepared_blockers"}
 
     def point_free(self, point: Point2) -> bool:
         return bool(self.points_free(np.asarray([point]))[0])
@@ -219,7 +240,7 @@ class ConfigurationSpace:
         todo = np.nonzero(ok)[0]
         if len(todo):
             lines = shapely.linestrings(np.stack([a[todo], b[todo]], axis=1))
-            hits = self._tree.query(lines, predicate="intersects")
+            hits = self._intersecting(lines)
             ok[todo[hits[0]]] = False
         return ok
 
@@ -246,7 +267,7 @@ class ConfigurationSpace:
 
     def obstacles_containing(self, points: np.ndarray) -> list[int]:
         """Indices of the merged obstacles whose interior holds any of the points (n, 2)."""
-        hits = self._tree.query(shapely.points(np.asarray(points, dtype=float).reshape(-1, 2)), predicate="intersects")
+        hits = self._intersecting(shapely.points(np.asarray(points, dtype=float).reshape(-1, 2)))
         return sorted({int(k) for k in self._owners[hits[1]]})
 
     def obstacles_crossed(self, line) -> list[int]:
@@ -262,7 +283,7 @@ class ConfigurationSpace:
         per segment, the obstacles it enters by distance from its start (index order on a tie)."""
         a = np.asarray(starts, dtype=float).reshape(-1, 2)
         lines = shapely.linestrings(np.stack([a, np.asarray(ends, dtype=float).reshape(-1, 2)], axis=1))
-        line_of, blocker = self._tree.query(lines, predicate="intersects")
+        line_of, blocker = self._intersecting(lines)
         crossed = np.unique(line_of * len(self.obstacles) + self._owners[blocker])  # by segment, then obstacle
         line_of, obstacle = np.divmod(crossed, max(len(self.obstacles), 1))
         away = shapely.distance(shapely.points(a[line_of]), self.obstacle_array[obstacle]).tolist()
@@ -286,7 +307,7 @@ class ConfigurationSpace:
             return spans
         lengths = np.asarray(lengths, dtype=float).reshape(-1)
         rays = shapely.linestrings(np.stack([o, o + d * lengths[:, None]], axis=1))
-        ray_of, blocker = self._tree.query(rays, predicate="intersects")
+        ray_of, blocker = self._intersecting(rays)
         pairs = np.unique(ray_of * len(self.obstacles) + self._owners[blocker])  # by ray, then obstacle
         ray_of, obstacle = np.divmod(pairs, len(self.obstacles))
         pair, lows, highs = self.cut_pieces(o[ray_of], d[ray_of], lengths[ray_of], obstacle)
@@ -334,15 +355,20 @@ class ConfigurationSpace:
         return np.concatenate(pair), np.concatenate(t0), np.concatenate(t1)
 
     @cached_property
+    def _convex_rings(self) -> tuple[np.ndarray | None, ...]:
+        """Each merged obstacle's ring when it is convex without holes (see _convex_ring), else None (built once)."""
+        return tuple(_convex_ring(p) for p in self.obstacles)
+
+    @cached_property
     def _is_convex(self) -> np.ndarray:
         """Which merged obstacles are convex polygons without holes (every turn of the ring one way or straight)."""
-        return np.asarray([_convex_ring(p) is not None for p in self.obstacles], dtype=bool)
+        return np.asarray([r is not None for r in self._convex_rings], dtype=bool)
 
     @cached_property
     def _convex_sides(self) -> tuple[np.ndarray, np.ndarray]:
         """For every merged obstacle, padded to the most sides of a convex one: each side's first corner and its
         outward normal, (obstacles, sides, 2) each; zero normals (no constraint) for padding and non-convex ones."""
-        rings = [_convex_ring(p) for p in self.obstacles]
+        rings = self._convex_rings
         sides = max((len(r) - 1 for r in rings if r is not None), default=1)
         corner = np.zeros((len(rings), sides, 2))
         normal = np.zeros((len(rings), sides, 2))

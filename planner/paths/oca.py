@@ -21,12 +21,14 @@ Where it goes beyond the paper:
 from __future__ import annotations
 
 import math
+import multiprocessing
 import time
 
 from shapely.geometry import Point
 from shapely.ops import nearest_points
 
 from planner.errors import NoPathError
+from planner.forked import default_jobs
 from planner.geometry import ConfigurationSpace, Point2, path_clearance, path_length, wall_clearance
 from planner.paths.base import PathResult, Planner, check_ends
 from planner.paths.ca import central_roadmap
@@ -58,8 +60,6 @@ class OCAPlanner(Planner):
         self._spaces: dict[float, ConfigurationSpace] = {}
         self._graphs: dict[float, VisibilityGraph] = {}
         self._margin = self.world.robot.tracking_margin
-        self._base = self._space(0.0)
-        self._tracked = self._space(self._margin)
         self._main = self._space(max(self.world.planner.safety_distance, self._margin))
 
     @property
@@ -69,12 +69,15 @@ class OCAPlanner(Planner):
     @property
     def graph(self) -> VisibilityGraph:
         """The visibility graph of cspace (D_s kept), built on first use: the fallback where CA finds no path,
-        and the fleet's roadmap (planner.fleet.roadmap builds on it rather than building it again)."""
-        return self._graph_at(max(self.world.planner.safety_distance, self._margin))
+        and the fleet's roadmap (planner.fleet.roadmap builds on it rather than building it again). Its sight tests
+        are spread over planner.forked.default_jobs() processes (plan_fleet builds it before anything else), but
+        where it is first asked for in a forked planner's child, which may not fork again, in that child alone."""
+        jobs = 1 if multiprocessing.current_process().daemon else default_jobs()
+        return self._graph_at(max(self.world.planner.safety_distance, self._margin), jobs=jobs)
 
-    def _graph_at(self, safety: float) -> VisibilityGraph:
+    def _graph_at(self, safety: float, *, jobs: int = 1) -> VisibilityGraph:
         if safety not in self._graphs:
-            self._graphs[safety] = VisibilityGraph(self._space(safety))
+            self._graphs[safety] = VisibilityGraph(self._space(safety), jobs=jobs)
         return self._graphs[safety]
 
     def _space(self, safety: float) -> ConfigurationSpace:
@@ -85,8 +88,10 @@ class OCAPlanner(Planner):
 
     def _leg_space(self, end: Point2) -> ConfigurationSpace:
         """Where a leg from a start or goal must be free: at radius + tracking margin, or at the radius when the
-        end itself lies closer than that to an obstacle (the world only requires the radius)."""
-        return self._tracked if self._tracked.point_free(end) else self._base
+        end itself lies closer than that to an obstacle (the world only requires the radius). That space is built
+        on first use: most worlds never ask (their ends are free at radius + D_s)."""
+        tracked = self._space(self._margin)
+        return tracked if tracked.point_free(end) else self._space(0.0)
 
     def _entry(self, cs: ConfigurationSpace, point: Point2) -> Point2 | None:
         """Where a robot at point joins the inflated free region: itself, or the nearest free point by a leg free
@@ -145,7 +150,8 @@ class OCAPlanner(Planner):
     def plan(self, robot_id: str, start: Point2, goal: Point2) -> PathResult:
         started = time.perf_counter()
         radius = self.world.robot.radius
-        check_ends(self._base, robot_id, start, goal, radius)
+        if not (self._main.point_free(start) and self._main.point_free(goal)):  # else free at the radius too
+            check_ends(self._space(0.0), robot_id, start, goal, radius)
         safety, note = self.world.planner.safety_distance, ""
         if safety < self._margin:
             note = (f"D_s raised from {safety:g} m to the tracking margin {self._margin:g} m: a plan for physics "

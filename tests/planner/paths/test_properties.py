@@ -12,6 +12,8 @@ import functools
 import glob
 import heapq
 import math
+import os
+import pickle
 import sys
 from pathlib import Path
 
@@ -23,8 +25,9 @@ from shapely.geometry import LineString, Point, Polygon, box
 
 from planner import load_world
 from planner.errors import NoPathError, WorldError
+from planner.forked import MIN_ITEMS_PER_JOB, map_forked
 from planner.geometry import ConfigurationSpace, grow, parts
-from planner.paths import make_planner
+from planner.paths import make_planner, visibility
 from planner.paths.ca import Baseline, nearest_free_on_ray, waypoints_around
 from planner.paths.vg import VGPlanner
 from planner.world import World, world_from_dict
@@ -640,3 +643,86 @@ def test_cut_pieces_are_shapelys_intersection_for_convex_and_other_obstacles(see
     convex = cs._is_convex[pairs[:, 1]]
     assert convex.sum() > 40 and (~convex).sum() > 40  # both ways of cutting are exercised
     assert sum(len(w) > 1 for w in want) > 5  # non-convex obstacles cut some segments twice
+
+
+def _graph_as_built(g: visibility.VisibilityGraph) -> tuple:
+    """Everything of a visibility graph a search can see: nodes with positions, edges with weights, and each node's
+    neighbours in their order (which decides among equally short paths)."""
+    return (list(g.graph.nodes(data="pos")), list(g.graph.edges(data="weight")),
+            [list(g.graph.adj[u]) for u in g.graph.nodes])
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_a_visibility_graph_built_in_several_processes_is_the_one_built_in_one(seed, monkeypatch):
+    rng = np.random.default_rng(seed)
+    cs = ConfigurationSpace.build((0, 0, 60, 40), _box_field(rng, count=80), 0.3)
+    n = len(cs.corners()[0])
+    monkeypatch.setattr(visibility, "PAIR_BLOCK", 40 * n)  # several blocks, each cut into chunks
+    full_blocks = (n - 1) // 40
+    assert full_blocks * visibility.CHUNKS_PER_BLOCK >= 3 * MIN_ITEMS_PER_JOB  # pieces for 3 processes: it forks
+    one = _graph_as_built(visibility.VisibilityGraph(cs))
+    assert len(one[1]) > 3 * n  # a graph worth comparing
+    for jobs in (2, 3):
+        assert _graph_as_built(visibility.VisibilityGraph(cs, jobs=jobs)) == one, f"seed {seed}, {jobs} jobs"
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_the_exact_tests_on_prepared_blockers_find_what_the_index_predicate_finds(seed):
+    # the sight tests ask the spatial index for envelope candidates and test those against the prepared blockers
+    # (ConfigurationSpace._intersecting); the answer must be the index's own "intersects" query, pair for pair,
+    # also for segments that touch a blocker, run along its side or end on its corner
+    rng = np.random.default_rng(seed)
+    cs = ConfigurationSpace.build((0, 0, 60, 40), _box_field(rng), 0.3)
+    rays = list(_random_rays(rng, cs, 400))
+    lines = shapely.linestrings([[o, o + d * n] for o, d, n in rays])
+    corners = np.concatenate([shapely.get_coordinates(p) for p in cs._blockers])
+    points = shapely.points(np.concatenate([corners, rng.uniform((0, 0), (60, 40), (300, 2))]))
+    for geometries in (lines, points):
+        got = {(int(i), int(k)) for i, k in zip(*cs._intersecting(geometries))}
+        want = {(int(i), int(k)) for i, k in zip(*cs._tree.query(geometries, predicate="intersects"))}
+        candidates = len(cs._tree.query(geometries)[0])
+        assert got == want
+        assert 50 < len(want) < candidates  # many hits, and envelope candidates that the exact test turned down
+
+
+def test_a_pickled_configuration_space_tests_on_prepared_blockers_of_its_own():
+    # a roadmap built in a forked child comes back pickled, with its configuration space: the copy must not test
+    # on the unprepared geometries a pickle gives back (same answers, but slower), it prepares them again
+    rng = np.random.default_rng(7)
+    cs = ConfigurationSpace.build((0, 0, 60, 40), _box_field(rng), 0.3)
+    rays = list(_random_rays(rng, cs, 200))
+    a, b = np.array([o for o, _, _ in rays]), np.array([o + d * n for o, d, n in rays])
+    before = cs.segments_free(a, b)
+    assert shapely.is_prepared(cs._prepared_blockers).all()
+    copy = pickle.loads(pickle.dumps(cs))
+    assert "_prepared_blockers" not in copy.__dict__
+    assert np.array_equal(copy.segments_free(a, b), before) and 0 < before.sum() < len(before)
+    assert shapely.is_prepared(copy._prepared_blockers).all()
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_a_point_free_at_a_larger_clearance_is_free_at_a_smaller_one(seed):
+    # OCA checks a robot's ends at the bare radius only where they are not free at radius + D_s: the grown
+    # obstacles (and shrunk bounds) of the larger clearance must hold those of the smaller one
+    rng = np.random.default_rng(seed)
+    boxes = _box_field(rng)
+    small, large = (ConfigurationSpace.build((0, 0, 60, 40), boxes, c) for c in (0.3, 0.3 + rng.uniform(0.01, 0.5)))
+    near = np.concatenate([shapely.get_coordinates(p) for cs in (small, large) for p in cs.obstacles])
+    points = np.concatenate([near, near + rng.normal(0, 1e-5, near.shape), rng.uniform((0, 0), (60, 40), (3000, 2))])
+    free_small, free_large = small.points_free(points), large.points_free(points)
+    assert not (free_large & ~free_small).any()
+    assert (free_small & ~free_large).sum() > 100  # the other way round does not hold: the test can tell
+
+
+def _pid_and_oca_graph_size(world: World) -> tuple[int, int]:
+    return os.getpid(), make_planner(world, "oca").graph.graph.number_of_edges()
+
+
+def test_oca_builds_its_graph_in_a_forked_planners_child_without_forking_again(monkeypatch):
+    # a forked planner's child may not fork (its processes are daemons): where OCA's graph is first asked for
+    # there, the child builds it alone, rather than failing and leaving its robots to the parent
+    monkeypatch.setenv("PLANNER_JOBS", "2")
+    monkeypatch.setattr(visibility, "PAIR_BLOCK", 1)  # one row per piece: the graph would be spread if it could
+    world = random_case(0)
+    got = map_forked(_pid_and_oca_graph_size, [world] * (2 * MIN_ITEMS_PER_JOB), 2)
+    assert len({pid for pid, _ in got}) == 2 and len({size for _, size in got}) == 1
