@@ -22,7 +22,9 @@ and searches the smaller sum of travel times first; here (CHILD_ORDERS) a search
 in which the robot earlier in the group's order yields, the other only when it comes back to the node, and,
 that search failing, one in which the later robot yields, then the paper's. The searches that separate a
 group dive (about two nodes per conflict resolved), so making one child where the paper makes two halves the
-re-plannings; on the generated 100-robot warehouses the sums of travel times come out about 10 % longer.
+re-plannings; on the generated 100-robot warehouses the sums of travel times come out about 10 % longer. A
+node's children depend on the node alone, so a search that made its whole tree without a conflict-free node
+is not repeated in the other child orders (nor with the same root again): they would make the same tree.
 A group whose tree is pruned empty grows by the background robots that blocked its
 re-plannings (GROW at a time, up to MAX_GROUP), or is searched once more with the robot set aside starting on a
 motion that keeps clear of the group's starts. With the paper's root (every robot on its lone path, no
@@ -74,9 +76,12 @@ NODES_PER_ASIDE = 150
 class SearchExhausted(Exception):
     """A priority search found no conflict-free node within its node budget (or its tree ran out)."""
 
-    def __init__(self, nodes: int, conflict: Conflict | None, why: str):
+    def __init__(self, nodes: int, conflict: Conflict | None, why: str, *, pruned: bool = False):
         super().__init__(why)
         self.nodes, self.conflict, self.why = nodes, conflict, why
+        self.pruned = pruned
+        """Whether the search made every node of its tree (none conflict-free): a node's children depend on
+        the node alone, so a search of the same group and root in another child order makes the same tree."""
 
 
 @dataclass(frozen=True)
@@ -162,7 +167,10 @@ class PrioritySearch:
         last = self.last
         why = (f"{last.kind} conflict at ({last.place[0]:.2f}, {last.place[1]:.2f}) from t = {last.t_start:.2f} s"
                if last is not None else "no conflict-free priority order")
-        raise SearchExhausted(self.nodes, last, why + ("" if stack else ", every branch pruned"))
+        # one child at a time, a search that comes back to a node always makes its other child: an empty stack
+        # is the whole tree; both at once, a child left unmade for the budget leaves the stack empty too
+        raise SearchExhausted(self.nodes, last, why + ("" if stack else ", every branch pruned"),
+                              pruned=not stack and later_yields is not None)
 
     def motions_of(self, node: PriorityNode) -> dict[str, Motion]:
         return {rid: self.motions[mid] for rid, mid in node.motion.items()}
@@ -338,6 +346,8 @@ def repair(scheduler: FleetScheduler, base: dict[str, Motion], order: Sequence[s
                     blockers[r] = blockers.get(r, 0) + k
                 if node is not None or nodes >= max_nodes or spent >= NODES_PER_ASIDE:
                     break
+                if exc.pruned:  # the whole tree, none conflict-free: the other child orders make it again
+                    break
             if node is not None:
                 break
             grow = sorted(blockers, key=lambda r: (-blockers[r], rank[r]))
@@ -349,7 +359,7 @@ def repair(scheduler: FleetScheduler, base: dict[str, Motion], order: Sequence[s
                 kept = True
                 around = _kept_starts_fit(scheduler, base, fastest, rid, group,
                                           [plans[r] for r in planned if r not in group], shared, starts)
-                if around is not None:
+                if around is not None and around != start[rid]:  # the same root would make the same tree
                     log.info("priority search: %s: group of %d failed, again keeping its starts", rid,
                              len(group))
                     start[rid] = around

@@ -81,6 +81,48 @@ def test_the_search_prunes_a_child_whose_pair_closes_a_cycle_and_stops_at_its_bu
     assert search2._child(root, "a", "b") is None and search2.nodes == 0
 
 
+def corridor():
+    """Two robots that must pass each other in a corridor too narrow for it: no priority order separates them."""
+    world = world_from_dict({"name": "corridor", "bounds": [0, 0, 10, 1.2], "obstacles": [], "robots": [
+        {"id": "a", "start": [1, 0.6], "goal": [8, 0.6]}, {"id": "b", "start": [9, 0.6], "goal": [2, 0.6]}]})
+    base = {"a": Motion.straight([(1, 0.6), (8, 0.6)]), "b": Motion.straight([(9, 0.6), (2, 0.6)])}
+    return FleetScheduler(world, ScheduleSettings()), base
+
+
+def test_a_search_that_makes_its_whole_tree_fails_alike_in_every_child_order():
+    # the root's head-on conflict, and both children pruned (neither robot gets past the other): one child at a
+    # time the search makes both and says it made the whole tree; the other orders make the same three nodes
+    scheduler, base = corridor()
+    failed = []
+    for later in (False, True, None):
+        search = PrioritySearch(scheduler, base, {}, ["a", "b"], dict(base), [])
+        with pytest.raises(pbs.SearchExhausted) as err:
+            search.run(10, later_yields=later)
+        failed.append((err.value.nodes, err.value.pruned))
+    assert failed == [(3, True), (3, True), (3, False)]  # both at once, an empty stack may be the budget's
+    search = PrioritySearch(scheduler, base, {}, ["a", "b"], dict(base), [])
+    with pytest.raises(pbs.SearchExhausted) as err:
+        search.run(2, later_yields=False)  # the budget stops it before the second child: not the whole tree
+    assert not err.value.pruned
+
+
+def test_the_repair_does_not_search_again_a_tree_it_made_whole(monkeypatch):
+    scheduler, base = corridor()
+    runs = []
+    run = PrioritySearch.run
+
+    def counted(self, max_nodes, *, later_yields=None):
+        runs.append((tuple(self.rank), tuple(self.start[r] for r in self.rank), later_yields))
+        return run(self, max_nodes, later_yields=later_yields)
+
+    monkeypatch.setattr(PrioritySearch, "run", counted)
+    with pytest.raises(UnresolvableConflictError):
+        pbs.repair(scheduler, base, ["a", "b"], {}, max_nodes=100)
+    # each tree made whole at once, never again in another child order (a root keeping the starts is another tree)
+    assert runs and all(later is False for *_, later in runs)
+    assert len(set(runs)) == len(runs)
+
+
 # ----------------------------------------------------------------------------------------------------------------
 # A seeded fleet the prioritised pass cannot separate
 
