@@ -34,6 +34,9 @@ class Roadmap:
         self.adjacency = adjacency
         self._keys: dict[tuple[float, float], int] | None = None  # rounded point -> id (built on first use)
         self._sight: dict[tuple[float, float], np.ndarray] = {}  # an extra point -> the nodes it sees (extend)
+        self._own_numbers: dict[tuple[float, float], int] = {}  # an extra point -> its number (_pairs_free)
+        self._pair_codes = np.zeros(0, dtype=np.int64)  # pairs of extra points tested (sorted codes) ...
+        self._pair_free = np.zeros(0, dtype=bool)  # ... and whether the segment between them is free
 
     @classmethod
     def build(cls, cspace: ConfigurationSpace, graph: Any = None) -> Roadmap:
@@ -169,7 +172,8 @@ class Roadmap:
         A point within 1e-9 m of a node (or of an own point before it) is that node. An own point that is not
         free (an end inside the inflated obstacles) sees nothing: only a leg links it. The links of a free own
         point to this roadmap's nodes are kept by its coordinates (``_sight``): the obstacles do not change, and
-        a robot searched again has the same ends, path and detours, so the visibility test runs once per point.
+        a robot searched again has the same ends, path and detours, so the visibility test runs once per point
+        (and once per pair of own points, _pairs_free).
         Gives the same nodes and links as adding the points to a copy of this roadmap one group at a time (ends,
         more, then each leg's ends: add_points, link) would.
         """
@@ -208,7 +212,7 @@ class Roadmap:
         sight = np.asarray(sees, dtype=bool)
         pair = sight[i] | sight[j] if len(fresh) else np.zeros(0, dtype=bool)
         i, j = i[pair] + n0, j[pair] + n0
-        ok = self.cspace.segments_free(points[i], points[j]) & np.any(points[i] != points[j], axis=1)
+        ok = self._pairs_free(points, i, j)
         a_parts.append(i[ok])
         b_parts.append(j[ok])
         first = len(ends) + len(more)
@@ -223,6 +227,32 @@ class Roadmap:
         ptr = np.zeros(len(points) + 1, dtype=np.int64)
         ptr[1:] = np.cumsum(np.bincount(u, minlength=len(points)))
         return Extension(points=points, ids=ids[:len(ends)], o_ptr=ptr, o_nbr=v)
+
+    def _pairs_free(self, points: np.ndarray, i: np.ndarray, j: np.ndarray) -> np.ndarray:
+        """Whether the segment between extra points points[i] and points[j] (distinct ones) is free, kept by the
+        two points' coordinates: a robot searched again has the same path and detours, so each pair is tested
+        once (one visibility test for all the pairs not tested before)."""
+        if not len(i):
+            return np.zeros(0, dtype=bool)
+        numbers, n0 = self._own_numbers, len(self.points)
+        number = np.asarray([numbers.setdefault(p, len(numbers)) for p in map(tuple, points[n0:].tolist())],
+                            dtype=np.int64)
+        a, b = number[i - n0], number[j - n0]
+        code = (np.minimum(a, b) << 32) | np.maximum(a, b)
+        seen, free = self._pair_codes, self._pair_free
+        at = np.minimum(np.searchsorted(seen, code), max(len(seen) - 1, 0))
+        hit = seen[at] == code if len(seen) else np.zeros(len(code), dtype=bool)
+        out = np.empty(len(code), dtype=bool)
+        out[hit] = free[at[hit]]
+        new = np.nonzero(~hit)[0]
+        if len(new):
+            pa, pb = points[i[new]], points[j[new]]
+            out[new] = self.cspace.segments_free(pa, pb) & np.any(pa != pb, axis=1)
+            codes, first = np.unique(code[new], return_index=True)
+            where = np.searchsorted(seen, codes)
+            self._pair_codes = np.insert(seen, where, codes)
+            self._pair_free = np.insert(free, where, out[new][first])
+        return out
 
     def _sight_of(self, points: np.ndarray) -> list[np.ndarray]:
         """The nodes of this roadmap each (free) point sees (sorted ids, none at the point itself), kept by the

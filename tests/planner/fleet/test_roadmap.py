@@ -98,7 +98,8 @@ def links_of(roadmap: Roadmap, ext) -> list[set[int]]:
 
 @pytest.mark.parametrize("seed", range(4))
 def test_an_extension_has_the_nodes_and_links_of_the_points_added_to_a_copy(seed):
-    """Roadmap.extend (own points seen through a per-point memo, own-own pairs and legs in one pass) against
+    """Roadmap.extend (own points seen through a per-point memo, own-own pairs through a per-pair one, legs in one
+    pass) against
     add_points on a deep copy: the same points, ids and links, with ends inside the inflation joined by legs
     only, points given twice or lying on roadmap nodes, and the memo used again; the roadmap is left as it was."""
     rng = np.random.default_rng(seed)
@@ -126,6 +127,8 @@ def test_an_extension_has_the_nodes_and_links_of_the_points_added_to_a_copy(seed
         checked += 1
         legged += bool(legs) and not cs.point_free(ends[1]) and len(ref.adjacency[ids[1]]) == 1
     assert checked == 6 and legged == 2
+    # the pools' points recur: fewer pairs tested than the six extensions hold
+    assert 0 < len(roadmap._pair_codes) < 6 * 11 * 10 // 2
     assert [dict(a) for a in roadmap.adjacency] == before[0]
     np.testing.assert_array_equal(roadmap.points, before[1])
 
