@@ -11,7 +11,11 @@ that fails it is repaired with waits (planner.fleet.repair).
 
 A robot that cannot be fitted moves just before the committed robot that blocks it (or to the front) and the
 fleet is planned again from there, up to ``max_orders`` orders; then UnresolvableConflictError names the
-robots. The pass hands its traffic and search caches on (Resolved) to the local search (planner.fleet.improve).
+robots. Every order is planned on one traffic (planner.fleet.traffic.SharedTraffic), each robot's turn counting
+the robots fitted before it (and the kept starts): a motion kept from an order before is committed once, so the
+departure windows the searches solved against it carry over to the next order; the plans of an order left
+behind are retired. The pass hands that traffic and its search caches on (Resolved) to the local search
+(planner.fleet.improve), or, failing, to the priority-based repair (planner.fleet.pbs).
 """
 
 from __future__ import annotations
@@ -32,7 +36,7 @@ from planner.fleet.repair import wait_out
 from planner.fleet.roadmap import Roadmap, detour_nodes
 from planner.fleet.schedule import Schedule, ScheduleSettings, timed_path
 from planner.fleet.sipp import MAX_EXPANSIONS, SafeIntervalPlanner, TimedRoute
-from planner.fleet.traffic import Traffic
+from planner.fleet.traffic import SharedTraffic, Traffic
 from planner.forked import map_forked
 from planner.geometry import ConfigurationSpace, Point2, path_length
 from planner.plan import Conflict, RobotPlan
@@ -99,14 +103,14 @@ class Resolved:
     order: list[str]
     orders_tried: int
     traffic: Traffic
-    """Every robot's motion committed, in order (Traffic.ids; after the starts the pass kept, all hidden)."""
+    """Every robot's motion committed and counted (at slots); every other plan committed on the way retired."""
     planners: Planners
     kept_starts: bool = False
     """Whether the pass kept the starts of the robots not fitted yet (see FleetScheduler._run)."""
     search_nodes: int = 0
     """Nodes the priority-based search generated (planner.fleet.pbs; 0: the prioritised pass separated it)."""
     slots: dict[str, int] | None = None
-    """Each robot's motion's index in traffic (None: its last entry; the priority search's holds many)."""
+    """Each robot's motion's index in traffic (None: its last entry; a shared traffic holds many)."""
 
 
 @dataclass(frozen=True)
@@ -132,6 +136,7 @@ class FleetScheduler:
         self._graph = graph
         self._roadmap_order: list[Roadmap | None] = []
         self._later: Callable[[int], Roadmap] = self.build_roadmap
+        self._start_plans: dict[str, RobotPlan] = {}
 
     # -- schedules --------------------------------------------------------------------------------------------
 
@@ -168,8 +173,8 @@ class FleetScheduler:
 
     # -- the prioritised pass ---------------------------------------------------------------------------------
 
-    def resolve(self, base: dict[str, Motion], order: Sequence[str],
-                fastest: dict[str, Motion] | None = None) -> Resolved:
+    def resolve(self, base: dict[str, Motion], order: Sequence[str], fastest: dict[str, Motion] | None = None, *,
+                shared: tuple[SharedTraffic, Planners] | None = None) -> Resolved:
         """Conflict-free motions for every robot, fitted one by one in order (fastest: each robot's fastest lone
         motion, LowerBounds.fastest, kept without a search where it is clear; see fit).
 
@@ -179,18 +184,23 @@ class FleetScheduler:
         (see _run): every robot then also keeps clear of the starts of the robots not fitted yet, so none is
         boxed in at its start by the ones before it (revised prioritised planning). Raises
         UnresolvableConflictError when that fails too, after another settings.max_orders orders.
+
+        shared: the traffic and planners to plan on (a new pair when not given); once the pass has failed, only
+        the kept starts (start_plan) are left in it unretired, for the repair to go on with.
         """
         self._check_ends()
         tried: list[tuple[bool, tuple[str, ...]]] = []
         last: Stuck | None = None
         given = list(order)
+        shared = shared if shared is not None else (SharedTraffic(self.allowed), {})
         for keep_starts in (False, True):
             order = list(given)
             memo: dict[tuple[str, ...], Motion] = {}
+            plans: dict[tuple[str, ...], RobotPlan] = {}
             for _ in range(self.settings.max_orders):
                 tried.append((keep_starts, tuple(order)))
                 try:
-                    resolved = self._run(base, order, memo, fastest or {}, keep_starts=keep_starts)
+                    resolved = self._run(base, order, memo, plans, fastest or {}, shared, keep_starts=keep_starts)
                     return replace(resolved, orders_tried=len(tried))
                 except Stuck as stuck:
                     last = stuck
@@ -201,9 +211,19 @@ class FleetScheduler:
                     if not fresh:
                         break
                     order = fresh[0]
+                    _retire_off(shared[0], plans, order)
+            _retire_off(shared[0], plans, [])
         assert last is not None
         raise UnresolvableConflictError((last.robot, last.other), f"{last.why} (after {len(tried)} priority orders)",
                                         last.conflict, orders_tried=len(tried))
+
+    def start_plan(self, rid: str) -> RobotPlan:
+        """The robot standing at its start for all time (a kept start), one plan per robot: so a shared traffic
+        commits it once and the windows solved against it carry over."""
+        plan = self._start_plans.get(rid)
+        if plan is None:
+            plan = self._start_plans[rid] = self.robot_plan(rid, Motion.straight([self.tasks[rid].start]))
+        return plan
 
     def _check_ends(self) -> None:
         """Robots that start or end closer than allowed can never be separated: say so up front."""
@@ -220,35 +240,38 @@ class FleetScheduler:
                         f"(2 x radius + schedule.margin)")
 
     def _run(self, base: dict[str, Motion], order: Sequence[str], memo: dict[tuple[str, ...], Motion],
-             fastest: dict[str, Motion], *, keep_starts: bool = False) -> Resolved:
-        """Fit the robots one by one in order; memo holds the motion fitted after each order prefix.
+             plans: dict[tuple[str, ...], RobotPlan], fastest: dict[str, Motion],
+             shared: tuple[SharedTraffic, Planners], *, keep_starts: bool = False) -> Resolved:
+        """Fit the robots one by one in order; memo holds the motion fitted after each order prefix, plans its
+        plan as committed to the shared traffic (each turn counting the robots fitted before it).
 
-        keep_starts: every robot not fitted yet stands at its start for all time in the traffic (under its own
-        id, so a robot stuck behind one moves before it), taken out when its turn comes. While a robot is
-        fitted, the starts too close to its goal are taken out as well (it could never park there otherwise:
-        that robot must leave first)."""
-        traffic = Traffic(self.allowed)
-        planners: Planners = {}
+        keep_starts: every robot not fitted yet stands at its start for all time in the traffic (start_plan), so a
+        robot stuck behind one moves before it; its own leaves when its turn comes, and so do the starts too close
+        to its goal (it could never park there otherwise: that robot must leave first)."""
+        traffic, planners = shared
         out: dict[str, Motion] = {}
-        waiting: dict[str, int] = {}
-        if keep_starts:
-            waiting = {rid: traffic.add(self.robot_plan(rid, Motion.straight([self.tasks[rid].start])))
-                       for rid in order}
+        fitted: list[RobotPlan] = []
+        waiting = list(order) if keep_starts else []
         for k, rid in enumerate(order):
             prefix = tuple(order[:k + 1])
-            aside = []
             if keep_starts:
-                traffic.hide([waiting.pop(rid)])
-                goal = self.tasks[rid].goal
-                aside = [w for r, w in waiting.items() if math.dist(self.tasks[r].start, goal) < self.allowed]
-                traffic.hide(aside)
+                waiting.remove(rid)
             if prefix not in memo:
-                memo[prefix] = self.fit(rid, base[rid], traffic, planners, fastest=fastest.get(rid))
+                goal = self.tasks[rid].goal
+                kept = [self.start_plan(r) for r in waiting if math.dist(self.tasks[r].start, goal) >= self.allowed]
+                memo[prefix] = self.fit(rid, base[rid], traffic.counting([*fitted, *kept]), planners,
+                                        fastest=fastest.get(rid))
             out[rid] = memo[prefix]
-            traffic.add(self.robot_plan(rid, out[rid]))
-            traffic.show(aside)
-        return Resolved(motions=out, order=list(order), orders_tried=1, traffic=traffic, planners=planners,
-                        kept_starts=keep_starts)
+            if prefix not in plans:
+                plans[prefix] = self.robot_plan(rid, out[rid])
+            fitted.append(plans[prefix])
+        # the local search goes on in this traffic: every plan not the fleet's left out for good
+        _retire_off(traffic, plans, order)
+        if keep_starts:
+            traffic.retire(self.start_plan(r) for r in order)
+        final = traffic.counting(fitted)
+        return Resolved(motions=out, order=list(order), orders_tried=1, traffic=final, planners=planners,
+                        kept_starts=keep_starts, slots={rid: traffic.slot(p) for rid, p in zip(order, fitted)})
 
     def fit(self, rid: str, motion: Motion, traffic: Traffic, planners: Planners, *, max_arrival: float = math.inf,
             max_expansions: int = MAX_EXPANSIONS, fastest: Motion | None = None) -> Motion:
@@ -385,6 +408,13 @@ class FleetScheduler:
         if route is None:
             return None
         return motion_of_route(route, motion)
+
+
+def _retire_off(traffic: SharedTraffic, plans: dict[tuple[str, ...], RobotPlan], order: Sequence[str]) -> None:
+    """Retire (SharedTraffic.retire) the plans of the prefixes that are not prefixes of order, and forget them:
+    no turn of that order counts them (the memo keeps their motions; one used again is committed again)."""
+    off = [prefix for prefix in plans if tuple(order[:len(prefix)]) != prefix]
+    traffic.retire(plans.pop(prefix) for prefix in off)
 
 
 def motion_of_route(route: TimedRoute, base: Motion) -> Motion:

@@ -16,6 +16,7 @@ from planner import load_world, make_planner
 from planner.fleet import UnresolvableConflictError, plan_fleet
 from planner.fleet.conflicts import find_conflicts
 from planner.fleet.improve import improve
+from planner.fleet.order import precedence_order, priority_order
 from planner.fleet.schedule import ScheduleSettings, schedule_settings
 from planner.fleet.scheduler import FleetScheduler, Motion
 from planner.fleet.traffic import Traffic
@@ -295,6 +296,35 @@ def test_a_fleet_plain_priorities_cannot_separate_is_separated_keeping_the_start
     assert plan.metrics["starts_kept"]
     assert plan.metrics["priority_orders_tried"] > schedule_settings(world).max_orders  # the plain ones failed
     assert_separated(plan, world)
+
+
+def test_the_orders_share_one_traffic_and_fit_each_robot_as_a_fresh_traffic_would():
+    # the same 50 robots: seven orders on one shared traffic (each robot's turn counting those before it, the
+    # windows solved against them carried over); every robot's motion is the one a fresh traffic and fresh
+    # planners give it around the robots before it in the order that worked and the starts it kept
+    world = warehouse(50, seed=0)
+    scheduler = FleetScheduler(world, schedule_settings(world))
+    planner = make_planner(world, "vg")
+    base = {t.id: Motion.straight(planner.plan(t.id, t.start, t.goal).path) for t in world.robots}
+    lone = {rid: scheduler.schedule(rid, m).duration for rid, m in base.items()}
+    lower = scheduler.lower_bounds(base, lone)
+    order = precedence_order(world, {rid: m.path for rid, m in base.items()},
+                             priority_order(world, lone, scheduler.settings.priority), scheduler.allowed)
+    resolved = scheduler.resolve(base, order, lower.fastest)
+    assert resolved.kept_starts and resolved.orders_tried > scheduler.settings.max_orders
+    traffic = resolved.traffic
+    counted = set(range(len(traffic.ids))) - traffic.hidden
+    assert counted == set(resolved.slots.values()) and traffic.retired.sum() == len(traffic.ids) - len(counted)
+    tasks = scheduler.tasks
+    for k, rid in enumerate(resolved.order):
+        assert traffic.ids[resolved.slots[rid]] == rid
+        fresh = Traffic(scheduler.allowed)
+        for r in resolved.order[:k]:
+            fresh.add(scheduler.robot_plan(r, resolved.motions[r]))
+        for r in resolved.order[k + 1:]:
+            if math.dist(tasks[r].start, tasks[rid].goal) >= scheduler.allowed:
+                fresh.add(scheduler.start_plan(r))
+        assert scheduler.fit(rid, base[rid], fresh, {}, fastest=lower.fastest[rid]) == resolved.motions[rid]
 
 
 @pytest.mark.slow
