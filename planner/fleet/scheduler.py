@@ -10,12 +10,13 @@ Every motion is checked again by the exact analytic test (planner.fleet.traffic)
 that fails it is repaired with waits (planner.fleet.repair).
 
 A robot that cannot be fitted moves just before the committed robot that blocks it (or to the front) and the
-fleet is planned again from there, up to ``max_orders`` orders; then UnresolvableConflictError names the
-robots. Every order is planned on one traffic (planner.fleet.traffic.SharedTraffic), each robot's turn counting
-the robots fitted before it (and the kept starts): a motion kept from an order before is committed once, so the
-departure windows the searches solved against it carry over to the next order; the plans of an order left
-behind are retired. The pass hands that traffic and its search caches on (Resolved) to the local search
-(planner.fleet.improve), or, failing, to the priority-based repair (planner.fleet.pbs).
+fleet is planned again from there, up to ``max_orders`` orders (fewer when the same two robots block each other
+again: STOP_ON_REPEAT); then UnresolvableConflictError names the robots. Every order is planned on one traffic
+(planner.fleet.traffic.SharedTraffic), each robot's turn counting the robots fitted before it (and the kept
+starts): a motion kept from an order before is committed once, so the departure windows the searches solved
+against it carry over to the next order; the plans of an order left behind are retired. The pass hands that
+traffic and its search caches on (Resolved) to the local search (planner.fleet.improve), or, failing, to the
+priority-based repair (planner.fleet.pbs).
 """
 
 from __future__ import annotations
@@ -46,6 +47,11 @@ log = logging.getLogger(__name__)
 
 #: Detour nodes are placed around committed goals within allowed + this distance [m] of the robot's own path.
 DETOUR_REACH = 0.3
+#: A pass of the prioritised pass ends when a robot is stuck behind a robot it was stuck with before in that pass
+#: (either way round): the orders after it cycle between the two. On the generated warehouses of 50 to 100 robots
+#: (23 fleets, and the MAPF warehouse's 50 to 200) no pass in which a pair came back separated the fleet; the
+#: pass's orders after it (up to max_orders) only cost time.
+STOP_ON_REPEAT = True
 
 
 class UnresolvableConflictError(PlanningError):
@@ -183,7 +189,8 @@ class FleetScheduler:
         After settings.max_orders orders the pass starts again from the given order keeping the starts
         (see _run): every robot then also keeps clear of the starts of the robots not fitted yet, so none is
         boxed in at its start by the ones before it (revised prioritised planning). Raises
-        UnresolvableConflictError when that fails too, after another settings.max_orders orders.
+        UnresolvableConflictError when that fails too, after another settings.max_orders orders. Either pass ends
+        sooner when a robot is stuck behind one it was stuck with before in it (STOP_ON_REPEAT).
 
         shared: the traffic and planners to plan on (a new pair when not given); once the pass has failed, only
         the kept starts (start_plan) are left in it unretired, for the repair to go on with.
@@ -197,6 +204,7 @@ class FleetScheduler:
             order = list(given)
             memo: dict[tuple[str, ...], Motion] = {}
             plans: dict[tuple[str, ...], RobotPlan] = {}
+            stuck_pairs: set[frozenset[str]] = set()
             for _ in range(self.settings.max_orders):
                 tried.append((keep_starts, tuple(order)))
                 try:
@@ -206,6 +214,10 @@ class FleetScheduler:
                     last = stuck
                     log.info("order %d: robot %s stuck behind %s (%s)", len(tried), stuck.robot, stuck.other,
                              stuck.why)
+                    pair = frozenset((stuck.robot, stuck.other))
+                    if STOP_ON_REPEAT and pair in stuck_pairs:
+                        break  # the two were reordered once already and block each other still: the pass cycles
+                    stuck_pairs.add(pair)
                     candidates = reorders(order, stuck.robot, stuck.other)
                     fresh = [c for c in candidates if (keep_starts, tuple(c)) not in tried]
                     if not fresh:

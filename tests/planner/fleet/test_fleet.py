@@ -298,6 +298,22 @@ def test_a_fleet_plain_priorities_cannot_separate_is_separated_keeping_the_start
     assert_separated(plan, world)
 
 
+def test_a_pass_that_cycles_between_two_robots_ends_and_the_orders_it_skips_fail_too(monkeypatch):
+    # 100 seeded robots no order separates (the priority search off): the pass keeping the starts finds the same
+    # robot stuck behind the same one twice and ends there, after 2 of its orders; its 4 orders more, tried with
+    # the rule off, fail too, on the same two robots
+    world = warehouse(100, seed=5)
+    world = replace(world, schedule={**dict(world.schedule), "max_search_nodes": 0, "improve_iterations": 0})
+    with pytest.raises(UnresolvableConflictError) as cut:
+        plan_fleet(world, algorithm="vg")
+    monkeypatch.setattr("planner.fleet.scheduler.STOP_ON_REPEAT", False)
+    with pytest.raises(UnresolvableConflictError) as full:
+        plan_fleet(world, algorithm="vg")
+    max_orders = schedule_settings(world).max_orders
+    assert cut.value.orders_tried == max_orders + 2 and full.value.orders_tried == 2 * max_orders
+    assert set(cut.value.robots) == set(full.value.robots)
+
+
 def test_the_orders_share_one_traffic_and_fit_each_robot_as_a_fresh_traffic_would():
     # the same 50 robots: seven orders on one shared traffic (each robot's turn counting those before it, the
     # windows solved against them carried over); every robot's motion is the one a fresh traffic and fresh

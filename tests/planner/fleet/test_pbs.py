@@ -141,7 +141,9 @@ def hard_plan(hard_world):
 def test_a_fleet_no_priority_order_separates_is_separated_by_the_search(hard_world, hard_plan, sampled_gap):
     settings = schedule_settings(hard_world)
     m = hard_plan.metrics
-    assert m["priority_orders_tried"] == 2 * settings.max_orders  # both passes of the prioritised pass failed
+    # both passes of the prioritised pass failed (each after max_orders orders at most, STOP_ON_REPEAT), so the
+    # search ran
+    assert 2 <= m["priority_orders_tried"] <= 2 * settings.max_orders
     assert 0 < m["priority_search_nodes"] <= settings.max_search_nodes
     allowed = settings.allowed_distance(hard_world.robot.radius)
     assert find_conflicts(hard_plan.robots, hard_world.robot.radius, settings.margin) == []
