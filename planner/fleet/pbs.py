@@ -283,21 +283,20 @@ def separate(scheduler: FleetScheduler, base: dict[str, Motion], order: Sequence
              fastest: dict[str, Motion] | None = None) -> Resolved:
     """The prioritised pass (FleetScheduler.resolve, both passes); where it fails and schedule.max_search_nodes
     > 0, the priority-based repair (repair). Raises UnresolvableConflictError."""
-    # one traffic for the pass's orders and the repair: the windows solved against the robots' kept starts
-    # carry over
-    shared: tuple[SharedTraffic, Planners] = (SharedTraffic(scheduler.allowed), {})
     try:
-        return scheduler.resolve(base, order, fastest, shared=shared)
+        return scheduler.resolve(base, order, fastest)
     except UnresolvableConflictError as exc:
         if scheduler.settings.max_search_nodes == 0 or exc.orders_tried == 0:
             raise  # off, or the fleet fails up front (ends closer than allowed)
         log.info("the prioritised pass failed (%s); priority-based search", exc)
+        # on a traffic of its own: the orders' traffic holds hundreds of plans retired, which every check and
+        # search of the repair would still sift through (its STRtree, its pieces)
         return repair(scheduler, base, order, fastest or {}, max_nodes=scheduler.settings.max_search_nodes,
-                      orders_tried=exc.orders_tried, shared=shared)
+                      orders_tried=exc.orders_tried)
 
 
 def repair(scheduler: FleetScheduler, base: dict[str, Motion], order: Sequence[str], fastest: dict[str, Motion],
-           *, max_nodes: int, orders_tried: int = 0, shared: tuple[SharedTraffic, Planners] | None = None) -> Resolved:
+           *, max_nodes: int, orders_tried: int = 0) -> Resolved:
     """Conflict-free motions for every robot: the prioritised pass in order, each robot it cannot fit then
     separated by a priority search over its group (see the module docstring), max_nodes nodes over all groups.
 
@@ -307,7 +306,7 @@ def repair(scheduler: FleetScheduler, base: dict[str, Motion], order: Sequence[s
     plans: dict[str, RobotPlan] = {}
     # one traffic for every check and search below, each counting its own plans: the windows the searches solve
     # against a plan carry over to every later search that counts it
-    shared = shared if shared is not None else (SharedTraffic(scheduler.allowed), {})
+    shared: tuple[SharedTraffic, Planners] = (SharedTraffic(scheduler.allowed), {})
     aside: list[str] = []
     tasks = scheduler.tasks
     starts = {rid: scheduler.start_plan(rid) for rid in order}

@@ -15,8 +15,7 @@ again: STOP_ON_REPEAT); then UnresolvableConflictError names the robots. Every o
 (planner.fleet.traffic.SharedTraffic), each robot's turn counting the robots fitted before it (and the kept
 starts): a motion kept from an order before is committed once, so the departure windows the searches solved
 against it carry over to the next order; the plans of an order left behind are retired. The pass hands that
-traffic and its search caches on (Resolved) to the local search (planner.fleet.improve), or, failing, to the
-priority-based repair (planner.fleet.pbs).
+traffic and its search caches on (Resolved) to the local search (planner.fleet.improve).
 """
 
 from __future__ import annotations
@@ -193,7 +192,7 @@ class FleetScheduler:
         sooner when a robot is stuck behind one it was stuck with before in it (STOP_ON_REPEAT).
 
         shared: the traffic and planners to plan on (a new pair when not given); once the pass has failed, only
-        the kept starts (start_plan) are left in it unretired, for the repair to go on with.
+        the kept starts (start_plan) are left in it unretired.
         """
         self._check_ends()
         tried: list[tuple[bool, tuple[str, ...]]] = []

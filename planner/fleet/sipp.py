@@ -13,7 +13,8 @@ The search itself runs compiled (planner.fleet.sipp_kernel, on planner.fleet.win
 intervals and the unsafe *departure windows* of each move are solved there in closed form against the
 committed pieces near the node or edge (a grid over the traffic), only where the search needs them; the shared
 roadmap's departure windows are kept from one search to the next and brought up to date with the pieces
-committed since, and so are those of the robots' own links, each kept under the two points it joins. This
+committed since, and so are those of the robots' own links, each kept under the two points it joins (the
+retired trajectories' windows dropped from the store each time it has doubled, from COMPACT_AT on). This
 module prepares a search (the robot's own nodes and links, the traffic's arrays), and turns the kernel's chain
 of visits into a TimedRoute. ``max_arrival`` bounds a search (states whose arrival
 plus heuristic exceed it are pruned).
@@ -42,6 +43,9 @@ MAX_EXPANSIONS = 20000
 SAFETY_SLACK = 1e-6
 #: Side [m] of the cells of the grid over the committed pieces that the search finds nearby pieces by.
 GRID_CELL = 1.5
+#: Windows a planner's store holds before it is first rid of the retired trajectories' (then again each time it
+#: has doubled since): a shared traffic retires hundreds (the orders given up, the priority search's nodes).
+COMPACT_AT = 1 << 18
 
 
 @dataclass(frozen=True)
@@ -78,6 +82,7 @@ class SafeIntervalPlanner:
                                    model.max_angular_acceleration], dtype=float)
         self._pieces_seen = (-1, 0)
         self._pieces: tuple = ()
+        self._compact_at = COMPACT_AT
 
     def plan(self, start: Point2, goal: Point2, *, start_heading: float | None, extra: np.ndarray | None = None,
              legs: Sequence[tuple[Point2, Point2]] = (), max_wait: float = math.inf, max_arrival: float = math.inf,
@@ -138,6 +143,9 @@ class SafeIntervalPlanner:
                             pieces.state == PieceState.MOVING, *grid,
                             np.ascontiguousarray(pieces.robot, dtype=np.int64))
             self._pieces_seen = (len(pieces), self.traffic.retirements)
+            if self._store[-1][0] > self._compact_at:  # the retired trajectories' windows are never read again
+                self._store = kernel.compacted(self._store, self.traffic.retired[pieces.robot])
+                self._compact_at = max(COMPACT_AT, 2 * int(self._store[-1][0]))
         arrays, (x0, y0, *cells) = self._pieces[:6], self._pieces[6:-1]
         return (*arrays, self.traffic.live(pieces.robot), x0, y0, GRID_CELL, *cells)
 

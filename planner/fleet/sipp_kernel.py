@@ -64,6 +64,37 @@ def with_edges(store: tuple, edges: int) -> tuple:
 
 
 @njit(cache=True)
+def compacted(store: tuple, dead: np.ndarray) -> tuple:
+    """store without the windows of dead pieces (dead: a mask over the pieces, e.g. those of retired
+    trajectories, which no search counts again): every edge keeps its other windows, in the same order, and how
+    many pieces it has seen. The windows a search reads of any edge are the same."""
+    head, seen, lo, hi, who, nxt, size = store
+    count = 0
+    for w in range(size[0]):
+        count += not dead[who[w]]
+    capacity = max(2 * count, 4096)
+    n_head = np.full(len(head), -1, dtype=np.int64)
+    n_lo, n_hi = np.empty(capacity), np.empty(capacity)
+    n_who, n_next = np.empty(capacity, dtype=np.int64), np.empty(capacity, dtype=np.int64)
+    m = 0
+    for e in range(len(head)):
+        w, last = head[e], -1
+        while w >= 0:
+            if not dead[who[w]]:
+                n_lo[m], n_hi[m], n_who[m], n_next[m] = lo[w], hi[w], who[w], -1
+                if last < 0:
+                    n_head[e] = m
+                else:
+                    n_next[last] = m
+                last = m
+                m += 1
+            w = nxt[w]
+    n_size = np.zeros(1, dtype=np.int64)
+    n_size[0] = m
+    return n_head, seen.copy(), n_lo, n_hi, n_who, n_next, n_size
+
+
+@njit(cache=True)
 def _grown(a: np.ndarray, need: int) -> np.ndarray:
     """a, or a copy at least twice as long when need elements do not fit."""
     if need <= len(a):

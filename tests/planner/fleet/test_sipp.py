@@ -417,3 +417,36 @@ def test_the_first_open_interval_is_the_first_one_a_scan_from_the_start_would_no
             first = kernel._first_open(pool, pad, count, duration, float(ready))
             scan = next((j for j in range(count) if not ends[j] - duration < ready), count)
             assert first == scan
+
+
+def test_a_store_rid_of_the_retired_robots_windows_searches_as_a_full_one_and_a_fresh_one(monkeypatch):
+    # robots along the aisles, one more each round, every third retired: a planner whose store is rid of the
+    # retired robots' windows each time it is read (COMPACT_AT 1) arrives as one keeping them all and as a fresh
+    # one, and holds none of a retired robot's windows, fewer than the full store
+    rng = np.random.default_rng(7)
+    traffic = Traffic(0.7)
+    full = rack_planner(traffic)
+    monkeypatch.setattr("planner.fleet.sipp.COMPACT_AT", 1)
+    compact = rack_planner(traffic)
+    ends = [((0.6, 0.5), (10.4, 5.5)), ((10.4, 3.0), (0.6, 3.0)), ((0.6, 5.5), (10.4, 0.5))]
+    searched = 0
+    for k in range(12):
+        y = float(rng.choice([0.5, 3.0, 5.5]))
+        x0, x1 = (0.5, 10.5) if rng.random() < 0.5 else (10.5, 0.5)
+        t0 = float(rng.uniform(0.0, 12.0))
+        traffic.add(RobotPlan(f"a{k}", ((x0, y), (x0, y), (x1, y), (x1, 100.0)),
+                              (0.0, t0, t0 + 10.0, t0 + 10.0 + abs(100.0 - y)), 0.0))
+        if k % 3 == 2:
+            traffic.retire([k - 1])
+        start, goal = ends[k % 3]
+        routes = [p.plan(start, goal, start_heading=0.0) for p in (full, compact, rack_planner(traffic))]
+        assert all((r is None) == (routes[0] is None) for r in routes)
+        if routes[0] is not None:
+            assert routes[1].arrival == pytest.approx(routes[0].arrival, abs=1e-12)
+            assert routes[2].arrival == pytest.approx(routes[0].arrival, abs=1e-9)
+            searched += 1
+    owner = traffic.pieces.robot
+    kept = compact._store[4][:compact._store[-1][0]]
+    assert searched >= 6 and not traffic.retired[owner[kept]].any()
+    assert compact._store[-1][0] < full._store[-1][0]
+    assert traffic.retired[owner[full._store[4][:full._store[-1][0]]]].any()
