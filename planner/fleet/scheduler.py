@@ -293,11 +293,11 @@ class FleetScheduler:
         searched route around the traffic can beat. max_arrival [s]: the search gives up on routes arriving
         later (the local search's bound). Raises Stuck when neither a searched motion nor the planner path
         (motion) fits."""
-        if fastest is not None and not traffic.conflicts(self.robot_plan(rid, fastest)):
+        if fastest is not None and traffic.clear(self.robot_plan(rid, fastest)):
             return fastest
         fitted = self._sipp(rid, motion, traffic, planners, max_arrival=max_arrival, max_expansions=max_expansions)
         if fitted is not None:
-            if not traffic.conflicts(self.robot_plan(rid, fitted)):
+            if traffic.clear(self.robot_plan(rid, fitted)):
                 return fitted
             log.warning("robot %s: the searched motion fails the exact check; repairing it with waits", rid)
             searched = fitted

@@ -20,7 +20,14 @@ from collections.abc import Iterable
 import numpy as np
 import shapely
 
-from planner.fleet.conflicts import Pieces, candidate_pairs, closest_approach, conflicts_from, piece_arrays
+from planner.fleet.conflicts import (
+    Approach,
+    Pieces,
+    candidate_pairs,
+    closest_approach,
+    conflicts_from,
+    piece_arrays,
+)
 from planner.plan import Conflict, RobotPlan
 
 #: Pieces committed since the big STRtree was built that a second, small tree holds (or a quarter of all pieces,
@@ -121,9 +128,25 @@ class Traffic:
 
     def conflicts(self, plan: RobotPlan, *, only: str | None = None) -> list[Conflict]:
         """Conflicts of plan with the committed robots (or with robot only), sorted by start time."""
+        found = self._approach(plan, only)
+        if found is None:
+            return []
+        mine, theirs, approach = found
+        ids = [*self.ids, plan.id]  # the new robot has index -1, i.e. the last name
+        return conflicts_from(mine, theirs, approach, ids, self.allowed)
+
+    def clear(self, plan: RobotPlan) -> bool:
+        """Whether plan has no conflict with the committed robots (not self.conflicts(plan), without making the
+        conflicts: only whether any piece pair comes too close)."""
+        found = self._approach(plan, None)
+        return found is None or not found[2].hit.any()
+
+    def _approach(self, plan: RobotPlan, only: str | None) -> tuple[Pieces, Pieces, Approach] | None:
+        """plan's pieces, the committed ones, and the closest approach of each counted pair that comes within the
+        allowed distance in space and shares time (None: nothing committed)."""
         theirs = self.pieces
         if not len(theirs):
-            return []
+            return None
         mine = piece_arrays(plan.path, plan.times, -1)
         found_i, found_j = [], []
         counted = self.live(theirs.robot)
@@ -136,8 +159,7 @@ class Traffic:
         if only is not None:
             keep &= np.asarray([self.ids[r] == only for r in theirs.robot[j].tolist()], dtype=bool)
         i, j = i[keep], j[keep]
-        ids = [*self.ids, plan.id]  # the new robot has index -1, i.e. the last name
-        return conflicts_from(mine, theirs, closest_approach(mine, theirs, i, j, self.allowed), ids, self.allowed)
+        return mine, theirs, closest_approach(mine, theirs, i, j, self.allowed)
 
 
 class SharedTraffic:

@@ -40,6 +40,7 @@ def key(c) -> tuple:
 
 
 def test_committing_one_at_a_time_finds_what_the_all_pairs_check_finds():
+    # (and Traffic.clear says whether there is any, without making them)
     plans = seeded_plans(70, seed=4)
     probes = seeded_plans(3, seed=5)
     probes = [RobotPlan(f"p{k}", p.path, p.times, p.length) for k, p in enumerate(probes)]
@@ -55,6 +56,7 @@ def test_committing_one_at_a_time_finds_what_the_all_pairs_check_finds():
         for probe in probes:
             got = sorted(key(c) for c in traffic.conflicts(probe))
             assert got == reference(plans[:k + 1], probe, hidden), (k, probe.id)
+            assert traffic.clear(probe) == (not got)
             compared += 1
             found += len(got)
         trees_seen.add(len(traffic._trees()))
