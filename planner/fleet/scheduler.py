@@ -276,8 +276,8 @@ class FleetScheduler:
             if prefix not in plans:
                 plans[prefix] = self.robot_plan(rid, out[rid])
             fitted.append(plans[prefix])
-        # the local search goes on in this traffic: every plan not the fleet's left out for good
-        _retire_off(traffic, plans, order)
+        # the local search goes on in this traffic: the kept starts left out for good too (the plans of the orders
+        # before are retired already)
         if keep_starts:
             traffic.retire(self.start_plan(r) for r in order)
         final = traffic.counting(fitted)
