@@ -142,6 +142,7 @@ class FleetScheduler:
         self._roadmap_order: list[Roadmap | None] = []
         self._later: Callable[[int], Roadmap] = self.build_roadmap
         self._start_plans: dict[str, RobotPlan] = {}
+        self._fastest_plans: dict[str, tuple[Motion, RobotPlan]] = {}
 
     # -- schedules --------------------------------------------------------------------------------------------
 
@@ -236,6 +237,14 @@ class FleetScheduler:
             plan = self._start_plans[rid] = self.robot_plan(rid, Motion.straight([self.tasks[rid].start]))
         return plan
 
+    def _fastest_plan(self, rid: str, fastest: Motion) -> RobotPlan:
+        """robot_plan of the robot's fastest lone motion, for fit's check only (never committed: a shared traffic
+        commits each plan object once), kept per robot: every fit of it checks the same motion."""
+        kept = self._fastest_plans.get(rid)
+        if kept is None or not (kept[0] is fastest or kept[0] == fastest):
+            kept = self._fastest_plans[rid] = (fastest, self.robot_plan(rid, fastest))
+        return kept[1]
+
     def _check_ends(self) -> None:
         """Robots that start or end closer than allowed can never be separated: say so up front."""
         tasks = list(self.tasks.values())
@@ -293,7 +302,7 @@ class FleetScheduler:
         searched route around the traffic can beat. max_arrival [s]: the search gives up on routes arriving
         later (the local search's bound). Raises Stuck when neither a searched motion nor the planner path
         (motion) fits."""
-        if fastest is not None and traffic.clear(self.robot_plan(rid, fastest)):
+        if fastest is not None and traffic.clear(self._fastest_plan(rid, fastest)):
             return fastest
         fitted = self._sipp(rid, motion, traffic, planners, max_arrival=max_arrival, max_expansions=max_expansions)
         if fitted is not None:
