@@ -10,8 +10,12 @@ Every motion is checked again by the exact analytic test (planner.fleet.traffic)
 that fails it is repaired with waits (planner.fleet.repair).
 
 A robot that cannot be fitted moves just before the committed robot that blocks it (or to the front) and the
-fleet is planned again from there, up to ``max_orders`` orders; then UnresolvableConflictError names the
-robots. The pass hands its traffic and search caches on (Resolved) to the local search (planner.fleet.improve).
+fleet is planned again from there, up to ``max_orders`` orders (fewer when the same two robots block each other
+again: STOP_ON_REPEAT); then UnresolvableConflictError names the robots. Every order is planned on one traffic
+(planner.fleet.traffic.SharedTraffic), each robot's turn counting the robots fitted before it (and the kept
+starts): a motion kept from an order before is committed once, so the departure windows the searches solved
+against it carry over to the next order; the plans of an order left behind are retired. The pass hands that
+traffic and its search caches on (Resolved) to the local search (planner.fleet.improve).
 """
 
 from __future__ import annotations
@@ -32,7 +36,7 @@ from planner.fleet.repair import wait_out
 from planner.fleet.roadmap import Roadmap, detour_nodes
 from planner.fleet.schedule import Schedule, ScheduleSettings, timed_path
 from planner.fleet.sipp import MAX_EXPANSIONS, SafeIntervalPlanner, TimedRoute
-from planner.fleet.traffic import Traffic
+from planner.fleet.traffic import SharedTraffic, Traffic
 from planner.forked import map_forked
 from planner.geometry import ConfigurationSpace, Point2, path_length
 from planner.plan import Conflict, RobotPlan
@@ -42,6 +46,11 @@ log = logging.getLogger(__name__)
 
 #: Detour nodes are placed around committed goals within allowed + this distance [m] of the robot's own path.
 DETOUR_REACH = 0.3
+#: A pass of the prioritised pass ends when a robot is stuck behind a robot it was stuck with before in that pass
+#: (either way round): the orders after it cycle between the two. On the generated warehouses of 50 to 100 robots
+#: (23 fleets, and the MAPF warehouse's 50 to 200) no pass in which a pair came back separated the fleet; the
+#: pass's orders after it (up to max_orders) only cost time.
+STOP_ON_REPEAT = True
 
 
 class UnresolvableConflictError(PlanningError):
@@ -99,14 +108,14 @@ class Resolved:
     order: list[str]
     orders_tried: int
     traffic: Traffic
-    """Every robot's motion committed, in order (Traffic.ids; after the starts the pass kept, all hidden)."""
+    """Every robot's motion committed and counted (at slots); every other plan committed on the way retired."""
     planners: Planners
     kept_starts: bool = False
     """Whether the pass kept the starts of the robots not fitted yet (see FleetScheduler._run)."""
     search_nodes: int = 0
     """Nodes the priority-based search generated (planner.fleet.pbs; 0: the prioritised pass separated it)."""
     slots: dict[str, int] | None = None
-    """Each robot's motion's index in traffic (None: its last entry; the priority search's holds many)."""
+    """Each robot's motion's index in traffic (None: its last entry; a shared traffic holds many)."""
 
 
 @dataclass(frozen=True)
@@ -132,6 +141,8 @@ class FleetScheduler:
         self._graph = graph
         self._roadmap_order: list[Roadmap | None] = []
         self._later: Callable[[int], Roadmap] = self.build_roadmap
+        self._start_plans: dict[str, RobotPlan] = {}
+        self._fastest_plans: dict[str, tuple[Motion, RobotPlan]] = {}
 
     # -- schedules --------------------------------------------------------------------------------------------
 
@@ -168,8 +179,8 @@ class FleetScheduler:
 
     # -- the prioritised pass ---------------------------------------------------------------------------------
 
-    def resolve(self, base: dict[str, Motion], order: Sequence[str],
-                fastest: dict[str, Motion] | None = None) -> Resolved:
+    def resolve(self, base: dict[str, Motion], order: Sequence[str], fastest: dict[str, Motion] | None = None, *,
+                shared: tuple[SharedTraffic, Planners] | None = None) -> Resolved:
         """Conflict-free motions for every robot, fitted one by one in order (fastest: each robot's fastest lone
         motion, LowerBounds.fastest, kept without a search where it is clear; see fit).
 
@@ -178,32 +189,61 @@ class FleetScheduler:
         After settings.max_orders orders the pass starts again from the given order keeping the starts
         (see _run): every robot then also keeps clear of the starts of the robots not fitted yet, so none is
         boxed in at its start by the ones before it (revised prioritised planning). Raises
-        UnresolvableConflictError when that fails too, after another settings.max_orders orders.
+        UnresolvableConflictError when that fails too, after another settings.max_orders orders. Either pass ends
+        sooner when a robot is stuck behind one it was stuck with before in it (STOP_ON_REPEAT).
+
+        shared: the traffic and planners to plan on (a new pair when not given); once the pass has failed, only
+        the kept starts (start_plan) are left in it unretired.
         """
         self._check_ends()
         tried: list[tuple[bool, tuple[str, ...]]] = []
         last: Stuck | None = None
         given = list(order)
+        shared = shared if shared is not None else (SharedTraffic(self.allowed), {})
         for keep_starts in (False, True):
             order = list(given)
             memo: dict[tuple[str, ...], Motion] = {}
+            plans: dict[tuple[str, ...], RobotPlan] = {}
+            stuck_pairs: set[frozenset[str]] = set()
             for _ in range(self.settings.max_orders):
                 tried.append((keep_starts, tuple(order)))
                 try:
-                    resolved = self._run(base, order, memo, fastest or {}, keep_starts=keep_starts)
+                    resolved = self._run(base, order, memo, plans, fastest or {}, shared, keep_starts=keep_starts)
                     return replace(resolved, orders_tried=len(tried))
                 except Stuck as stuck:
                     last = stuck
                     log.info("order %d: robot %s stuck behind %s (%s)", len(tried), stuck.robot, stuck.other,
                              stuck.why)
+                    pair = frozenset((stuck.robot, stuck.other))
+                    if STOP_ON_REPEAT and pair in stuck_pairs:
+                        break  # the two were reordered once already and block each other still: the pass cycles
+                    stuck_pairs.add(pair)
                     candidates = reorders(order, stuck.robot, stuck.other)
                     fresh = [c for c in candidates if (keep_starts, tuple(c)) not in tried]
                     if not fresh:
                         break
                     order = fresh[0]
+                    _retire_off(shared[0], plans, order)
+            _retire_off(shared[0], plans, [])
         assert last is not None
         raise UnresolvableConflictError((last.robot, last.other), f"{last.why} (after {len(tried)} priority orders)",
                                         last.conflict, orders_tried=len(tried))
+
+    def start_plan(self, rid: str) -> RobotPlan:
+        """The robot standing at its start for all time (a kept start), one plan per robot: so a shared traffic
+        commits it once and the windows solved against it carry over."""
+        plan = self._start_plans.get(rid)
+        if plan is None:
+            plan = self._start_plans[rid] = self.robot_plan(rid, Motion.straight([self.tasks[rid].start]))
+        return plan
+
+    def _fastest_plan(self, rid: str, fastest: Motion) -> RobotPlan:
+        """robot_plan of the robot's fastest lone motion, for fit's check only (never committed: a shared traffic
+        commits each plan object once), kept per robot: every fit of it checks the same motion."""
+        kept = self._fastest_plans.get(rid)
+        if kept is None or not (kept[0] is fastest or kept[0] == fastest):
+            kept = self._fastest_plans[rid] = (fastest, self.robot_plan(rid, fastest))
+        return kept[1]
 
     def _check_ends(self) -> None:
         """Robots that start or end closer than allowed can never be separated: say so up front."""
@@ -220,35 +260,38 @@ class FleetScheduler:
                         f"(2 x radius + schedule.margin)")
 
     def _run(self, base: dict[str, Motion], order: Sequence[str], memo: dict[tuple[str, ...], Motion],
-             fastest: dict[str, Motion], *, keep_starts: bool = False) -> Resolved:
-        """Fit the robots one by one in order; memo holds the motion fitted after each order prefix.
+             plans: dict[tuple[str, ...], RobotPlan], fastest: dict[str, Motion],
+             shared: tuple[SharedTraffic, Planners], *, keep_starts: bool = False) -> Resolved:
+        """Fit the robots one by one in order; memo holds the motion fitted after each order prefix, plans its
+        plan as committed to the shared traffic (each turn counting the robots fitted before it).
 
-        keep_starts: every robot not fitted yet stands at its start for all time in the traffic (under its own
-        id, so a robot stuck behind one moves before it), taken out when its turn comes. While a robot is
-        fitted, the starts too close to its goal are taken out as well (it could never park there otherwise:
-        that robot must leave first)."""
-        traffic = Traffic(self.allowed)
-        planners: Planners = {}
+        keep_starts: every robot not fitted yet stands at its start for all time in the traffic (start_plan), so a
+        robot stuck behind one moves before it; its own leaves when its turn comes, and so do the starts too close
+        to its goal (it could never park there otherwise: that robot must leave first)."""
+        traffic, planners = shared
         out: dict[str, Motion] = {}
-        waiting: dict[str, int] = {}
-        if keep_starts:
-            waiting = {rid: traffic.add(self.robot_plan(rid, Motion.straight([self.tasks[rid].start])))
-                       for rid in order}
+        fitted: list[RobotPlan] = []
+        waiting = list(order) if keep_starts else []
         for k, rid in enumerate(order):
             prefix = tuple(order[:k + 1])
-            aside = []
             if keep_starts:
-                traffic.hide([waiting.pop(rid)])
-                goal = self.tasks[rid].goal
-                aside = [w for r, w in waiting.items() if math.dist(self.tasks[r].start, goal) < self.allowed]
-                traffic.hide(aside)
+                waiting.remove(rid)
             if prefix not in memo:
-                memo[prefix] = self.fit(rid, base[rid], traffic, planners, fastest=fastest.get(rid))
+                goal = self.tasks[rid].goal
+                kept = [self.start_plan(r) for r in waiting if math.dist(self.tasks[r].start, goal) >= self.allowed]
+                memo[prefix] = self.fit(rid, base[rid], traffic.counting([*fitted, *kept]), planners,
+                                        fastest=fastest.get(rid))
             out[rid] = memo[prefix]
-            traffic.add(self.robot_plan(rid, out[rid]))
-            traffic.show(aside)
-        return Resolved(motions=out, order=list(order), orders_tried=1, traffic=traffic, planners=planners,
-                        kept_starts=keep_starts)
+            if prefix not in plans:
+                plans[prefix] = self.robot_plan(rid, out[rid])
+            fitted.append(plans[prefix])
+        # the local search goes on in this traffic: the kept starts left out for good too (the plans of the orders
+        # before are retired already)
+        if keep_starts:
+            traffic.retire(self.start_plan(r) for r in order)
+        final = traffic.counting(fitted)
+        return Resolved(motions=out, order=list(order), orders_tried=1, traffic=final, planners=planners,
+                        kept_starts=keep_starts, slots={rid: traffic.slot(p) for rid, p in zip(order, fitted)})
 
     def fit(self, rid: str, motion: Motion, traffic: Traffic, planners: Planners, *, max_arrival: float = math.inf,
             max_expansions: int = MAX_EXPANSIONS, fastest: Motion | None = None) -> Motion:
@@ -259,11 +302,11 @@ class FleetScheduler:
         searched route around the traffic can beat. max_arrival [s]: the search gives up on routes arriving
         later (the local search's bound). Raises Stuck when neither a searched motion nor the planner path
         (motion) fits."""
-        if fastest is not None and not traffic.conflicts(self.robot_plan(rid, fastest)):
+        if fastest is not None and traffic.clear(self._fastest_plan(rid, fastest)):
             return fastest
         fitted = self._sipp(rid, motion, traffic, planners, max_arrival=max_arrival, max_expansions=max_expansions)
         if fitted is not None:
-            if not traffic.conflicts(self.robot_plan(rid, fitted)):
+            if traffic.clear(self.robot_plan(rid, fitted)):
                 return fitted
             log.warning("robot %s: the searched motion fails the exact check; repairing it with waits", rid)
             searched = fitted
@@ -385,6 +428,13 @@ class FleetScheduler:
         if route is None:
             return None
         return motion_of_route(route, motion)
+
+
+def _retire_off(traffic: SharedTraffic, plans: dict[tuple[str, ...], RobotPlan], order: Sequence[str]) -> None:
+    """Retire (SharedTraffic.retire) the plans of the prefixes that are not prefixes of order, and forget them:
+    no turn of that order counts them (the memo keeps their motions; one used again is committed again)."""
+    off = [prefix for prefix in plans if tuple(order[:len(prefix)]) != prefix]
+    traffic.retire(plans.pop(prefix) for prefix in off)
 
 
 def motion_of_route(route: TimedRoute, base: Motion) -> Motion:

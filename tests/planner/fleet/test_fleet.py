@@ -16,6 +16,7 @@ from planner import load_world, make_planner
 from planner.fleet import UnresolvableConflictError, plan_fleet
 from planner.fleet.conflicts import find_conflicts
 from planner.fleet.improve import improve
+from planner.fleet.order import precedence_order, priority_order
 from planner.fleet.schedule import ScheduleSettings, schedule_settings
 from planner.fleet.scheduler import FleetScheduler, Motion
 from planner.fleet.traffic import Traffic
@@ -295,6 +296,51 @@ def test_a_fleet_plain_priorities_cannot_separate_is_separated_keeping_the_start
     assert plan.metrics["starts_kept"]
     assert plan.metrics["priority_orders_tried"] > schedule_settings(world).max_orders  # the plain ones failed
     assert_separated(plan, world)
+
+
+def test_a_pass_that_cycles_between_two_robots_ends_and_the_orders_it_skips_fail_too(monkeypatch):
+    # 100 seeded robots no order separates (the priority search off): the pass keeping the starts finds the same
+    # robot stuck behind the same one twice and ends there, after 2 of its orders; its 4 orders more, tried with
+    # the rule off, fail too, on the same two robots
+    world = warehouse(100, seed=5)
+    world = replace(world, schedule={**dict(world.schedule), "max_search_nodes": 0, "improve_iterations": 0})
+    with pytest.raises(UnresolvableConflictError) as cut:
+        plan_fleet(world, algorithm="vg")
+    monkeypatch.setattr("planner.fleet.scheduler.STOP_ON_REPEAT", False)
+    with pytest.raises(UnresolvableConflictError) as full:
+        plan_fleet(world, algorithm="vg")
+    max_orders = schedule_settings(world).max_orders
+    assert cut.value.orders_tried == max_orders + 2 and full.value.orders_tried == 2 * max_orders
+    assert set(cut.value.robots) == set(full.value.robots)
+
+
+def test_the_orders_share_one_traffic_and_fit_each_robot_as_a_fresh_traffic_would():
+    # the same 50 robots: seven orders on one shared traffic (each robot's turn counting those before it, the
+    # windows solved against them carried over); every robot's motion is the one a fresh traffic and fresh
+    # planners give it around the robots before it in the order that worked and the starts it kept
+    world = warehouse(50, seed=0)
+    scheduler = FleetScheduler(world, schedule_settings(world))
+    planner = make_planner(world, "vg")
+    base = {t.id: Motion.straight(planner.plan(t.id, t.start, t.goal).path) for t in world.robots}
+    lone = {rid: scheduler.schedule(rid, m).duration for rid, m in base.items()}
+    lower = scheduler.lower_bounds(base, lone)
+    order = precedence_order(world, {rid: m.path for rid, m in base.items()},
+                             priority_order(world, lone, scheduler.settings.priority), scheduler.allowed)
+    resolved = scheduler.resolve(base, order, lower.fastest)
+    assert resolved.kept_starts and resolved.orders_tried > scheduler.settings.max_orders
+    traffic = resolved.traffic
+    counted = set(range(len(traffic.ids))) - traffic.hidden
+    assert counted == set(resolved.slots.values()) and traffic.retired.sum() == len(traffic.ids) - len(counted)
+    tasks = scheduler.tasks
+    for k, rid in enumerate(resolved.order):
+        assert traffic.ids[resolved.slots[rid]] == rid
+        fresh = Traffic(scheduler.allowed)
+        for r in resolved.order[:k]:
+            fresh.add(scheduler.robot_plan(r, resolved.motions[r]))
+        for r in resolved.order[k + 1:]:
+            if math.dist(tasks[r].start, tasks[rid].goal) >= scheduler.allowed:
+                fresh.add(scheduler.start_plan(r))
+        assert scheduler.fit(rid, base[rid], fresh, {}, fastest=lower.fastest[rid]) == resolved.motions[rid]
 
 
 @pytest.mark.slow
