@@ -8,7 +8,7 @@ steps ``(k, n, 2)``; every gap is returned with the same leading shape, ``(..., 
 :class:`Obstacles` gives the obstacle gaps of :func:`obstacle_gaps`, measuring each point against the few parts
 of the union its bounding boxes leave, and a part that is its own bounding box (a rack, a crate) as that box, by
 arithmetic instead of GEOS (one concern: the same distance, found cheaper; equal to the bit but where GEOS rounds
-a point-to-segment distance differently, within 1e-15 m at warehouse scale).
+a point-to-segment distance differently, and within 1e-12 m there: tested).
 
 Each gap is 1-Lipschitz in the robot's position (a robot that moved d [m] has a gap changed by at most d, and a
 pair's gap by at most the sum of both moves), which is what lets the monitor bound the gaps between exact
