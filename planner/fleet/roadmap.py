@@ -15,6 +15,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from planner.fleet.codes import CodeMemo
 from planner.geometry import ConfigurationSpace, Point2, polygon_parts
 from planner.paths.visibility import VisibilityGraph
 
@@ -35,8 +36,7 @@ class Roadmap:
         self._keys: dict[tuple[float, float], int] | None = None  # rounded point -> id (built on first use)
         self._sight: dict[tuple[float, float], np.ndarray] = {}  # an extra point -> the nodes it sees (extend)
         self._own_numbers: dict[tuple[float, float], int] = {}  # an extra point -> its number (_pairs_free)
-        self._pair_codes = np.zeros(0, dtype=np.int64)  # pairs of extra points tested (sorted codes) ...
-        self._pair_free = np.zeros(0, dtype=bool)  # ... and whether the segment between them is free
+        self._pairs = CodeMemo(bool)  # pairs of extra points tested, and whether the segment between them is free
 
     @classmethod
     def build(cls, cspace: ConfigurationSpace, graph: Any = None) -> Roadmap:
@@ -239,19 +239,12 @@ class Roadmap:
                             dtype=np.int64)
         a, b = number[i - n0], number[j - n0]
         code = (np.minimum(a, b) << 32) | np.maximum(a, b)
-        seen, free = self._pair_codes, self._pair_free
-        at = np.minimum(np.searchsorted(seen, code), max(len(seen) - 1, 0))
-        hit = seen[at] == code if len(seen) else np.zeros(len(code), dtype=bool)
-        out = np.empty(len(code), dtype=bool)
-        out[hit] = free[at[hit]]
+        hit, out = self._pairs.find(code)
         new = np.nonzero(~hit)[0]
         if len(new):
             pa, pb = points[i[new]], points[j[new]]
             out[new] = self.cspace.segments_free(pa, pb) & np.any(pa != pb, axis=1)
-            codes, first = np.unique(code[new], return_index=True)
-            where = np.searchsorted(seen, codes)
-            self._pair_codes = np.insert(seen, where, codes)
-            self._pair_free = np.insert(free, where, out[new][first])
+            self._pairs.add(code[new], out[new])
         return out
 
     def _sight_of(self, points: np.ndarray) -> list[np.ndarray]:

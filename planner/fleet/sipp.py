@@ -30,6 +30,7 @@ import numpy as np
 
 import planner.fleet.sipp_kernel as kernel
 import planner.fleet.window_kernel as windows
+from planner.fleet.codes import CodeMemo
 from planner.fleet.conflicts import PieceState
 from planner.fleet.roadmap import Extension, Roadmap
 from planner.fleet.schedule import ScheduleSettings, turn_duration, wrap_angle
@@ -76,8 +77,7 @@ class SafeIntervalPlanner:
         self._links = _csr([sorted(a) for a in roadmap.adjacency])
         self._store = kernel.window_store(len(self._links[1]))  # every edge's windows, across searches
         self._point_ids: dict[tuple[float, float], int] = {}  # own points' numbers by their coordinates
-        self._key_codes = np.zeros(0, dtype=np.int64)  # own links' codes seen (sorted), and their store keys
-        self._code_keys = np.zeros(0, dtype=np.int64)
+        self._own_keys = CodeMemo(np.int64)  # own links' codes seen, and their store keys
         self._motion = np.asarray([model.max_speed, model.max_acceleration, model.max_angular_speed,
                                    model.max_angular_acceleration], dtype=float)
         self._pieces_seen = (-1, 0)
@@ -174,7 +174,7 @@ class SafeIntervalPlanner:
             return None
         heading = math.nan if start_heading is None else float(start_heading)
         keys = self._own_keys_of(points, ext.o_ptr, ext.o_nbr)
-        self._store = kernel.with_edges(self._store, len(self._links[1]) + len(self._key_codes))
+        self._store = kernel.with_edges(self._store, len(self._links[1]) + len(self._own_keys))
         code, nodes, arrivals, departures, self._store = kernel.search(
             points, *links, keys, h, src, dst, heading, traffic, self._pieces[-1], self.allowed,
             self._motion, self.settings.ramp_pieces, self.settings.turn_in_place, float(max_wait),
@@ -201,17 +201,10 @@ class SafeIntervalPlanner:
         number = np.concatenate([np.arange(self.static, dtype=np.int64), np.asarray(own, dtype=np.int64)])
         src = np.repeat(np.arange(len(o_ptr) - 1), np.diff(o_ptr))
         code = (number[src] << 32) | number[o_nbr]
-        seen, keys = self._key_codes, self._code_keys
-        at = np.minimum(np.searchsorted(seen, code), max(len(seen) - 1, 0))
-        hit = seen[at] == code if len(seen) else np.zeros(len(code), dtype=bool)
-        out = np.empty(len(code), dtype=np.int64)
-        out[hit] = keys[at[hit]]
+        hit, out = self._own_keys.find(code)
         new = np.nonzero(~hit)[0]
-        out[new] = len(self._links[1]) + len(seen) + np.arange(len(new))
-        order = np.argsort(code[new], kind="stable")
-        where = np.searchsorted(seen, code[new][order])
-        self._key_codes = np.insert(seen, where, code[new][order])
-        self._code_keys = np.insert(keys, where, out[new][order])
+        out[new] = len(self._links[1]) + len(self._own_keys) + np.arange(len(new))
+        self._own_keys.add(code[new], out[new])
         return out
 
     def _route(self, pts: np.ndarray, nodes: list[int], arrivals: list[float], departures: list[float],

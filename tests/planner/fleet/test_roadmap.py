@@ -128,7 +128,7 @@ def test_an_extension_has_the_nodes_and_links_of_the_points_added_to_a_copy(seed
         legged += bool(legs) and not cs.point_free(ends[1]) and len(ref.adjacency[ids[1]]) == 1
     assert checked == 6 and legged == 2
     # the pools' points recur: fewer pairs tested than the six extensions hold
-    assert 0 < len(roadmap._pair_codes) < 6 * 11 * 10 // 2
+    assert 0 < len(roadmap._pairs) < 6 * 11 * 10 // 2
     assert [dict(a) for a in roadmap.adjacency] == before[0]
     np.testing.assert_array_equal(roadmap.points, before[1])
 
