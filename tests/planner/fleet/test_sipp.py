@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 import shapely
 
+import planner.fleet.sipp as sipp_module
 import planner.fleet.sipp_kernel as kernel
 import planner.fleet.window_kernel as windows
 from planner.fleet.roadmap import Extension, Roadmap
@@ -372,7 +373,7 @@ def test_one_planner_searching_again_and_again_arrives_as_a_fresh_one_does(seed)
     alone = rack_planner()  # the four searches once each, with no traffic: as many own links, each kept once
     for k in range(4):
         alone.plan(*(pairs[k] if k % 2 else pairs[k][::-1]), start_heading=0.0)
-    assert len(reused._key_codes) == len(alone._key_codes) > 0
+    assert len(reused._own_keys) == len(alone._own_keys) > 0
 
 
 def timed(route) -> tuple:
@@ -426,7 +427,7 @@ def test_a_store_rid_of_the_retired_robots_windows_searches_as_a_full_one_and_a_
     rng = np.random.default_rng(7)
     traffic = Traffic(0.7)
     full = rack_planner(traffic)
-    monkeypatch.setattr("planner.fleet.sipp.COMPACT_AT", 1)
+    monkeypatch.setattr(sipp_module, "COMPACT_AT", 1)
     compact = rack_planner(traffic)
     ends = [((0.6, 0.5), (10.4, 5.5)), ((10.4, 3.0), (0.6, 3.0)), ((0.6, 5.5), (10.4, 0.5))]
     searched = 0
