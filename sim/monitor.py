@@ -56,20 +56,16 @@ import pybullet as p
 import shapely
 
 from sim.arrivals import LEAVE_MARGIN, REST_SPEED, Arrivals
-from sim.clearance import BOX_SLACK, Obstacles, centre_distances, robot_gaps
+from sim.clearance import BOX_SLACK, Obstacles, centre_distances
 from sim.config import PhysicsConfig
 from sim.monitor_kernel import (
-    block_gaps,
-    block_speeds,
     box_block_gaps,
     box_screen,
     evaluate_block,
     lone_toucher,
     min_screen,
-    nearest_robot_gaps,
     next_reads,
     obstacle_bounds,
-    step_lengths,
     take_and_gate,
 )
 
@@ -145,6 +141,7 @@ class Monitor:
         # Contacts the world starts with (a start exactly on an obstacle's boundary or next to another robot,
         # which worlds allow) are not counted until those bodies have been apart by contact_check_margin.
         self._exempt_obstacle: np.ndarray | None = None
+        self._exempting = True  # some robot may still be exempt from obstacle contacts (the first step: not known)
         self._exempt_pairs: set[tuple[int, int]] = set()
         self.scene = scene
         self.ground = scene.ground
@@ -301,44 +298,27 @@ class Monitor:
         return out
 
     def flush(self) -> None:
-        """Evaluate the buffered steps, in order: distance, clearance, contact events and arrivals."""
+        """Evaluate the buffered steps, in order: distance, clearance, contact events and arrivals (one compiled
+        call, sim.monitor_kernel.evaluate_block). At the first step, and while robots that started too close to
+        each other are exempt, every step's robot gaps are exact (the reference gap -inf: no bound skips one)
+        and every pair's distance is read for the exemptions."""
         k = self._rows
         if not k:
             return
         xy = self._xyz[:k, :, :2]
-        n = xy.shape[1]
-        if n > 1 and self._last is not None and not self._exempt_pairs:  # the usual block: one compiled call
-            obstacle = self._obstacle_gaps(xy) if self.obstacles is not None else None
-            gap, _, speeds, *self._floor = evaluate_block(
-                xy, self._last, self.distance, self.bounds, self.radius, obstacle, self.min_obstacle_gap,
-                self._last_robot_gap, self.min_robot_gap, ROBOT_GAP_SLACK, self._read_ts[:k], self._last_read_ts,
-                float(self.config.physics_hz), self.config.dt, self._last_gap)
-            self._contact_events(gap, None)
-            self.arrivals.steps(self._t[:k], xy, speeds)
-            self._rows = 0
-            self._read = {}
-            return
-        steps = step_lengths(xy, xy[0] if self._last is None else self._last)  # (k, n) [m]
-        self.distance += steps.sum(axis=0)
+        pairs = self._last is None or bool(self._exempt_pairs)
+        if self._last is None:
+            self._last = xy[0].copy()  # the first step: nothing moved before it
+        reference = np.full(len(self._last_robot_gap), -np.inf) if pairs else self._last_robot_gap
         obstacle = self._obstacle_gaps(xy) if self.obstacles is not None else None
-        gap = block_gaps(xy, self.bounds, self.radius, obstacle, self.min_obstacle_gap)
-        distances = None
-        if n > 1 and (self._last is None or self._exempt_pairs):  # every pair's distance is read
-            distances = centre_distances(xy)
-            robot_gap = robot_gaps(distances, self.radius)
-            np.minimum(self.min_robot_gap, robot_gap.min(axis=0), out=self.min_robot_gap)
-        elif n > 1:
-            robot_gap = nearest_robot_gaps(xy, self._last, self._last_robot_gap, self.min_robot_gap, self.radius,
-                                           ROBOT_GAP_SLACK)
-        else:
-            robot_gap = np.full(gap.shape, np.inf)
-        self._contact_events(gap, distances)
-        speeds = block_speeds(steps, self._read_ts[:k], self._last_read_ts, float(self.config.physics_hz),
-                              self.config.dt)
+        gap, robot_gap, speeds, *self._floor = evaluate_block(
+            xy, self._last, self.distance, self.bounds, self.radius, obstacle, self.min_obstacle_gap,
+            reference, self.min_robot_gap, ROBOT_GAP_SLACK, self._read_ts[:k], self._last_read_ts,
+            float(self.config.physics_hz), self.config.dt, self._last_gap)
+        if pairs:
+            self._last_robot_gap = robot_gap[-1].copy()
+        self._contact_events(gap, centre_distances(xy) if pairs else None)
         self.arrivals.steps(self._t[:k], xy, speeds)
-        self._last = xy[-1].copy()
-        self._last_gap, self._last_robot_gap = gap[-1].copy(), robot_gap[-1].copy()
-        self._floor = (float(self._last_gap.min()), float(self._last_robot_gap.min()))
         self._rows = 0
         self._read = {}
 
@@ -366,11 +346,13 @@ class Monitor:
 
     def _contact_events(self, gap: np.ndarray, distances: np.ndarray | None) -> None:
         """Step by step through the block: end the exemptions the gaps end, then count the contacts read."""
-        margin = max(self.config.contact_check_margin, 0.0)
-        last_read = max(self._read, default=-1)
         # Whether some robot is still exempt from obstacle contacts: exemptions only ever end, so once none is
         # left none comes back (asked of the array only while some are).
-        exempt = self._exempt_obstacle is None or bool(self._exempt_obstacle.any())
+        exempt = self._exempting
+        if not exempt and not self._read and not self.touching and not self._exempt_pairs:
+            return  # the usual block: no contact read, none going on, no exemption to end
+        margin = max(self.config.contact_check_margin, 0.0)
+        last_read = max(self._read, default=-1)
         for j in range(len(gap)):
             if self._exempt_obstacle is None:  # the first step: the contacts the world starts with
                 self._exempt_obstacle = gap[j] <= margin
@@ -389,6 +371,7 @@ class Monitor:
                 self._contacts(float(self._t[j]), self._read[j])
             elif self.touching:
                 self.touching = set()
+            self._exempting = exempt
             if j >= last_read and not self.touching and not self._exempt_pairs and not exempt:
                 return  # nothing left in this block can change
 

@@ -374,12 +374,13 @@ def nearest_robot_gaps(xy, last, last_robot_gap, min_robot_gap, radius, slack):
 @njit(cache=True)
 def evaluate_block(xy, last, distance, bounds, radius, obstacle, min_gap, last_robot_gap, min_robot_gap, robot_slack,
                    read_ts, last_read_ts, physics_hz, dt, last_gap):
-    """A block's evaluation after the first (sim.monitor's flush, every robot's exact pair gaps not asked for), one
-    compiled call: the moves from last (n, 2) [m] (step_lengths) summed into distance (n,) [m] as numpy's sum over
-    the steps does, the gaps (block_gaps, with obstacle (k, n) [m] or None), the nearest-robot gaps
-    (nearest_robot_gaps from last and last_robot_gap, slack robot_slack [m]) and the speeds (block_speeds); then
-    the block's last step becomes the reference: last, last_gap and last_robot_gap (n,) [m] set to it, in place.
-    Returns (gap (k, n), robot_gap (k, n), speeds (k, n) [m/s], the smallest of last_gap, of last_robot_gap)."""
+    """A block's evaluation (sim.monitor's flush), one compiled call: the moves from last (n, 2) [m] (step_lengths)
+    summed into distance (n,) [m] as numpy's sum over the steps does, the gaps (block_gaps, with obstacle (k, n)
+    [m] or None), the nearest-robot gaps (nearest_robot_gaps from last and last_robot_gap, slack robot_slack [m];
+    with last_robot_gap -inf every step's is exact, robot_gaps(centre_distances(xy)) to the bit) and the speeds
+    (block_speeds); then the block's last step becomes the reference: last, last_gap and last_robot_gap (n,) [m]
+    set to it, in place. Returns (gap (k, n), robot_gap (k, n), speeds (k, n) [m/s], the smallest of last_gap, of
+    last_robot_gap)."""
     k, n = xy.shape[0], xy.shape[1]
     steps = step_lengths(xy, last)
     for i in range(n):
