@@ -24,17 +24,19 @@ from planner.world import World
 
 
 def fleet_row(world: World, *, algorithm: str | None = None, improve_iterations: int | None = None,
-              repeat: int = 1, gap: bool = False) -> dict[str, Any]:
+              polish_sweeps: int | None = None, repeat: int = 1, gap: bool = False) -> dict[str, Any]:
     """One printable benchmark row for a world: time, ratios over the lower bound (sum_vs_paths: over each robot
     alone on its planner path, the bound as first defined), conflicts found/resolved; improve_iterations
-    overrides the world's schedule.improve_iterations (local search) when given. cpu_s is the CPU time [s] of
+    overrides the world's schedule.improve_iterations (local search) when given, polish_sweeps its
+    schedule.polish_sweeps. cpu_s is the CPU time [s] of
     this process and the processes it forked (jobs: how many planned the lone paths, planner.forked): on a
     shared machine the wall clock (time_s) also counts the other processes. With repeat > 1 the world is
     planned that many times and time_s / cpu_s are the medians (the plans are the same: planning is
     deterministic, which the row checks). gap=True adds where the sum's gap over the lower bound lies (gap_columns).
     """
-    if improve_iterations is not None:
-        world = replace(world, schedule={**dict(world.schedule), "improve_iterations": improve_iterations})
+    for field, value in (("improve_iterations", improve_iterations), ("polish_sweeps", polish_sweeps)):
+        if value is not None:
+            world = replace(world, schedule={**dict(world.schedule), field: value})
     walls, cpus, sums = [], [], set()
     jobs = processes(len(world.robots), default_jobs())
     for _ in range(repeat):
@@ -64,7 +66,7 @@ def fleet_row(world: World, *, algorithm: str | None = None, improve_iterations:
         "conflicts_found": m["conflicts_found"], "conflicts_resolved": m["conflicts_resolved"],
         "waiting_s": round(m["total_waiting_s"], 2), "corrections": m["corrections"],
         "orders": m["priority_orders_tried"], "pbs_nodes": m["priority_search_nodes"],
-        "lns": f'{m["improvements"]}/{m["improve_iterations"]}',
+        "lns": f'{m["improvements"]}/{m["improve_iterations"]}', "polished": m["polished"],
         "exact_conflicts": len(find_conflicts(plan.robots, world.robot.radius, settings.margin)),
         "sampled_gap_m": round(sampled_min_distance(plan.robots) - allowed, 4),
     }
@@ -113,25 +115,30 @@ def mapf_world(agents: int, *, mapf_dir: Path = MAPF_DIR) -> World:
 
 
 def mapf_benchmark(rows: list[dict[str, Any]] | None = None, *, sizes: Sequence[int] = (50, 100, 200),
-                   algorithm: str | None = None, repeat: int = 1, gap: bool = False) -> list[dict[str, Any]]:
+                   algorithm: str | None = None, polish_sweeps: int | None = None, repeat: int = 1,
+                   gap: bool = False) -> list[dict[str, Any]]:
     """Benchmark rows for the MAPF warehouse's first N agents, for each N (the world's own planner: OCA)."""
     out = rows if rows is not None else []
     for n in sizes:
-        out.append(fleet_row(mapf_world(n), algorithm=algorithm, repeat=repeat, gap=gap))
+        out.append(fleet_row(mapf_world(n), algorithm=algorithm, polish_sweeps=polish_sweeps, repeat=repeat,
+                             gap=gap))
     return out
 
 
 def fleet_benchmark(rows: list[dict[str, Any]] | None = None, *, sizes: Sequence[int] = (10, 20, 50),
                     seeds: Sequence[int] = (0,), algorithm: str = "vg",
-                    improve_iterations: int | None = None, repeat: int = 1, gap: bool = False) -> list[dict[str, Any]]:
+                    improve_iterations: int | None = None, polish_sweeps: int | None = None, repeat: int = 1,
+                    gap: bool = False) -> list[dict[str, Any]]:
     """Benchmark rows for generated warehouse fleets of each size and seed; appended to rows when given.
 
-    improve_iterations: local-search iterations (None: the schedule default); gap: fleet_row's gap columns."""
+    improve_iterations: local-search iterations, polish_sweeps: polish sweeps (None: the schedule defaults); gap:
+    fleet_row's gap columns."""
     out = rows if rows is not None else []
     for n in sizes:
         for seed in seeds:
             out.append(fleet_row(warehouse(n, seed=seed, algorithm=algorithm), algorithm=algorithm,
-                                 improve_iterations=improve_iterations, repeat=repeat, gap=gap))
+                                 improve_iterations=improve_iterations, polish_sweeps=polish_sweeps, repeat=repeat,
+                                 gap=gap))
     return out
 
 
@@ -147,11 +154,16 @@ if __name__ == "__main__":  # pragma: no cover  (CLI entry point: prints)
     parser.add_argument("--improve-iterations", type=int, default=None,
                         help="local-search iterations (schedule.improve_iterations; default: "
                              f"{ScheduleSettings().improve_iterations}); 0: the prioritised pass only")
+    parser.add_argument("--polish-sweeps", type=int, default=None,
+                        help="sweeps of single-robot re-plans after the local search (schedule.polish_sweeps; "
+                             f"default: {ScheduleSettings().polish_sweeps}); 0: off")
     parser.add_argument("--repeat", type=int, default=1,
                         help="plan each world this many times; time_s and cpu_s are the medians")
     parser.add_argument("--gap", action="store_true",
                         help="also where the gap over the lower bound lies: waiting or longer routes, robots delayed")
     args = parser.parse_args()
     rows = fleet_benchmark(sizes=args.sizes, seeds=args.seeds, algorithm=args.algorithm,
-                           improve_iterations=args.improve_iterations, repeat=args.repeat, gap=args.gap)
-    print(format_table(mapf_benchmark(rows, sizes=args.mapf, repeat=args.repeat, gap=args.gap)), end="")
+                           improve_iterations=args.improve_iterations, polish_sweeps=args.polish_sweeps,
+                           repeat=args.repeat, gap=args.gap)
+    print(format_table(mapf_benchmark(rows, sizes=args.mapf, polish_sweeps=args.polish_sweeps, repeat=args.repeat,
+                                      gap=args.gap)), end="")

@@ -9,7 +9,8 @@ robots one by one around the ones already committed (scheduler: the prioritised 
 on the visibility roadmap in sipp, its compiled core sipp_kernel + window_kernel and roadmap; a wait repair in
 repair; where no order of the pass separates the fleet, a priority-based search over the robots it cannot fit,
 pbs) and improves the conflict-free fleet by an adaptive large neighbourhood search (improve, its groups from
-neighbourhoods) for ``schedule.improve_iterations`` iterations. Iteration counts and seeded draws, not the clock,
+neighbourhoods) for ``schedule.improve_iterations`` iterations, then ``schedule.polish_sweeps`` sweeps of
+single-robot re-plans. Iteration counts and seeded draws, not the clock,
 decide, so the same input gives the same plan.
 
 Submodules never import this package, and among them imports point one way: schedule, windows, roadmap and
@@ -80,14 +81,16 @@ def plan_fleet(world: World, *, algorithm: str | None = None, resolve: bool = Tr
         order = priority_order(world, {rid: s.duration for rid, s in lone.items()}, settings.priority)
         order = precedence_order(world, {rid: m.path for rid, m in base.items()}, order, scheduler.allowed)
         motions, orders_tried, iterations, improvements, kept_starts, search_nodes = base, 0, 0, 0, False, 0
+        sweeps = polished = 0
         if resolve:
             resolved = separate(scheduler, base, order, lower.fastest)
             motions, orders_tried, order = resolved.motions, resolved.orders_tried, resolved.order
             kept_starts, search_nodes = resolved.kept_starts, resolved.search_nodes
-            if settings.improve_iterations > 0:
+            if settings.improve_iterations > 0 or settings.polish_sweeps > 0:
                 improved = improve(scheduler, base, resolved, lower)
                 motions, order = improved.motions, improved.order
                 iterations, improvements = improved.iterations, improved.improvements
+                sweeps, polished = improved.sweeps, improved.polished
     finished = time.perf_counter()
 
     robots = []
@@ -120,6 +123,8 @@ def plan_fleet(world: World, *, algorithm: str | None = None, resolve: bool = Tr
         "priority_search_nodes": search_nodes,
         "improve_iterations": iterations,
         "improvements": improvements,
+        "polish_sweeps": sweeps,
+        "polished": polished,
         "build_time_s": float(planner.build_time_s),
         "planning_time_s": planned - started,
         "scheduling_time_s": finished - planned,

@@ -60,6 +60,10 @@ class ScheduleSettings:
     """Local-search budget (large neighbourhood search, MAPF-LNS style) after the prioritised pass: groups of
     robots re-planned in another order, each change kept only when the sum of travel times drops. An
     iteration count, not a wall-clock budget, so the same input gives the same plan (0: off)."""
+    polish_sweeps: int = 1
+    """Sweeps of single-robot re-plans after the local search (planner.fleet.improve): each delayed robot, most
+    delayed first, planned again alone against every other robot and kept when it arrives earlier; a sweep that
+    improves no robot ends them (0: off)."""
     search_weight: float = 1.05
     """Weight w on the safe-interval search's heuristic (weighted A*): each robot's searched arrival is at most w
     times the earliest one around the committed robots (1: the earliest). A larger w expands far fewer states
@@ -80,6 +84,7 @@ class ScheduleSettings:
         check_number(self.max_search_nodes, where="max_search_nodes", minimum=0, maximum=100000, integer=True)
         check_number(self.wait_tolerance, where="wait_tolerance", minimum=1e-6, maximum=1.0)
         check_number(self.improve_iterations, where="improve_iterations", minimum=0, maximum=10000, integer=True)
+        check_number(self.polish_sweeps, where="polish_sweeps", minimum=0, maximum=100, integer=True)
         check_number(self.search_weight, where="search_weight", minimum=1.0, maximum=10.0)
 
     def allowed_distance(self, radius: float) -> float:

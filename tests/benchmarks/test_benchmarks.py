@@ -22,6 +22,14 @@ def test_fleet_benchmark_rows():
     assert row["sum_ratio"] >= 1.0 - 1e-9  # the lower bound is a bound
 
 
+def test_the_overrides_reach_the_plan():
+    # the polish off (and the local search): nothing polished; a plan with it on is no worse
+    (off,) = bench_fleet.fleet_benchmark(sizes=(30,), seeds=(2,), improve_iterations=0, polish_sweeps=0)
+    (on,) = bench_fleet.fleet_benchmark(sizes=(30,), seeds=(2,), improve_iterations=0, polish_sweeps=2)
+    assert off["polished"] == 0 and off["lns"] == "0/0" and on["polished"] >= 1
+    assert on["sum_ratio"] < off["sum_ratio"]
+
+
 def test_the_gap_columns_split_the_gap_over_the_bound():
     (row,) = bench_fleet.fleet_benchmark(sizes=(10,), seeds=(2,), gap=True)
     assert row["gap_s"] >= 0.0 and row["gap_wait_s"] >= 0.0 and 0 <= row["delayed"] <= 10

@@ -235,10 +235,11 @@ def test_local_search_is_deterministic_and_never_worse():
     assert first.metrics["improve_iterations"] > 0
     assert [(r.path, r.times) for r in first.robots] == [(r.path, r.times) for r in second.robots]
     assert first.metrics["priority_order"] == second.metrics["priority_order"]
-    plain = plan_fleet(replace(world, schedule={"improve_iterations": 0}), algorithm="vg")
+    plain = plan_fleet(replace(world, schedule={"improve_iterations": 0, "polish_sweeps": 0}), algorithm="vg")
     assert plain.metrics["improve_iterations"] == 0 and plain.metrics["improvements"] == 0
+    assert plain.metrics["polish_sweeps"] == 0 and plain.metrics["polished"] == 0
     assert first.metrics["sum_of_travel_times_s"] <= plain.metrics["sum_of_travel_times_s"]
-    if first.metrics["improvements"]:
+    if first.metrics["improvements"] or first.metrics["polished"]:
         assert first.metrics["sum_of_travel_times_s"] < plain.metrics["sum_of_travel_times_s"]
     assert_separated(first, world)
 

@@ -1,6 +1,7 @@
 """The local search (adaptive large neighbourhood search): its neighbourhood kinds on a seeded fleet, a
 conflict-free fleet (exact check and independent sampling) whose sum never rises, the same plan twice, the
-weight rule, and negative controls (the acceptance rule taken away, a kind that changes the traffic)."""
+weight rule, the polish sweeps (every robot no later, only the polished ones changed), and negative controls
+(the acceptance rule taken away, a kind or a polish that changes the traffic)."""
 
 from __future__ import annotations
 
@@ -26,10 +27,10 @@ FLEET = (20, 1)
 class Fleet:
     """A seeded warehouse fleet up to the local search: the pass resolved, fresh for every call of start()."""
 
-    def __init__(self, n: int, seed: int, iterations: int, sampled_gap):
+    def __init__(self, n: int, seed: int, iterations: int, sampled_gap, sweeps: int = 1):
         self.sampled_gap = sampled_gap
         self.world = warehouse(n, seed=seed)
-        self.settings = ScheduleSettings(improve_iterations=iterations)
+        self.settings = ScheduleSettings(improve_iterations=iterations, polish_sweeps=sweeps)
         self.planner = make_planner(self.world, "vg")
         paths = {t.id: self.planner.plan(t.id, t.start, t.goal).path for t in self.world.robots}
         self.base = {rid: Motion.straight(p) for rid, p in paths.items()}
@@ -129,6 +130,49 @@ def test_the_weight_rule():
 
 
 # ----------------------------------------------------------------------------------------------------------------
+# The polish sweeps
+
+#: A seeded fleet the pass (in world order, without the groups after it: improve_iterations 0) leaves robots to
+#: polish, in more than one sweep.
+POLISH_FLEET = (40, 3)
+
+
+@pytest.fixture(scope="module")
+def polish_fleet(sampled_gap):
+    return Fleet(*POLISH_FLEET, iterations=0, sampled_gap=sampled_gap, sweeps=4)
+
+
+def arrivals(scheduler, motions) -> dict[str, float]:
+    return {rid: scheduler.schedule(rid, m).duration for rid, m in motions.items()}
+
+
+def test_a_polish_moves_each_robot_alone_and_only_ever_earlier(polish_fleet, caplog):
+    caplog.set_level("INFO", logger="planner.fleet.improve")
+    scheduler, resolved, lower = polish_fleet.start()
+    before = arrivals(scheduler, resolved.motions)
+    polished = search.improve(scheduler, polish_fleet.base, resolved, lower)
+    after = arrivals(scheduler, polished.motions)
+    changed = {rid for rid in before if polished.motions[rid] != resolved.motions[rid]}
+    assert polished.iterations == polished.improvements == 0 and polished.polished >= len(changed) >= 2
+    assert all(after[rid] < before[rid] - search.LNS_MIN_GAIN for rid in changed)  # the polished: earlier
+    assert all(after[rid] == before[rid] for rid in before if rid not in changed)  # the others: untouched
+    logged = [r for r in caplog.records if r.msg.startswith("polish:")]
+    assert len(logged) == polished.polished and {r.args[0] for r in logged} == changed
+    polish_fleet.check_separated(scheduler, polished.motions)
+    # the sweeps end when one improves no robot, or at the budget
+    sweeps = [r.args[1] for r in caplog.records if r.msg.startswith("polish sweep")]
+    assert len(sweeps) == polished.sweeps and sum(sweeps) == polished.polished and sweeps[0] >= 1
+    assert 0 not in sweeps[:-1] and (sweeps[-1] == 0 or polished.sweeps == 4)
+
+
+def test_without_polish_sweeps_the_search_leaves_the_fleet_as_it_is(polish_fleet, monkeypatch):
+    monkeypatch.setattr(polish_fleet, "settings", ScheduleSettings(improve_iterations=0, polish_sweeps=0))
+    scheduler, resolved, lower = polish_fleet.start()
+    none = search.improve(scheduler, polish_fleet.base, resolved, lower)
+    assert none.motions == resolved.motions and (none.sweeps, none.polished) == (0, 0)
+
+
+# ----------------------------------------------------------------------------------------------------------------
 # Negative controls: take a safeguard away, watch the checks catch it
 
 PARKER = [{"id": "p", "start": [5, 5], "goal": [5, 1]}, {"id": "q", "start": [0.5, 1], "goal": [9.5, 1]}]
@@ -193,3 +237,23 @@ def test_a_kind_that_changes_the_traffic_gives_conflicts_the_checks_catch(fleet,
     assert sampled_gap(plans) < scheduler.allowed - 0.05
     with pytest.raises(AssertionError):
         fleet.check_separated(scheduler, bad.motions)
+
+
+def test_a_polish_that_changes_the_traffic_gives_conflicts_the_checks_catch(polish_fleet, monkeypatch, sampled_gap):
+    # sabotage: each robot polished as if alone (the traffic counts no other robot while it is re-planned); the
+    # kept re-plans then run into the others, which both checks see
+    replan = search._replan
+
+    def sabotaged(scheduler, base, group, traffic, *args):
+        traffic.count_only([])
+        return replan(scheduler, base, group, traffic, *args)
+
+    monkeypatch.setattr(search, "_replan", sabotaged)
+    scheduler, resolved, lower = polish_fleet.start()
+    bad = search.improve(scheduler, polish_fleet.base, resolved, lower)
+    assert bad.polished >= 1
+    plans = [scheduler.robot_plan(rid, bad.motions[rid]) for rid in scheduler.ids]
+    assert find_conflicts(plans, polish_fleet.world.robot.radius, polish_fleet.settings.margin)
+    assert sampled_gap(plans) < scheduler.allowed - 0.05
+    with pytest.raises(AssertionError):
+        polish_fleet.check_separated(scheduler, bad.motions)

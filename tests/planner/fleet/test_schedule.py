@@ -124,11 +124,13 @@ def test_settings_defaults_and_values():
     ({"max_orders": 0}, "w.json: schedule.max_orders: must be an integer >= 1, got 0"),
     ({"improve_iterations": -1}, "w.json: schedule.improve_iterations: must be an integer from 0 to 10000, got -1"),
     ({"improve_iterations": 2.0}, "w.json: schedule.improve_iterations: must be an integer from 0 to 10000, got 2.0"),
+    ({"polish_sweeps": -1}, "w.json: schedule.polish_sweeps: must be an integer from 0 to 100, got -1"),
+    ({"polish_sweeps": True}, "w.json: schedule.polish_sweeps: must be an integer from 0 to 100, got true"),
     ({"search_weight": 0.9}, "w.json: schedule.search_weight: must be from 1 to 10, got 0.9"),
     ({"search_weight": "fast"}, 'w.json: schedule.search_weight: must be a finite number, got "fast"'),
     ({"speed": 1}, "w.json: schedule.speed: unknown field (allowed: margin, ramp_pieces, turn_in_place, "
                    "turn_tolerance, vertex_window, priority, max_wait, max_orders, max_search_nodes, corrections, "
-                   "wait_tolerance, improve_iterations, search_weight)"),
+                   "wait_tolerance, improve_iterations, polish_sweeps, search_weight)"),
     ({"max_search_nodes": -1}, "w.json: schedule.max_search_nodes: must be an integer from 0 to 100000, got -1"),
 ])
 def test_bad_settings_name_the_field(schedule, message):
