@@ -13,8 +13,9 @@ choice comes from one numpy Generator seeded by LNS_SEED, so the same input give
 
 Then ``schedule.polish_sweeps`` sweeps of single-robot re-plans polish the fleet: every delayed robot (over its
 lower bound by more than neighbourhoods.MIN_DELAY), most delayed first (ties in world order), is taken out and
-planned again alone against every other robot, bounded as a group of one, and kept when it arrives earlier; a
-sweep that improves no robot ends them. On the generated 100-robot warehouses the groups above keep a few
+planned again alone against every other robot, its search bounded by its arrival and on the ladder's top rung
+alone (it never gives up OCA's safety distance for time), and kept when it arrives earlier; a sweep that improves
+no robot ends them. On the generated 100-robot warehouses the groups above keep a few
 changes in their 16 iterations while one sweep improves some 70 robots (the sum ratio 2.47 -> 2.21 on seed 1);
 on the 50-robot ones, where the groups find more, a sweep still gains 0.5 to 2 %.
 
@@ -150,7 +151,8 @@ def improve(scheduler: FleetScheduler, base: dict[str, Motion], resolved: Resolv
         for rid in sorted(view.delays(), key=lambda r: -(plans[r].times[-1] - lower.travel_time[r])):
             old_arrival = plans[rid].times[-1]
             traffic.hide([slot[rid]])
-            new = _replan(scheduler, base, [rid], traffic, resolved.planners, lower, old_arrival - LNS_MIN_GAIN)
+            new = _replan(scheduler, base, [rid], traffic, resolved.planners, lower, old_arrival - LNS_MIN_GAIN,
+                          top_rung=True)
             if new.motions is None or new.plans is None:
                 traffic.retire(new.added)
                 traffic.show([slot[rid]])
@@ -185,7 +187,7 @@ def reweighted(weight: float, gain: float, size: int) -> float:
 
 
 def _replan(scheduler: FleetScheduler, base: dict[str, Motion], group: Sequence[str], traffic: Traffic,
-            planners: Planners, lower: LowerBounds, budget: float) -> Replanned:
+            planners: Planners, lower: LowerBounds, budget: float, *, top_rung: bool = False) -> Replanned:
     """The group (hidden in traffic) planned one by one, in the given order, against every other robot and
     committed. Fails when one does not fit or the group's sum of travel times cannot stay under budget [s]:
     each robot may arrive no later than what the budget leaves after the robots planned so far and the lower
@@ -195,19 +197,21 @@ def _replan(scheduler: FleetScheduler, base: dict[str, Motion], group: Sequence[
     search itself, which then gives up early. Where it has lower rungs (OCA), the search runs unbounded and the
     limit is checked after: a bounded search that finds nothing in time on a rung goes down to the next, less
     clearance, and so a group re-planned for time alone would give up OCA's safety distance where no other robot
-    asks for it (the pass searches lower rungs only where a robot cannot get past at all)."""
+    asks for it (the pass searches lower rungs only where a robot cannot get past at all). top_rung (the polish):
+    bounded on the ladder's top rung alone, which never gives up clearance for time and spares the unbounded
+    searches (on the generated 100-robot hall with OCA they doubled the planning time)."""
     lower_bounds = lower.travel_time
     motions: dict[str, Motion] = {}
     out: dict[str, RobotPlan] = {}
     added: list[int] = []
-    bounded = len(scheduler.ladder()) == 1
+    bounded = top_rung or len(scheduler.ladder()) == 1
     for k, rid in enumerate(group):
         left = budget - sum(p.times[-1] for p in out.values()) - sum(lower_bounds[r] for r in group[k + 1:])
         if left < lower_bounds[rid]:
             return Replanned(None, None, added)
         try:
             motions[rid] = scheduler.fit(rid, base[rid], traffic, planners, max_arrival=left if bounded else math.inf,
-                                         fastest=lower.fastest[rid])
+                                         fastest=lower.fastest[rid], rungs=1 if top_rung else None)
         except Stuck:
             return Replanned(None, None, added)
         out[rid] = scheduler.robot_plan(rid, motions[rid])

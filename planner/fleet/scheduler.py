@@ -294,17 +294,18 @@ class FleetScheduler:
                         kept_starts=keep_starts, slots={rid: traffic.slot(p) for rid, p in zip(order, fitted)})
 
     def fit(self, rid: str, motion: Motion, traffic: Traffic, planners: Planners, *, max_arrival: float = math.inf,
-            max_expansions: int = MAX_EXPANSIONS, fastest: Motion | None = None) -> Motion:
+            max_expansions: int = MAX_EXPANSIONS, fastest: Motion | None = None, rungs: int | None = None) -> Motion:
         """The robot's earliest-arriving motion around the committed ones (SIPP), checked by the exact test.
 
         fastest: the robot's fastest lone motion (LowerBounds.fastest). When the exact test finds it clear of
         every committed robot it is returned without a search: it arrives at the robot's lower bound, which no
         searched route around the traffic can beat. max_arrival [s]: the search gives up on routes arriving
-        later (the local search's bound). Raises Stuck when neither a searched motion nor the planner path
-        (motion) fits."""
+        later (the local search's bound). rungs: search only the first rungs roadmaps of the ladder (None: all, as
+        needed). Raises Stuck when neither a searched motion nor the planner path (motion) fits."""
         if fastest is not None and traffic.clear(self._fastest_plan(rid, fastest)):
             return fastest
-        fitted = self._sipp(rid, motion, traffic, planners, max_arrival=max_arrival, max_expansions=max_expansions)
+        fitted = self._sipp(rid, motion, traffic, planners, max_arrival=max_arrival, max_expansions=max_expansions,
+                            rungs=rungs)
         if fitted is not None:
             if traffic.clear(self.robot_plan(rid, fitted)):
                 return fitted
@@ -393,9 +394,10 @@ class FleetScheduler:
 
     def _sipp(self, rid: str, motion: Motion, traffic: Traffic, planners: Planners, *,
               max_arrival: float = math.inf, max_expansions: int = MAX_EXPANSIONS,
-              weight: float | None = None) -> Motion | None:
+              weight: float | None = None, rungs: int | None = None) -> Motion | None:
         """The earliest-arriving motion over the roadmap (or, without corrections, along the planner path); with
-        weight (default: schedule.search_weight) > 1, one arriving at most weight times the earliest."""
+        weight (default: schedule.search_weight) > 1, one arriving at most weight times the earliest; rungs: on
+        the ladder's first rungs roadmaps only (None: all)."""
         task = self.tasks[rid]
         weight = self.settings.search_weight if weight is None else weight
         if not self.settings.corrections:
@@ -416,7 +418,9 @@ class FleetScheduler:
             route = None
             # most clearance first (OCA keeps D_s; an end inside the inflation joins by its planner leg, which is
             # free at radius + tracking margin unless the end itself is closer); less only where that finds nothing
-            for roadmap in self._roadmaps_in_order():
+            for rung, roadmap in enumerate(self._roadmaps_in_order()):
+                if rungs is not None and rung >= rungs:
+                    break
                 if id(roadmap) not in planners:
                     planners[id(roadmap)] = SafeIntervalPlanner(roadmap, traffic, self.model, self.settings)
                 route = planners[id(roadmap)].plan(task.start, task.goal, start_heading=task.start_heading,

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from planner import make_planner
+from planner.fleet import plan_fleet
 from planner.fleet.conflicts import find_conflicts
 from planner.fleet.neighbourhoods import BLOCKED_GROUP, KINDS, MIN_DELAY, FleetView
 from planner.fleet.schedule import ScheduleSettings, schedule_settings
@@ -244,9 +245,9 @@ def test_a_polish_that_changes_the_traffic_gives_conflicts_the_checks_catch(poli
     # kept re-plans then run into the others, which both checks see
     replan = search._replan
 
-    def sabotaged(scheduler, base, group, traffic, *args):
+    def sabotaged(scheduler, base, group, traffic, *args, **kwargs):
         traffic.count_only([])
-        return replan(scheduler, base, group, traffic, *args)
+        return replan(scheduler, base, group, traffic, *args, **kwargs)
 
     monkeypatch.setattr(search, "_replan", sabotaged)
     scheduler, resolved, lower = polish_fleet.start()
@@ -257,3 +258,37 @@ def test_a_polish_that_changes_the_traffic_gives_conflicts_the_checks_catch(poli
     assert sampled_gap(plans) < scheduler.allowed - 0.05
     with pytest.raises(AssertionError):
         polish_fleet.check_separated(scheduler, bad.motions)
+
+
+def polished_below_the_top_rung(caplog, world) -> tuple[int, list[str]]:
+    """Plan world; how many robots the polish made earlier, and those whose route (but the legs that join its
+    start and goal) comes closer to an obstacle than the planner's clearance (OCA: radius + D_s)."""
+    caplog.clear()
+    plan = plan_fleet(world)
+    polished = {r.args[0] for r in caplog.records if r.msg.startswith("polish:")}
+    assert len(polished) == plan.metrics["polished"]
+    top = make_planner(world).cspace
+    below = []
+    for robot in plan.robots:
+        if robot.id in polished:
+            inner = [tuple(p) for p in robot.extras["waypoints"]][1:-1]  # the route (its path adds ramp points)
+            if not (inner and all(top.point_free(p) for p in inner) and (len(inner) < 2 or top.path_free(inner))):
+                below.append(robot.id)
+    return len(polished), below
+
+
+def test_the_polish_keeps_ocas_safety_distance(caplog, monkeypatch):
+    # an OCA fleet: a robot polished for time is searched on the ladder's top rung alone, so its new route keeps
+    # radius + D_s from every obstacle but on the legs that join a start or goal lying closer (the pass may use
+    # the lower rungs where a robot cannot get past at all; the polish never does)
+    caplog.set_level("INFO", logger="planner.fleet.improve")
+    world = warehouse(50, seed=1, algorithm="oca")
+    assert make_planner(world).cspace.clearance > world.robot.radius + world.robot.tracking_margin + 0.05
+    polished, below = polished_below_the_top_rung(caplog, world)
+    assert polished >= 3 and below == []
+    # the control: polished as the groups are (unbounded, down the ladder where the top finds nothing in time),
+    # a robot gives up D_s for time, and the check sees it
+    replan = search._replan
+    monkeypatch.setattr(search, "_replan", lambda *args, **kwargs: replan(*args, **{**kwargs, "top_rung": False}))
+    polished, below = polished_below_the_top_rung(caplog, world)
+    assert polished >= 3 and below
