@@ -233,11 +233,17 @@ def test_a_kind_that_changes_the_traffic_gives_conflicts_the_checks_catch(fleet,
     scheduler, resolved, lower = fleet.start()
     bad = search.improve(scheduler, fleet.base, resolved, lower)
     assert bad.improvements >= 1
-    plans = [scheduler.robot_plan(rid, bad.motions[rid]) for rid in scheduler.ids]
+    assert_the_checks_catch(fleet, scheduler, bad.motions, sampled_gap)
+
+
+def assert_the_checks_catch(fleet, scheduler, motions, sampled_gap) -> None:
+    """The motions run into each other: the exact check and the sampler both see it, and so does the fleet's
+    check."""
+    plans = [scheduler.robot_plan(rid, motions[rid]) for rid in scheduler.ids]
     assert find_conflicts(plans, fleet.world.robot.radius, fleet.settings.margin)
     assert sampled_gap(plans) < scheduler.allowed - 0.05
     with pytest.raises(AssertionError):
-        fleet.check_separated(scheduler, bad.motions)
+        fleet.check_separated(scheduler, motions)
 
 
 def test_a_polish_that_changes_the_traffic_gives_conflicts_the_checks_catch(polish_fleet, monkeypatch, sampled_gap):
@@ -253,11 +259,7 @@ def test_a_polish_that_changes_the_traffic_gives_conflicts_the_checks_catch(poli
     scheduler, resolved, lower = polish_fleet.start()
     bad = search.improve(scheduler, polish_fleet.base, resolved, lower)
     assert bad.polished >= 1
-    plans = [scheduler.robot_plan(rid, bad.motions[rid]) for rid in scheduler.ids]
-    assert find_conflicts(plans, polish_fleet.world.robot.radius, polish_fleet.settings.margin)
-    assert sampled_gap(plans) < scheduler.allowed - 0.05
-    with pytest.raises(AssertionError):
-        polish_fleet.check_separated(scheduler, bad.motions)
+    assert_the_checks_catch(polish_fleet, scheduler, bad.motions, sampled_gap)
 
 
 def polished_below_the_top_rung(caplog, world) -> tuple[int, list[str]]:
