@@ -264,15 +264,15 @@ class Monitor:
         decide which robots the steps up to the next control step must read (:attr:`watch`;
         sim.monitor_kernel.next_reads)."""
         exempt = self._no_exemption if self._exempt_obstacle is None else self._exempt_obstacle
-        moved, allowed, beyond, watch, _ = next_reads(
+        moved, allowed, beyond, watch, _, any_beyond = next_reads(
             *self._decision_reads, t, *self._decision_state, t - PARK_SETTLE_S, *self._decision_fixed,
             self._exact_xy, self._exact_gap, *self._decision_minima, exempt,
             self._last is None or bool(self._exempt_pairs) or bool(self.exceeded), WATCH_SLACK)
-        if len(watch) < len(self._now) and not beyond.any():
+        if len(watch) < len(self._now) and not any_beyond:
             self.watch = watch
             return
         self.watch = None
-        if beyond.any():
+        if any_beyond:
             for i in np.flatnonzero(beyond):
                 self.exceeded.append(BoundExceeded(t, self._ids[i], float(moved[i]), float(allowed[i])))
             self._unread[:] = False

@@ -169,7 +169,8 @@ def next_reads(xyz, previous, previous_t, t, unread, left_xy, bound, horizon, fa
     in place): parked_speed for a parked robot, else factor x the larger of floor_speed and the measured speed
     [m/s]; unread (in place) becomes the robots unwatched leaves unread (none when forced is set), left_xy (in
     place) the positions. Returns (moved (n,) [m], allowed (n,) [m]: what the old bound let it move, beyond
-    (n,), watch: the robots to read, parked (n,))."""
+    (n,), watch: the robots to read, parked (n,), whether any is beyond: a numpy reduction on so small an array
+    costs 10 to 17 us between physics steps)."""
     n = xyz.shape[0]
     xy = xyz[:, :2]
     moved = np.zeros(n)
@@ -193,10 +194,12 @@ def next_reads(xyz, previous, previous_t, t, unread, left_xy, bound, horizon, fa
         bound[i] = parked_speed if parked[i] else factor * max(speed, floor_speed)
     free = unwatched(xy, bounds, radius, exact_xy, exact_gap, obstacles, min_gap, min_robot_gap, bound, horizon,
                      margin, places, offsets, reach, exempt, parked, slack)
+    any_beyond = False
     for i in range(n):
         unread[i] = free[i] and not forced
         left_xy[i, 0], left_xy[i, 1] = xy[i, 0], xy[i, 1]
-    return moved, allowed, beyond, np.flatnonzero(~unread), parked
+        any_beyond = any_beyond or beyond[i]
+    return moved, allowed, beyond, np.flatnonzero(~unread), parked, any_beyond
 
 
 @njit(cache=True)

@@ -57,11 +57,11 @@ def left_unread(monkeypatch, *, bound=None):
     real = monitor_module.next_reads
 
     def forced(*args):
-        moved, allowed, beyond, watch, parked = real(*args)
+        moved, allowed, beyond, watch, parked, _ = real(*args)
         args[4][:] = True  # unread
         if bound is not None:
             args[6][:] = bound
-        return moved, allowed, beyond & False, np.empty(0, dtype=np.int64), parked
+        return moved, allowed, beyond & False, np.empty(0, dtype=np.int64), parked, False
 
     monkeypatch.setattr(monitor_module, "next_reads", forced)
 
