@@ -286,16 +286,19 @@ class Arrivals:
     def _at_goal(self) -> np.ndarray:
         return self._visiting == self._goal
 
-    def _observe(self, rows: np.ndarray, t: float, dist: np.ndarray, speed: np.ndarray) -> None:
-        """During a visit: keep the closest approach and the first and last time at rest (rows index robots;
-        dist [m] to the visited place and speed [m/s] are aligned with rows)."""
-        better = dist < self._best_d[rows]
-        self._best_d[rows[better]] = dist[better]
-        self._best_t[rows[better]] = t
-        resting = rows[speed < self.rest_speed]
-        self._rest0[resting[np.isnan(self._rest0[resting])]] = t
-        self._rest1[resting] = t
-        self._near[rows[(speed < self.rest_speed) & (dist <= NEAR_REST)]] = True
+    def _observe(self, i: int, t: float, dist: float, speed: float) -> None:
+        """During a visit: keep robot i's closest approach and first and last time at rest (dist [m] to the
+        visited place, speed [m/s]; the per-step rule sim.arrivals_kernel.scan applies to a block, on scalars: a
+        numpy index per field costs several microseconds between physics steps)."""
+        if dist < self._best_d[i]:
+            self._best_d[i] = dist
+            self._best_t[i] = t
+        if speed < self.rest_speed:
+            if math.isnan(self._rest0[i]):
+                self._rest0[i] = t
+            self._rest1[i] = t
+            if dist <= NEAR_REST:
+                self._near[i] = True
 
     def _event(self, i: int, t: float, x: float, y: float, speed: float) -> None:
         """Robot i left its place's disc or came within reach of its next place: close, hand over or pass."""
@@ -305,14 +308,14 @@ class Arrivals:
         if visiting != NO_VISIT:
             px, py = pl.xy[visiting]
             here = math.hypot(x - px, y - py)
-            rested = not np.isnan(self._rest0[i])
+            rested = not math.isnan(self._rest0[i])
             if here > self.tolerance + (LEAVE_MARGIN if rested else 0.0):
                 self._close(i)
                 if pl.stops[visiting] and rested and visiting < pl.goal:
                     self._left[i] = visiting  # may yet come back in (pushed out of it before it got there)
                 here = math.inf
             else:
-                self._observe(np.array([i]), t, np.array([here]), np.array([speed]))
+                self._observe(i, t, here, speed)
         g = int(self._next[i])
         if g > pl.goal:
             return
@@ -338,7 +341,7 @@ class Arrivals:
         if dist <= self.tolerance and handover:
             self._close(i)
             self._visiting[i], self._next[i], self._left[i] = g, g + 1, NO_VISIT
-            self._observe(np.array([i]), t, np.array([dist]), np.array([speed]))
+            self._observe(i, t, dist, speed)
         else:
             qx, qy = pl.xy[g - 1]
             if passing and dist <= self.radius and (x - px) * (px - qx) + (y - py) * (py - qy) >= 0.0:
@@ -354,7 +357,7 @@ class Arrivals:
         rest at the place itself (NEAR_REST) before the visit is handed on."""
         self._visiting[i], self._left[i] = g, NO_VISIT
         self._rest0[i], self._rest1[i] = self.arrive[i][g], self.depart[i][g]
-        self._observe(np.array([i]), t, np.array([dist]), np.array([speed]))
+        self._observe(i, t, dist, speed)
 
     def _close(self, i: int) -> None:
         """End robot i's current visit and record its times."""
@@ -362,7 +365,7 @@ class Arrivals:
         if g == NO_VISIT:
             return
         pl = self.places[i]
-        rested = not np.isnan(self._rest0[i])
+        rested = not math.isnan(self._rest0[i])
         if pl.stops[g] and rested:
             self.arrive[i][g], self.depart[i][g] = float(self._rest0[i]), float(self._rest1[i])
         else:
