@@ -26,7 +26,7 @@ import math
 import numpy as np
 from numba import njit
 
-from planner.fleet.window_kernel import edge_windows, node_windows, profile, safe_intervals, union_windows
+from planner.fleet.window_kernel import node_windows, profile, safe_intervals, trajectory_windows, union_windows
 
 #: Result codes of search.
 FOUND, NO_ROUTE, EXHAUSTED = 0, 1, 2
@@ -119,28 +119,6 @@ def _earliest(u_lo: list, u_hi: list, first: int, count: int, t: float, latest: 
     if a > first and t < u_hi[a - 1]:
         t = u_hi[a - 1]
     return t if t <= latest else math.nan
-
-
-@njit(cache=True)
-def per_trajectory(lo: np.ndarray, hi: np.ndarray, who: np.ndarray,
-                   owner: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The union of each trajectory's windows (lo, hi) [s] (who: the piece of each, owner: the trajectory of each
-    piece) as union_windows makes it, each merged window with one piece of its trajectory: fewer windows to store
-    and read, and the same union of those of any set of trajectories (hiding is by trajectory)."""
-    if len(lo) < 2:
-        return lo, hi, who
-    order = np.argsort(lo, kind="mergesort")
-    order = order[np.argsort(owner[who[order]], kind="mergesort")]  # by trajectory, then lo
-    out_lo, out_hi, out_who = np.empty(len(lo)), np.empty(len(lo)), np.empty(len(lo), dtype=np.int64)
-    m, last = -1, -1
-    for k in order:
-        o = owner[who[k]]
-        if m >= 0 and o == last and lo[k] < out_hi[m]:
-            out_hi[m] = max(out_hi[m], hi[k])
-        else:
-            m += 1
-            out_lo[m], out_hi[m], out_who[m], last = lo[k], hi[k], who[k], o
-    return out_lo[:m + 1], out_hi[:m + 1], out_who[:m + 1]
 
 
 @njit(cache=True)
@@ -340,9 +318,9 @@ def search(points: np.ndarray, s_ptr: np.ndarray, s_nbr: np.ndarray, o_ptr: np.n
             if u_at[slot] < 0:  # this edge's windows, first needed in this search: solved against the pieces
                 marks += 1  # committed since (all of them, hidden or not) and stored; then its live ones read
                 key = slot if slot < n_static else o_key[slot - n_static]
-                lo, hi, who = edge_windows(traffic, points[node, 0], points[node, 1], points[nbr, 0], points[nbr, 1],
-                                           top, accel, pieces, allowed, stamp, marks, s_seen[key], False)
-                lo, hi, who = per_trajectory(lo, hi, who, owner)
+                lo, hi, who = trajectory_windows(traffic, owner, points[node, 0], points[node, 1], points[nbr, 0],
+                                                 points[nbr, 1], top, accel, pieces, allowed, stamp, marks,
+                                                 s_seen[key], False)
                 size = s_size[0]
                 s_lo, s_hi = _grown(s_lo, size + len(lo)), _grown(s_hi, size + len(lo))
                 s_who, s_next = _grown(s_who, size + len(lo)), _grown(s_next, size + len(lo))

@@ -8,7 +8,8 @@ geometry and timing; planner.fleet.sipp_kernel searches on them).
   (``departure``: the extent of y - x over the convex set where the two centres are too close, from the
   rectangle's four sides and the ellipse's two extreme points).
 - **A drive's pieces** (drive_pieces), timed like a schedule's run; a node's windows and safe intervals, an
-  edge's windows (node_windows, safe_intervals, edge_windows), and their union (union_windows).
+  edge's windows (node_windows, safe_intervals, edge_windows), each trajectory's union of them
+  (trajectory_windows: what the search stores), and their union (union_windows).
 
 A traffic is the tuple (p0, p1, v, t0, t1, moving, live, x0, y0, cell, nx, ny, ptr, items): the committed pieces
 (swept segment p0 - p1, velocity, time span, whether moving, whether it counts: Traffic.hide) and their grid.
@@ -279,30 +280,94 @@ def edge_windows(traffic, ax: float, ay: float, bx: float, by: float, top: float
                  only_live: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Open windows (lo, hi) of departure times [s] at which the drive a -> b runs into a piece numbered from
     first (live ones only, or all), and the piece of each (non-empty windows ending after 0; may overlap)."""
+    alone = np.zeros(len(traffic[0]), dtype=np.int64)  # one trajectory: the windows in piece order, unmerged
+    return _drive_windows(traffic, alone, ax, ay, bx, by, top, accel, pieces, allowed, stamp, mark, first,
+                          only_live, False)
+
+
+@njit(cache=True)
+def trajectory_windows(traffic, owner: np.ndarray, ax: float, ay: float, bx: float, by: float, top: float,
+                       accel: float, pieces: int, allowed: float, stamp: np.ndarray, mark: int, first: int,
+                       only_live: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """edge_windows' windows merged per trajectory (owner: the trajectory of each piece): each trajectory's union
+    as union_windows makes it, each merged window with one piece of its trajectory. Fewer windows to store and
+    read, and the same union of those of any set of trajectories (hiding is by trajectory)."""
+    return _drive_windows(traffic, owner, ax, ay, bx, by, top, accel, pieces, allowed, stamp, mark, first,
+                          only_live, True)
+
+
+@njit(cache=True)
+def _drive_windows(traffic, owner: np.ndarray, ax: float, ay: float, bx: float, by: float, top: float,
+                   accel: float, pieces: int, allowed: float, stamp: np.ndarray, mark: int, first: int,
+                   only_live: bool, merge: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """edge_windows, or (merge) trajectory_windows.
+
+    The pieces found are taken trajectory by trajectory (sorted by trajectory, then piece), each against the
+    drive's pieces from the last (a drive's later pieces meet a piece at earlier departures, and a trajectory's
+    pieces are timed in order, so its windows come nearly sorted by lo). Envelopes first: a pair whose boxes
+    (grown by allowed) do not meet has no window whatever the departure, nor has a piece outside the box round
+    all the drive's pieces' boxes (a test that only skips pairs theirs would). Merging sorts each trajectory's
+    windows by lo in place (insertion) and merges them as union_windows does: no sort of all the edge's windows.
+    A union does not depend on the order its windows come in (ties in lo merge alike)."""
     p0, p1, v, t0, t1, moving, live, x0, y0, cell, nx, ny, ptr, items = traffic
     found = _near(traffic, ax, ay, bx, by, allowed, stamp, mark, first, only_live)
-    lo = [0.0 for _ in range(0)]
-    hi = [0.0 for _ in range(0)]
-    who = [0 for _ in range(0)]
-    if len(found):
-        pts, vel, starts, durations = drive_pieces(ax, ay, bx, by, top, accel, pieces)
-        for k in range(len(pts)):
-            xa, ya = pts[k, 0], pts[k, 1]
-            xb, yb = xa + vel[k, 0] * durations[k], ya + vel[k, 1] * durations[k]
-            lx, hx = min(xa, xb) - allowed, max(xa, xb) + allowed
-            ly, hy = min(ya, yb) - allowed, max(ya, yb) + allowed
-            for piece in found:  # envelopes first: a far pair has no window whatever the departure
-                if (max(p0[piece, 0], p1[piece, 0]) < lx or min(p0[piece, 0], p1[piece, 0]) > hx
-                        or max(p0[piece, 1], p1[piece, 1]) < ly or min(p0[piece, 1], p1[piece, 1]) > hy):
+    if not len(found):
+        return np.empty(0), np.empty(0), np.empty(0, dtype=np.int64)
+    count = len(owner)
+    keys = np.empty(len(found), dtype=np.int64)  # trajectory, then piece
+    for k in range(len(found)):
+        keys[k] = owner[found[k]] * count + found[k]
+    keys.sort()
+    pts, vel, starts, durations = drive_pieces(ax, ay, bx, by, top, accel, pieces)
+    n = len(pts)
+    box = np.empty((n, 4))  # each drive piece's box grown by allowed: x min, x max, y min, y max
+    for k in range(n):
+        xa, ya = pts[k, 0], pts[k, 1]
+        xb, yb = xa + vel[k, 0] * durations[k], ya + vel[k, 1] * durations[k]
+        box[k, 0], box[k, 1] = min(xa, xb) - allowed, max(xa, xb) + allowed
+        box[k, 2], box[k, 3] = min(ya, yb) - allowed, max(ya, yb) + allowed
+    lx, hx, ly, hy = box[:, 0].min(), box[:, 1].max(), box[:, 2].min(), box[:, 3].max()
+    lo, hi = np.empty(len(found) * n), np.empty(len(found) * n)
+    who = np.empty(len(found) * n, dtype=np.int64)
+    m, g = 0, 0
+    while g < len(keys):
+        group, start = owner[keys[g] % count], m
+        while g < len(keys) and owner[keys[g] % count] == group:
+            piece = keys[g] % count
+            g += 1
+            qx0, qx1 = min(p0[piece, 0], p1[piece, 0]), max(p0[piece, 0], p1[piece, 0])
+            qy0, qy1 = min(p0[piece, 1], p1[piece, 1]), max(p0[piece, 1], p1[piece, 1])
+            if qx1 < lx or qx0 > hx or qy1 < ly or qy0 > hy:
+                continue
+            for k in range(n - 1, -1, -1):
+                if qx1 < box[k, 0] or qx0 > box[k, 1] or qy1 < box[k, 2] or qy0 > box[k, 3]:
                     continue
-                a, b = departure(xa, ya, vel[k, 0], vel[k, 1], starts[k], durations[k], p0[piece, 0],
-                                 p0[piece, 1], v[piece, 0], v[piece, 1], t0[piece], t1[piece], moving[piece],
-                                 allowed)
+                a, b = departure(pts[k, 0], pts[k, 1], vel[k, 0], vel[k, 1], starts[k], durations[k],
+                                 p0[piece, 0], p0[piece, 1], v[piece, 0], v[piece, 1], t0[piece], t1[piece],
+                                 moving[piece], allowed)
                 if a < b and b > 0.0:
-                    lo.append(a)
-                    hi.append(b)
-                    who.append(piece)
-    return np.array(lo), np.array(hi), np.array(who, dtype=np.int64)
+                    lo[m], hi[m], who[m] = a, b, piece
+                    m += 1
+        if not merge or m == start:
+            continue
+        for k in range(start + 1, m):  # insertion sort by lo
+            a, b = lo[k], hi[k]
+            j = k - 1
+            while j >= start and lo[j] > a:
+                lo[j + 1], hi[j + 1] = lo[j], hi[j]
+                j -= 1
+            lo[j + 1], hi[j + 1] = a, b
+        last = start
+        for k in range(start + 1, m):
+            if lo[k] < hi[last]:
+                hi[last] = max(hi[last], hi[k])
+            else:
+                last += 1
+                lo[last], hi[last] = lo[k], hi[k]
+        for k in range(start, last + 1):
+            who[k] = who[start]  # a piece of this trajectory (the sort moves lo and hi only)
+        m = last + 1
+    return lo[:m], hi[:m], who[:m]
 
 
 @njit(cache=True)

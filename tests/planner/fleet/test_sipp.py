@@ -293,6 +293,38 @@ def test_the_traffic_grid_finds_every_live_piece_near_a_segment_once():
     assert met > 200  # the queries do meet pieces
 
 
+def test_an_edges_windows_per_trajectory_are_each_trajectorys_union_of_its_pieces_windows():
+    """trajectory_windows (what the search stores of an edge) against edge_windows' windows merged by hand, one
+    trajectory at a time (union_windows): bit for bit the same windows, each with a piece of its trajectory.
+    The robots criss-cross one square, waiting on the way, so their windows on an edge overlap: a union over
+    all of them (which hiding one could not undo) would differ, and each trajectory has windows that merge."""
+    rng = np.random.default_rng(8)
+    traffic = Traffic(0.7)
+    for k in range(14):
+        path = [tuple(p) for p in rng.uniform(0.5, 10.5, size=(4, 2))]
+        sched = timed_path(path, MODEL, SETTINGS, waits=rng.choice([0.0, 1.5], 4).tolist())
+        traffic.add(RobotPlan(f"r{k}", sched.points, sched.times, 0.0))
+    sipp = rack_planner(traffic)
+    arrays, owner = sipp._traffic(), sipp._pieces[-1]
+    stamp = np.zeros(len(owner), dtype=np.int64)
+    across = merged = 0
+    for mark in range(1, 120, 2):
+        a = rng.uniform(0.5, 10.5, 2)
+        b = a + rng.normal(0, 3, 2)
+        first = 0 if mark % 3 else len(owner) // 2
+        args = (*a, *b, MODEL.max_speed, MODEL.max_acceleration, SETTINGS.ramp_pieces, sipp.allowed, stamp)
+        lo, hi, who = windows.edge_windows(arrays, *args, mark, first, False)
+        expected = []
+        for o in np.unique(owner[who]).tolist():
+            u_lo, u_hi = windows.union_windows(lo[owner[who] == o], hi[owner[who] == o])
+            expected += [(o, x, y) for x, y in zip(u_lo.tolist(), u_hi.tolist())]
+            merged += len(u_lo) < np.count_nonzero(owner[who] == o)
+        t_lo, t_hi, t_who = windows.trajectory_windows(arrays, owner, *args, mark + 1, first, False)
+        assert sorted(zip(owner[t_who].tolist(), t_lo.tolist(), t_hi.tolist())) == sorted(expected)
+        across += len(windows.union_windows(t_lo, t_hi)[0]) < len(t_lo)
+    assert across >= 20 and merged >= 100
+
+
 def test_the_kernels_drive_is_timed_like_the_schedules_run():
     for length in (0.1, 0.6, 1.0, 2.5, 9.0):
         for pieces in (0, 1, 2, 4):
