@@ -302,22 +302,18 @@ def _drive_windows(traffic, owner: np.ndarray, ax: float, ay: float, bx: float, 
                    only_live: bool, merge: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """edge_windows, or (merge) trajectory_windows.
 
-    The pieces found are taken trajectory by trajectory (sorted by trajectory, then piece), each against the
-    drive's pieces from the last (a drive's later pieces meet a piece at earlier departures, and a trajectory's
-    pieces are timed in order, so its windows come nearly sorted by lo). Envelopes first: a pair whose boxes
-    (grown by allowed) do not meet has no window whatever the departure, nor has a piece outside the box round
-    all the drive's pieces' boxes (a test that only skips pairs theirs would). Merging sorts each trajectory's
-    windows by lo in place (insertion) and merges them as union_windows does: no sort of all the edge's windows.
-    A union does not depend on the order its windows come in (ties in lo merge alike)."""
+    The pieces found in the box round all the drive's pieces' boxes (grown by allowed; a piece outside has no
+    window whatever the departure, a test that only skips pairs the pieces' own would) are taken trajectory by
+    trajectory (sorted by trajectory, then piece: the fewer, the cheaper the sort), each against the drive's
+    pieces from the last (a drive's later pieces meet a piece at earlier departures, and a trajectory's
+    pieces are timed in order, so its windows come nearly sorted by lo); a pair whose boxes do not meet is
+    skipped too. Merging sorts each trajectory's windows by lo in place (insertion) and merges them as
+    union_windows does: no sort of all the edge's windows. A union does not depend on the order its windows come
+    in (ties in lo merge alike)."""
     p0, p1, v, t0, t1, moving, live, x0, y0, cell, nx, ny, ptr, items = traffic
     found = _near(traffic, ax, ay, bx, by, allowed, stamp, mark, first, only_live)
     if not len(found):
         return np.empty(0), np.empty(0), np.empty(0, dtype=np.int64)
-    count = len(owner)
-    keys = np.empty(len(found), dtype=np.int64)  # trajectory, then piece
-    for k in range(len(found)):
-        keys[k] = owner[found[k]] * count + found[k]
-    keys.sort()
     pts, vel, starts, durations = drive_pieces(ax, ay, bx, by, top, accel, pieces)
     n = len(pts)
     box = np.empty((n, 4))  # each drive piece's box grown by allowed: x min, x max, y min, y max
@@ -327,8 +323,18 @@ def _drive_windows(traffic, owner: np.ndarray, ax: float, ay: float, bx: float, 
         box[k, 0], box[k, 1] = min(xa, xb) - allowed, max(xa, xb) + allowed
         box[k, 2], box[k, 3] = min(ya, yb) - allowed, max(ya, yb) + allowed
     lx, hx, ly, hy = box[:, 0].min(), box[:, 1].max(), box[:, 2].min(), box[:, 3].max()
-    lo, hi = np.empty(len(found) * n), np.empty(len(found) * n)
-    who = np.empty(len(found) * n, dtype=np.int64)
+    count = len(owner)
+    keys = np.empty(len(found), dtype=np.int64)  # trajectory, then piece, of those in the drive's box
+    g = 0
+    for piece in found:
+        if (max(p0[piece, 0], p1[piece, 0]) < lx or min(p0[piece, 0], p1[piece, 0]) > hx
+                or max(p0[piece, 1], p1[piece, 1]) < ly or min(p0[piece, 1], p1[piece, 1]) > hy):
+            continue
+        keys[g] = owner[piece] * count + piece
+        g += 1
+    keys = np.sort(keys[:g])
+    lo, hi = np.empty(len(keys) * n), np.empty(len(keys) * n)
+    who = np.empty(len(keys) * n, dtype=np.int64)
     m, g = 0, 0
     while g < len(keys):
         group, start = owner[keys[g] % count], m
@@ -337,8 +343,6 @@ def _drive_windows(traffic, owner: np.ndarray, ax: float, ay: float, bx: float, 
             g += 1
             qx0, qx1 = min(p0[piece, 0], p1[piece, 0]), max(p0[piece, 0], p1[piece, 0])
             qy0, qy1 = min(p0[piece, 1], p1[piece, 1]), max(p0[piece, 1], p1[piece, 1])
-            if qx1 < lx or qx0 > hx or qy1 < ly or qy0 > hy:
-                continue
             for k in range(n - 1, -1, -1):
                 if qx1 < box[k, 0] or qx0 > box[k, 1] or qy1 < box[k, 2] or qy0 > box[k, 3]:
                     continue
