@@ -26,7 +26,14 @@ import math
 import numpy as np
 from numba import njit
 
-from planner.fleet.window_kernel import node_windows, profile, safe_intervals, trajectory_windows, union_windows
+from planner.fleet.window_kernel import (
+    node_windows,
+    profile,
+    safe_intervals,
+    trajectory_marks,
+    trajectory_windows,
+    union_windows,
+)
 
 #: Result codes of search.
 FOUND, NO_ROUTE, EXHAUSTED = 0, 1, 2
@@ -230,6 +237,7 @@ def search(points: np.ndarray, s_ptr: np.ndarray, s_nbr: np.ndarray, o_ptr: np.n
     n = len(points)
     n_static = len(s_nbr)
     stamp = np.zeros(len(traffic[0]), dtype=np.int64)
+    groups = trajectory_marks(owner)
     marks = 0
     # per node: safe intervals (pool offsets); per node: its drives (pool offsets); per edge slot: windows
     iv_at = np.full(n, -1, dtype=np.int64)
@@ -318,9 +326,9 @@ def search(points: np.ndarray, s_ptr: np.ndarray, s_nbr: np.ndarray, o_ptr: np.n
             if u_at[slot] < 0:  # this edge's windows, first needed in this search: solved against the pieces
                 marks += 1  # committed since (all of them, hidden or not) and stored; then its live ones read
                 key = slot if slot < n_static else o_key[slot - n_static]
-                lo, hi, who = trajectory_windows(traffic, owner, points[node, 0], points[node, 1], points[nbr, 0],
-                                                 points[nbr, 1], top, accel, pieces, allowed, stamp, marks,
-                                                 s_seen[key], False)
+                lo, hi, who = trajectory_windows(traffic, owner, groups, points[node, 0], points[node, 1],
+                                                 points[nbr, 0], points[nbr, 1], top, accel, pieces, allowed, stamp,
+                                                 marks, s_seen[key], False)
                 size = s_size[0]
                 s_lo, s_hi = _grown(s_lo, size + len(lo)), _grown(s_hi, size + len(lo))
                 s_who, s_next = _grown(s_who, size + len(lo)), _grown(s_next, size + len(lo))

@@ -280,32 +280,40 @@ def edge_windows(traffic, ax: float, ay: float, bx: float, by: float, top: float
                  only_live: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Open windows (lo, hi) of departure times [s] at which the drive a -> b runs into a piece numbered from
     first (live ones only, or all), and the piece of each (non-empty windows ending after 0; may overlap)."""
-    alone = np.zeros(len(traffic[0]), dtype=np.int64)  # one trajectory: the windows in piece order, unmerged
-    return _drive_windows(traffic, alone, ax, ay, bx, by, top, accel, pieces, allowed, stamp, mark, first,
-                          only_live, False)
+    alone = np.zeros(len(traffic[0]), dtype=np.int64)  # one trajectory: the windows unmerged
+    return _drive_windows(traffic, alone, trajectory_marks(alone), ax, ay, bx, by, top, accel, pieces, allowed,
+                          stamp, mark, first, only_live, False)
 
 
 @njit(cache=True)
-def trajectory_windows(traffic, owner: np.ndarray, ax: float, ay: float, bx: float, by: float, top: float,
-                       accel: float, pieces: int, allowed: float, stamp: np.ndarray, mark: int, first: int,
-                       only_live: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """edge_windows' windows merged per trajectory (owner: the trajectory of each piece): each trajectory's union
-    as union_windows makes it, each merged window with one piece of its trajectory. Fewer windows to store and
+def trajectory_windows(traffic, owner: np.ndarray, groups: np.ndarray, ax: float, ay: float, bx: float, by: float,
+                       top: float, accel: float, pieces: int, allowed: float, stamp: np.ndarray, mark: int,
+                       first: int, only_live: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """edge_windows' windows merged per trajectory (owner: the trajectory of each piece; groups:
+    trajectory_marks(owner), kept with stamp over calls with distinct marks): each trajectory's union as
+    union_windows makes it, each merged window with one piece of its trajectory. Fewer windows to store and
     read, and the same union of those of any set of trajectories (hiding is by trajectory)."""
-    return _drive_windows(traffic, owner, ax, ay, bx, by, top, accel, pieces, allowed, stamp, mark, first,
+    return _drive_windows(traffic, owner, groups, ax, ay, bx, by, top, accel, pieces, allowed, stamp, mark, first,
                           only_live, True)
 
 
 @njit(cache=True)
-def _drive_windows(traffic, owner: np.ndarray, ax: float, ay: float, bx: float, by: float, top: float,
-                   accel: float, pieces: int, allowed: float, stamp: np.ndarray, mark: int, first: int,
+def trajectory_marks(owner: np.ndarray) -> np.ndarray:
+    """Room for _drive_windows to group pieces by trajectory (owner: the trajectory of each piece): per
+    trajectory the mark of the call that last met it and its group in that call."""
+    return np.zeros((2, owner.max() + 1 if len(owner) else 1), dtype=np.int64)
+
+
+@njit(cache=True)
+def _drive_windows(traffic, owner: np.ndarray, groups: np.ndarray, ax: float, ay: float, bx: float, by: float,
+                   top: float, accel: float, pieces: int, allowed: float, stamp: np.ndarray, mark: int, first: int,
                    only_live: bool, merge: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """edge_windows, or (merge) trajectory_windows.
 
     The pieces found in the box round all the drive's pieces' boxes (grown by allowed; a piece outside has no
     window whatever the departure, a test that only skips pairs the pieces' own would) are taken trajectory by
-    trajectory (sorted by trajectory, then piece: the fewer, the cheaper the sort), each against the drive's
-    pieces from the last (a drive's later pieces meet a piece at earlier departures, and a trajectory's
+    trajectory (a counting sort on groups, the trajectories' marks: no sort of the pieces), each against the
+    drive's pieces from the last (a drive's later pieces meet a piece at earlier departures, and a trajectory's
     pieces are timed in order, so its windows come nearly sorted by lo); a pair whose boxes do not meet is
     skipped too. Merging sorts each trajectory's windows by lo in place (insertion) and merges them as
     union_windows does: no sort of all the edge's windows. A union does not depend on the order its windows come
@@ -323,24 +331,35 @@ def _drive_windows(traffic, owner: np.ndarray, ax: float, ay: float, bx: float, 
         box[k, 0], box[k, 1] = min(xa, xb) - allowed, max(xa, xb) + allowed
         box[k, 2], box[k, 3] = min(ya, yb) - allowed, max(ya, yb) + allowed
     lx, hx, ly, hy = box[:, 0].min(), box[:, 1].max(), box[:, 2].min(), box[:, 3].max()
-    count = len(owner)
-    keys = np.empty(len(found), dtype=np.int64)  # trajectory, then piece, of those in the drive's box
-    g = 0
+    near = np.empty(len(found), dtype=np.int64)  # the pieces in the drive's box
+    ends = np.zeros(len(found) + 1, dtype=np.int64)  # per trajectory, in the order met: its count, then end
+    count, trajectories = 0, 0
     for piece in found:
         if (max(p0[piece, 0], p1[piece, 0]) < lx or min(p0[piece, 0], p1[piece, 0]) > hx
                 or max(p0[piece, 1], p1[piece, 1]) < ly or min(p0[piece, 1], p1[piece, 1]) > hy):
             continue
-        keys[g] = owner[piece] * count + piece
-        g += 1
-    keys = np.sort(keys[:g])
-    lo, hi = np.empty(len(keys) * n), np.empty(len(keys) * n)
-    who = np.empty(len(keys) * n, dtype=np.int64)
-    m, g = 0, 0
-    while g < len(keys):
-        group, start = owner[keys[g] % count], m
-        while g < len(keys) and owner[keys[g] % count] == group:
-            piece = keys[g] % count
-            g += 1
+        o = owner[piece]
+        if groups[0, o] != mark:
+            groups[0, o], groups[1, o] = mark, trajectories
+            trajectories += 1
+        ends[groups[1, o] + 1] += 1
+        near[count] = piece
+        count += 1
+    for k in range(trajectories):
+        ends[k + 1] += ends[k]
+    fill = ends[:trajectories].copy()
+    grouped = np.empty(count, dtype=np.int64)  # by trajectory (a counting sort), each one's pieces reversed
+    for k in range(count - 1, -1, -1):  # from the order met (a cell's pieces come last first): nearly ascending
+        j = groups[1, owner[near[k]]]
+        grouped[fill[j]] = near[k]
+        fill[j] += 1
+    lo, hi = np.empty(count * n), np.empty(count * n)
+    who = np.empty(count * n, dtype=np.int64)
+    m = 0
+    for group in range(trajectories):
+        start = m
+        for g in range(ends[group], ends[group + 1]):
+            piece = grouped[g]
             qx0, qx1 = min(p0[piece, 0], p1[piece, 0]), max(p0[piece, 0], p1[piece, 0])
             qy0, qy1 = min(p0[piece, 1], p1[piece, 1]), max(p0[piece, 1], p1[piece, 1])
             for k in range(n - 1, -1, -1):

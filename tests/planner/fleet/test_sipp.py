@@ -306,7 +306,7 @@ def test_an_edges_windows_per_trajectory_are_each_trajectorys_union_of_its_piece
         traffic.add(RobotPlan(f"r{k}", sched.points, sched.times, 0.0))
     sipp = rack_planner(traffic)
     arrays, owner = sipp._traffic(), sipp._pieces[-1]
-    stamp = np.zeros(len(owner), dtype=np.int64)
+    stamp, groups = np.zeros(len(owner), dtype=np.int64), windows.trajectory_marks(owner)
     across = merged = 0
     for mark in range(1, 120, 2):
         a = rng.uniform(0.5, 10.5, 2)
@@ -319,7 +319,7 @@ def test_an_edges_windows_per_trajectory_are_each_trajectorys_union_of_its_piece
             u_lo, u_hi = windows.union_windows(lo[owner[who] == o], hi[owner[who] == o])
             expected += [(o, x, y) for x, y in zip(u_lo.tolist(), u_hi.tolist())]
             merged += len(u_lo) < np.count_nonzero(owner[who] == o)
-        t_lo, t_hi, t_who = windows.trajectory_windows(arrays, owner, *args, mark + 1, first, False)
+        t_lo, t_hi, t_who = windows.trajectory_windows(arrays, owner, groups, *args, mark + 1, first, False)
         assert sorted(zip(owner[t_who].tolist(), t_lo.tolist(), t_hi.tolist())) == sorted(expected)
         across += len(windows.union_windows(t_lo, t_hi)[0]) < len(t_lo)
     assert across >= 20 and merged >= 100
