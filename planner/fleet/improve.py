@@ -17,7 +17,7 @@ planned again alone against every other robot, its search bounded by its arrival
 alone (it never gives up OCA's safety distance for time), and kept when it arrives earlier; a sweep that improves
 no robot ends them. On the generated 100-robot warehouses the groups above keep a few
 changes in their 16 iterations while one sweep improves some 70 robots (the sum ratio 2.47 -> 2.21 on seed 1);
-on the 50-robot ones, where the groups find more, a sweep still gains 0.5 to 2 %.
+on the 50-robot ones, where the groups find more, a sweep still gains 0.4 to 2.3 %.
 
 The search continues from the prioritised pass's state (planner.fleet.scheduler.Resolved: its traffic, with
 every robot committed, and its safe-interval planners, whose window caches stay valid across hide and show).
@@ -199,7 +199,7 @@ def _replan(scheduler: FleetScheduler, base: dict[str, Motion], group: Sequence[
     clearance, and so a group re-planned for time alone would give up OCA's safety distance where no other robot
     asks for it (the pass searches lower rungs only where a robot cannot get past at all). top_rung (the polish):
     bounded on the ladder's top rung alone, which never gives up clearance for time and spares the unbounded
-    searches (on the generated 100-robot hall with OCA they doubled the planning time)."""
+    searches (generated OCA 100, seed 0, under load: 133 s of CPU unbounded, 117 s bounded)."""
     lower_bounds = lower.travel_time
     motions: dict[str, Motion] = {}
     out: dict[str, RobotPlan] = {}
