@@ -9,6 +9,7 @@ import random
 import numpy as np
 import pytest
 import shapely
+from numba.typed import List
 
 import planner.fleet.sipp as sipp_module
 import planner.fleet.sipp_kernel as kernel
@@ -444,7 +445,7 @@ def test_the_first_open_interval_is_the_first_one_a_scan_from_the_start_would_no
         ends = edges[1::2].tolist()  # (the starts, edges[0::2], do not enter)
         ends = ends[:-1] + [math.inf] if count else []
         pad = int(rng.integers(1, 4))  # the node's intervals sit after other nodes' in the search's pool
-        pool = [0.0] * pad + ends
+        pool = List([0.0] * pad + ends)  # a typed list, as the search's pool is (not a reflected Python list)
         for ready in np.arange(-1.0, 22.0, 0.5):
             duration = float(rng.choice([0.0, 0.5, 1.25]))
             first = kernel._first_open(pool, pad, count, duration, float(ready))
