@@ -17,7 +17,7 @@ import networkx as nx
 import numpy as np
 
 from planner.forked import map_forked
-from planner.geometry import TANGENT_TOLERANCE, ConfigurationSpace, Point2, opposite_sides, tangent_at, unit
+from planner.geometry import ConfigurationSpace, Point2
 
 #: How many candidate pairs are checked per vectorised query (bounds memory on large maps); the redundant edges
 #: along rows of corners are found per block of that many pairs.
@@ -26,6 +26,44 @@ PAIR_BLOCK = 200_000
 CHUNKS_PER_BLOCK = 8
 
 START, GOAL = "start", "goal"
+
+
+#: |sin| of the angle under which a line counts as running along an obstacle side (tangent, not crossing).
+TANGENT_TOLERANCE = 1e-9
+
+
+def unit(v: np.ndarray) -> np.ndarray:
+    """Rows of v scaled to length 1 (zero rows stay zero)."""
+    n = np.hypot(v[..., 0], v[..., 1])
+    return v / np.where(n > 0, n, 1.0)[..., None]
+
+
+def opposite_sides(cross_a: np.ndarray, cross_b: np.ndarray) -> np.ndarray:
+    """Whether a line crosses into the obstacle at a corner: its two sides lie strictly on opposite sides of it.
+
+    cross_a, cross_b: cross products of the line's unit direction with the unit vectors along the two sides.
+    """
+    tol = TANGENT_TOLERANCE
+    return ((cross_a > tol) & (cross_b < -tol)) | ((cross_a < -tol) & (cross_b > tol))
+
+
+def tangent_at(corner: np.ndarray, prev: np.ndarray, nxt: np.ndarray, other: np.ndarray) -> np.ndarray:
+    """Whether the line from each corner to ``other`` is tangent to its obstacle there (both neighbours on one side).
+
+    Shortest paths only bend around an obstacle at a corner where they touch it tangentially, so other edges
+    can be dropped from the visibility graph without losing optimality. Arrays broadcast over (..., 2).
+
+    >>> c, a, b = np.array([0.0, 0.0]), np.array([1.0, 0.0]), np.array([0.0, 1.0])  # corner of the square [0,1]^2
+    >>> bool(tangent_at(c, a, b, np.array([-1.0, 1.0]))), bool(tangent_at(c, a, b, np.array([-1.0, -1.0])))
+    (True, False)
+    >>> bool(tangent_at(c, a, b, np.array([-5.0, 0.0])))   # along a side: tangent
+    True
+    """
+    e = unit(other - corner)
+    ua, ub = unit(prev - corner), unit(nxt - corner)
+    ca = e[..., 0] * ua[..., 1] - e[..., 1] * ua[..., 0]
+    cb = e[..., 0] * ub[..., 1] - e[..., 1] * ub[..., 0]
+    return ~opposite_sides(ca, cb)
 
 
 @dataclass(frozen=True)
