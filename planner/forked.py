@@ -73,14 +73,21 @@ def default_jobs() -> int:
         return os.cpu_count() or 1
 
 
+def can_fork() -> bool:
+    """Whether this process may fork workers: the platform forks, and this process is not itself one of
+    map_forked's or in_background's children (daemonic processes, which may not have children: work asked for
+    there, such as OCA's graph first built in a forked planner's child, runs in that child alone)."""
+    return "fork" in multiprocessing.get_all_start_methods() and not multiprocessing.current_process().daemon
+
+
 def processes(items: int, jobs: int) -> int:
     """How many processes map_forked uses for that many items: jobs, fewer where the items are few
-    (MIN_ITEMS_PER_JOB each at least), 1 where the platform cannot fork.
+    (MIN_ITEMS_PER_JOB each at least), 1 where this process cannot fork (can_fork).
 
     >>> processes(100, 2), processes(7, 2), processes(8, 2), processes(100, 1)
     (2, 1, 2, 1)
     """
-    if "fork" not in multiprocessing.get_all_start_methods():  # pragma: no cover - not on Linux or macOS
+    if not can_fork():
         return 1
     return max(1, min(jobs, items // MIN_ITEMS_PER_JOB))
 
@@ -210,8 +217,9 @@ class Pending(Generic[T, R]):
 
 def in_background(fn: Callable[[T], R], items: Sequence[T], jobs: int) -> Pending[T, R]:
     """fn over items in one forked child while this process goes on (see the module docstring); with jobs 1,
-    where the platform cannot fork, or without items, nothing is started and Pending.get calls fn here."""
-    if jobs <= 1 or not items or "fork" not in multiprocessing.get_all_start_methods():
+    where this process cannot fork (can_fork), or without items, nothing is started and Pending.get calls fn
+    here."""
+    if jobs <= 1 or not items or not can_fork():
         return Pending(fn, items)
     context = multiprocessing.get_context("fork")
     receive, send = context.Pipe(duplex=False)

@@ -21,7 +21,6 @@ Where it goes beyond the paper:
 from __future__ import annotations
 
 import math
-import multiprocessing
 import time
 
 from shapely.geometry import Point
@@ -71,9 +70,9 @@ class OCAPlanner(Planner):
         """The visibility graph of cspace (D_s kept), built on first use: the fallback where CA finds no path,
         and the fleet's roadmap (planner.fleet.roadmap builds on it rather than building it again). Its sight tests
         are spread over planner.forked.default_jobs() processes (plan_fleet builds it before anything else), but
-        where it is first asked for in a forked planner's child, which may not fork again, in that child alone."""
-        jobs = 1 if multiprocessing.current_process().daemon else default_jobs()
-        return self._graph_at(max(self.world.planner.safety_distance, self._margin), jobs=jobs)
+        where it is first asked for in a forked planner's child, which may not fork again, in that child alone
+        (planner.forked.can_fork)."""
+        return self._graph_at(max(self.world.planner.safety_distance, self._margin), jobs=default_jobs())
 
     def _graph_at(self, safety: float, *, jobs: int = 1) -> VisibilityGraph:
         if safety not in self._graphs:
