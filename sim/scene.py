@@ -28,6 +28,16 @@ GROUND_RGBA = (0.82, 0.82, 0.80, 1.0)
 WALL_RGBA = (0.35, 0.35, 0.40, 1.0)
 OBSTACLE_RGBA = (0.55, 0.42, 0.30, 1.0)
 
+#: PyBullet's built-in CPU renderer, which every DIRECT client loads; it keeps a render copy of each body made.
+RENDERER_PLUGIN = "tinyRendererPlugin"
+
+
+def without_camera(client: int) -> None:
+    """Unload the renderer of a client that will never take a camera image (no video, or one drawn from the
+    geometry alone): bodies made afterwards get no render copy, so a robot (cylinder and spheres) is made in
+    about a fifth of the time. The physics is the same; a camera image of the client shows none of them."""
+    p.unloadPlugin(p.loadPlugin(RENDERER_PLUGIN, physicsClientId=client), physicsClientId=client)
+
 
 def is_convex(polygon: Polygon) -> bool:
     """True when the polygon equals its convex hull (up to float noise).

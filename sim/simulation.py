@@ -204,7 +204,9 @@ def simulate(world, plan: FleetPlan, *, config: SimConfig | None = None, seed: i
         p.setPhysicsEngineParameter(fixedTimeStep=dt, numSubSteps=0, numSolverIterations=phys.solver_iterations,
                                     deterministicOverlappingPairs=1, enableConeFriction=0,
                                     contactBreakingThreshold=0.001, physicsClientId=client)
-        from sim.scene import build_scene  # local: keeps `import sim.simulation` light for the CLI's --help
+        from sim.scene import build_scene, without_camera  # local: keeps `import sim.simulation` light for --help
+        if video is None or cfg.render.view != "3d":  # only the 3d view's frames are camera images
+            without_camera(client)
         scene = build_scene(world, phys, client=client, visual=video is not None)
         robots: list[Robot] = []
         limits = DriveLimits.from_robot(world.robot)

@@ -5,8 +5,11 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+import numpy as np
+import pybullet as p
 import pytest
 
+import sim.scene
 from planner import load_world
 from planner.fleet import plan_fleet
 from planner.fleet.schedule import ScheduleSettings, timed_path
@@ -147,6 +150,45 @@ def test_same_world_and_seed_give_the_same_metrics():
     first = metrics(7)
     assert metrics(7) == first
     assert metrics(8) != first  # the seed does reach the run (start offsets)
+
+
+def test_a_run_without_the_renderer_has_the_same_physics(monkeypatch):
+    """simulate unloads PyBullet's renderer when no camera image is taken (sim.scene.without_camera): the
+    robots and the scene are made quicker, and every measured figure stays the same as with it loaded."""
+    world = small_world(obstacles=[{"id": "box", "box": {"center": [5, 7.5], "size": [2, 1]}}], robots=CROSSING)
+    plan = plan_fleet(world)
+
+    def metrics():
+        m = simulate(world, plan).to_metrics()
+        m.pop("wall_time_s"), m.pop("real_time_factor")
+        return m
+
+    unloaded = []
+    monkeypatch.setattr(sim.scene, "without_camera", lambda client: unloaded.append(client))
+    kept = metrics()
+    monkeypatch.undo()
+    assert unloaded, "simulate did not ask for the renderer to be unloaded"
+    assert metrics() == kept
+
+
+def test_without_camera_unloads_the_renderer():
+    """A body made after without_camera is not in a camera image; made before it (the control), it is."""
+    view = p.computeViewMatrix([0, 0, 3], [0, 0, 0], [0, 1, 0])
+    projection = p.computeProjectionMatrixFOV(60, 1, 0.1, 10)
+    seen = {}
+    for unload in (False, True):
+        client = p.connect(p.DIRECT)
+        try:
+            if unload:
+                sim.scene.without_camera(client)
+            shape = p.createCollisionShape(p.GEOM_SPHERE, radius=0.5, physicsClientId=client)
+            p.createMultiBody(1.0, shape, physicsClientId=client)
+            _, _, rgba, _, _ = p.getCameraImage(16, 16, view, projection, renderer=p.ER_TINY_RENDERER,
+                                                physicsClientId=client)
+            seen[unload] = int(np.asarray(rgba, dtype=np.uint8).reshape(16, 16, 4)[8, 8, 3])
+        finally:
+            p.disconnect(client)
+    assert seen == {False: 255, True: 0}
 
 
 @pytest.mark.slow
