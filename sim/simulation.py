@@ -199,7 +199,6 @@ def simulate(world, plan: FleetPlan, *, config: SimConfig | None = None, seed: i
     client = p.connect(p.DIRECT)
     renderer = None
     try:
-        p.resetSimulation(physicsClientId=client)
         p.setGravity(0.0, 0.0, -9.81, physicsClientId=client)
         p.setPhysicsEngineParameter(fixedTimeStep=dt, numSubSteps=0, numSolverIterations=phys.solver_iterations,
                                     deterministicOverlappingPairs=1, enableConeFriction=0,
