@@ -302,7 +302,7 @@ class FleetScheduler:
         searched route around the traffic can beat. max_arrival [s]: the search gives up on routes arriving
         later (the local search's bound). rungs: search only the first rungs roadmaps of the ladder (None: all, as
         needed). Raises Stuck when neither a searched motion nor the planner path (motion) fits."""
-        if fastest is not None and traffic.clear(self._fastest_plan(rid, fastest)):
+        if fastest is not None and traffic.clear(self._fastest_plan(rid, fastest), remember=True):
             return fastest
         fitted = self._sipp(rid, motion, traffic, planners, max_arrival=max_arrival, max_expansions=max_expansions,
                             rungs=rungs)

@@ -56,6 +56,7 @@ class Traffic:
         self.retired = np.zeros(0, dtype=bool)
         """Per committed trajectory: hidden for good (retire)."""
         self.retirements = 0
+        self._hits: dict[int, tuple[RobotPlan, np.ndarray]] = {}  # clear(remember=True): id(plan) -> (plan, hit)
 
     def add(self, plan: RobotPlan) -> int:
         """Commit one more trajectory; its index (into ids)."""
@@ -135,11 +136,25 @@ class Traffic:
         ids = [*self.ids, plan.id]  # the new robot has index -1, i.e. the last name
         return conflicts_from(mine, theirs, approach, ids, self.allowed)
 
-    def clear(self, plan: RobotPlan) -> bool:
+    def clear(self, plan: RobotPlan, *, remember: bool = False) -> bool:
         """Whether plan has no conflict with the committed robots (not self.conflicts(plan), without making the
-        conflicts: only whether any piece pair comes too close)."""
+        conflicts: only whether any piece pair comes too close).
+
+        remember: keep which committed trajectories this plan object comes too close to (a plan checked again
+        and again, as each robot's fastest lone motion is): while one of them still counts, the plan is not clear
+        without a check (a committed trajectory never changes, so neither does the conflict)."""
+        known = self._hits.get(id(plan)) if remember else None
+        if known is not None and not self._dead[known[1]].all():
+            return False
         found = self._approach(plan, None)
-        return found is None or not found[2].hit.any()
+        if found is None:
+            return True
+        approach = found[2]
+        if not approach.hit.any():
+            return True
+        if remember:  # the plan held with its hits, so no other plan takes its id
+            self._hits[id(plan)] = (plan, np.unique(found[1].robot[approach.j[approach.hit]]))
+        return False
 
     def _approach(self, plan: RobotPlan, only: str | None) -> tuple[Pieces, Pieces, Approach] | None:
         """plan's pieces, the committed ones, and the closest approach of each counted pair that comes within the

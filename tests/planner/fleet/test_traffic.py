@@ -106,6 +106,43 @@ def test_a_shared_traffic_counts_exactly_the_plans_each_turn_names():
     assert differs >= 6
 
 
+def test_a_remembered_clear_check_agrees_with_the_full_one_and_skips_it_while_a_hit_counts(monkeypatch):
+    # one probe checked again and again (as each robot's fastest lone motion is) on a shared traffic whose turns
+    # name seeded subsets: remember=True gives the full check's answer every turn, and skips the check (no
+    # closest approach made) only on turns that count a trajectory it was found to come too close to
+    plans = seeded_plans(40, seed=11)
+    probe = seeded_plans(1, seed=12)[0]
+    probe = RobotPlan("p", probe.path, probe.times, probe.length)
+    shared = traffic_module.SharedTraffic(ALLOWED)
+    hits = {c.robot_b if c.robot_a == "p" else c.robot_a for c in shared.counting(plans).conflicts(probe)}
+    assert len(hits) >= 3
+    approaches = []
+    full = traffic_module.Traffic._approach
+    monkeypatch.setattr(traffic_module.Traffic, "_approach",
+                        lambda self, plan, only: approaches.append(plan.id) or full(self, plan, only))
+    rng = np.random.default_rng(13)
+    skipped = checked_again = 0
+    for turn in range(30):
+        named = [p for p in plans if rng.random() < 0.3]
+        traffic = shared.counting(named)
+        before = len(approaches)
+        remembered = traffic.clear(probe, remember=True)
+        used = len(approaches) - before
+        assert remembered == (not reference(named, probe, set()))
+        if turn and used == 0:  # skipped: a trajectory found to come too close counts this turn
+            skipped += 1
+            assert not remembered
+            assert {p.id for p in named} & hits
+        checked_again += turn > 0 and used == 1
+    assert skipped >= 5 and checked_again >= 5  # both ways taken
+    # remembered hits that are all hidden no longer decide: the check runs again and finds the probe clear
+    others = [p for p in plans if p.id not in hits]
+    assert not reference(others, probe, set())
+    before = len(approaches)
+    assert shared.counting(others).clear(probe, remember=True)
+    assert len(approaches) == before + 1
+
+
 def test_candidate_pairs_narrowed_before_the_distance_test_are_the_dwithin_query_s():
     # the pairs (and their order) of the tree's own dwithin query, filtered by robot, time and the counted mask;
     # negative control: boxes not grown by the allowed distance miss pairs
