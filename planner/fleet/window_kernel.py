@@ -114,12 +114,14 @@ def departure(ax: float, ay: float, wx: float, wy: float, s0: float, h: float, q
 
 
 @njit(cache=True)
-def _segment_distance(px: float, py: float, ax: float, ay: float, bx: float, by: float) -> float:
-    """Distance [m] from p to the segment a - b."""
+def _segment_distance_sq(px: float, py: float, ax: float, ay: float, bx: float, by: float) -> float:
+    """Squared distance [m^2] from p to the segment a - b (the grid's cell tests compare it with a squared reach:
+    no libm hypot per cell, which cost about 4 % of a 100-robot plan)."""
     dx, dy = bx - ax, by - ay
     dd = dx * dx + dy * dy
     t = 0.0 if dd <= 0.0 else min(max(((px - ax) * dx + (py - ay) * dy) / dd, 0.0), 1.0)
-    return math.hypot(px - ax - t * dx, py - ay - t * dy)
+    ex, ey = px - ax - t * dx, py - ay - t * dy
+    return ex * ex + ey * ey
 
 
 @njit(cache=True)
@@ -136,7 +138,7 @@ def build_grid(p0: np.ndarray, p1: np.ndarray, cell: float,
     y0 = min(p0[:, 1].min(), p1[:, 1].min()) - cell
     nx = int((max(p0[:, 0].max(), p1[:, 0].max()) + cell - x0) / cell) + 1
     ny = int((max(p0[:, 1].max(), p1[:, 1].max()) + cell - y0) / cell) + 1
-    reach = 0.5 * math.sqrt(2.0) * cell + 1e-9
+    reach2 = (0.5 * math.sqrt(2.0) * cell + 1e-9) ** 2
     ptr = np.zeros(nx * ny + 1, dtype=np.int64)
     items = np.zeros(0, dtype=np.int64)
     fill = np.zeros(0, dtype=np.int64)
@@ -147,7 +149,7 @@ def build_grid(p0: np.ndarray, p1: np.ndarray, cell: float,
             ax, ay, bx, by = p0[k, 0], p0[k, 1], p1[k, 0], p1[k, 1]
             for j in range(int((min(ay, by) - y0) / cell), int((max(ay, by) - y0) / cell) + 1):
                 for i in range(int((min(ax, bx) - x0) / cell), int((max(ax, bx) - x0) / cell) + 1):
-                    if _segment_distance(x0 + (i + 0.5) * cell, y0 + (j + 0.5) * cell, ax, ay, bx, by) <= reach:
+                    if _segment_distance_sq(x0 + (i + 0.5) * cell, y0 + (j + 0.5) * cell, ax, ay, bx, by) <= reach2:
                         c = j * nx + i
                         if sweep == 0:
                             ptr[c + 1] += 1
@@ -174,14 +176,14 @@ def _near(traffic, ax: float, ay: float, bx: float, by: float, reach: float, sta
     i1 = min(int((max(ax, bx) + reach - x0) / cell), nx - 1)
     j0 = max(int((min(ay, by) - reach - y0) / cell), 0)
     j1 = min(int((max(ay, by) + reach - y0) / cell), ny - 1)
-    near = reach + 0.5 * math.sqrt(2.0) * cell + 1e-9
+    near2 = (reach + 0.5 * math.sqrt(2.0) * cell + 1e-9) ** 2
     point = ax == bx and ay == by
     for j in range(j0, j1 + 1):
         for i in range(i0, i1 + 1):
             k = j * nx + i
             if ptr[k + 1] == ptr[k] or items[ptr[k + 1] - 1] < first:
                 continue
-            if not point and _segment_distance(x0 + (i + 0.5) * cell, y0 + (j + 0.5) * cell, ax, ay, bx, by) > near:
+            if not point and _segment_distance_sq(x0 + (i + 0.5) * cell, y0 + (j + 0.5) * cell, ax, ay, bx, by) > near2:
                 continue
             for m in range(ptr[k + 1] - 1, ptr[k] - 1, -1):
                 piece = items[m]
