@@ -35,8 +35,11 @@ RENDERER_PLUGIN = "tinyRendererPlugin"
 def without_camera(client: int) -> None:
     """Unload the renderer of a client that will never take a camera image (no video, or one drawn from the
     geometry alone): bodies made afterwards get no render copy, so a robot (cylinder and spheres) is made in
-    about a fifth of the time. The physics is the same; a camera image of the client shows none of them."""
-    p.unloadPlugin(p.loadPlugin(RENDERER_PLUGIN, physicsClientId=client), physicsClientId=client)
+    about a fifth of the time. The physics is the same; a camera image of the client shows none of them. (Loading
+    the plugin again gives the id of the one loaded; a PyBullet built without it gives -1: nothing to unload.)"""
+    plugin = p.loadPlugin(RENDERER_PLUGIN, physicsClientId=client)
+    if plugin >= 0:
+        p.unloadPlugin(plugin, physicsClientId=client)
 
 
 def is_convex(polygon: Polygon) -> bool:
