@@ -22,6 +22,8 @@ import math
 import numpy as np
 from numba import njit
 
+from planner.kernel_cache import keep_consistent
+
 
 @njit(cache=True)
 def scan(times, xy, speeds, robots, visiting, goal, visit_xy, next_xy, prev_xy, visit_stop, next_stop,
@@ -131,3 +133,6 @@ def watch_and_scan(times, xy, speeds, robots, goal_xy, goal_rest, visiting, goal
         if first[c] < len(times):
             events += 1
     return first, events
+
+
+keep_consistent(globals())

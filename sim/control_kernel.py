@@ -13,6 +13,7 @@ import math
 
 from numba import njit
 
+from planner.kernel_cache import keep_consistent
 from sim.gate_kernel import gate_advance
 from sim.pursuit_kernel import poses_of, pursuit_progress, pursuit_update
 
@@ -55,3 +56,6 @@ def control_step(states, t, dt, control_dt, time, gated, poses, progress, clock,
         commanded[i] = (a if a >= b else b) * wheel_radius  # np.maximum's choice (no NaN here)
         all_done = all_done and done[i]
     return time, lost_some, all_done
+
+
+keep_consistent(globals())

@@ -19,6 +19,7 @@ import math
 
 from numba import njit
 
+from planner.kernel_cache import keep_consistent
 from sim.pursuit_kernel import progress_at, py_max, py_min
 
 
@@ -161,3 +162,6 @@ def gate_advance(dt, time, progress_in, progress, clock, held_s, holding, next_,
         holding[i] = held > eps
         holds[i] = math.nan if math.isinf(limit) else _arc(i, limit, times, arcs, times_off)
     return now
+
+
+keep_consistent(globals())

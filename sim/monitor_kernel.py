@@ -16,6 +16,8 @@ import math
 import numpy as np
 from numba import njit
 
+from planner.kernel_cache import keep_consistent
+
 
 @njit(cache=True)
 def could_touch(xyz, last, last_gap, last_robot_gap, floor_gap, floor_robot_gap, margin, sqrt2_up, slack,
@@ -482,3 +484,6 @@ def box_candidates(lower, nearest, best, slack, skip):
                 rows[c], cols[c] = q, b
                 c += 1
     return rows, cols
+
+
+keep_consistent(globals())

@@ -26,6 +26,8 @@ import math
 
 from numba import njit
 
+from planner.kernel_cache import keep_consistent
+
 #: Indices into the params array of :func:`pursuit_update`.
 P_LOOKAHEAD, P_HORIZON, P_MIN_SPEED, P_MIN_TURNING_RADIUS, P_ROTATE_ANGLE, P_HEADING_GAIN = 0, 1, 2, 3, 4, 5
 P_GOAL_TOLERANCE, P_MAX_OMEGA, P_MAX_ACC, P_MAX_ANG_ACC, P_WHEEL_RADIUS, P_TRACK, P_MAX_WHEEL = 6, 7, 8, 9, 10, 11, 12
@@ -317,3 +319,6 @@ def pursuit_update(poses, clock, holds, dt, speed, target, v, omega, rotating, d
             continue
         _command(i, u, u * kappa, dt, v, omega, left, right, params)
         mode[i] = DRIVE if u > 0 else WAIT
+
+
+keep_consistent(globals())

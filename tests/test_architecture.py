@@ -108,9 +108,9 @@ def test_importing_every_planner_module_loads_no_pybullet():
 
 def test_sim_holds_no_planning_logic():
     """The simulator consumes plans: it reaches planner only through its public API and data modules (and the
-    scenario generator, for the fleets a sweep study generates)."""
+    scenario generator, for the fleets a sweep study generates, and the numba cache's guard its kernels share)."""
     allowed = {"planner", "planner.plan", "planner.world", "planner.errors", "planner.geometry", "planner.atomic",
-               "planner.validation", "planner.scenarios"}
+               "planner.validation", "planner.scenarios", "planner.kernel_cache"}
     graph = import_graph()
     for module in graph:
         if module.startswith("sim"):

@@ -34,6 +34,7 @@ from planner.fleet.window_kernel import (
     trajectory_windows,
     union_windows,
 )
+from planner.kernel_cache import keep_consistent
 
 #: Result codes of search.
 FOUND, NO_ROUTE, EXHAUSTED = 0, 1, 2
@@ -475,3 +476,6 @@ def search(points: np.ndarray, s_ptr: np.ndarray, s_nbr: np.ndarray, o_ptr: np.n
         heapq.heappush(heap, (f[rank[0]] - 1e-9, arrival, counter, _MOVE, pending, 0))
     code = EXHAUSTED if expansions >= max_expansions else NO_ROUTE
     return code, empty_i, empty_f, empty_f, (s_head, s_seen, s_lo, s_hi, s_who, s_next, s_size)
+
+
+keep_consistent(globals())

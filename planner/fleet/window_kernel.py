@@ -23,6 +23,8 @@ import math
 import numpy as np
 from numba import njit
 
+from planner.kernel_cache import keep_consistent
+
 
 @njit(cache=True)
 def profile(distance: float, top: float, accel: float) -> float:
@@ -411,3 +413,6 @@ def union_windows(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarra
             m += 1
             out_lo[m], out_hi[m] = lo[k], hi[k]
     return out_lo[:m + 1], out_hi[:m + 1]
+
+
+keep_consistent(globals())
