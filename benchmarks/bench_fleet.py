@@ -12,15 +12,17 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import shapely
 from text_tables import format_table
 
+from planner.errors import FieldError
 from planner.fleet import UnresolvableConflictError, plan_fleet
 from planner.fleet.conflicts import find_conflicts
 from planner.fleet.schedule import ScheduleSettings
 from planner.forked import default_jobs, processes
 from planner.maps.convert import ImportSettings, convert_map
 from planner.scenarios import warehouse
-from planner.world import World
+from planner.world import PlannerSettings, World
 
 
 def fleet_row(world: World, *, algorithm: str | None = None, improve_iterations: int | None = None,
@@ -69,8 +71,20 @@ def fleet_row(world: World, *, algorithm: str | None = None, improve_iterations:
         "lns": f'{m["improvements"]}/{m["improve_iterations"]}', "polished": m["polished"],
         "exact_conflicts": len(find_conflicts(plan.robots, world.robot.radius, settings.margin)),
         "sampled_gap_m": round(sampled_min_distance(plan.robots) - allowed, 4),
+        "obstacle_gap_m": round(obstacle_gap(world, plan.robots), 4),
     }
     return {**row, **gap_columns(plan.robots)} if gap else row
+
+
+def obstacle_gap(world: World, robots) -> float:
+    """The physical margin the plans keep, checked on the geometry: the smallest distance [m] from any robot's
+    final path (every waypoint and the straight runs between) to an obstacle or the world's walls, less the
+    robot's radius. The planners that keep a margin (OCA, every fleet correction) keep robot.tracking_margin; VG
+    and CA plan at the bare radius (about 0), which touches in physics."""
+    x0, y0, x1, y1 = world.bounds
+    solid = shapely.union_all([*world.obstacle_polygons(), shapely.box(x0, y0, x1, y1).exterior])
+    paths = [shapely.linestrings(r.path) if len(r.path) > 1 else shapely.points(r.path[0]) for r in robots]
+    return float(np.min(shapely.distance(solid, paths))) - world.robot.radius
 
 
 def gap_columns(robots) -> dict[str, Any]:
@@ -128,15 +142,18 @@ def mapf_benchmark(rows: list[dict[str, Any]] | None = None, *, sizes: Sequence[
 def fleet_benchmark(rows: list[dict[str, Any]] | None = None, *, sizes: Sequence[int] = (10, 20, 50),
                     seeds: Sequence[int] = (0,), algorithm: str = "vg",
                     improve_iterations: int | None = None, polish_sweeps: int | None = None, repeat: int = 1,
-                    gap: bool = False) -> list[dict[str, Any]]:
+                    gap: bool = False, safety_distance: float | None = None) -> list[dict[str, Any]]:
     """Benchmark rows for generated warehouse fleets of each size and seed; appended to rows when given.
 
     improve_iterations: local-search iterations, polish_sweeps: polish sweeps (None: the schedule defaults); gap:
-    fleet_row's gap columns."""
+    fleet_row's gap columns; safety_distance: OCA's D_s [m] in the generated worlds (None: the default)."""
     out = rows if rows is not None else []
     for n in sizes:
         for seed in seeds:
-            out.append(fleet_row(warehouse(n, seed=seed, algorithm=algorithm), algorithm=algorithm,
+            world = warehouse(n, seed=seed, algorithm=algorithm)
+            if safety_distance is not None:
+                world = world.with_planner(safety_distance=safety_distance)
+            out.append(fleet_row(world, algorithm=algorithm,
                                  improve_iterations=improve_iterations, polish_sweeps=polish_sweeps, repeat=repeat,
                                  gap=gap))
     return out
@@ -161,9 +178,17 @@ if __name__ == "__main__":  # pragma: no cover  (CLI entry point: prints)
                         help="plan each world this many times; time_s and cpu_s are the medians")
     parser.add_argument("--gap", action="store_true",
                         help="also where the gap over the lower bound lies: waiting or longer routes, robots delayed")
+    parser.add_argument("--safety-distance", type=float, default=None, metavar="M",
+                        help="OCA's D_s [m] in the generated warehouses (planner.safety_distance; default: "
+                             f"{PlannerSettings().safety_distance}); with --algorithm oca")
     args = parser.parse_args()
+    try:
+        if args.safety_distance is not None:
+            PlannerSettings(safety_distance=args.safety_distance)
+    except FieldError as exc:
+        parser.error(f"argument --safety-distance: {exc.problem}")
     rows = fleet_benchmark(sizes=args.sizes, seeds=args.seeds, algorithm=args.algorithm,
                            improve_iterations=args.improve_iterations, polish_sweeps=args.polish_sweeps,
-                           repeat=args.repeat, gap=args.gap)
+                           repeat=args.repeat, gap=args.gap, safety_distance=args.safety_distance)
     print(format_table(mapf_benchmark(rows, sizes=args.mapf, polish_sweeps=args.polish_sweeps, repeat=args.repeat,
                                       gap=args.gap)), end="")

@@ -31,7 +31,7 @@ from text_tables import format_table
 
 from planner.fleet import plan_fleet
 from planner.scenarios import warehouse
-from planner.world import World
+from planner.world import PlannerSettings, World
 from sim.config import VIEWS, PhysicsConfig, RenderConfig, SimConfig, sim_config
 from sim.recorder import Recorder
 from sim.render import VideoRenderer
@@ -41,9 +41,13 @@ from sim.scene import build_scene
 from sim.simulation import simulate, start_pose
 
 
-def fleet_row(n: int, *, seed: int, algorithm: str) -> dict:
-    """Plan and simulate one generated warehouse fleet without video."""
-    return world_row(warehouse(n, seed=seed, algorithm=algorithm))
+def fleet_row(n: int, *, seed: int, algorithm: str, safety_distance: float | None = None) -> dict:
+    """Plan and simulate one generated warehouse fleet without video (safety_distance: OCA's D_s [m], None: the
+    default)."""
+    world = warehouse(n, seed=seed, algorithm=algorithm)
+    if safety_distance is not None:
+        world = world.with_planner(safety_distance=safety_distance)
+    return world_row(world)
 
 
 def world_row(world: World) -> dict:
@@ -113,16 +117,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--render-robots", type=int, default=50, help="fleet size of the render cost (default 50)")
     ap.add_argument("--mapf", type=int, nargs="*", default=[],
                     help="also the first N agents of the vendored MAPF warehouse scenario (OCA), for each N given")
+    ap.add_argument("--safety-distance", type=float, default=None, metavar="M",
+                    help="OCA's D_s [m] in the generated warehouses (planner.safety_distance; default: "
+                         f"{PlannerSettings().safety_distance})")
     args = ap.parse_args(argv)
     try:
         width, height = parse_size(args.size)
         renders = [RenderConfig(view=view, width=width, height=height) for view in VIEWS]
+        if args.safety_distance is not None:
+            PlannerSettings(safety_distance=args.safety_distance)
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     rows = []
     for n in args.sizes:
-        rows.append(fleet_row(n, seed=args.seed, algorithm=args.algorithm))
+        rows.append(fleet_row(n, seed=args.seed, algorithm=args.algorithm, safety_distance=args.safety_distance))
         print(f"simulated {n} robots", file=sys.stderr, flush=True)
     for n in args.mapf:
         rows.append(world_row(mapf_world(n)))

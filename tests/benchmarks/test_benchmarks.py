@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
+from types import SimpleNamespace
 
 ROOT = Path(__file__).resolve().parents[2]
 MAPF = ROOT / "worlds" / "maps" / "mapf"
@@ -12,6 +13,7 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 import bench_fleet
 import bench_maps
 import bench_planners
+import bench_sim
 
 
 def test_fleet_benchmark_rows():
@@ -28,6 +30,33 @@ def test_the_overrides_reach_the_plan():
     (on,) = bench_fleet.fleet_benchmark(sizes=(30,), seeds=(2,), improve_iterations=0, polish_sweeps=2)
     assert off["polished"] == 0 and off["lns"] == "0/0" and on["polished"] >= 1
     assert on["sum_ratio"] < off["sum_ratio"]
+
+
+def test_the_obstacle_gap_is_measured_on_the_geometry():
+    """One path 0.5 m above the top face of rack-0-0 (x 3..8, y 3..4) and 1.1 m below the next row: 0.5 - 0.3."""
+    world = bench_fleet.warehouse(2, seed=0)
+    above = SimpleNamespace(path=((3.0, 4.5), (8.0, 4.5)))
+    far = SimpleNamespace(path=((16.0, 4.8),))  # a robot that stays put, 0.8 m from the racks
+    assert abs(bench_fleet.obstacle_gap(world, [above, far]) - 0.2) < 1e-9
+    wall = SimpleNamespace(path=((1.0, 1.0), (0.4, 1.0)))  # 0.4 m from the left wall
+    assert abs(bench_fleet.obstacle_gap(world, [above, wall]) - 0.1) < 1e-9
+
+
+def test_the_safety_distance_reaches_the_plan_and_oca_keeps_the_margin():
+    """OCA at D_s = the tracking margin keeps that margin from the racks on every final path; VG, planned at the
+    bare radius as in the paper, does not (the control: the column can show a plan that would touch)."""
+    (oca,) = bench_fleet.fleet_benchmark(sizes=(10,), seeds=(2,), algorithm="oca", safety_distance=0.05)
+    (default,) = bench_fleet.fleet_benchmark(sizes=(10,), seeds=(2,), algorithm="oca")
+    (vg,) = bench_fleet.fleet_benchmark(sizes=(10,), seeds=(2,))
+    margin = bench_fleet.warehouse(10, seed=2).robot.tracking_margin
+    assert oca["obstacle_gap_m"] >= margin - 1e-4 and default["obstacle_gap_m"] >= margin - 1e-4
+    assert vg["obstacle_gap_m"] < 0.01
+    assert oca["sum_ratio"] != default["sum_ratio"]  # another D_s, another plan
+
+
+def test_bench_sim_refuses_a_negative_safety_distance_before_simulating(capsys):
+    assert bench_sim.main(["--sizes", "8", "--safety-distance", "-1"]) == 2
+    assert "safety_distance: must be >= 0, got -1.0" in capsys.readouterr().err
 
 
 def test_the_gap_columns_split_the_gap_over_the_bound():

@@ -36,10 +36,21 @@ def smallest_sampled_gap(plan, allowed: float, dt: float = 0.02) -> float:
     return smallest - allowed
 
 
+def scale_world(name: str):
+    """mapf-50; generated-50: OCA at its default D_s (seed 1); generated-50-tracking-margin: OCA with D_s lowered
+    to the robot's tracking margin, the least any plan handed to the simulator keeps (seed 0)."""
+    if name == "mapf-50":
+        return mapf_world(50)
+    if name == "generated-50":
+        return warehouse(50, seed=1, algorithm="oca")
+    world = warehouse(50, seed=0, algorithm="oca")
+    return world.with_planner(safety_distance=world.robot.tracking_margin)
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("name", ["mapf-50", "generated-50"])
+@pytest.mark.parametrize("name", ["mapf-50", "generated-50", "generated-50-tracking-margin"])
 def test_a_fleet_of_50_is_separated_and_physics_sees_no_contact(name):
-    world = mapf_world(50) if name == "mapf-50" else warehouse(50, seed=1, algorithm="oca")
+    world = scale_world(name)
     plan = plan_fleet(world)
     assert plan.metrics["conflicts_remaining"] == 0
     if name == "mapf-50":  # issue 10's quality bound (the generated hall's lower bound is far looser: 1.4x)
@@ -50,3 +61,16 @@ def test_a_fleet_of_50_is_separated_and_physics_sees_no_contact(name):
     assert result.robot_obstacle_contacts == 0 and result.robot_robot_contacts == 0
     assert all(r.reached for r in result.robots)
     assert result.passed, result.failures[:3]
+
+
+@pytest.mark.slow
+def test_control_the_same_fleet_at_the_bare_radius_touches_racks_in_physics():
+    """The negative control of the case above: VG plans the same 50 robots at the bare radius (the paper's
+    setting), separated from each other as strictly, and physics sees them touch the racks."""
+    world = warehouse(50, seed=0, algorithm="vg")
+    plan = plan_fleet(world)
+    allowed = schedule_settings(world).allowed_distance(world.robot.radius)
+    assert plan.metrics["conflicts_remaining"] == 0 and smallest_sampled_gap(plan, allowed) >= -1e-6
+    result = simulate(world, plan)
+    assert result.robot_obstacle_contacts >= 1 and not result.passed
+    assert result.robot_robot_contacts == 0
