@@ -38,6 +38,7 @@ _SUFFIX = ".kernel-deps"
 
 
 def _source_digest(path: str) -> str:
+    """SHA-256 (hex) of a source file's bytes."""
     with open(path, "rb") as handle:
         return hashlib.sha256(handle.read()).hexdigest()
 

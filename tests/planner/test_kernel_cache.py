@@ -111,6 +111,23 @@ def test_kernel_follows_an_edit_of_a_constant_it_imports(tmp_path: Path, guarded
     assert _run(tmp_path, program) == after_edit
 
 
+def test_a_cache_that_cannot_be_refreshed_is_switched_off(tmp_path: Path, monkeypatch) -> None:
+    """When the fingerprint cannot be stored (a read-only cache, here a failing mkstemp), the module's kernels
+    compile in memory for this process and save nothing, rather than risk loading a stale entry later."""
+    (tmp_path / "lonely.py").write_text("from numba import njit\n\n@njit(cache=True)\ndef inc(x):\n    return x + 1\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    module = importlib.import_module("lonely")
+    def refuse(*args, **kwargs):
+        raise PermissionError("read-only")
+    monkeypatch.setattr(kernel_cache.tempfile, "mkstemp", refuse)
+    assert kernel_cache.keep_consistent(vars(module)) is True
+    assert module.inc(1) == 2
+    assert not list((tmp_path / "__pycache__").glob("lonely.*.nbc"))  # compiled, not saved
+    assert not list((tmp_path / "__pycache__").glob("*.kernel-deps"))
+    monkeypatch.undo()
+    sys.modules.pop("lonely", None)
+
+
 def test_fingerprint_follows_callees_transitively() -> None:
     """control_kernel sees gate_kernel's and pursuit_kernel's kernels; gate_kernel sees pursuit_kernel's: a
     different fingerprint for pursuit_kernel changes both of theirs."""
