@@ -12,7 +12,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import shapely
 from text_tables import format_table
 
 from planner.errors import FieldError
@@ -20,6 +19,7 @@ from planner.fleet import UnresolvableConflictError, plan_fleet
 from planner.fleet.conflicts import find_conflicts
 from planner.fleet.schedule import ScheduleSettings
 from planner.forked import default_jobs, processes
+from planner.geometry import path_clearance, wall_clearance
 from planner.maps.convert import ImportSettings, convert_map
 from planner.scenarios import warehouse
 from planner.world import PlannerSettings, World
@@ -78,13 +78,13 @@ def fleet_row(world: World, *, algorithm: str | None = None, improve_iterations:
 
 def obstacle_gap(world: World, robots) -> float:
     """The physical margin the plans keep, checked on the geometry: the smallest distance [m] from any robot's
-    final path (every waypoint and the straight runs between) to an obstacle or the world's walls, less the
-    robot's radius. The planners that keep a margin (OCA, every fleet correction) keep robot.tracking_margin; VG
-    and CA plan at the bare radius (about 0), which touches in physics."""
-    x0, y0, x1, y1 = world.bounds
-    solid = shapely.union_all([*world.obstacle_polygons(), shapely.box(x0, y0, x1, y1).exterior])
-    paths = [shapely.linestrings(r.path) if len(r.path) > 1 else shapely.points(r.path[0]) for r in robots]
-    return float(np.min(shapely.distance(solid, paths))) - world.robot.radius
+    final path (every waypoint and the straight runs between) to an obstacle or the world's walls
+    (planner.geometry's path_clearance and wall_clearance), less the robot's radius. The planners that keep a
+    margin (OCA, every fleet correction) keep robot.tracking_margin; VG and CA plan at the bare radius (about 0),
+    which touches in physics."""
+    polygons = world.obstacle_polygons()
+    return min(min(path_clearance(r.path, polygons), wall_clearance(r.path, world.bounds))
+               for r in robots) - world.robot.radius
 
 
 def gap_columns(robots) -> dict[str, Any]:
