@@ -128,6 +128,13 @@ def mapf_world(agents: int, *, mapf_dir: Path = MAPF_DIR) -> World:
     return convert_map(mapf_dir / f"{MAPF_MAP}.map", settings).world
 
 
+def generated_world(n: int, *, seed: int, algorithm: str, safety_distance: float | None = None) -> World:
+    """The seeded generated warehouse of n robots planned with algorithm; safety_distance: OCA's D_s [m] (None:
+    the default)."""
+    world = warehouse(n, seed=seed, algorithm=algorithm)
+    return world if safety_distance is None else world.with_planner(safety_distance=safety_distance)
+
+
 def mapf_benchmark(rows: list[dict[str, Any]] | None = None, *, sizes: Sequence[int] = (50, 100, 200),
                    algorithm: str | None = None, polish_sweeps: int | None = None, repeat: int = 1,
                    gap: bool = False) -> list[dict[str, Any]]:
@@ -150,9 +157,7 @@ def fleet_benchmark(rows: list[dict[str, Any]] | None = None, *, sizes: Sequence
     out = rows if rows is not None else []
     for n in sizes:
         for seed in seeds:
-            world = warehouse(n, seed=seed, algorithm=algorithm)
-            if safety_distance is not None:
-                world = world.with_planner(safety_distance=safety_distance)
+            world = generated_world(n, seed=seed, algorithm=algorithm, safety_distance=safety_distance)
             out.append(fleet_row(world, algorithm=algorithm,
                                  improve_iterations=improve_iterations, polish_sweeps=polish_sweeps, repeat=repeat,
                                  gap=gap))

@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 import pybullet as p
-from bench_fleet import mapf_world
+from bench_fleet import generated_world, mapf_world
 from text_tables import format_table
 
 from planner.fleet import plan_fleet
@@ -44,10 +44,7 @@ from sim.simulation import simulate, start_pose
 def fleet_row(n: int, *, seed: int, algorithm: str, safety_distance: float | None = None) -> dict:
     """Plan and simulate one generated warehouse fleet without video (safety_distance: OCA's D_s [m], None: the
     default)."""
-    world = warehouse(n, seed=seed, algorithm=algorithm)
-    if safety_distance is not None:
-        world = world.with_planner(safety_distance=safety_distance)
-    return world_row(world)
+    return world_row(generated_world(n, seed=seed, algorithm=algorithm, safety_distance=safety_distance))
 
 
 def world_row(world: World) -> dict:
