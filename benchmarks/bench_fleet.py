@@ -68,6 +68,7 @@ def fleet_row(world: World, *, algorithm: str | None = None, improve_iterations:
         "conflicts_found": m["conflicts_found"], "conflicts_resolved": m["conflicts_resolved"],
         "waiting_s": round(m["total_waiting_s"], 2), "corrections": m["corrections"],
         "orders": m["priority_orders_tried"], "pbs_nodes": m["priority_search_nodes"],
+        "restarts": m["priority_search_restarts"],
         "lns": f'{m["improvements"]}/{m["improve_iterations"]}', "polished": m["polished"],
         "exact_conflicts": len(find_conflicts(plan.robots, world.robot.radius, settings.margin)),
         "sampled_gap_m": round(sampled_min_distance(plan.robots) - allowed, 4),

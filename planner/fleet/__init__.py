@@ -81,11 +81,12 @@ def plan_fleet(world: World, *, algorithm: str | None = None, resolve: bool = Tr
         order = priority_order(world, {rid: s.duration for rid, s in lone.items()}, settings.priority)
         order = precedence_order(world, {rid: m.path for rid, m in base.items()}, order, scheduler.allowed)
         motions, orders_tried, iterations, improvements, kept_starts, search_nodes = base, 0, 0, 0, False, 0
-        sweeps = polished = 0
+        sweeps = polished = restarts = 0
         if resolve:
             resolved = separate(scheduler, base, order, lower.fastest)
             motions, orders_tried, order = resolved.motions, resolved.orders_tried, resolved.order
             kept_starts, search_nodes = resolved.kept_starts, resolved.search_nodes
+            restarts = resolved.search_restarts
             if settings.improve_iterations > 0 or settings.polish_sweeps > 0:
                 improved = improve(scheduler, base, resolved, lower)
                 motions, order = improved.motions, improved.order
@@ -121,6 +122,7 @@ def plan_fleet(world: World, *, algorithm: str | None = None, resolve: bool = Tr
         "priority_orders_tried": orders_tried,
         "starts_kept": kept_starts,
         "priority_search_nodes": search_nodes,
+        "priority_search_restarts": restarts,
         "improve_iterations": iterations,
         "improvements": improvements,
         "polish_sweeps": sweeps,

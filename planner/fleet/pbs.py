@@ -31,6 +31,12 @@ motion that keeps clear of the group's starts. With the paper's root (every robo
 background) the same search on a 100-robot warehouse starts from some 400 conflicts and does not finish within
 thousands of nodes; the pass leaves a handful of robots, each with a small group.
 
+The search is incomplete (each robot set aside is searched in its group around a fixed rest), so ``separate``
+runs the whole repair again where it fails, ``schedule.search_restarts`` times at most, each time on the order
+with the two robots the failure names moved to the front, after those of the failures before (restarted_orders):
+the robots that could not be fitted late are fitted early. On the generated 100-robot warehouses planned at
+D_s = the tracking margin, 9 of 20 seeds failed without restarts and none with them (1 to 3 restarts).
+
 The search is bounded by the nodes it generates, never by the clock (the same input gives the same plan):
 ``schedule.max_search_nodes`` over all groups, NODES_PER_ROBOT times its size for one search of a group, and
 NODES_PER_ASIDE for all the searches for one robot set aside, so a fleet that cannot be separated fails on
@@ -41,7 +47,7 @@ from __future__ import annotations
 
 import logging
 import math
-from collections.abc import Iterable, Sequence
+from collections.abc import Generator, Iterable, Sequence
 from dataclasses import dataclass, replace
 
 import networkx as nx
@@ -282,17 +288,60 @@ class PrioritySearch:
 def separate(scheduler: FleetScheduler, base: dict[str, Motion], order: Sequence[str],
              fastest: dict[str, Motion] | None = None) -> Resolved:
     """The prioritised pass (FleetScheduler.resolve, both passes); where it fails and schedule.max_search_nodes
-    > 0, the priority-based repair (repair). Raises UnresolvableConflictError."""
+    > 0, the priority-based repair (repair), started again where it fails (restarted_orders) up to
+    schedule.search_restarts times. Raises UnresolvableConflictError (the last failure's robots; its
+    search_nodes over every attempt)."""
+    settings = scheduler.settings
     try:
         return scheduler.resolve(base, order, fastest)
     except UnresolvableConflictError as exc:
-        if scheduler.settings.max_search_nodes == 0 or exc.orders_tried == 0:
+        if settings.max_search_nodes == 0 or exc.orders_tried == 0:
             raise  # off, or the fleet fails up front (ends closer than allowed)
         log.info("the prioritised pass failed (%s); priority-based search", exc)
-        # on a traffic of its own: the orders' traffic holds hundreds of plans retired, which every check and
-        # search of the repair would still sift through (its STRtree, its pieces)
-        return repair(scheduler, base, order, fastest or {}, max_nodes=scheduler.settings.max_search_nodes,
-                      orders_tried=exc.orders_tried)
+        orders_tried = exc.orders_tried
+    nodes = 0
+    restarts = restarted_orders(order)
+    attempt = next(restarts)
+    for restart in range(settings.search_restarts + 1):
+        try:
+            # on a traffic of its own: the orders' traffic holds hundreds of plans retired, which every check and
+            # search of the repair would still sift through (its STRtree, its pieces)
+            resolved = repair(scheduler, base, attempt, fastest or {}, max_nodes=settings.max_search_nodes,
+                              orders_tried=orders_tried)
+            return replace(resolved, search_nodes=nodes + resolved.search_nodes, search_restarts=restart)
+        except UnresolvableConflictError as exc:
+            nodes += exc.search_nodes
+            failed = exc
+            attempt = restarts.send(exc.robots)
+            if attempt is None or restart == settings.search_restarts:
+                break
+            log.info("priority search failed (%s); restart %d, the robots it failed on first", exc, restart + 1)
+    if restart == 0:
+        raise failed
+    raise UnresolvableConflictError(failed.robots, f"{failed.problem}, then {restart} restart"
+                                                   f"{'s' if restart > 1 else ''} of the search with the robots it "
+                                                   f"failed on first ({nodes} nodes in all)",
+                                    failed.conflict, orders_tried=orders_tried, search_nodes=nodes)
+
+
+def restarted_orders(order: Sequence[str]) -> Generator[list[str] | None, Sequence[str], None]:
+    """The orders the priority-based repair is run on: first order itself; then, sent the robots each attempt
+    failed on, the same order with them moved to the front, after those of the failures before (in the order they
+    were named); None once a failure names only robots already at the front (the next attempt would be the
+    last again).
+
+    >>> orders = restarted_orders(["a", "b", "c", "d"])
+    >>> next(orders), orders.send(("c", "a")), orders.send(("d", "c")), orders.send(("a", "d"))
+    (['a', 'b', 'c', 'd'], ['c', 'a', 'b', 'd'], ['c', 'a', 'd', 'b'], None)
+    """
+    front: list[str] = []
+    attempt: list[str] | None = list(order)
+    while attempt is not None:
+        failed = yield attempt
+        new = [r for r in dict.fromkeys(failed) if r not in front]
+        front.extend(new)
+        attempt = [*front, *(r for r in order if r not in front)] if new else None
+    yield None
 
 
 def repair(scheduler: FleetScheduler, base: dict[str, Motion], order: Sequence[str], fastest: dict[str, Motion],
@@ -372,7 +421,7 @@ def repair(scheduler: FleetScheduler, base: dict[str, Motion], order: Sequence[s
                 raise UnresolvableConflictError(
                     (rid, other), f"{exc.why} (after {orders_tried} priority orders and {nodes} priority "
                                   f"search nodes, {spent} of them for {rid}, a group of {len(group)})",
-                    c) from None
+                    c, orders_tried=orders_tried, search_nodes=nodes) from None
             log.info("priority search: %s: group of %d failed, adding %s", rid, len(group), grow)
             group = sorted([*group, *grow], key=lambda r: rank[r])
             start.update({r: motions[r] for r in grow})

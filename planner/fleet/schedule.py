@@ -52,6 +52,10 @@ class ScheduleSettings:
     max_search_nodes: int = 500
     """Node budget of the priority-based search (planner.fleet.pbs) that separates a fleet no order of the
     prioritised pass does (0: off, the pass's UnresolvableConflictError stands). A count, not a clock."""
+    search_restarts: int = 4
+    """Times the priority-based search starts again after it fails, each time on an order with the two robots it
+    failed on moved to the front (after those of the failures before; it stops sooner when a failure names only
+    robots already there), each attempt with the whole max_search_nodes budget (0: the first failure stands)."""
     corrections: bool = True
     """Allow path correction (safe-interval search on the roadmap) where waiting cannot separate two robots."""
     wait_tolerance: float = 0.001
@@ -82,6 +86,7 @@ class ScheduleSettings:
         check_number(self.max_wait, where="max_wait", minimum=0.0)
         check_number(self.max_orders, where="max_orders", minimum=1, integer=True)
         check_number(self.max_search_nodes, where="max_search_nodes", minimum=0, maximum=100000, integer=True)
+        check_number(self.search_restarts, where="search_restarts", minimum=0, maximum=100, integer=True)
         check_number(self.wait_tolerance, where="wait_tolerance", minimum=1e-6, maximum=1.0)
         check_number(self.improve_iterations, where="improve_iterations", minimum=0, maximum=10000, integer=True)
         check_number(self.polish_sweeps, where="polish_sweeps", minimum=0, maximum=100, integer=True)

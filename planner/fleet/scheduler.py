@@ -61,12 +61,14 @@ class UnresolvableConflictError(PlanningError):
     """
 
     def __init__(self, robots: Sequence[str], problem: str, conflict: Conflict | None = None, *,
-                 orders_tried: int = 0):
+                 orders_tried: int = 0, search_nodes: int = 0):
         self.robots = tuple(robots)
         self.problem = problem
         self.conflict = conflict
         self.orders_tried = orders_tried
         """Priority orders the pass tried before giving up (0: the fleet failed up front)."""
+        self.search_nodes = search_nodes
+        """Nodes the priority-based search generated before giving up (planner.fleet.pbs; 0: it did not run)."""
         names = " and ".join(f"'{r}'" for r in self.robots)
         super().__init__(f"robots {names} cannot be separated: {problem}")
 
@@ -113,7 +115,10 @@ class Resolved:
     kept_starts: bool = False
     """Whether the pass kept the starts of the robots not fitted yet (see FleetScheduler._run)."""
     search_nodes: int = 0
-    """Nodes the priority-based search generated (planner.fleet.pbs; 0: the prioritised pass separated it)."""
+    """Nodes the priority-based search generated (planner.fleet.pbs; 0: the prioritised pass separated it), over
+    all its attempts."""
+    search_restarts: int = 0
+    """Times the priority-based search started again with a new order after failing (planner.fleet.pbs.separate)."""
     slots: dict[str, int] | None = None
     """Each robot's motion's index in traffic (None: its last entry; a shared traffic holds many)."""
 

@@ -14,6 +14,7 @@ from planner.fleet.conflicts import find_conflicts
 from planner.fleet.pbs import PrioritySearch
 from planner.fleet.schedule import ScheduleSettings, schedule_settings
 from planner.fleet.scheduler import FleetScheduler, Motion
+from planner.geometry import path_clearance, wall_clearance
 from planner.scenarios import warehouse
 from planner.world import world_from_dict
 
@@ -168,7 +169,7 @@ def test_the_searches_for_one_robot_set_aside_stop_at_their_own_budget(hard_worl
     # on r57, far from the budget over all groups (schedule.max_search_nodes, 500)
     monkeypatch.setattr(pbs, "NODES_PER_ASIDE", 2)
     with pytest.raises(UnresolvableConflictError) as err:
-        plan_fleet(hard_world, algorithm="vg")
+        plan_fleet(with_schedule(hard_world, search_restarts=0), algorithm="vg")
     assert err.value.robots[0] == "r57"
     assert "(after 12 priority orders and 2 priority search nodes, 2 of them for r57, a group of 6)" in str(err.value)
 
@@ -181,10 +182,90 @@ def test_a_group_search_stops_at_its_nodes_per_robot(hard_world, hard_plan, monk
     assert hard_plan.metrics["priority_search_nodes"] == 40
     monkeypatch.setattr(pbs, "NODES_PER_ROBOT", 1)
     with pytest.raises(UnresolvableConflictError) as err:
-        plan_fleet(hard_world, algorithm="vg")
+        plan_fleet(with_schedule(hard_world, search_restarts=0), algorithm="vg")
     assert err.value.robots[0] == "r70"
     assert ("(after 12 priority orders and 116 priority search nodes, 42 of them for r70, a group of 7)"
             in str(err.value))
+
+
+def test_a_failed_search_starts_again_with_the_robots_it_failed_on_first(hard_world, monkeypatch):
+    # two nodes per robot set aside: every attempt fails (the first on r57, see above); each restart runs the
+    # repair on the order before with the two robots named moved to the front, after those of earlier failures
+    monkeypatch.setattr(pbs, "NODES_PER_ASIDE", 2)
+    attempts = []
+    repair = pbs.repair
+
+    def recorded(scheduler, base, order, fastest, **kw):
+        attempts.append([list(order), None, 0])
+        try:
+            return repair(scheduler, base, order, fastest, **kw)
+        except UnresolvableConflictError as exc:
+            attempts[-1][1:] = [exc.robots, exc.search_nodes]
+            raise
+
+    monkeypatch.setattr(pbs, "repair", recorded)
+    with pytest.raises(UnresolvableConflictError) as err:
+        plan_fleet(hard_world, algorithm="vg")
+    restarts = ScheduleSettings().search_restarts
+    assert len(attempts) == restarts + 1 and attempts[0][1][0] == "r57"
+    front: list[str] = []
+    for (order, failed, _), (after, *_) in zip(attempts, attempts[1:]):
+        front += [r for r in failed if r not in front]
+        assert after == front + [r for r in attempts[0][0] if r not in front]
+        assert after != order
+    assert err.value.robots == attempts[-1][1]
+    assert err.value.search_nodes == sum(nodes for *_, nodes in attempts) > attempts[-1][2]
+    assert str(err.value).endswith(f", then {restarts} restarts of the search with the robots it failed on first "
+                                   f"({err.value.search_nodes} nodes in all)")
+    # without restarts the first failure stands, as it was
+    attempts.clear()
+    with pytest.raises(UnresolvableConflictError) as first:
+        plan_fleet(with_schedule(hard_world, search_restarts=0), algorithm="vg")
+    assert len(attempts) == 1 and first.value.robots == attempts[0][1] and "restart" not in str(first.value)
+
+
+#: A seeded fleet, planned with OCA at D_s = the tracking margin (0.05 m), whose first priority search fails and
+#: whose first restart separates it (of the 100-robot halls at that D_s, seeds 0-19, 9 fail without restarts).
+RESTARTED = (90, 0)
+
+
+@pytest.fixture(scope="module")
+def restarted_world():
+    n, seed = RESTARTED
+    return warehouse(n, seed=seed, algorithm="oca").with_planner(safety_distance=0.05)
+
+
+def test_a_fleet_the_first_search_fails_on_is_separated_by_a_restart(restarted_world, sampled_gap):
+    world = restarted_world
+    plan = plan_fleet(world)
+    m = plan.metrics
+    assert m["priority_search_restarts"] == 1 and m["priority_search_nodes"] > 0
+    settings = schedule_settings(world)
+    allowed = settings.allowed_distance(world.robot.radius)
+    assert find_conflicts(plan.robots, world.robot.radius, settings.margin) == []
+    assert sampled_gap(plan.robots) >= allowed - 1e-6
+    tasks = {t.id: t for t in world.robots}
+    assert all(r.path[0] == tasks[r.id].start and r.path[-1] == tasks[r.id].goal for r in plan.robots)
+    # the restart keeps the physical margin: every final path >= radius + 0.05 m from racks and walls
+    polygons = world.obstacle_polygons()
+    keep = world.robot.radius + world.robot.tracking_margin - 1e-6
+    for r in plan.robots:
+        assert min(path_clearance(r.path, polygons), wall_clearance(r.path, world.bounds)) >= keep, r.id
+    # control: without restarts the same fleet cannot be separated
+    with pytest.raises(UnresolvableConflictError) as err:
+        plan_fleet(with_schedule(world, search_restarts=0))
+    assert "restart" not in str(err.value) and err.value.search_nodes > 0
+
+
+def test_the_restarts_stop_when_a_failure_names_only_robots_already_first():
+    orders = pbs.restarted_orders(["a", "b", "c"])
+    assert next(orders) == ["a", "b", "c"]
+    assert orders.send(("b", "c")) == ["b", "c", "a"]
+    assert orders.send(("c", "b")) is None  # the next attempt would be the last one again
+
+
+def test_a_fleet_the_first_search_separates_reports_no_restart(hard_plan):
+    assert hard_plan.metrics["priority_search_restarts"] == 0
 
 
 def test_the_search_gives_the_same_plan_twice(hard_world, hard_plan):
@@ -195,6 +276,19 @@ def test_the_search_gives_the_same_plan_twice(hard_world, hard_plan):
 
 # ----------------------------------------------------------------------------------------------------------------
 # The setting
+
+
+@pytest.mark.parametrize("value, problem", [(-1, "must be an integer from 0 to 100, got -1"),
+                                            (1.5, "must be an integer from 0 to 100, got 1.5"),
+                                            (101, "must be an integer from 0 to 100, got 101"),
+                                            (False, "must be an integer from 0 to 100, got false")])
+def test_a_bad_restart_count_names_the_field(value, problem):
+    world = world_from_dict({"bounds": [0, 0, 4, 4], "obstacles": [], "robots": [
+        {"id": "a", "start": [1, 1], "goal": [3, 3]}], "schedule": {"search_restarts": value}})
+    with pytest.raises(WorldError) as err:
+        schedule_settings(world)
+    assert str(err.value).endswith(f"schedule.search_restarts: {problem}")
+    assert ScheduleSettings().search_restarts == 4 and ScheduleSettings(search_restarts=0).search_restarts == 0
 
 
 @pytest.mark.parametrize("value, problem", [(-1, "must be an integer from 0 to 100000, got -1"),
