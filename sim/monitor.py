@@ -82,8 +82,9 @@ ROBOT_GAP_SLACK = 1e-9
 #: Slack [m] of the adaptive observation's bounds over float rounding (and of its move check).
 WATCH_SLACK = 1e-9
 #: The speed bound [m/s] of a parked robot left unread (half the arrival tracker's rest speed); it qualifies
-#: only while both its measured speed and its wheel targets are below half of this, and once it has rested on its
-#: goal for PARK_SETTLE_S.
+#: only while both its measured speed and its wheel targets are below half of this, once it has rested on its
+#: goal for PARK_SETTLE_S, and once its controller has finished its path (Monitor.finished: a robot held by the
+#: execution layer a few centimetres short of its goal rests in the goal's disc and drives on when let go).
 PARKED_SPEED = REST_SPEED / 2
 #: How long [s] a robot must have rested on its goal before it may be left unread: a robot that has just come to
 #: rest still settles (in the 20-robot benchmark fleet up to 0.018 m/s in its first second at rest, below
@@ -131,8 +132,11 @@ class Monitor:
     """Contacts, clearance and distance for a fleet, and its arrival tracking, fed after every physics step."""
 
     def __init__(self, world, plans, robot_bodies: Sequence[int], scene, config: PhysicsConfig, *,
-                 block_steps: int = BLOCK_STEPS, max_speed: float | None = None):
-        """max_speed [m/s]: the adaptive observation's speed floor (default: the world's robot max_speed)."""
+                 block_steps: int = BLOCK_STEPS, max_speed: float | None = None, finished: np.ndarray | None = None):
+        """max_speed [m/s]: the adaptive observation's speed floor (default: the world's robot max_speed);
+        finished (n,): whether each robot's controller has finished its path, kept up to date by the caller (the
+        simulation passes sim.fleet_control.FleetPursuit.done); default every robot, for a feed of positions
+        without controllers."""
         self.config = config
         self.client = scene.client
         self.body_to_robot = {body: plan.id for body, plan in zip(robot_bodies, plans)}
@@ -208,6 +212,10 @@ class Monitor:
         self._unread = np.zeros(n, dtype=bool)
         self._left_xy = np.zeros((n, 2))
         self._ids = [plan.id for plan in plans]
+        self.finished = np.ones(n, dtype=bool) if finished is None else finished
+        """Whether each robot's controller has finished its path (the array given, read at every decision): only
+        a finished robot is ever taken as parked (a robot held or waiting short of its goal, inside the goal's
+        disc, drives on when let go)."""
         self.commanded = np.zeros(n)
         """Each robot's wheel targets as a ground speed [m/s] (the larger wheel's), set by the simulation at each
         control step: what PyBullet is told to drive, not what the controller believes (default 0)."""
@@ -223,8 +231,8 @@ class Monitor:
         self._decision_reads = (self._now, self._previous, self._previous_t)
         self._decision_state = (
             self._unread, self._left_xy, self._bound, config.steps_per_control * config.dt,
-            config.observation_speed_factor, self._floor_speed, self.commanded, tracker._visiting, tracker._goal,
-            tracker._rest0, tracker.goal_rest_s)
+            config.observation_speed_factor, self._floor_speed, self.commanded, self.finished, tracker._visiting,
+            tracker._goal, tracker._rest0, tracker.goal_rest_s)
         self._decision_fixed = (tracker.goal_xy, tracker.goal_place_xy, tol, PARKED_SPEED, self.bounds, self.radius)
         self._decision_minima = (self.obstacles is not None, self.min_obstacle_gap, self.min_robot_gap,
                                  max(config.contact_check_margin, 0.0), self._places, self._offsets, self._reach)

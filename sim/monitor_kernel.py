@@ -154,7 +154,8 @@ def take(values, read, now, previous, previous_t, read_t, t, xyz_row, read_ts_ro
 
 @njit(cache=True)
 def next_reads(xyz, previous, previous_t, t, unread, left_xy, bound, horizon, factor, floor_speed, commanded,
-               visiting, goal, rest0, resting_since, settled, goal_xy, goal_place, tolerance, parked_speed, bounds,
+               finished, visiting, goal, rest0, resting_since, settled, goal_xy, goal_place, tolerance, parked_speed,
+               bounds,
                radius,
                exact_xy, exact_gap,
                obstacles, min_gap, min_robot_gap, margin, places, offsets, reach, exempt, forced, slack):
@@ -163,10 +164,12 @@ def next_reads(xyz, previous, previous_t, t, unread, left_xy, bound, horizon, fa
     First the check: how far each robot left unread since the last control step (unread (n,), then at left_xy
     (n, 2) [m]) moved, and whether that is beyond its bound (n,) [m/s] times horizon [s] (+ slack [m]). Then
     each robot's speed since its previous read (at previous (n, 2) [m] at time previous_t (n,) [s]; now is t
-    [s]), and which robots are parked: resting on their goal for the arrival tracker (visiting (n,) their goal
-    place goal (n,), having rested in it, rest0 (n,) not NaN, and resting in the goal's disc since resting_since
-    (n,) [s], not NaN: sim.arrivals.Arrivals.resting_on_goal) since settled [s] or before, measured
-    speed and wheel targets commanded (n,) [m/s] both below parked_speed / 2, and within tolerance [m] of the
+    [s]), and which robots are parked: their controller finished (finished (n,): a robot still held or waiting
+    short of its goal moves on, however long it rests in the goal's disc), resting on their goal for the arrival
+    tracker (visiting (n,) their goal place goal (n,), having rested in it, rest0 (n,) not NaN, and resting in
+    the goal's disc since resting_since (n,) [s], not NaN: sim.arrivals.Arrivals.resting_on_goal) since settled
+    [s] or before, measured speed and wheel targets commanded (n,) [m/s] both below parked_speed / 2, and within
+    tolerance [m] of the
     goal_xy (n, 2) and its place goal_place (n, 2) with parked_speed x horizon to spare. The new bounds (bound,
     in place): parked_speed for a parked robot, else factor x the larger of floor_speed and the measured speed
     [m/s]; unread (in place) becomes the robots unwatched leaves unread (none when forced is set), left_xy (in
@@ -189,7 +192,7 @@ def next_reads(xyz, previous, previous_t, t, unread, left_xy, bound, horizon, fa
         speed = np.hypot(xy[i, 0] - previous[i, 0], xy[i, 1] - previous[i, 1]) / span if span > 0 else 0.0
         inside = tolerance - spare
         resting = visiting[i] == goal[i] and not math.isnan(rest0[i]) and not math.isnan(resting_since[i])
-        parked[i] = (resting and resting_since[i] <= settled and speed < parked_speed / 2
+        parked[i] = (finished[i] and resting and resting_since[i] <= settled and speed < parked_speed / 2
                      and commanded[i] < parked_speed / 2
                      and np.hypot(xy[i, 0] - goal_xy[i, 0], xy[i, 1] - goal_xy[i, 1]) < inside
                      and np.hypot(xy[i, 0] - goal_place[i, 0], xy[i, 1] - goal_place[i, 1]) < inside)

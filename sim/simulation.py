@@ -217,7 +217,7 @@ def simulate(world, plan: FleetPlan, *, config: SimConfig | None = None, seed: i
                                       wheel_friction=phys.wheel_friction, caster_friction=phys.caster_friction,
                                       visual=video is not None))
         fleet = FleetPursuit.from_plans(plan.robots, limits=limits, config=cfg.controller)
-        monitor = Monitor(world, plan.robots, [r.body for r in robots], scene, phys)
+        monitor = Monitor(world, plan.robots, [r.body for r in robots], scene, phys, finished=fleet.done)
         if video is not None:
             from sim.render import VideoRenderer
             renderer = VideoRenderer(video, world, plan.robots, cfg.render, client=client, title=title)

@@ -8,6 +8,7 @@ import math
 import random
 from collections.abc import Callable
 
+import numpy as np
 import pybullet as p
 import pytest
 
@@ -60,19 +61,20 @@ def state() -> Callable[..., tuple]:
 
 
 def monitor_fed(world, xy, *, plans=None, config: PhysicsConfig | None = None, screen: bool = True,
-                min_screen: bool = True, every_step: bool = False) -> tuple[Monitor, list[int]]:
+                min_screen: bool = True, every_step: bool = False,
+                finished: np.ndarray | None = None) -> tuple[Monitor, list[int]]:
     """A monitor of world's scene fed the walk xy (steps, n, 2) [m], one row per physics step: the monitor after
     the last flush and the steps (0-based) it read contacts on. As the simulation loop feeds it (every robot at
     the control steps, only monitor.watch in between), or every_step: every robot at every step. plans: the
     robots' plans (default: each straight from start to goal in 10 s); screen: Monitor.box_screen; min_screen:
-    Monitor.min_screen."""
+    Monitor.min_screen; finished: Monitor's finished (default: every robot finished)."""
     config = config or PhysicsConfig()
     if plans is None:
         plans = [RobotPlan(r.id, (r.start, r.goal), (0.0, 10.0), 0.0) for r in world.robots]
     client = p.connect(p.DIRECT)
     try:
         scene = build_scene(world, config, client=client)
-        monitor = Monitor(world, plans, [-1 - i for i in range(len(plans))], scene, config)
+        monitor = Monitor(world, plans, [-1 - i for i in range(len(plans))], scene, config, finished=finished)
         monitor.box_screen = screen
         monitor.min_screen = min_screen
         read = []
@@ -93,5 +95,6 @@ def monitor_fed(world, xy, *, plans=None, config: PhysicsConfig | None = None, s
 
 @pytest.fixture
 def fed_monitor() -> Callable[..., tuple[Monitor, list[int]]]:
-    """monitor_fed(world, xy, plans=None, config=None, screen=True, min_screen=True, every_step=False)."""
+    """monitor_fed(world, xy, plans=None, config=None, screen=True, min_screen=True, every_step=False,
+    finished=None)."""
     return monitor_fed

@@ -214,6 +214,24 @@ def test_a_parked_robot_that_moves_again_fails_the_bound_check(fed_monitor):
     assert first.bound_m == pytest.approx(PARKED_SPEED / 30)
 
 
+def test_a_robot_resting_short_of_its_goal_is_parked_only_once_its_controller_has_finished(fed_monitor):
+    """Held (by the execution layer) 4 cm short of its goal, inside the goal's disc, for 3 s, the robot then drives
+    the last 4 cm at 0.1 m/s (3.3 mm per control period, ten times the parked bound). While its controller has
+    not finished it is never taken as parked, so no bound is exceeded; the control, the same walk with the
+    controller taken as finished (the rule before: resting on the goal was enough), is parked and fails the check."""
+    world = room([{"id": "a", "start": [1, 2], "goal": [9, 2]}])
+    plans = plans_of(world, [[(1.0, 2.0), (8.96, 2.0), (9.0, 2.0)]])
+    xy = np.concatenate([np.tile([1.0, 2.0], (5, 1)), walk([(1.0, 2.0), (8.96, 2.0)]), np.tile([8.96, 2.0], (720, 1)),
+                         walk([(8.96, 2.0), (9.0, 2.0)], speed=0.1), np.tile([9.0, 2.0], (240, 1))])[:, None, :]
+    held, _ = fed_monitor(world, xy, plans=plans, finished=np.zeros(1, dtype=bool))
+    assert held.exceeded == []
+    assert held.arrivals.finish()[0].arrival_time_s is not None
+    taken_as_finished, _ = fed_monitor(world, xy, plans=plans, finished=np.ones(1, dtype=bool))
+    (first, *_) = taken_as_finished.exceeded
+    assert first.robot == "a" and first.moved_m > 5 * first.bound_m
+    assert first.bound_m == pytest.approx(PARKED_SPEED / 30)
+
+
 # -- the config fields ----------------------------------------------------------------------------------------
 
 def test_observation_fields_are_checked():
