@@ -10,7 +10,9 @@ step, the body velocities and wheel speeds to command:
   robot can brake to it (``v <= sqrt(2 a d)``); at a corner it turns on the spot.
 * **Rotate in place** while the heading error to the look-ahead point exceeds ``rotate_in_place_angle``
   (with hysteresis: until it is below a third of it).
-* **Regulation**: speed scaled down when the pursuit arc is tighter than ``min_turning_radius``.
+* **Regulation**: speed scaled down when the pursuit arc is tighter than ``min_turning_radius`` (the arc to
+  a point ``lookahead_distance`` away on the look-ahead point's bearing, where that point has come nearer at a
+  stop: the robot slows for its heading error, not for the point's nearness).
 * **Schedule keeping**: the speed chases the plan's progress a short horizon ahead,
   ``v = (s_ref(t + h) - s) / h``: a late robot hurries (up to the speed limit), an early one slows down,
   the next vertex is never reached before its planned time (``v <= d / (t_k - t)``), and a robot waits at
@@ -327,7 +329,11 @@ class PurePursuit:
         v = min(v, brake)
         if holding:
             v = 0.0
-        turning = abs(kappa) * cfg.min_turning_radius
+        # regulated by the arc to a point as far as the look-ahead distance on the same bearing: where the point
+        # stopped at a stop point comes nearer, its own arc tightens with any lateral offset (a centimetre at 2 cm
+        # asks for a 4 cm radius) and slowed the last decimetres to a crawl of 1 to 2 s
+        reach = cfg.lookahead_distance
+        turning = abs(kappa if dist >= reach or dist < 1e-12 else 2.0 * ly / (dist * reach)) * cfg.min_turning_radius
         if turning > 1.0:
             v = v / turning
 

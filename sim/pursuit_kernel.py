@@ -299,7 +299,8 @@ def pursuit_update(poses, clock, holds, dt, speed, target, v, omega, rotating, d
         u = py_min(u, brake)
         if holding:
             u = 0.0
-        turning = abs(kappa) * params[P_MIN_TURNING_RADIUS]
+        near = dist < lookahead and dist >= 1e-12  # the arc to a point at the look-ahead distance, same bearing
+        turning = abs(2.0 * ly / (dist * lookahead) if near else kappa) * params[P_MIN_TURNING_RADIUS]
         if turning > 1.0:
             u = u / turning
         threshold = params[P_ALIGN_ANGLE] if holding else rotate_angle

@@ -50,7 +50,8 @@ DT = 1.0 / 30.0
 
 
 class ReferencePursuit:
-    """The controller as it was before its scalar rewrite (commit a3f955f), kept verbatim as the reference."""
+    """The controller as it was before its scalar rewrite (commit a3f955f), kept verbatim as the reference, but
+    for one change made to both since: the speed regulation's arc near a stop (2026-12-22)."""
 
     def __init__(self, path: Sequence[Sequence[float]], times: Sequence[float], *, limits: DriveLimits,
                  config: ControllerConfig | None = None):
@@ -193,7 +194,14 @@ class ReferencePursuit:
         v = min(v, brake)
         if holding:
             v = 0.0
-        v = regulated_speed(v, kappa, cfg.min_turning_radius)
+        # (2026-12-22) regulated by the arc to a point at the look-ahead distance on the look-ahead point's bearing
+        reach = cfg.lookahead_distance
+        c, sn = math.cos(pose[2]), math.sin(pose[2])
+        dx, dy = look[0] - pose[0], look[1] - pose[1]
+        ly = -sn * dx + c * dy
+        near = math.hypot(c * dx + sn * dy, ly)
+        regulation = 2.0 * ly / (near * reach) if 1e-12 <= near < reach else kappa  # omega keeps the arc's own
+        v = regulated_speed(v, regulation, cfg.min_turning_radius)
 
         # Waiting at a vertex (the plan's turn-in-place stays are waits): face the way out precisely.
         threshold = ALIGN_ANGLE if holding else cfg.rotate_in_place_angle
