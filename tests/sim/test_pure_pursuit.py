@@ -204,3 +204,40 @@ def test_never_reaches_a_vertex_early_and_catches_up_when_late():
     trace = drive(path, shifted)
     assert max(trace["v"]) == pytest.approx(MODEL.max_speed)
     assert np.abs(np.r_[trace["left"], trace["right"]]).max() <= MODEL.max_wheel_speed + 1e-9
+
+
+def test_braking_from_a_command_held_a_control_period_never_overruns_the_stop():
+    """A speed commanded at each control step and held for the period, changed by at most a dt per step and
+    capped by braking_speed(d, a, dt): from any speed on the braking curve the robot stops short of the stop
+    (within a hair) and gets there. The control, capped by the continuous sqrt(2 a d) (step 0), overruns it."""
+    a, dt = LIMITS.max_acceleration, 1.0 / 30.0
+
+    def overrun(step: float, d0: float) -> float:
+        d, v = d0, braking_speed(d0, a, step)
+        for _ in range(2000):
+            v = max(0.0, min(v + a * dt, max(v - a * dt, braking_speed(d, a, step))))
+            d -= v * dt
+            if v == 0.0 or d < -0.05:
+                break
+        return -d
+
+    for d0 in (0.05, 0.2, 0.5, 1.0, 3.0):
+        assert overrun(dt, d0) <= 1e-9
+        assert overrun(0.0, d0) > 0.005
+    assert braking_speed(0.5, 1.0, dt) < braking_speed(0.5, 1.0)  # a period's travel less, no more
+
+
+@pytest.mark.parametrize("length, offset, heading", [(0.15, 0.02, 0.3), (0.12, 0.01, 0.4)])
+def test_a_short_run_begun_off_its_line_is_not_slowed_to_a_crawl(length, offset, heading):
+    """A short run to a stop begun a centimetre or two off its line and turned 0.3-0.4 rad away (as after a turn
+    in place that left an error): done within 0.45 s of the plan's arrival. Regulated by the arc to the look-ahead
+    point itself, stopped at the stop point, the arc tightened as the robot came near: 2.33 s and 2.87 s for
+    plans of 0.78 s and 0.69 s (the controller before 2026-12-22)."""
+    path, times = schedule([(0.0, 0.0), (length, 0.0)], heading=0.0)
+    c = PurePursuit(path, times, limits=LIMITS)
+    pose, t = (0.0, offset, heading), 0.0
+    while not c.done and t < 10.0:
+        cmd = c.update(pose, t, 1.0 / 30.0)
+        pose = integrate_unicycle(pose, cmd.v, cmd.omega, 1.0 / 30.0)
+        t += 1.0 / 30.0
+    assert c.done and t <= times[-1] + 0.45, (t, times[-1])
