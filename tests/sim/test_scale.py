@@ -74,3 +74,22 @@ def test_control_the_same_fleet_at_the_bare_radius_touches_racks_in_physics():
     result = simulate(world, plan)
     assert result.robot_obstacle_contacts >= 1 and not result.passed
     assert result.robot_robot_contacts == 0
+
+
+@pytest.mark.slow
+def test_a_90_robot_fleet_separated_after_a_restart_passes_in_physics():
+    """The generated 90-robot hall at D_s = tracking margin, seed 0: its first priority search fails and a restart
+    separates it (planner.fleet.pbs.separate). In physics: 0 contacts, every robot arrived and on time, and the run
+    passes. This run failed before two fixes it showed up: a robot the execution layer held 4 cm short of its
+    goal was taken as parked and left unread, and broke the adaptive observation's bound when let go (Monitor.
+    finished); and final approaches crawled or overran (sim.pure_pursuit's regulation and braking)."""
+    world = warehouse(90, seed=0, algorithm="oca")
+    world = world.with_planner(safety_distance=world.robot.tracking_margin)
+    plan = plan_fleet(world)
+    assert plan.metrics["priority_search_restarts"] == 1 and plan.metrics["conflicts_remaining"] == 0
+    allowed = schedule_settings(world).allowed_distance(world.robot.radius)
+    assert smallest_sampled_gap(plan, allowed) >= -1e-6
+    result = simulate(world, plan)
+    assert result.robot_obstacle_contacts == 0 and result.robot_robot_contacts == 0
+    assert all(r.reached for r in result.robots)
+    assert result.passed, result.failures[:3]

@@ -129,7 +129,8 @@ def test_settings_defaults_and_values():
     ({"search_weight": 0.9}, "w.json: schedule.search_weight: must be from 1 to 10, got 0.9"),
     ({"search_weight": "fast"}, 'w.json: schedule.search_weight: must be a finite number, got "fast"'),
     ({"speed": 1}, "w.json: schedule.speed: unknown field (allowed: margin, ramp_pieces, turn_in_place, "
-                   "turn_tolerance, vertex_window, priority, max_wait, max_orders, max_search_nodes, corrections, "
+                   "turn_tolerance, vertex_window, priority, max_wait, max_orders, max_search_nodes, search_restarts, "
+                   "corrections, "
                    "wait_tolerance, improve_iterations, polish_sweeps, search_weight)"),
     ({"max_search_nodes": -1}, "w.json: schedule.max_search_nodes: must be an integer from 0 to 100000, got -1"),
 ])
