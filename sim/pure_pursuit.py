@@ -7,8 +7,10 @@ step, the body velocities and wheel speeds to command:
   the look-ahead point ``lookahead_distance`` ahead on the path, ``omega = v * 2 sin(alpha) / L``.
 * **Stop points**: sharp corners (turning more than ``corner_angle``), wait vertices and the goal. The
   look-ahead point never passes the next stop point, so corners are not cut; the speed is limited so the
-  robot can brake to it (``v^2 <= 2 a (d - v dt)``, dt the control period the command holds); at a corner it
-  turns on the spot.
+  robot can brake to it from half a control period ahead (``v^2 <= 2 a (d - v dt / 2)``, dt the period a
+  command holds for: with ``sqrt(2 a d)`` a robot of a 90-robot run reached its goal still at 0.17 m/s, overran
+  it and backed onto it, at rest 0.45 s late; braking a whole period ahead made every stop later, the largest
+  arrival deviation of the 50-robot benchmark fleet 0.74 s against 0.67 s); at a corner it turns on the spot.
 * **Rotate in place** while the heading error to the look-ahead point exceeds ``rotate_in_place_angle``
   (with hysteresis: until it is below a third of it).
 * **Regulation**: speed scaled down when the pursuit arc is tighter than ``min_turning_radius`` (the arc to
@@ -147,10 +149,8 @@ def tracking_speed(target: float, progress: float, horizon: float) -> float:
 
 def braking_speed(distance: float, deceleration: float, step: float = 0.0) -> float:
     """The highest speed [m/s] from which the robot still stops within distance [m], for a speed held step [s]
-    before braking starts (a control period: the command holds until the next one). With step 0 the continuous
-    sqrt(2 a d); with a control period, the v with v^2 = 2 a (d - v step), so that after the step the robot is on
-    the braking curve still (following sqrt(2 a d) a period late, a robot of a 90-robot run reached its goal
-    still at 0.17 m/s, overran it and backed onto it, at rest 0.45 s later than braking a period ahead).
+    before braking starts: the v with v^2 = 2 a (d - v step) (step 0: the continuous sqrt(2 a d)). The controller
+    brakes half a control period ahead (step = dt / 2, the middle of the period a command holds for).
 
     >>> braking_speed(0.5, 1.0), round(braking_speed(0.5, 1.0, 0.1), 6), braking_speed(0.0, 1.0, 0.1)
     (1.0, 0.904988, 0.0)
@@ -329,7 +329,7 @@ class PurePursuit:
         if self.t_arrive[g] > t + TIME_EPS and not holding:
             v = min(v, max(arc[g] - s, 0.0) / (self.t_arrive[g] - t))
         d_stop = limit_s - s
-        late = self._max_acc * dt  # braking_speed(d_stop, max_acc, dt), inlined
+        late = self._max_acc * (0.5 * dt)  # braking_speed(d_stop, max_acc, dt / 2), inlined
         brake = math.sqrt(late * late + 2.0 * self._max_acc * max(d_stop, 0.0)) - late
         if d_stop > 0.5 * STOP_PRECISION:
             brake = max(brake, cfg.min_speed)

@@ -293,7 +293,7 @@ def pursuit_update(poses, clock, holds, dt, speed, target, v, omega, rotating, d
         if t_arrive[o + g] > t + eps and not holding:
             u = py_min(u, py_max(arc[o + g] - s, 0.0) / (t_arrive[o + g] - t))
         d_stop = limit_s - s
-        late = params[P_MAX_ACC] * dt
+        late = params[P_MAX_ACC] * (0.5 * dt)
         brake = math.sqrt(late * late + 2.0 * params[P_MAX_ACC] * py_max(d_stop, 0.0)) - late
         if d_stop > 0.5 * precision:
             brake = py_max(brake, params[P_MIN_SPEED])

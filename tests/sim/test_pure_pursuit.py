@@ -206,15 +206,16 @@ def test_never_reaches_a_vertex_early_and_catches_up_when_late():
     assert np.abs(np.r_[trace["left"], trace["right"]]).max() <= MODEL.max_wheel_speed + 1e-9
 
 
-def test_braking_from_a_command_held_a_control_period_never_overruns_the_stop():
+def test_braking_ahead_of_a_command_held_a_control_period_does_not_overrun_the_stop():
     """A speed commanded at each control step and held for the period, changed by at most a dt per step and
-    capped by braking_speed(d, a, dt): from any speed on the braking curve the robot stops short of the stop
-    (within a hair) and gets there. The control, capped by the continuous sqrt(2 a d) (step 0), overruns it."""
+    capped by braking_speed(d, a, step): braking a whole period ahead, the robot stops short of the stop; half a
+    period ahead (the controller's), it overruns by a fraction of a millimetre. The control, capped by the
+    continuous sqrt(2 a d) (step 0), overruns by 5 to 41 mm from 0.05 to 3 m away."""
     a, dt = LIMITS.max_acceleration, 1.0 / 30.0
 
     def overrun(step: float, d0: float) -> float:
         d, v = d0, braking_speed(d0, a, step)
-        for _ in range(2000):
+        for _ in range(4000):
             v = max(0.0, min(v + a * dt, max(v - a * dt, braking_speed(d, a, step))))
             d -= v * dt
             if v == 0.0 or d < -0.05:
@@ -223,8 +224,9 @@ def test_braking_from_a_command_held_a_control_period_never_overruns_the_stop():
 
     for d0 in (0.05, 0.2, 0.5, 1.0, 3.0):
         assert overrun(dt, d0) <= 1e-9
+        assert overrun(dt / 2, d0) <= 5e-4
         assert overrun(0.0, d0) > 0.005
-    assert braking_speed(0.5, 1.0, dt) < braking_speed(0.5, 1.0)  # a period's travel less, no more
+    assert braking_speed(0.5, 1.0, dt) < braking_speed(0.5, 1.0, dt / 2) < braking_speed(0.5, 1.0)
 
 
 @pytest.mark.parametrize("length, offset, heading", [(0.15, 0.02, 0.3), (0.12, 0.01, 0.4)])

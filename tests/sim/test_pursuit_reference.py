@@ -52,7 +52,7 @@ DT = 1.0 / 30.0
 class ReferencePursuit:
     """The controller as it was before its scalar rewrite (commit a3f955f), kept verbatim as the reference, but
     for two changes made to both since (2026-12-22): the speed regulation's arc near a stop, and the braking
-    speed for a command held one control period."""
+    speed from half a control period ahead."""
 
     def __init__(self, path: Sequence[Sequence[float]], times: Sequence[float], *, limits: DriveLimits,
                  config: ControllerConfig | None = None):
@@ -189,7 +189,7 @@ class ReferencePursuit:
         if self.t_arrive[g] > t + TIME_EPS and self.reached_at[g] is None:
             v = min(v, max(self.arc[g] - s, 0.0) / (self.t_arrive[g] - t))
         d_stop = limit_s - s
-        brake = braking_speed(d_stop, lim.max_acceleration, dt)  # (2026-12-22) one control period late
+        brake = braking_speed(d_stop, lim.max_acceleration, 0.5 * dt)  # (2026-12-22) half a period ahead
         if d_stop > 0.5 * STOP_PRECISION:
             brake = max(brake, cfg.min_speed)
         v = min(v, brake)

@@ -341,8 +341,10 @@ def test_tiny_study_gives_the_expected_rows_and_verdicts(tiny_sweep):
         assert abs(float(r["makespan_s"]) - float(r["planned_makespan_s"])) < 1.0
         assert float(r["length_ratio_max"]) == pytest.approx(1.0, abs=1e-6)  # both worlds: VG = the optimum
     assert {r["path_length_m"] for r in rows if r["world"] == "open"} == {"8.0"}  # two straight 4 m trips
-    seeds = {r["seed"]: r["makespan_s"] for r in rows if r["cell"].startswith("tiny__vg")}
-    assert seeds["0"] != seeds["1"]  # the start noise is drawn from the seed
+    # the start noise is drawn from the seed: the runs differ (the makespans may not: the robots keep the schedule)
+    seeds = {r["seed"]: (r["makespan_s"], r["min_clearance_m"], r["max_arrival_deviation_s"]) for r in rows
+             if r["cell"].startswith("tiny__vg")}
+    assert seeds["0"] != seeds["1"]
     for cell in TINY_IDS:
         assert [p.name for p in (out / "cells" / cell).iterdir()] == ["metrics.json"]
     assert (out / "summary.png").stat().st_size > 10_000
