@@ -36,6 +36,17 @@ def smallest_sampled_gap(plan, allowed: float, dt: float = 0.02) -> float:
     return smallest - allowed
 
 
+def separated_and_passed_in_physics(world, plan) -> None:
+    """The plan keeps every pair apart under the independent sampler, and its run in physics (no video) has 0
+    contacts, every robot arrived and on time, and passes."""
+    allowed = schedule_settings(world).allowed_distance(world.robot.radius)
+    assert smallest_sampled_gap(plan, allowed) >= -1e-6
+    result = simulate(world, plan)
+    assert result.robot_obstacle_contacts == 0 and result.robot_robot_contacts == 0
+    assert all(r.reached for r in result.robots)
+    assert result.passed, result.failures[:3]
+
+
 def scale_world(name: str):
     """mapf-50; generated-50: OCA at its default D_s (seed 1); generated-50-tracking-margin: OCA with D_s lowered
     to the robot's tracking margin, the least any plan handed to the simulator keeps (seed 0)."""
@@ -55,12 +66,7 @@ def test_a_fleet_of_50_is_separated_and_physics_sees_no_contact(name):
     assert plan.metrics["conflicts_remaining"] == 0
     if name == "mapf-50":  # issue 10's quality bound (the generated hall's lower bound is far looser: 1.4x)
         assert plan.metrics["sum_ratio"] <= 1.10
-    allowed = schedule_settings(world).allowed_distance(world.robot.radius)
-    assert smallest_sampled_gap(plan, allowed) >= -1e-6
-    result = simulate(world, plan)
-    assert result.robot_obstacle_contacts == 0 and result.robot_robot_contacts == 0
-    assert all(r.reached for r in result.robots)
-    assert result.passed, result.failures[:3]
+    separated_and_passed_in_physics(world, plan)
 
 
 @pytest.mark.slow
@@ -87,9 +93,4 @@ def test_a_90_robot_fleet_separated_after_a_restart_passes_in_physics():
     world = world.with_planner(safety_distance=world.robot.tracking_margin)
     plan = plan_fleet(world)
     assert plan.metrics["priority_search_restarts"] == 1 and plan.metrics["conflicts_remaining"] == 0
-    allowed = schedule_settings(world).allowed_distance(world.robot.radius)
-    assert smallest_sampled_gap(plan, allowed) >= -1e-6
-    result = simulate(world, plan)
-    assert result.robot_obstacle_contacts == 0 and result.robot_robot_contacts == 0
-    assert all(r.reached for r in result.robots)
-    assert result.passed, result.failures[:3]
+    separated_and_passed_in_physics(world, plan)

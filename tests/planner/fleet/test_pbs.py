@@ -278,29 +278,23 @@ def test_the_search_gives_the_same_plan_twice(hard_world, hard_plan):
 # The setting
 
 
-@pytest.mark.parametrize("value, problem", [(-1, "must be an integer from 0 to 100, got -1"),
-                                            (1.5, "must be an integer from 0 to 100, got 1.5"),
-                                            (101, "must be an integer from 0 to 100, got 101"),
-                                            (False, "must be an integer from 0 to 100, got false")])
-def test_a_bad_restart_count_names_the_field(value, problem):
-    world = world_from_dict({"bounds": [0, 0, 4, 4], "obstacles": [], "robots": [
-        {"id": "a", "start": [1, 1], "goal": [3, 3]}], "schedule": {"search_restarts": value}})
-    with pytest.raises(WorldError) as err:
-        schedule_settings(world)
-    assert str(err.value).endswith(f"schedule.search_restarts: {problem}")
-    assert ScheduleSettings().search_restarts == 4 and ScheduleSettings(search_restarts=0).search_restarts == 0
+BAD_SETTINGS = [("max_search_nodes", value, f"must be an integer from 0 to 100000, got {shown}")
+                for value, shown in ((-1, "-1"), (2.5, "2.5"), (100001, "100001"), (True, "true"))] + \
+               [("search_restarts", value, f"must be an integer from 0 to 100, got {shown}")
+                for value, shown in ((-1, "-1"), (1.5, "1.5"), (101, "101"), (False, "false"))]
 
 
-@pytest.mark.parametrize("value, problem", [(-1, "must be an integer from 0 to 100000, got -1"),
-                                            (2.5, "must be an integer from 0 to 100000, got 2.5"),
-                                            (100001, "must be an integer from 0 to 100000, got 100001"),
-                                            (True, "must be an integer from 0 to 100000, got true")])
-def test_a_bad_node_budget_names_the_field(value, problem):
+@pytest.mark.parametrize("field, value, problem", BAD_SETTINGS)
+def test_a_bad_node_budget_or_restart_count_names_the_field(field, value, problem):
     world = world_from_dict({"bounds": [0, 0, 4, 4], "obstacles": [], "robots": [
-        {"id": "a", "start": [1, 1], "goal": [3, 3]}], "schedule": {"max_search_nodes": value}})
+        {"id": "a", "start": [1, 1], "goal": [3, 3]}], "schedule": {field: value}})
     with pytest.raises(WorldError) as err:
         schedule_settings(world)
-    assert str(err.value).endswith(f"schedule.max_search_nodes: {problem}")
-    with pytest.raises(ValueError, match="^max_search_nodes: "):
-        ScheduleSettings(max_search_nodes=value)
-    assert ScheduleSettings().max_search_nodes == 500 and ScheduleSettings(max_search_nodes=0).max_search_nodes == 0
+    assert str(err.value).endswith(f"schedule.{field}: {problem}")
+    with pytest.raises(ValueError, match=f"^{field}: "):
+        ScheduleSettings(**{field: value})
+
+
+def test_the_search_settings_default_to_500_nodes_and_4_restarts_and_may_be_0():
+    assert (ScheduleSettings().max_search_nodes, ScheduleSettings().search_restarts) == (500, 4)
+    assert ScheduleSettings(max_search_nodes=0, search_restarts=0).search_restarts == 0
