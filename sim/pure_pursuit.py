@@ -338,7 +338,7 @@ class PurePursuit:
             v = 0.0
         # regulated by the arc to a point as far as the look-ahead distance on the same bearing: where the point
         # stopped at a stop point comes nearer, its own arc tightens with any lateral offset (a centimetre at 2 cm
-        # asks for a 4 cm radius) and slowed the last decimetres to a crawl of 1 to 2 s
+        # asks for a 2 cm radius) and slowed the last decimetres to a crawl of 1 to 2 s
         reach = cfg.lookahead_distance
         turning = abs(kappa if dist >= reach or dist < 1e-12 else 2.0 * ly / (dist * reach)) * cfg.min_turning_radius
         if turning > 1.0:
