@@ -33,7 +33,7 @@ thousands of nodes; the pass leaves a handful of robots, each with a small group
 
 The search is incomplete (each robot set aside is searched in its group around a fixed rest), so ``separate``
 runs the whole repair again where it fails, ``schedule.search_restarts`` times at most, each time on the order
-with the two robots the failure names moved to the front, after those of the failures before (restarted_orders):
+with the two robots the failure names moved to the front, after those of the failures before (restarted_front):
 the robots that could not be fitted late are fitted early. On the generated 100-robot warehouses planned at
 D_s = the tracking margin, 9 of 20 seeds failed without restarts and none with them (1 to 3 restarts).
 
@@ -47,7 +47,7 @@ from __future__ import annotations
 
 import logging
 import math
-from collections.abc import Generator, Iterable, Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, replace
 
 import networkx as nx
@@ -288,7 +288,7 @@ class PrioritySearch:
 def separate(scheduler: FleetScheduler, base: dict[str, Motion], order: Sequence[str],
              fastest: dict[str, Motion] | None = None) -> Resolved:
     """The prioritised pass (FleetScheduler.resolve, both passes); where it fails and schedule.max_search_nodes
-    > 0, the priority-based repair (repair), started again where it fails (restarted_orders) up to
+    > 0, the priority-based repair (repair), started again where it fails (restarted_front) up to
     schedule.search_restarts times. Raises UnresolvableConflictError (the last failure's robots; its
     search_nodes over every attempt)."""
     settings = scheduler.settings
@@ -300,8 +300,8 @@ def separate(scheduler: FleetScheduler, base: dict[str, Motion], order: Sequence
         log.info("the prioritised pass failed (%s); priority-based search", exc)
         orders_tried = exc.orders_tried
     nodes = 0
-    restarts = restarted_orders(order)
-    attempt = next(restarts)
+    front: list[str] = []
+    attempt = list(order)
     for restart in range(settings.search_restarts + 1):
         try:
             # on a traffic of its own: the orders' traffic holds hundreds of plans retired, which every check and
@@ -312,9 +312,10 @@ def separate(scheduler: FleetScheduler, base: dict[str, Motion], order: Sequence
         except UnresolvableConflictError as exc:
             nodes += exc.search_nodes
             failed = exc
-            attempt = restarts.send(exc.robots)
-            if attempt is None or restart == settings.search_restarts:
+            front = restarted_front(front, exc.robots)
+            if front is None or restart == settings.search_restarts:
                 break
+            attempt = [*front, *(r for r in order if r not in front)]
             log.info("priority search failed (%s); restart %d, the robots it failed on first", exc, restart + 1)
     if restart == 0:
         raise failed
@@ -324,24 +325,16 @@ def separate(scheduler: FleetScheduler, base: dict[str, Motion], order: Sequence
                                     failed.conflict, orders_tried=orders_tried, search_nodes=nodes)
 
 
-def restarted_orders(order: Sequence[str]) -> Generator[list[str] | None, Sequence[str], None]:
-    """The orders the priority-based repair is run on: first order itself; then, sent the robots each attempt
-    failed on, the same order with them moved to the front, after those of the failures before (in the order they
-    were named); None once a failure names only robots already at the front (the next attempt would be the
-    last again).
+def restarted_front(front: Sequence[str], failed: Sequence[str]) -> list[str] | None:
+    """The robots a restart puts first, in this order (the rest follow in the order given): front, the robots of
+    the failures before, then those of the failure just made (failed) not among them; None when it named none
+    new (the next attempt would repeat the last).
 
-    >>> orders = restarted_orders(["a", "b", "c", "d"])
-    >>> next(orders), orders.send(("c", "a")), orders.send(("d", "c")), orders.send(("a", "d"))
-    (['a', 'b', 'c', 'd'], ['c', 'a', 'b', 'd'], ['c', 'a', 'd', 'b'], None)
+    >>> restarted_front([], ("c", "a")), restarted_front(["c", "a"], ("d", "c")), restarted_front(["c", "a"], "ac")
+    (['c', 'a'], ['c', 'a', 'd'], None)
     """
-    front: list[str] = []
-    attempt: list[str] | None = list(order)
-    while attempt is not None:
-        failed = yield attempt
-        new = [r for r in dict.fromkeys(failed) if r not in front]
-        front.extend(new)
-        attempt = [*front, *(r for r in order if r not in front)] if new else None
-    yield None
+    new = [r for r in dict.fromkeys(failed) if r not in front]
+    return [*front, *new] if new else None
 
 
 def repair(scheduler: FleetScheduler, base: dict[str, Motion], order: Sequence[str], fastest: dict[str, Motion],

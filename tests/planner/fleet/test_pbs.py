@@ -258,10 +258,10 @@ def test_a_fleet_the_first_search_fails_on_is_separated_by_a_restart(restarted_w
 
 
 def test_the_restarts_stop_when_a_failure_names_only_robots_already_first():
-    orders = pbs.restarted_orders(["a", "b", "c"])
-    assert next(orders) == ["a", "b", "c"]
-    assert orders.send(("b", "c")) == ["b", "c", "a"]
-    assert orders.send(("c", "b")) is None  # the next attempt would be the last one again
+    front = pbs.restarted_front([], ("b", "c"))
+    assert front == ["b", "c"]  # the next attempt's order: b, c, then the rest as given
+    assert pbs.restarted_front(front, ("c", "b")) is None  # the next attempt would be the last one again
+    assert pbs.restarted_front(front, ("a", "c")) == ["b", "c", "a"]
 
 
 def test_a_fleet_the_first_search_separates_reports_no_restart(hard_plan):
