@@ -13,8 +13,9 @@ The search itself runs compiled (planner.fleet.sipp_kernel, on planner.fleet.win
 intervals and the unsafe *departure windows* of each move are solved there in closed form against the
 committed pieces near the node or edge (a grid over the traffic), only where the search needs them; the shared
 roadmap's departure windows are kept from one search to the next and brought up to date with the pieces
-committed since, and so are those of the robots' own links, each kept under the two points it joins (the
-retired trajectories' windows dropped from the store each time it has doubled, from COMPACT_AT on). This
+committed since (a trajectory hidden then is deferred until a search counts it), and so are those of the robots'
+own links, each kept under the two points it joins (the retired trajectories' windows and deferrals dropped from
+the store each time it has doubled, from COMPACT_AT on). This
 module prepares a search (the robot's own nodes and links, the traffic's arrays), and turns the kernel's chain
 of visits into a TimedRoute. ``max_arrival`` bounds a search (states whose arrival
 plus heuristic exceed it are pruned).
@@ -44,8 +45,9 @@ MAX_EXPANSIONS = 20000
 SAFETY_SLACK = 1e-6
 #: Side [m] of the cells of the grid over the committed pieces that the search finds nearby pieces by.
 GRID_CELL = 1.5
-#: Windows a planner's store holds before it is first rid of the retired trajectories' (then again each time it
-#: has doubled since): a shared traffic retires hundreds (the orders given up, the priority search's nodes).
+#: Windows and deferred trajectories a planner's store holds before it is first rid of the retired trajectories'
+#: (then again each time it has doubled since): a shared traffic retires hundreds (the orders given up, the
+#: priority search's nodes).
 COMPACT_AT = 1 << 18
 
 
@@ -141,12 +143,12 @@ class SafeIntervalPlanner:
             self._pieces = (p0, p1, np.ascontiguousarray(pieces.v, dtype=float).reshape(-1, 2),
                             np.ascontiguousarray(pieces.t0, dtype=float), np.ascontiguousarray(pieces.t1, dtype=float),
                             pieces.state == PieceState.MOVING, *grid,
-                            np.ascontiguousarray(pieces.robot, dtype=np.int64))
+                            np.ascontiguousarray(pieces.robot, dtype=np.int64), self.traffic.retired.copy())
             self._pieces_seen = (len(pieces), self.traffic.retirements)
-            if self._store[-1][0] > self._compact_at:  # the retired trajectories' windows are never read again
-                self._store = kernel.compacted(self._store, self.traffic.retired[pieces.robot])
-                self._compact_at = max(COMPACT_AT, 2 * int(self._store[-1][0]))
-        arrays, (x0, y0, *cells) = self._pieces[:6], self._pieces[6:-1]
+            if self._store[-1].sum() > self._compact_at:  # the retired trajectories' windows are never read again
+                self._store = kernel.compacted(self._store, self.traffic.retired[pieces.robot], self.traffic.retired)
+                self._compact_at = max(COMPACT_AT, 2 * int(self._store[-1].sum()))
+        arrays, (x0, y0, *cells) = self._pieces[:6], self._pieces[6:-2]
         return (*arrays, self.traffic.live(pieces.robot), x0, y0, GRID_CELL, *cells)
 
     def _heuristic(self, ext: Extension, dst: int, links: tuple[np.ndarray, ...] | None = None) -> np.ndarray:
@@ -176,7 +178,7 @@ class SafeIntervalPlanner:
         keys = self._own_keys_of(points, ext.o_ptr, ext.o_nbr)
         self._store = kernel.with_edges(self._store, len(self._links[1]) + len(self._own_keys))
         code, nodes, arrivals, departures, self._store = kernel.search(
-            points, *links, keys, h, src, dst, heading, traffic, self._pieces[-1], self.allowed,
+            points, *links, keys, h, src, dst, heading, traffic, *self._pieces[-2:], self.allowed,
             self._motion, self.settings.ramp_pieces, self.settings.turn_in_place, float(max_wait),
             float(max_arrival), int(max_expansions), float(weight), self._store)
         if code != kernel.FOUND:

@@ -12,10 +12,13 @@ Every edge's departure windows are kept from one search to the next (window_stor
 and the robots' own links', each of those under a key its caller keeps for the two points it joins (a robot
 searched again has the same start, goal and path nodes, and detours round the same goals). A search solves
 an edge only against the pieces committed since it was last solved, and reads its windows without those of
-hidden robots (Traffic.hide), which stay stored for when they are shown again. Node safe intervals are solved
-afresh in each search, once, where it needs them; each edge's windows are merged once per search
-(union_windows), so a move's earliest departure is a binary search. Compiled on first use and
-cached on disk (``cache=True``), so later runs load it.
+hidden robots (Traffic.hide). A trajectory hidden when its edge is solved is not solved then but kept on the edge's
+list of deferred trajectories, and solved by the first search of that edge that counts it (a retired one is
+dropped): the priority search (planner.fleet.pbs) commits hundreds of candidate motions, most hidden in every
+later search and retired at the end, and solving them too cost about 45 % of its edge windows. Node safe
+intervals are solved afresh in each search, once, where it needs them; each edge's windows are merged once per
+search (union_windows), so a move's earliest departure is a binary search. Compiled on first use and cached on
+disk (``cache=True``), so later runs load it.
 """
 
 from __future__ import annotations
@@ -27,11 +30,13 @@ import numpy as np
 from numba import njit
 
 from planner.fleet.window_kernel import (
+    found_windows,
+    near_split,
     node_windows,
     profile,
     safe_intervals,
+    segments_distance_sq,
     trajectory_marks,
-    trajectory_windows,
     union_windows,
 )
 from planner.kernel_cache import keep_consistent
@@ -40,6 +45,9 @@ from planner.kernel_cache import keep_consistent
 FOUND, NO_ROUTE, EXHAUSTED = 0, 1, 2
 
 _STATE, _MOVE = 0, 1
+#: Slack [m] beyond the allowed distance within which a deferred trajectory's pieces are solved (a piece farther
+#: than allowed from an edge has no departure window on it).
+DEFERRED_SLACK = 1e-6
 
 
 @njit(cache=True)
@@ -53,30 +61,35 @@ def turn_time(a: float, b: float, rate: float, accel: float) -> float:
 def window_store(edges: int, capacity: int = 4096) -> tuple:
     """An empty store of departure windows for edges directed edges, kept from one search to the next: per
     edge the last of its windows (-1: none) and how many pieces it has seen; per window lo, hi [s], its piece
-    and the edge's window before it; and how many windows are stored. A search solves an edge only against the
-    pieces committed since, and reads its windows without the hidden robots' (Traffic.hide), which stay
-    stored. search returns the store, grown when it filled up; with_edges makes room for more edges."""
+    and the edge's window before it; per edge the last of its deferred trajectories (-1: none), per deferred
+    entry its trajectory and the edge's entry before it; and how many windows and deferred entries are stored. A
+    search solves an edge only against the pieces committed since and the deferred trajectories it counts, and
+    reads its windows without the hidden robots' (Traffic.hide). search returns the store, grown when it filled
+    up; with_edges makes room for more edges."""
     return (np.full(edges, -1, dtype=np.int64), np.zeros(edges, dtype=np.int64), np.empty(capacity),
             np.empty(capacity), np.empty(capacity, dtype=np.int64), np.empty(capacity, dtype=np.int64),
-            np.zeros(1, dtype=np.int64))
+            np.full(edges, -1, dtype=np.int64), np.empty(capacity, dtype=np.int64),
+            np.empty(capacity, dtype=np.int64), np.zeros(2, dtype=np.int64))
 
 
 def with_edges(store: tuple, edges: int) -> tuple:
     """store with room for at least edges edges (the new ones without windows), grown by half at least."""
-    head, seen, *rest = store
+    head, seen, lo, hi, who, nxt, d_head, *rest = store
     if edges <= len(head):
         return store
     more = max(edges - len(head), len(head) // 2)
     return (np.concatenate([head, np.full(more, -1, dtype=np.int64)]),
-            np.concatenate([seen, np.zeros(more, dtype=np.int64)]), *rest)
+            np.concatenate([seen, np.zeros(more, dtype=np.int64)]), lo, hi, who, nxt,
+            np.concatenate([d_head, np.full(more, -1, dtype=np.int64)]), *rest)
 
 
 @njit(cache=True)
-def compacted(store: tuple, dead: np.ndarray) -> tuple:
+def compacted(store: tuple, dead: np.ndarray, retired: np.ndarray) -> tuple:
     """store without the windows of dead pieces (dead: a mask over the pieces, e.g. those of retired
-    trajectories, which no search counts again): every edge keeps its other windows, in the same order, and how
-    many pieces it has seen. The windows a search reads of any edge are the same."""
-    head, seen, lo, hi, who, nxt, size = store
+    trajectories, which no search counts again) and without the deferred entries of retired trajectories
+    (retired: a mask over the trajectories): every edge keeps its other windows and deferred trajectories, in the
+    same order, and how many pieces it has seen. The windows a search reads of any edge are the same."""
+    head, seen, lo, hi, who, nxt, d_head, d_traj, d_next, size = store
     count = 0
     for w in range(size[0]):
         count += not dead[who[w]]
@@ -97,9 +110,31 @@ def compacted(store: tuple, dead: np.ndarray) -> tuple:
                 last = m
                 m += 1
             w = nxt[w]
-    n_size = np.zeros(1, dtype=np.int64)
-    n_size[0] = m
-    return n_head, seen.copy(), n_lo, n_hi, n_who, n_next, n_size
+    count = 0
+    for e in range(len(d_head)):
+        d = d_head[e]
+        while d >= 0:
+            count += not retired[d_traj[d]]
+            d = d_next[d]
+    n_d_head = np.full(len(d_head), -1, dtype=np.int64)
+    n_d_traj = np.empty(max(2 * count, 4096), dtype=np.int64)
+    n_d_next = np.empty(max(2 * count, 4096), dtype=np.int64)
+    k = 0
+    for e in range(len(d_head)):
+        d, last = d_head[e], -1
+        while d >= 0:
+            if not retired[d_traj[d]]:
+                n_d_traj[k], n_d_next[k] = d_traj[d], -1
+                if last < 0:
+                    n_d_head[e] = k
+                else:
+                    n_d_next[last] = k
+                last = k
+                k += 1
+            d = d_next[d]
+    n_size = np.zeros(2, dtype=np.int64)
+    n_size[0], n_size[1] = m, k
+    return n_head, seen.copy(), n_lo, n_hi, n_who, n_next, n_d_head, n_d_traj, n_d_next, n_size
 
 
 @njit(cache=True)
@@ -220,8 +255,9 @@ def _reachable(iv_start: list, iv_end: list, first: int, count: int, ready: floa
 @njit(cache=True)
 def search(points: np.ndarray, s_ptr: np.ndarray, s_nbr: np.ndarray, o_ptr: np.ndarray, o_nbr: np.ndarray,
            o_key: np.ndarray, h: np.ndarray, src: int, dst: int, start_heading: float, traffic, owner: np.ndarray,
-           allowed: float, motion: np.ndarray, pieces: int, turning: bool, max_wait: float, max_arrival: float,
-           max_expansions: int, weight: float, store: tuple) -> tuple[int, np.ndarray, np.ndarray, np.ndarray, tuple]:
+           retired: np.ndarray, allowed: float, motion: np.ndarray, pieces: int, turning: bool, max_wait: float,
+           max_arrival: float, max_expansions: int, weight: float,
+           store: tuple) -> tuple[int, np.ndarray, np.ndarray, np.ndarray, tuple]:
     """The earliest arrival at dst (in its last, endless safe interval) from src at time 0 over the roadmap.
 
     points (n, 2); the drives out of node u are to s_nbr[s_ptr[u]:s_ptr[u + 1]] (the shared roadmap) and
@@ -229,7 +265,8 @@ def search(points: np.ndarray, s_ptr: np.ndarray, s_nbr: np.ndarray, o_ptr: np.n
     link between the same two points keeps its key from one search to the next); h [s]: the heuristic (inf
     where the goal cannot be reached); start_heading [rad] or NaN; traffic: (p0, p1, v, t0, t1, moving, live,
     x0, y0, cell, nx, ny, ptr, items), the pieces and their grid; owner: the trajectory of each piece (its index
-    in Traffic.ids; a trajectory's windows on an edge are stored as their union); motion: (max speed, max
+    in Traffic.ids, ascending; a trajectory's windows on an edge are stored as their union); retired: whether each
+    trajectory is retired (Traffic.retired: a deferred one is dropped); motion: (max speed, max
     acceleration, max yaw rate, max yaw acceleration); store: window_store(...) with room for len(s_nbr)
     shared edges and every o_key, the edges' windows, brought up to date here.
     Returns (FOUND, nodes, arrivals, departures) of the route from src, else (NO_ROUTE or EXHAUSTED, empty
@@ -254,9 +291,12 @@ def search(points: np.ndarray, s_ptr: np.ndarray, s_nbr: np.ndarray, o_ptr: np.n
     out_dur = [0.0 for _ in range(0)]
     out_head = [0.0 for _ in range(0)]
     out_cost = [0.0 for _ in range(0)]
-    s_head, s_seen, s_lo, s_hi, s_who, s_next, s_size = store
+    s_head, s_seen, s_lo, s_hi, s_who, s_next, d_head, d_traj, d_next, s_size = store
     committed = len(traffic[0])
-    live = traffic[6]
+    p0, p1, live = traffic[0], traffic[1], traffic[6]
+    # a deferred trajectory's pieces solved: those within this of the edge (near_pieces finds every piece within
+    # allowed of it; a piece farther has no window)
+    reach2 = (allowed + DEFERRED_SLACK) ** 2
     # per edge slot (shared, then own): the union of its live windows in this search (pool offsets)
     u_at = np.full(n_static + len(o_nbr), -1, dtype=np.int64)
     u_len = np.zeros(n_static + len(o_nbr), dtype=np.int64)
@@ -325,11 +365,41 @@ def search(points: np.ndarray, s_ptr: np.ndarray, s_nbr: np.ndarray, o_ptr: np.n
                                                  cl_next):
                 continue  # no safe interval there this drive could arrive in, whatever its windows: none solved
             if u_at[slot] < 0:  # this edge's windows, first needed in this search: solved against the pieces
-                marks += 1  # committed since (all of them, hidden or not) and stored; then its live ones read
+                marks += 1  # committed since and the deferred ones that count now, stored; then its live ones read
                 key = slot if slot < n_static else o_key[slot - n_static]
-                lo, hi, who = trajectory_windows(traffic, owner, groups, points[node, 0], points[node, 1],
-                                                 points[nbr, 0], points[nbr, 1], top, accel, pieces, allowed, stamp,
-                                                 marks, s_seen[key], False)
+                solve = [0 for _ in range(0)]
+                d, last = d_head[key], -1
+                while d >= 0:  # the deferred trajectories: solved when they count, dropped when retired, else kept
+                    o, before = d_traj[d], d_next[d]
+                    first = np.searchsorted(owner, o)
+                    if live[first] or retired[o]:
+                        if live[first]:  # its pieces within reach of the edge (near_pieces finds those)
+                            for piece in range(first, np.searchsorted(owner, o, side="right")):
+                                if segments_distance_sq(points[node, 0], points[node, 1], points[nbr, 0],
+                                                        points[nbr, 1], p0[piece, 0], p0[piece, 1], p1[piece, 0],
+                                                        p1[piece, 1]) <= reach2:
+                                    solve.append(piece)
+                        if last < 0:
+                            d_head[key] = before
+                        else:
+                            d_next[last] = before
+                    else:
+                        last = d
+                    d = before
+                hidden = [0 for _ in range(0)]  # the hidden trajectories near it, deferred
+                near_split(traffic, points[node, 0], points[node, 1], points[nbr, 0], points[nbr, 1], allowed, stamp,
+                           marks, s_seen[key], owner, groups, solve, hidden)
+                deferred = s_size[1]
+                d_traj, d_next = _grown(d_traj, deferred + len(hidden)), _grown(d_next, deferred + len(hidden))
+                for o in hidden:
+                    d_traj[deferred], d_next[deferred] = o, d_head[key]
+                    d_head[key] = deferred
+                    deferred += 1
+                s_size[1] = deferred
+                marks += 1
+                lo, hi, who = found_windows(traffic, owner, groups, solve, points[node, 0], points[node, 1],
+                                            points[nbr, 0], points[nbr, 1], top, accel, pieces, allowed, marks,
+                                            True)
                 size = s_size[0]
                 s_lo, s_hi = _grown(s_lo, size + len(lo)), _grown(s_hi, size + len(lo))
                 s_who, s_next = _grown(s_who, size + len(lo)), _grown(s_next, size + len(lo))
@@ -428,7 +498,8 @@ def search(points: np.ndarray, s_ptr: np.ndarray, s_nbr: np.ndarray, o_ptr: np.n
             for q in range(m):
                 c = chain[m - 1 - q]
                 nodes[q], arrivals[q], departures[q] = vis_node[c], vis_arr[c], vis_dep[c]
-            return FOUND, nodes, arrivals, departures, (s_head, s_seen, s_lo, s_hi, s_who, s_next, s_size)
+            store = (s_head, s_seen, s_lo, s_hi, s_who, s_next, d_head, d_traj, d_next, s_size)
+            return FOUND, nodes, arrivals, departures, store
         if out_at[node] < 0:  # the drives out of node to nodes that reach the goal
             out_at[node] = len(out_nbr)
             for part in range(2):
@@ -475,7 +546,8 @@ def search(points: np.ndarray, s_ptr: np.ndarray, s_nbr: np.ndarray, o_ptr: np.n
         counter += 1
         heapq.heappush(heap, (f[rank[0]] - 1e-9, arrival, counter, _MOVE, pending, 0))
     code = EXHAUSTED if expansions >= max_expansions else NO_ROUTE
-    return code, empty_i, empty_f, empty_f, (s_head, s_seen, s_lo, s_hi, s_who, s_next, s_size)
+    return code, empty_i, empty_f, empty_f, (s_head, s_seen, s_lo, s_hi, s_who, s_next, d_head, d_traj, d_next,
+                                              s_size)
 
 
 keep_consistent(globals())

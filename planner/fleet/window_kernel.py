@@ -2,14 +2,15 @@
 geometry and timing; planner.fleet.sipp_kernel searches on them).
 
 - **The traffic grid** (build_grid): square cells, each listing the committed pieces whose swept segment passes
-  through it, so the pieces near a node or an edge are found by walking a few cells (no tree query per move).
+  through it, so the pieces near a node or an edge are found by walking a few cells (no tree query per move:
+  near_pieces; near_split, the live ones apart from the hidden ones' trajectories).
 - **Windows in closed form**, one pair of pieces at a time: when a robot standing at a node is closer than
   allowed to a piece (``standing``), and at which departure times a rest-to-rest drive runs into one
   (``departure``: the extent of y - x over the convex set where the two centres are too close, from the
   rectangle's four sides and the ellipse's two extreme points).
 - **A drive's pieces** (drive_pieces), timed like a schedule's run; a node's windows and safe intervals, an
-  edge's windows (node_windows, safe_intervals, edge_windows), each trajectory's union of them
-  (trajectory_windows: what the search stores), and their union (union_windows).
+  edge's windows (node_windows, safe_intervals, edge_windows), each trajectory's union of them (found_windows
+  merging: what the search stores), and their union (union_windows).
 
 A traffic is the tuple (p0, p1, v, t0, t1, moving, live, x0, y0, cell, nx, ny, ptr, items): the committed pieces
 (swept segment p0 - p1, velocity, time span, whether moving, whether it counts: Traffic.hide) and their grid.
@@ -127,6 +128,21 @@ def _segment_distance_sq(px: float, py: float, ax: float, ay: float, bx: float, 
 
 
 @njit(cache=True)
+def segments_distance_sq(ax: float, ay: float, bx: float, by: float, cx: float, cy: float, dx: float,
+                         dy: float) -> float:
+    """Squared distance [m^2] between the segments a - b and c - d (0 where they cross)."""
+    ux, uy, wx, wy = bx - ax, by - ay, dx - cx, dy - cy
+    d1 = ux * (cy - ay) - uy * (cx - ax)  # the sides of a - b that c and d lie on, and of c - d for a and b
+    d2 = ux * (dy - ay) - uy * (dx - ax)
+    d3 = wx * (ay - cy) - wy * (ax - cx)
+    d4 = wx * (by - cy) - wy * (bx - cx)
+    if ((d1 > 0.0 and d2 < 0.0) or (d1 < 0.0 and d2 > 0.0)) and ((d3 > 0.0 and d4 < 0.0) or (d3 < 0.0 and d4 > 0.0)):
+        return 0.0
+    return min(min(_segment_distance_sq(cx, cy, ax, ay, bx, by), _segment_distance_sq(dx, dy, ax, ay, bx, by)),
+               min(_segment_distance_sq(ax, ay, cx, cy, dx, dy), _segment_distance_sq(bx, by, cx, cy, dx, dy)))
+
+
+@njit(cache=True)
 def build_grid(p0: np.ndarray, p1: np.ndarray, cell: float,
                keep: np.ndarray) -> tuple[float, float, int, int, np.ndarray, np.ndarray]:
     """Square cells of side cell [m] over the swept segments p0 - p1 (n, 2) of the pieces kept (keep: a mask):
@@ -166,14 +182,33 @@ def build_grid(p0: np.ndarray, p1: np.ndarray, cell: float,
 
 
 @njit(cache=True)
-def _near(traffic, ax: float, ay: float, bx: float, by: float, reach: float, stamp: np.ndarray, mark: int,
-          first: int, only_live: bool) -> list[int]:
+def near_pieces(traffic, ax: float, ay: float, bx: float, by: float, reach: float, stamp: np.ndarray, mark: int,
+                first: int, only_live: bool) -> list[int]:
     """The pieces numbered from first (live ones only, or all) listed in cells within reach [m] of the segment
     a - b, each once (stamp, mark). A cell lists its pieces in ascending order, so it is read from its end."""
-    p0, p1, v, t0, t1, moving, live, x0, y0, cell, nx, ny, ptr, items = traffic
     out = [0 for _ in range(0)]
+    _collect_near(traffic, ax, ay, bx, by, reach, stamp, mark, first, only_live, out, np.zeros(0, dtype=np.int64),
+                  np.zeros((2, 0), dtype=np.int64), out, False)
+    return out
+
+
+@njit(cache=True)
+def near_split(traffic, ax: float, ay: float, bx: float, by: float, reach: float, stamp: np.ndarray, mark: int,
+               first: int, owner: np.ndarray, groups: np.ndarray, live_out: list, hidden_out: list) -> None:
+    """near_pieces' pieces split: the live ones appended to live_out, and the trajectory of each hidden one
+    (owner: the trajectory of each piece) to hidden_out, once (groups[0] marked with mark)."""
+    _collect_near(traffic, ax, ay, bx, by, reach, stamp, mark, first, True, live_out, owner, groups, hidden_out,
+                  True)
+
+
+@njit(cache=True)
+def _collect_near(traffic, ax: float, ay: float, bx: float, by: float, reach: float, stamp: np.ndarray, mark: int,
+                  first: int, only_live: bool, out: list, owner: np.ndarray, groups: np.ndarray, hidden: list,
+                  split: bool) -> None:
+    """near_pieces (split False) or near_split (split True, only_live True)."""
+    p0, p1, v, t0, t1, moving, live, x0, y0, cell, nx, ny, ptr, items = traffic
     if not len(items):
-        return out
+        return
     i0 = max(int((min(ax, bx) - reach - x0) / cell), 0)
     i1 = min(int((max(ax, bx) + reach - x0) / cell), nx - 1)
     j0 = max(int((min(ay, by) - reach - y0) / cell), 0)
@@ -191,10 +226,17 @@ def _near(traffic, ax: float, ay: float, bx: float, by: float, reach: float, sta
                 piece = items[m]
                 if piece < first:
                     break
-                if stamp[piece] != mark and (live[piece] or not only_live):
+                if stamp[piece] == mark:
+                    continue
+                if live[piece] or not only_live:
                     stamp[piece] = mark
                     out.append(piece)
-    return out
+                elif split:
+                    stamp[piece] = mark
+                    o = owner[piece]
+                    if groups[0, o] != mark:
+                        groups[0, o] = mark
+                        hidden.append(o)
 
 
 @njit(cache=True)
@@ -226,7 +268,7 @@ def node_windows(traffic, px: float, py: float, allowed: float, stamp: np.ndarra
                  mark: int) -> tuple[np.ndarray, np.ndarray]:
     """Open windows [s] when a robot standing at p is closer than allowed to a live piece (non-empty ones)."""
     p0, p1, v, t0, t1, moving, live, x0, y0, cell, nx, ny, ptr, items = traffic
-    found = _near(traffic, px, py, px, py, allowed, stamp, mark, np.int64(0), np.bool_(True))  # not literals:
+    found = near_pieces(traffic, px, py, px, py, allowed, stamp, mark, np.int64(0), np.bool_(True))  # not literals:
     lo, hi = np.empty(len(found)), np.empty(len(found))
     m = 0
     for piece in found:
@@ -285,45 +327,37 @@ def edge_windows(traffic, ax: float, ay: float, bx: float, by: float, top: float
     """Open windows (lo, hi) of departure times [s] at which the drive a -> b runs into a piece numbered from
     first (live ones only, or all), and the piece of each (non-empty windows ending after 0; may overlap)."""
     alone = np.zeros(len(traffic[0]), dtype=np.int64)  # one trajectory: the windows unmerged
-    return _drive_windows(traffic, alone, trajectory_marks(alone), ax, ay, bx, by, top, accel, pieces, allowed,
-                          stamp, mark, first, only_live, False)
-
-
-@njit(cache=True)
-def trajectory_windows(traffic, owner: np.ndarray, groups: np.ndarray, ax: float, ay: float, bx: float, by: float,
-                       top: float, accel: float, pieces: int, allowed: float, stamp: np.ndarray, mark: int,
-                       first: int, only_live: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """edge_windows' windows merged per trajectory (owner: the trajectory of each piece; groups:
-    trajectory_marks(owner), kept with stamp over calls with distinct marks): each trajectory's union as
-    union_windows makes it, each merged window with one piece of its trajectory. Fewer windows to store and
-    read, and the same union of those of any set of trajectories (hiding is by trajectory)."""
-    return _drive_windows(traffic, owner, groups, ax, ay, bx, by, top, accel, pieces, allowed, stamp, mark, first,
-                          only_live, True)
+    found = near_pieces(traffic, ax, ay, bx, by, allowed, stamp, mark, first, only_live)
+    return found_windows(traffic, alone, trajectory_marks(alone), found, ax, ay, bx, by, top, accel, pieces, allowed,
+                         mark, False)
 
 
 @njit(cache=True)
 def trajectory_marks(owner: np.ndarray) -> np.ndarray:
-    """Room for _drive_windows to group pieces by trajectory (owner: the trajectory of each piece): per
-    trajectory the mark of the call that last met it and its group in that call."""
+    """Room for found_windows (and near_split) to group pieces by trajectory (owner: the trajectory of each
+    piece): per trajectory the mark of the call that last met it and its group in that call."""
     return np.zeros((2, owner.max() + 1 if len(owner) else 1), dtype=np.int64)
 
 
 @njit(cache=True)
-def _drive_windows(traffic, owner: np.ndarray, groups: np.ndarray, ax: float, ay: float, bx: float, by: float,
-                   top: float, accel: float, pieces: int, allowed: float, stamp: np.ndarray, mark: int, first: int,
-                   only_live: bool, merge: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """edge_windows, or (merge) trajectory_windows.
+def found_windows(traffic, owner: np.ndarray, groups: np.ndarray, found: list, ax: float, ay: float, bx: float,
+                  by: float, top: float, accel: float, pieces: int, allowed: float, mark: int,
+                  merge: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The departure windows of the drive a -> b against the pieces found (distinct; in any order: the windows,
+    and each trajectory's union, are the same), with the piece of each; merge: each trajectory's windows merged
+    (its union as union_windows makes it, each merged window with one piece of the trajectory: what the search
+    stores of an edge, fewer windows to store and read, and the same union of those of any set of trajectories,
+    hiding being by trajectory). mark: distinct from every earlier call's with these groups.
 
-    The pieces found in the box round all the drive's pieces' boxes (grown by allowed; a piece outside has no
-    window whatever the departure, a test that only skips pairs the pieces' own would) are taken trajectory by
-    trajectory (a counting sort on groups, the trajectories' marks: no sort of the pieces), each against the
+    Of the pieces found, those in the box round all the drive's pieces' boxes (grown by allowed; a piece outside
+    has no window whatever the departure, a test that only skips pairs the pieces' own would) are taken trajectory
+    by trajectory (a counting sort on groups, the trajectories' marks: no sort of the pieces), each against the
     drive's pieces from the last (a drive's later pieces meet a piece at earlier departures, and a trajectory's
     pieces are timed in order, so its windows come nearly sorted by lo); a pair whose boxes do not meet is
     skipped too. Merging sorts each trajectory's windows by lo in place (insertion) and merges them as
     union_windows does: no sort of all the edge's windows. A union does not depend on the order its windows come
     in (ties in lo merge alike)."""
     p0, p1, v, t0, t1, moving, live, x0, y0, cell, nx, ny, ptr, items = traffic
-    found = _near(traffic, ax, ay, bx, by, allowed, stamp, mark, first, only_live)
     if not len(found):
         return np.empty(0), np.empty(0), np.empty(0, dtype=np.int64)
     pts, vel, starts, durations = drive_pieces(ax, ay, bx, by, top, accel, pieces)

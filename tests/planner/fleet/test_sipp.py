@@ -9,6 +9,7 @@ import random
 import numpy as np
 import pytest
 import shapely
+from numba import int64 as numba_int64
 from numba.typed import List
 
 import planner.fleet.sipp as sipp_module
@@ -286,7 +287,7 @@ def test_the_traffic_grid_finds_every_live_piece_near_a_segment_once():
         a = rng.uniform(-2, 32, 2)
         b = a if mark % 5 == 0 else a + rng.normal(0, 6, 2)
         query = shapely.points(a) if mark % 5 == 0 else shapely.linestrings([a, b])
-        found = list(windows._near(traffic, *a, *b, 0.7, stamp, mark, 0, True))
+        found = list(windows.near_pieces(traffic, *a, *b, 0.7, stamp, mark, 0, True))
         assert len(found) == len(set(found)) and all(live[found])
         near = np.nonzero(live & (shapely.distance(pieces, query) <= 0.7))[0]
         assert set(near.tolist()) <= set(found)
@@ -294,8 +295,48 @@ def test_the_traffic_grid_finds_every_live_piece_near_a_segment_once():
     assert met > 200  # the queries do meet pieces
 
 
+def test_the_grid_split_gives_the_live_pieces_near_a_segment_and_each_hidden_trajectory_once():
+    # near_split against near_pieces taking every piece (hidden ones too): the live ones, the same set, and the
+    # trajectories of the hidden ones, each once
+    rng = np.random.default_rng(12)
+    p0 = rng.uniform(0, 30, size=(300, 2))
+    p1 = p0 + rng.normal(0, 4, size=(300, 2)) * (rng.random((300, 1)) < 0.7)
+    owner = np.sort(rng.integers(0, 40, 300))  # pieces in commit order, several per trajectory
+    live = (rng.random(40) < 0.6)[owner]
+    x0, y0, nx, ny, ptr, items = windows.build_grid(p0, p1, 1.5, np.ones(300, dtype=bool))
+    traffic = (p0, p1, np.zeros_like(p0), np.zeros(300), np.ones(300), np.ones(300, dtype=bool), live,
+               x0, y0, 1.5, nx, ny, ptr, items)
+    stamp, groups = np.zeros(300, dtype=np.int64), windows.trajectory_marks(owner)
+    hidden_met = 0
+    for mark in range(1, 120, 2):
+        a = rng.uniform(-2, 32, 2)
+        b = a + rng.normal(0, 6, 2)
+        first = 0 if mark % 3 else 150
+        every = list(windows.near_pieces(traffic, *a, *b, 0.7, stamp, mark, first, False))
+        live_out, hidden_out = List.empty_list(numba_int64), List.empty_list(numba_int64)
+        windows.near_split(traffic, *a, *b, 0.7, stamp, mark + 1, first, owner, groups, live_out, hidden_out)
+        assert sorted(live_out) == sorted(q for q in every if live[q])
+        assert sorted(hidden_out) == sorted({int(owner[q]) for q in every if not live[q]})
+        hidden_met += len(hidden_out)
+    assert hidden_met > 30
+
+
+def test_the_distance_between_two_segments_is_shapelys():
+    rng = np.random.default_rng(13)
+    for k in range(2000):
+        a, b, c, d = rng.uniform(0, 10, size=(4, 2))
+        if k % 7 == 0:
+            d = c  # a point
+        if k % 11 == 0:
+            c, d = a + 0.5 * (b - a), a + 0.5 * (b - a) + rng.normal(0, 1, 2)  # touching at its middle
+        got = math.sqrt(windows.segments_distance_sq(*a, *b, *c, *d))
+        want = shapely.distance(shapely.linestrings([a, b]), shapely.linestrings([c, d]) if k % 7 else
+                                shapely.points(c))
+        assert got == pytest.approx(want, abs=1e-9)
+
+
 def test_an_edges_windows_per_trajectory_are_each_trajectorys_union_of_its_pieces_windows():
-    """trajectory_windows (what the search stores of an edge) against edge_windows' windows merged by hand, one
+    """found_windows merged (what the search stores of an edge) against edge_windows' windows merged by hand, one
     trajectory at a time (union_windows): bit for bit the same windows, each with a piece of its trajectory.
     The robots criss-cross one square, waiting on the way, so their windows on an edge overlap: a union over
     all of them (which hiding one could not undo) would differ, and each trajectory has windows that merge."""
@@ -306,7 +347,7 @@ def test_an_edges_windows_per_trajectory_are_each_trajectorys_union_of_its_piece
         sched = timed_path(path, MODEL, SETTINGS, waits=rng.choice([0.0, 1.5], 4).tolist())
         traffic.add(RobotPlan(f"r{k}", sched.points, sched.times, 0.0))
     sipp = rack_planner(traffic)
-    arrays, owner = sipp._traffic(), sipp._pieces[-1]
+    arrays, owner = sipp._traffic(), sipp._pieces[-2]
     stamp, groups = np.zeros(len(owner), dtype=np.int64), windows.trajectory_marks(owner)
     across = merged = 0
     for mark in range(1, 120, 2):
@@ -320,7 +361,8 @@ def test_an_edges_windows_per_trajectory_are_each_trajectorys_union_of_its_piece
             u_lo, u_hi = windows.union_windows(lo[owner[who] == o], hi[owner[who] == o])
             expected += [(o, x, y) for x, y in zip(u_lo.tolist(), u_hi.tolist())]
             merged += len(u_lo) < np.count_nonzero(owner[who] == o)
-        t_lo, t_hi, t_who = windows.trajectory_windows(arrays, owner, groups, *args, mark + 1, first, False)
+        found = windows.near_pieces(arrays, *a, *b, sipp.allowed, stamp, mark + 1, first, False)
+        t_lo, t_hi, t_who = windows.found_windows(arrays, owner, groups, found, *args[:-1], mark + 1, True)
         assert sorted(zip(owner[t_who].tolist(), t_lo.tolist(), t_hi.tolist())) == sorted(expected)
         across += len(windows.union_windows(t_lo, t_hi)[0]) < len(t_lo)
     assert across >= 20 and merged >= 100
@@ -432,6 +474,65 @@ def test_the_search_grid_leaves_retired_robots_pieces_out():
     traffic.retire([0])
     assert planner._traffic()[-1].tolist() == []
     assert planner.plan(start, goal, start_heading=0.0).arrival == pytest.approx(alone.arrival, abs=1e-9)
+
+
+def deferred_trajectories(store: tuple) -> set[int]:
+    """The trajectories on every edge's list of deferred ones in a planner's store."""
+    d_head, d_traj, d_next = store[6:9]
+    out = set()
+    for d in d_head.tolist():
+        while d >= 0:
+            out.add(int(d_traj[d]))
+            d = d_next[d]
+    return out
+
+
+def stored_trajectories(store: tuple, owner: np.ndarray) -> set[int]:
+    """The trajectories some stored window of a planner's store belongs to."""
+    return set(owner[store[4][:store[-1][0]]].tolist())
+
+
+def test_a_trajectory_hidden_when_its_edges_are_solved_is_solved_by_the_first_search_that_counts_it():
+    # a robot parked in the aisle between the racks, hidden: the search drives through the aisle, solves none of
+    # its pieces and keeps it on the edges' deferred lists; shown again, the same planner goes round or waits, as a
+    # fresh one does, and its route keeps clear of it. Negative control: the same planner with its deferred lists
+    # dropped (as a store that solved only the live pieces and forgot the rest would be) drives into it. A
+    # robot passing, hidden and then retired, is dropped from the lists by the next search and by compaction.
+    traffic = Traffic(0.7)
+    traffic.add(RobotPlan("parked", ((4.0, 3.0), (4.0, 3.0)), (0.0, 1.0), 0.0))
+    planner, forgetful = rack_planner(traffic), rack_planner(traffic)
+    start, goal = (1.0, 3.0), (7.0, 3.0)
+    alone = rack_planner().plan(start, goal, start_heading=0.0)
+    traffic.hide([0])
+    for p in (planner, forgetful):
+        assert p.plan(start, goal, start_heading=0.0).arrival == pytest.approx(alone.arrival, abs=1e-9)
+    owner = traffic.pieces.robot
+    assert deferred_trajectories(planner._store) == {0} and 0 not in stored_trajectories(planner._store, owner)
+    store = list(forgetful._store)
+    store[6] = np.full_like(store[6], -1)
+    forgetful._store = tuple(store)
+    traffic.show([0])
+    route = planner.plan(start, goal, start_heading=0.0)
+    fresh = rack_planner(traffic).plan(start, goal, start_heading=0.0)
+    assert route is not None and fresh is not None
+    assert route.arrival == pytest.approx(fresh.arrival, abs=1e-9) and route.arrival > alone.arrival + 1.0
+    assert traffic.conflicts(RobotPlan("me", *timed(route))) == []
+    assert 0 in stored_trajectories(planner._store, owner) and deferred_trajectories(planner._store) == set()
+    wrong = forgetful.plan(start, goal, start_heading=0.0)
+    assert wrong.arrival == pytest.approx(alone.arrival, abs=1e-9)
+    assert traffic.conflicts(RobotPlan("me", *timed(wrong)))
+    # a robot along the aisle and away, hidden when the edges are solved, then retired
+    traffic.add(RobotPlan("passing", ((0.5, 3.0), (0.5, 3.0), (10.5, 3.0), (10.5, 100.0)),
+                          (0.0, 30.0, 40.0, 137.0), 0.0))
+    traffic.hide([1])
+    planner.plan(goal, start, start_heading=math.pi)
+    assert deferred_trajectories(planner._store) == {1}
+    traffic.retire([1])
+    dead = traffic.retired[traffic.pieces.robot]
+    assert deferred_trajectories(kernel.compacted(planner._store, dead, traffic.retired)) == set()
+    planner.plan(goal, start, start_heading=math.pi)
+    assert deferred_trajectories(planner._store) == set()
+    assert 1 not in stored_trajectories(planner._store, traffic.pieces.robot)
 
 
 def test_the_first_open_interval_is_the_first_one_a_scan_from_the_start_would_not_reject():
