@@ -90,19 +90,45 @@ def compacted(store: tuple, dead: np.ndarray, retired: np.ndarray) -> tuple:
     (retired: a mask over the trajectories): every edge keeps its other windows and deferred trajectories, in the
     same order, and how many pieces it has seen. The windows a search reads of any edge are the same."""
     head, seen, lo, hi, who, nxt, d_head, d_traj, d_next, size = store
-    count = 0
+    keep = np.empty(size[0], dtype=np.bool_)
     for w in range(size[0]):
-        count += not dead[who[w]]
-    capacity = max(2 * count, 4096)
+        keep[w] = not dead[who[w]]
+    n_head, n_next, old = _kept_chains(head, nxt, keep)
+    n_lo, n_hi, n_who = np.empty(len(n_next)), np.empty(len(n_next)), np.empty(len(n_next), dtype=np.int64)
+    for m in range(len(old)):
+        n_lo[m], n_hi[m], n_who[m] = lo[old[m]], hi[old[m]], who[old[m]]
+    keep = np.empty(size[1], dtype=np.bool_)
+    for d in range(size[1]):
+        keep[d] = not retired[d_traj[d]]
+    n_d_head, n_d_next, d_old = _kept_chains(d_head, d_next, keep)
+    n_d_traj = np.empty(len(n_d_next), dtype=np.int64)
+    for k in range(len(d_old)):
+        n_d_traj[k] = d_traj[d_old[k]]
+    n_size = np.zeros(2, dtype=np.int64)
+    n_size[0], n_size[1] = len(old), len(d_old)
+    return n_head, seen.copy(), n_lo, n_hi, n_who, n_next, n_d_head, n_d_traj, n_d_next, n_size
+
+
+@njit(cache=True)
+def _kept_chains(head: np.ndarray, nxt: np.ndarray, keep: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per-edge chains (head: each edge's last entry, nxt: each entry's one before, -1 ending them) without the
+    entries not kept (keep: a mask over the entries), renumbered chain by chain in the same order: the new heads,
+    the new links (room for twice the entries, 4096 at least) and the old entry of each new one."""
+    count = 0
+    for e in range(len(head)):
+        w = head[e]
+        while w >= 0:
+            count += keep[w]
+            w = nxt[w]
     n_head = np.full(len(head), -1, dtype=np.int64)
-    n_lo, n_hi = np.empty(capacity), np.empty(capacity)
-    n_who, n_next = np.empty(capacity, dtype=np.int64), np.empty(capacity, dtype=np.int64)
+    n_next = np.empty(max(2 * count, 4096), dtype=np.int64)
+    old = np.empty(count, dtype=np.int64)
     m = 0
     for e in range(len(head)):
         w, last = head[e], -1
         while w >= 0:
-            if not dead[who[w]]:
-                n_lo[m], n_hi[m], n_who[m], n_next[m] = lo[w], hi[w], who[w], -1
+            if keep[w]:
+                old[m], n_next[m] = w, -1
                 if last < 0:
                     n_head[e] = m
                 else:
@@ -110,31 +136,7 @@ def compacted(store: tuple, dead: np.ndarray, retired: np.ndarray) -> tuple:
                 last = m
                 m += 1
             w = nxt[w]
-    count = 0
-    for e in range(len(d_head)):
-        d = d_head[e]
-        while d >= 0:
-            count += not retired[d_traj[d]]
-            d = d_next[d]
-    n_d_head = np.full(len(d_head), -1, dtype=np.int64)
-    n_d_traj = np.empty(max(2 * count, 4096), dtype=np.int64)
-    n_d_next = np.empty(max(2 * count, 4096), dtype=np.int64)
-    k = 0
-    for e in range(len(d_head)):
-        d, last = d_head[e], -1
-        while d >= 0:
-            if not retired[d_traj[d]]:
-                n_d_traj[k], n_d_next[k] = d_traj[d], -1
-                if last < 0:
-                    n_d_head[e] = k
-                else:
-                    n_d_next[last] = k
-                last = k
-                k += 1
-            d = d_next[d]
-    n_size = np.zeros(2, dtype=np.int64)
-    n_size[0], n_size[1] = m, k
-    return n_head, seen.copy(), n_lo, n_hi, n_who, n_next, n_d_head, n_d_traj, n_d_next, n_size
+    return n_head, n_next, old
 
 
 @njit(cache=True)
