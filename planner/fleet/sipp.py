@@ -31,6 +31,7 @@ import numpy as np
 
 import planner.fleet.sipp_kernel as kernel
 import planner.fleet.window_kernel as windows
+import planner.fleet.window_store as stores
 from planner.fleet.codes import CodeMemo
 from planner.fleet.conflicts import PieceState
 from planner.fleet.roadmap import Extension, Roadmap
@@ -77,7 +78,7 @@ class SafeIntervalPlanner:
         self.settings = settings
         self.allowed = traffic.allowed + SAFETY_SLACK
         self._links = _csr([sorted(a) for a in roadmap.adjacency])
-        self._store = kernel.window_store(len(self._links[1]))  # every edge's windows, across searches
+        self._store = stores.window_store(len(self._links[1]))  # every edge's windows, across searches
         self._point_ids: dict[tuple[float, float], int] = {}  # own points' numbers by their coordinates
         self._own_keys = CodeMemo(np.int64)  # own links' codes seen, and their store keys
         self._motion = np.asarray([model.max_speed, model.max_acceleration, model.max_angular_speed,
@@ -145,9 +146,9 @@ class SafeIntervalPlanner:
                             pieces.state == PieceState.MOVING, *grid,
                             np.ascontiguousarray(pieces.robot, dtype=np.int64), self.traffic.retired.copy())
             self._pieces_seen = (len(pieces), self.traffic.retirements)
-            if self._store[-1].sum() > self._compact_at:  # the retired trajectories' windows are never read again
-                self._store = kernel.compacted(self._store, self.traffic.retired[pieces.robot], self.traffic.retired)
-                self._compact_at = max(COMPACT_AT, 2 * int(self._store[-1].sum()))
+            if self._store.size.sum() > self._compact_at:  # the retired trajectories' windows are never read again
+                self._store = stores.compacted(self._store, self.traffic.retired[pieces.robot], self.traffic.retired)
+                self._compact_at = max(COMPACT_AT, 2 * int(self._store.size.sum()))
         arrays, (x0, y0, *cells) = self._pieces[:6], self._pieces[6:-2]
         return (*arrays, self.traffic.live(pieces.robot), x0, y0, GRID_CELL, *cells)
 
@@ -176,7 +177,7 @@ class SafeIntervalPlanner:
             return None
         heading = math.nan if start_heading is None else float(start_heading)
         keys = self._own_keys_of(points, ext.o_ptr, ext.o_nbr)
-        self._store = kernel.with_edges(self._store, len(self._links[1]) + len(self._own_keys))
+        self._store = stores.with_edges(self._store, len(self._links[1]) + len(self._own_keys))
         code, nodes, arrivals, departures, self._store = kernel.search(
             points, *links, keys, h, src, dst, heading, traffic, *self._pieces[-2:], self.allowed,
             self._motion, self.settings.ramp_pieces, self.settings.turn_in_place, float(max_wait),

@@ -8,17 +8,14 @@ at a time, cheapest optimistic f first; a move's departure windows and its targe
 when it is popped) and an exact dominance test (a state is skipped where one in the same interval arrived
 early enough to turn to its heading by now). The heuristic is a Dijkstra on the same arrays (fastest_times).
 
-Every edge's departure windows are kept from one search to the next (window_store): the shared roadmap's
-and the robots' own links', each of those under a key its caller keeps for the two points it joins (a robot
-searched again has the same start, goal and path nodes, and detours round the same goals). A search solves
-an edge only against the pieces committed since it was last solved, and reads its windows without those of
-hidden robots (Traffic.hide). A trajectory hidden when its edge is solved is not solved then but kept on the edge's
-list of deferred trajectories, and solved by the first search of that edge that counts it (a retired one is
-dropped): the priority search (planner.fleet.pbs) commits hundreds of candidate motions, most hidden in every
-later search and retired at the end, and solving them too cost about 45 % of its edge windows. Node safe
-intervals are solved afresh in each search, once, where it needs them; each edge's windows are merged once per
-search (union_windows), so a move's earliest departure is a binary search. Compiled on first use and cached on
-disk (``cache=True``), so later runs load it.
+Every edge's departure windows are kept from one search to the next (planner.fleet.window_store): the shared
+roadmap's and the robots' own links', each of those under a key its caller keeps for the two points it joins (a
+robot searched again has the same start, goal and path nodes, and detours round the same goals). A search solves
+an edge only against the pieces committed since it was last solved and the trajectories the edge deferred that
+count now (a trajectory hidden when the edge is solved is deferred), and reads its windows without those of
+hidden robots (Traffic.hide). Node safe intervals are solved afresh in each search, once, where it needs them;
+each edge's windows are merged once per search (union_windows), so a move's earliest departure is a binary
+search. Compiled on first use and cached on disk (``cache=True``), so later runs load it.
 """
 
 from __future__ import annotations
@@ -35,10 +32,10 @@ from planner.fleet.window_kernel import (
     node_windows,
     profile,
     safe_intervals,
-    segments_distance_sq,
     trajectory_marks,
     union_windows,
 )
+from planner.fleet.window_store import WindowStore, add_windows, defer, live_windows, take_deferred
 from planner.kernel_cache import keep_consistent
 
 #: Result codes of search.
@@ -56,98 +53,6 @@ def turn_time(a: float, b: float, rate: float, accel: float) -> float:
     if math.isnan(a) or math.isnan(b):
         return 0.0
     return profile(abs((b - a + math.pi) % (2.0 * math.pi) - math.pi), rate, accel)
-
-
-def window_store(edges: int, capacity: int = 4096) -> tuple:
-    """An empty store of departure windows for edges directed edges, kept from one search to the next: per
-    edge the last of its windows (-1: none) and how many pieces it has seen; per window lo, hi [s], its piece
-    and the edge's window before it; per edge the last of its deferred trajectories (-1: none), per deferred
-    entry its trajectory and the edge's entry before it; and how many windows and deferred entries are stored. A
-    search solves an edge only against the pieces committed since and the deferred trajectories it counts, and
-    reads its windows without the hidden robots' (Traffic.hide). search returns the store, grown when it filled
-    up; with_edges makes room for more edges."""
-    return (np.full(edges, -1, dtype=np.int64), np.zeros(edges, dtype=np.int64), np.empty(capacity),
-            np.empty(capacity), np.empty(capacity, dtype=np.int64), np.empty(capacity, dtype=np.int64),
-            np.full(edges, -1, dtype=np.int64), np.empty(capacity, dtype=np.int64),
-            np.empty(capacity, dtype=np.int64), np.zeros(2, dtype=np.int64))
-
-
-def with_edges(store: tuple, edges: int) -> tuple:
-    """store with room for at least edges edges (the new ones without windows), grown by half at least."""
-    head, seen, lo, hi, who, nxt, d_head, *rest = store
-    if edges <= len(head):
-        return store
-    more = max(edges - len(head), len(head) // 2)
-    return (np.concatenate([head, np.full(more, -1, dtype=np.int64)]),
-            np.concatenate([seen, np.zeros(more, dtype=np.int64)]), lo, hi, who, nxt,
-            np.concatenate([d_head, np.full(more, -1, dtype=np.int64)]), *rest)
-
-
-@njit(cache=True)
-def compacted(store: tuple, dead: np.ndarray, retired: np.ndarray) -> tuple:
-    """store without the windows of dead pieces (dead: a mask over the pieces, e.g. those of retired
-    trajectories, which no search counts again) and without the deferred entries of retired trajectories
-    (retired: a mask over the trajectories): every edge keeps its other windows and deferred trajectories, in the
-    same order, and how many pieces it has seen. The windows a search reads of any edge are the same."""
-    head, seen, lo, hi, who, nxt, d_head, d_traj, d_next, size = store
-    keep = np.empty(size[0], dtype=np.bool_)
-    for w in range(size[0]):
-        keep[w] = not dead[who[w]]
-    n_head, n_next, old = _kept_chains(head, nxt, keep)
-    n_lo, n_hi, n_who = np.empty(len(n_next)), np.empty(len(n_next)), np.empty(len(n_next), dtype=np.int64)
-    for m in range(len(old)):
-        n_lo[m], n_hi[m], n_who[m] = lo[old[m]], hi[old[m]], who[old[m]]
-    keep = np.empty(size[1], dtype=np.bool_)
-    for d in range(size[1]):
-        keep[d] = not retired[d_traj[d]]
-    n_d_head, n_d_next, d_old = _kept_chains(d_head, d_next, keep)
-    n_d_traj = np.empty(len(n_d_next), dtype=np.int64)
-    for k in range(len(d_old)):
-        n_d_traj[k] = d_traj[d_old[k]]
-    n_size = np.zeros(2, dtype=np.int64)
-    n_size[0], n_size[1] = len(old), len(d_old)
-    return n_head, seen.copy(), n_lo, n_hi, n_who, n_next, n_d_head, n_d_traj, n_d_next, n_size
-
-
-@njit(cache=True)
-def _kept_chains(head: np.ndarray, nxt: np.ndarray, keep: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per-edge chains (head: each edge's last entry, nxt: each entry's one before, -1 ending them) without the
-    entries not kept (keep: a mask over the entries), renumbered chain by chain in the same order: the new heads,
-    the new links (room for twice the entries, 4096 at least) and the old entry of each new one."""
-    count = 0
-    for e in range(len(head)):
-        w = head[e]
-        while w >= 0:
-            count += keep[w]
-            w = nxt[w]
-    n_head = np.full(len(head), -1, dtype=np.int64)
-    n_next = np.empty(max(2 * count, 4096), dtype=np.int64)
-    old = np.empty(count, dtype=np.int64)
-    m = 0
-    for e in range(len(head)):
-        w, last = head[e], -1
-        while w >= 0:
-            if keep[w]:
-                old[m], n_next[m] = w, -1
-                if last < 0:
-                    n_head[e] = m
-                else:
-                    n_next[last] = m
-                last = m
-                m += 1
-            w = nxt[w]
-    return n_head, n_next, old
-
-
-@njit(cache=True)
-def _grown(a: np.ndarray, need: int) -> np.ndarray:
-    """a, or a copy at least twice as long when need elements do not fit."""
-    if need <= len(a):
-        return a
-    out = np.empty(max(2 * len(a), need), dtype=a.dtype)
-    for k in range(len(a)):  # a loop, not out[:len(a)] = a: no broadcasting (and its error paths) to compile
-        out[k] = a[k]
-    return out
 
 
 @njit(cache=True)
@@ -259,7 +164,7 @@ def search(points: np.ndarray, s_ptr: np.ndarray, s_nbr: np.ndarray, o_ptr: np.n
            o_key: np.ndarray, h: np.ndarray, src: int, dst: int, start_heading: float, traffic, owner: np.ndarray,
            retired: np.ndarray, allowed: float, motion: np.ndarray, pieces: int, turning: bool, max_wait: float,
            max_arrival: float, max_expansions: int, weight: float,
-           store: tuple) -> tuple[int, np.ndarray, np.ndarray, np.ndarray, tuple]:
+           store: WindowStore) -> tuple[int, np.ndarray, np.ndarray, np.ndarray, WindowStore]:
     """The earliest arrival at dst (in its last, endless safe interval) from src at time 0 over the roadmap.
 
     points (n, 2); the drives out of node u are to s_nbr[s_ptr[u]:s_ptr[u + 1]] (the shared roadmap) and
@@ -269,7 +174,7 @@ def search(points: np.ndarray, s_ptr: np.ndarray, s_nbr: np.ndarray, o_ptr: np.n
     x0, y0, cell, nx, ny, ptr, items), the pieces and their grid; owner: the trajectory of each piece (its index
     in Traffic.ids, ascending; a trajectory's windows on an edge are stored as their union); retired: whether each
     trajectory is retired (Traffic.retired: a deferred one is dropped); motion: (max speed, max
-    acceleration, max yaw rate, max yaw acceleration); store: window_store(...) with room for len(s_nbr)
+    acceleration, max yaw rate, max yaw acceleration); store: planner.fleet.window_store's, with room for len(s_nbr)
     shared edges and every o_key, the edges' windows, brought up to date here.
     Returns (FOUND, nodes, arrivals, departures) of the route from src, else (NO_ROUTE or EXHAUSTED, empty
     arrays), and the store (grown where it filled up: pass that one on)."""
@@ -293,12 +198,8 @@ def search(points: np.ndarray, s_ptr: np.ndarray, s_nbr: np.ndarray, o_ptr: np.n
     out_dur = [0.0 for _ in range(0)]
     out_head = [0.0 for _ in range(0)]
     out_cost = [0.0 for _ in range(0)]
-    s_head, s_seen, s_lo, s_hi, s_who, s_next, d_head, d_traj, d_next, s_size = store
     committed = len(traffic[0])
     p0, p1, live = traffic[0], traffic[1], traffic[6]
-    # a deferred trajectory's pieces solved: those within this of the edge (near_pieces finds every piece within
-    # allowed of it; a piece farther has no window)
-    reach2 = (allowed + DEFERRED_SLACK) ** 2
     # per edge slot (shared, then own): the union of its live windows in this search (pool offsets)
     u_at = np.full(n_static + len(o_nbr), -1, dtype=np.int64)
     u_len = np.zeros(n_static + len(o_nbr), dtype=np.int64)
@@ -369,60 +270,19 @@ def search(points: np.ndarray, s_ptr: np.ndarray, s_nbr: np.ndarray, o_ptr: np.n
             if u_at[slot] < 0:  # this edge's windows, first needed in this search: solved against the pieces
                 marks += 1  # committed since and the deferred ones that count now, stored; then its live ones read
                 key = slot if slot < n_static else o_key[slot - n_static]
-                solve = [0 for _ in range(0)]
-                d, last = d_head[key], -1
-                while d >= 0:  # the deferred trajectories: solved when they count, dropped when retired, else kept
-                    o, before = d_traj[d], d_next[d]
-                    first = np.searchsorted(owner, o)
-                    if live[first] or retired[o]:
-                        if live[first]:  # its pieces within reach of the edge (near_pieces finds those)
-                            for piece in range(first, np.searchsorted(owner, o, side="right")):
-                                if segments_distance_sq(points[node, 0], points[node, 1], points[nbr, 0],
-                                                        points[nbr, 1], p0[piece, 0], p0[piece, 1], p1[piece, 0],
-                                                        p1[piece, 1]) <= reach2:
-                                    solve.append(piece)
-                        if last < 0:
-                            d_head[key] = before
-                        else:
-                            d_next[last] = before
-                    else:
-                        last = d
-                    d = before
+                solve = [0 for _ in range(0)]  # the deferred ones that count now, then the live ones since
+                take_deferred(store, key, owner, live, retired, p0, p1, points[node, 0], points[node, 1],
+                              points[nbr, 0], points[nbr, 1], allowed + DEFERRED_SLACK, solve)
                 hidden = [0 for _ in range(0)]  # the hidden trajectories near it, deferred
                 near_split(traffic, points[node, 0], points[node, 1], points[nbr, 0], points[nbr, 1], allowed, stamp,
-                           marks, s_seen[key], owner, groups, solve, hidden)
-                deferred = s_size[1]
-                d_traj, d_next = _grown(d_traj, deferred + len(hidden)), _grown(d_next, deferred + len(hidden))
-                for o in hidden:
-                    d_traj[deferred], d_next[deferred] = o, d_head[key]
-                    d_head[key] = deferred
-                    deferred += 1
-                s_size[1] = deferred
+                           marks, store.seen[key], owner, groups, solve, hidden)
+                store = defer(store, key, hidden)
                 marks += 1
                 lo, hi, who = found_windows(traffic, owner, groups, solve, points[node, 0], points[node, 1],
                                             points[nbr, 0], points[nbr, 1], top, accel, pieces, allowed, marks,
                                             True)
-                size = s_size[0]
-                s_lo, s_hi = _grown(s_lo, size + len(lo)), _grown(s_hi, size + len(lo))
-                s_who, s_next = _grown(s_who, size + len(lo)), _grown(s_next, size + len(lo))
-                for m in range(len(lo)):
-                    s_lo[size], s_hi[size], s_who[size], s_next[size] = lo[m], hi[m], who[m], s_head[key]
-                    s_head[key] = size
-                    size += 1
-                s_size[0] = size
-                s_seen[key] = committed
-                count = 0
-                w = s_head[key]
-                while w >= 0:
-                    count += live[s_who[w]]
-                    w = s_next[w]
-                lo, hi = np.empty(count), np.empty(count)
-                w, m = s_head[key], 0
-                while w >= 0:
-                    if live[s_who[w]]:
-                        lo[m], hi[m] = s_lo[w], s_hi[w]
-                        m += 1
-                    w = s_next[w]
+                store = add_windows(store, key, lo, hi, who, committed)
+                lo, hi = live_windows(store, key, live)
                 lo, hi = union_windows(lo, hi)
                 u_at[slot], u_len[slot] = len(u_lo), len(lo)
                 for m in range(len(lo)):
@@ -500,7 +360,6 @@ def search(points: np.ndarray, s_ptr: np.ndarray, s_nbr: np.ndarray, o_ptr: np.n
             for q in range(m):
                 c = chain[m - 1 - q]
                 nodes[q], arrivals[q], departures[q] = vis_node[c], vis_arr[c], vis_dep[c]
-            store = (s_head, s_seen, s_lo, s_hi, s_who, s_next, d_head, d_traj, d_next, s_size)
             return FOUND, nodes, arrivals, departures, store
         if out_at[node] < 0:  # the drives out of node to nodes that reach the goal
             out_at[node] = len(out_nbr)
@@ -548,8 +407,7 @@ def search(points: np.ndarray, s_ptr: np.ndarray, s_nbr: np.ndarray, o_ptr: np.n
         counter += 1
         heapq.heappush(heap, (f[rank[0]] - 1e-9, arrival, counter, _MOVE, pending, 0))
     code = EXHAUSTED if expansions >= max_expansions else NO_ROUTE
-    return code, empty_i, empty_f, empty_f, (s_head, s_seen, s_lo, s_hi, s_who, s_next, d_head, d_traj, d_next,
-                                              s_size)
+    return code, empty_i, empty_f, empty_f, store
 
 
 keep_consistent(globals())

@@ -15,6 +15,7 @@ from numba.typed import List
 import planner.fleet.sipp as sipp_module
 import planner.fleet.sipp_kernel as kernel
 import planner.fleet.window_kernel as windows
+import planner.fleet.window_store as stores
 from planner.fleet.roadmap import Extension, Roadmap
 from planner.fleet.schedule import (
     ScheduleSettings,
@@ -252,7 +253,7 @@ def test_the_compiled_search_arrives_as_early_as_a_plain_dijkstra_over_every_sta
         heading = float(rng.uniform(-math.pi, math.pi))
         sipp = rack_planner(traffic)
         if seed == 0:  # a store with room for one window: the search grows it as it goes
-            sipp._store = kernel.window_store(len(sipp._links[1]), capacity=1)
+            sipp._store = stores.window_store(len(sipp._links[1]), capacity=1)
         route = sipp.plan(start, goal, start_heading=heading)
         rm, _, src, dst = with_ends(sipp, start, goal)
         reference = plain_earliest_arrival(sipp, rm, src, dst, heading)
@@ -435,8 +436,7 @@ def test_one_planner_searching_again_and_again_arrives_as_a_fresh_one_does(seed)
             assert route.arrival == pytest.approx(fresh.arrival, abs=1e-9)
             assert traffic.conflicts(RobotPlan("me", *timed(route))) == []
             compared += 1
-        head, seen, *rest = stale._store
-        stale._store = (head, np.full_like(seen, len(traffic.pieces)), *rest)
+        stale._store = stale._store._replace(seen=np.full_like(stale._store.seen, len(traffic.pieces)))
         wrong = stale.plan(start, goal, start_heading=0.0)
         clashes += wrong is not None and bool(traffic.conflicts(RobotPlan("me", *timed(wrong))))
         y = float(rng.choice([0.5, 3.0, 5.5]))  # one more robot along an aisle, at a seeded time, then away
@@ -478,18 +478,17 @@ def test_the_search_grid_leaves_retired_robots_pieces_out():
 
 def deferred_trajectories(store: tuple) -> set[int]:
     """The trajectories on every edge's list of deferred ones in a planner's store."""
-    d_head, d_traj, d_next = store[6:9]
     out = set()
-    for d in d_head.tolist():
+    for d in store.deferred.tolist():
         while d >= 0:
-            out.add(int(d_traj[d]))
-            d = d_next[d]
+            out.add(int(store.trajectory[d]))
+            d = store.deferred_before[d]
     return out
 
 
 def stored_trajectories(store: tuple, owner: np.ndarray) -> set[int]:
     """The trajectories some stored window of a planner's store belongs to."""
-    return set(owner[store[4][:store[-1][0]]].tolist())
+    return set(owner[store.who[:store.size[0]]].tolist())
 
 
 def test_a_trajectory_hidden_when_its_edges_are_solved_is_solved_by_the_first_search_that_counts_it():
@@ -508,9 +507,7 @@ def test_a_trajectory_hidden_when_its_edges_are_solved_is_solved_by_the_first_se
         assert p.plan(start, goal, start_heading=0.0).arrival == pytest.approx(alone.arrival, abs=1e-9)
     owner = traffic.pieces.robot
     assert deferred_trajectories(planner._store) == {0} and 0 not in stored_trajectories(planner._store, owner)
-    store = list(forgetful._store)
-    store[6] = np.full_like(store[6], -1)
-    forgetful._store = tuple(store)
+    forgetful._store = forgetful._store._replace(deferred=np.full_like(forgetful._store.deferred, -1))
     traffic.show([0])
     route = planner.plan(start, goal, start_heading=0.0)
     fresh = rack_planner(traffic).plan(start, goal, start_heading=0.0)
@@ -529,7 +526,7 @@ def test_a_trajectory_hidden_when_its_edges_are_solved_is_solved_by_the_first_se
     assert deferred_trajectories(planner._store) == {1}
     traffic.retire([1])
     dead = traffic.retired[traffic.pieces.robot]
-    assert deferred_trajectories(kernel.compacted(planner._store, dead, traffic.retired)) == set()
+    assert deferred_trajectories(stores.compacted(planner._store, dead, traffic.retired)) == set()
     planner.plan(goal, start, start_heading=math.pi)
     assert deferred_trajectories(planner._store) == set()
     assert 1 not in stored_trajectories(planner._store, traffic.pieces.robot)
@@ -581,7 +578,7 @@ def test_a_store_rid_of_the_retired_robots_windows_searches_as_a_full_one_and_a_
             assert routes[2].arrival == pytest.approx(routes[0].arrival, abs=1e-9)
             searched += 1
     owner = traffic.pieces.robot
-    kept = compact._store[4][:compact._store[-1][0]]
+    kept = compact._store.who[:compact._store.size[0]]
     assert searched >= 6 and not traffic.retired[owner[kept]].any()
-    assert compact._store[-1][0] < full._store[-1][0]
-    assert traffic.retired[owner[full._store[4][:full._store[-1][0]]]].any()
+    assert compact._store.size[0] < full._store.size[0]
+    assert traffic.retired[owner[full._store.who[:full._store.size[0]]]].any()
