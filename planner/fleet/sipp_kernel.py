@@ -42,9 +42,6 @@ from planner.kernel_cache import keep_consistent
 FOUND, NO_ROUTE, EXHAUSTED = 0, 1, 2
 
 _STATE, _MOVE = 0, 1
-#: Slack [m] beyond the allowed distance within which a deferred trajectory's pieces are solved (a piece farther
-#: than allowed from an edge has no departure window on it).
-DEFERRED_SLACK = 1e-6
 
 
 @njit(cache=True)
@@ -272,7 +269,7 @@ def search(points: np.ndarray, s_ptr: np.ndarray, s_nbr: np.ndarray, o_ptr: np.n
                 key = slot if slot < n_static else o_key[slot - n_static]
                 solve = [0 for _ in range(0)]  # the deferred ones that count now, then the live ones since
                 take_deferred(store, key, owner, live, retired, p0, p1, points[node, 0], points[node, 1],
-                              points[nbr, 0], points[nbr, 1], allowed + DEFERRED_SLACK, solve)
+                              points[nbr, 0], points[nbr, 1], allowed, solve)
                 hidden = [0 for _ in range(0)]  # the hidden trajectories near it, deferred
                 near_split(traffic, points[node, 0], points[node, 1], points[nbr, 0], points[nbr, 1], allowed, stamp,
                            marks, store.seen[key], owner, groups, solve, hidden)

@@ -25,6 +25,10 @@ from numba import njit
 from planner.fleet.window_kernel import segments_distance_sq
 from planner.kernel_cache import keep_consistent
 
+#: Slack [m] beyond the allowed distance within which a deferred trajectory's pieces are solved (a piece farther
+#: than allowed from an edge has no departure window on it).
+DEFERRED_SLACK = 1e-6
+
 
 class WindowStore(NamedTuple):
     """Every edge's windows and deferred trajectories (edges numbered by key; pools of entries chained per edge)."""
@@ -82,14 +86,15 @@ def grown(a: np.ndarray, need: int) -> np.ndarray:
 
 @njit(cache=True)
 def take_deferred(store: WindowStore, key: int, owner: np.ndarray, live: np.ndarray, retired: np.ndarray,
-                  p0: np.ndarray, p1: np.ndarray, ax: float, ay: float, bx: float, by: float, reach: float,
+                  p0: np.ndarray, p1: np.ndarray, ax: float, ay: float, bx: float, by: float, allowed: float,
                   solve: list) -> None:
     """Walk edge key's deferred trajectories (the edge a - b): each that counts now (live: per piece) is taken off
-    the list and its pieces within reach [m] of the edge (swept segments p0 - p1; near_pieces finds every piece
-    within the allowed distance, and a piece farther has no window) appended to solve (owner: each piece's
-    trajectory, ascending); each retired one (retired: per trajectory) is taken off; the others stay."""
+    the list and its pieces within allowed + DEFERRED_SLACK [m] of the edge (swept segments p0 - p1; near_pieces
+    finds every piece within the allowed distance, and a piece farther has no window) appended to solve (owner:
+    each piece's trajectory, ascending); each retired one (retired: per trajectory) is taken off; the others
+    stay."""
     d, last = store.deferred[key], -1
-    reach2 = reach * reach
+    reach2 = (allowed + DEFERRED_SLACK) ** 2
     while d >= 0:
         o, before = store.trajectory[d], store.deferred_before[d]
         first = np.searchsorted(owner, o)
